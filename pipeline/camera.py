@@ -1,0 +1,146 @@
+"""Pinhole cameras: intrinsics, poses, projection and plane-induced homographies.
+
+Convention
+----------
+OpenCV's: a world point ``X`` goes to camera coordinates ``X_c = R @ X + t`` (``R``, ``t`` are
+``T_cam_from_world``), the camera looks along ``+z_c`` with ``x_c`` right and ``y_c`` down, and
+pixels are ``x ~ K @ X_c`` with ``(x, y)`` = (column, row), origin at the centre of the top-left
+pixel. Distances are in metres. See Hartley & Zisserman §6.1 and Corke, *Robotics, Vision and
+Control*, ch. 13.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.geometry import normalize_homography
+
+
+def intrinsics(fx: float, fy: float, cx: float, cy: float, skew: float = 0.0) -> np.ndarray:
+    """The 3 x 3 camera matrix ``K``."""
+    return np.array([[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+    """Pose ``(R, t)`` (camera from world) of a camera at ``eye`` looking at ``target``.
+
+    ``up`` is the world direction that should appear upward in the image.
+    """
+    eye = np.asarray(eye, dtype=np.float64)
+    z = np.asarray(target, dtype=np.float64) - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up, dtype=np.float64))
+    if np.linalg.norm(x) < 1e-9:
+        raise ValueError("look_at: the viewing direction is parallel to 'up'")
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.vstack([x, y, z])
+    return R, -R @ eye
+
+
+@dataclass(frozen=True)
+class PinholeCamera:
+    """A pinhole camera with lens distortion in OpenCV's model.
+
+    Attributes
+    ----------
+    K : (3, 3) array
+    R : (3, 3) array
+        Rotation camera-from-world.
+    t : (3,) array
+        Translation camera-from-world, metres.
+    width, height : int
+        Image size in pixels.
+    dist : (5,) array
+        ``(k1, k2, p1, p2, k3)``; zeros for an ideal lens.
+    """
+
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    width: int
+    height: int
+    dist: np.ndarray = None  # type: ignore[assignment]
+
+    def __post_init__(self):
+        object.__setattr__(self, "K", np.asarray(self.K, dtype=np.float64))
+        object.__setattr__(self, "R", np.asarray(self.R, dtype=np.float64))
+        object.__setattr__(self, "t", np.asarray(self.t, dtype=np.float64).reshape(3))
+        dist = np.zeros(5) if self.dist is None else np.asarray(self.dist, dtype=np.float64).reshape(5)
+        object.__setattr__(self, "dist", dist)
+
+    @property
+    def center(self) -> np.ndarray:
+        """Camera centre in world coordinates, ``-R^T t``."""
+        return -self.R.T @ self.t
+
+    def projection_matrix(self) -> np.ndarray:
+        """``M = K [R | t]`` (3 x 4)."""
+        return self.K @ np.hstack([self.R, self.t[:, None]])
+
+    def to_dict(self) -> dict:
+        return {
+            "K": self.K.tolist(),
+            "dist": self.dist.tolist(),
+            "R": self.R.tolist(),
+            "t": self.t.tolist(),
+            "width": self.width,
+            "height": self.height,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PinholeCamera":
+        return cls(K=d["K"], R=d["R"], t=d["t"], width=int(d["width"]), height=int(d["height"]), dist=d["dist"])
+
+
+def distort_normalized(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Apply OpenCV's radial-tangential model to normalised image points ``(N, 2)``."""
+    k1, k2, p1, p2, k3 = dist
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    radial = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return np.column_stack([xd, yd])
+
+
+def project_points(camera: PinholeCamera, X) -> np.ndarray:
+    """Project world points ``(N, 3)`` to pixels ``(N, 2)``; points behind the camera give NaN."""
+    X = np.asarray(X, dtype=np.float64).reshape(-1, 3)
+    Xc = X @ camera.R.T + camera.t
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xy = Xc[:, :2] / Xc[:, 2:3]
+    xy[Xc[:, 2] <= 0] = np.nan
+    if np.any(camera.dist):
+        xy = distort_normalized(xy, camera.dist)
+    K = camera.K
+    return np.column_stack([K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]])
+
+
+def homography_image_from_plane(camera: PinholeCamera) -> np.ndarray:
+    """``H`` with ``x_img ~ H @ (X, Y, 1)`` for points ``(X, Y, 0)`` of the world plane ``z = 0``.
+
+    Notes
+    -----
+    ``x ~ K [r1 r2 r3 t] (X, Y, 0, 1)^T = K [r1 r2 t] (X, Y, 1)^T`` (H&Z §8.1.1). Exact only for
+    an undistorted camera.
+    """
+    return normalize_homography(camera.K @ np.column_stack([camera.R[:, 0], camera.R[:, 1], camera.t]))
+
+
+def homography_between_views(cam_a: PinholeCamera, cam_b: PinholeCamera) -> np.ndarray:
+    """``H_b_from_a`` induced by the world plane ``z = 0``: ``x_b ~ H @ x_a``."""
+    return normalize_homography(homography_image_from_plane(cam_b) @ np.linalg.inv(homography_image_from_plane(cam_a)))
+
+
+def pixel_rays(camera: PinholeCamera, xy: np.ndarray) -> np.ndarray:
+    """World-frame unit directions of the rays through pixels ``xy`` (N, 2) (ideal lens).
+
+    For a distorted camera the caller passes undistorted pixel positions.
+    """
+    Kinv = np.linalg.inv(camera.K)
+    d_cam = np.column_stack([xy, np.ones(len(xy))]) @ Kinv.T
+    d_world = d_cam @ camera.R  # R^T d for each row
+    return d_world / np.linalg.norm(d_world, axis=1, keepdims=True)

@@ -1,0 +1,239 @@
+"""Configuration: one pydantic model per stage, and the canonical per-stage slices.
+
+``config.yaml`` is validated as a whole by :class:`PipelineConfig` before any job runs. Each
+Snakemake rule then receives only its own slice, as a canonical JSON string
+(:func:`stage_params`): keys sorted, numbers in the model's types, defaults spelled out. So
+re-ordering keys, writing ``3`` for ``3.0`` or spelling out a default changes no rule's params
+and reruns nothing, while a real change reruns exactly the stages that read it.
+
+Every model forbids unknown keys and is frozen; bounds and the reason for each default sit next
+to the field.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from pipeline.errors import ConfigError
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+Matrix3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+
+
+def _check_homography(H: Matrix3) -> Matrix3:
+    arr = np.asarray(H, dtype=np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("must hold finite numbers only")
+    if abs(np.linalg.det(arr)) < 1e-12 * np.linalg.norm(arr) ** 3:
+        raise ValueError(f"is singular (det {np.linalg.det(arr):.3g}); a homography must be invertible")
+    return H
+
+
+# ---------------------------------------------------------------------------------------- scenes
+
+SCENE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
+SceneKind = Literal["floore", "worksheet"]
+
+
+class SyntheticScene(_Model):
+    """A scene rendered from the embedded world."""
+
+    source: Literal["synthetic"]
+    kind: SceneKind = "floore"
+    #: seed of the renderer (textures, sensor noise, simulated clicks)
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    #: side of a floor tile; the seed's floor has 0.31 m tiles
+    tile_size_m: float = Field(0.31, gt=0.01, le=5.0)
+
+
+class FolderScene(_Model):
+    """A user's own folder in the scene-folder layout (see README, "Your own scene")."""
+
+    source: Literal["folder"]
+    kind: SceneKind = "floore"
+    path: Path
+    tile_size_m: float = Field(0.31, gt=0.01, le=5.0)
+
+    @field_validator("path")
+    @classmethod
+    def _path_is_dir(cls, p: Path) -> Path:
+        if not p.exists():
+            raise ValueError(f"folder {str(p)!r} does not exist")
+        if not p.is_dir():
+            raise ValueError(f"{str(p)!r} is a file; expected a scene folder")
+        return p.resolve()
+
+
+Scene = Annotated[Union[SyntheticScene, FolderScene], Field(discriminator="source")]
+
+
+# ---------------------------------------------------------------------------------------- stages
+
+
+class RenderConfig(_Model):
+    """The embedded world's camera and sensor (synthetic scenes only)."""
+
+    image_width: int = Field(640, ge=64, le=8192)
+    image_height: int = Field(480, ge=48, le=8192)
+    #: focal length for a 640-pixel-wide image (70 degrees horizontal field of view);
+    #: scaled with ``image_width``
+    focal_px: float = Field(460.0, gt=10.0, le=20000.0)
+    #: samples per pixel per axis; 2 x 2 removes visible aliasing of the grout lines
+    supersample: int = Field(2, ge=1, le=8)
+    #: additive sensor noise, 8-bit digital numbers (a webcam in room light: 1 to 3)
+    noise_sigma: float = Field(1.5, ge=0.0, le=50.0)
+    #: relative brightness loss at the image corners
+    vignetting: float = Field(0.10, ge=0.0, le=0.9)
+    #: quality of the scene's JPEG photographs
+    jpeg_quality: int = Field(92, ge=10, le=100)
+    #: simulated manual clicks per correspondence file (more than the 4 of a minimal fit)
+    n_clicks: int = Field(12, ge=4, le=200)
+    #: click noise per coordinate, pixels (a careful person with cpselect: about 0.5 px)
+    click_noise_px: float = Field(0.5, ge=0.0, le=20.0)
+    #: clicked points keep at least this distance from the image border
+    click_margin_px: float = Field(12.0, ge=0.0, le=200.0)
+
+
+class CorrespondencesConfig(_Model):
+    """Loading and validating the correspondence CSV files."""
+
+    #: point sets whose smaller/larger principal spread is below this are refused as collinear
+    collinearity_tol: float = Field(1e-3, gt=0.0, lt=1.0)
+    #: refuse clicked points more than this many pixels outside their image
+    outside_tolerance_px: float = Field(0.5, ge=0.0, le=1000.0)
+
+
+class HomographyConfig(_Model):
+    """Fit of ``floor2 -> floor3`` (seed §2.3)."""
+
+    #: maximum-likelihood (gold standard) refinement after the normalised DLT
+    refine: bool = True
+    #: spacing of the floor2 pixel grid on which the fit is scored against the truth
+    grid_step_px: int = Field(8, ge=1, le=256)
+    collinearity_tol: float = Field(1e-3, gt=0.0, lt=1.0)
+    jpeg_quality: int = Field(95, ge=10, le=100)
+    max_output_pixels: int = Field(40_000_000, ge=1000, le=2_000_000_000)
+
+
+class WarpsConfig(_Model):
+    """The three demonstration warps of ``floor1.jpg`` (seed §2.2). The seed's matrices were
+    lost in extraction; the defaults do what its text says of them."""
+
+    #: stretches the image vertically by a factor of 2
+    h1: Matrix3 = ((1.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 1.0))
+    #: shifts the image 120 px right and 60 px down
+    h2: Matrix3 = ((1.0, 0.0, 120.0), (0.0, 1.0, 60.0), (0.0, 0.0, 1.0))
+    #: an odd projective warp with a shift
+    h3: Matrix3 = ((0.9, 0.25, 40.0), (-0.1, 1.1, 30.0), (0.0006, 0.0004, 1.0))
+    #: output canvases larger than this are refused instead of exhausting memory
+    max_output_pixels: int = Field(40_000_000, ge=1000, le=2_000_000_000)
+    #: also cover the input frame, so that a shift shows as a shift
+    keep_frame: bool = True
+    interpolation: Literal["nearest", "linear", "cubic"] = "linear"
+    jpeg_quality: int = Field(95, ge=10, le=100)
+
+    @field_validator("h1", "h2", "h3")
+    @classmethod
+    def _invertible(cls, H: Matrix3) -> Matrix3:
+        return _check_homography(H)
+
+
+class OverheadConfig(_Model):
+    """Top-down view of ``floor2.jpg`` from its square tiles (seed §2.3.1)."""
+
+    #: resolution of the top view
+    px_per_m: float = Field(400.0, gt=1.0, le=10000.0)
+    #: floor margin shown around the clicked tile corners
+    margin_m: float = Field(0.31, ge=0.0, le=20.0)
+    refine: bool = True
+    max_output_pixels: int = Field(40_000_000, ge=1000, le=2_000_000_000)
+    jpeg_quality: int = Field(95, ge=10, le=100)
+
+
+class PipelineConfig(_Model):
+    """The whole of ``config.yaml``."""
+
+    scenes: dict[str, Scene] = Field(min_length=1)
+    render: RenderConfig = RenderConfig()
+    correspondences: CorrespondencesConfig = CorrespondencesConfig()
+    homography: HomographyConfig = HomographyConfig()
+    warps: WarpsConfig = WarpsConfig()
+    overhead: OverheadConfig = OverheadConfig()
+
+    @field_validator("scenes")
+    @classmethod
+    def _scene_names(cls, scenes):
+        for name in scenes:
+            if not SCENE_NAME.match(name):
+                raise ValueError(
+                    f"scene name {name!r} must start with a letter or digit and hold only letters, digits, '_' and '-'"
+                )
+        return scenes
+
+
+#: Stage name -> attribute of :class:`PipelineConfig` holding its slice.
+STAGES = ("render", "correspondences", "homography", "warps", "overhead")
+
+
+def _format_errors(err: ValidationError, source: str) -> str:
+    lines = [f"{source}: {err.error_count()} invalid value(s):"]
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"] if p not in ("synthetic", "folder"))
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key (check its spelling; see config.yaml for the allowed keys)"
+        got = e.get("input")
+        shown = "" if e["type"] in ("missing", "extra_forbidden") else f" (got {got!r})"
+        lines.append(f"  {loc or '<top level>'}: {msg}{shown}")
+    return "\n".join(lines)
+
+
+def load_config(data: dict, source: str = "config") -> PipelineConfig:
+    """Validate a parsed config mapping.
+
+    Raises
+    ------
+    ConfigError
+        Naming every offending key path, the bad value and what is allowed.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
+    try:
+        return PipelineConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_format_errors(err, source)) from None
+
+
+def canonical_json(value) -> str:
+    """Canonical JSON text: sorted keys, no whitespace variation."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"))
+
+
+def stage_params(cfg: PipelineConfig, stage: str) -> str:
+    """The canonical JSON slice of ``stage`` for a rule's ``params``."""
+    if stage not in STAGES:
+        raise KeyError(f"unknown stage {stage!r}; expected one of {STAGES}")
+    return canonical_json(getattr(cfg, stage).model_dump(mode="json"))
+
+
+def scene_params(cfg: PipelineConfig, scene: str) -> str:
+    """The canonical JSON of one scene's entry."""
+    return canonical_json(cfg.scenes[scene].model_dump(mode="json"))
+
+
+def parse_slice(model: type[_Model], text: str, what: str) -> _Model:
+    """Parse a slice handed to a stage entry point back into its model."""
+    try:
+        return model.model_validate_json(text)
+    except ValidationError as err:
+        raise ConfigError(_format_errors(err, what)) from None

@@ -1,0 +1,336 @@
+"""Planar homographies from point correspondences (seed 000 §2.3).
+
+Convention
+----------
+Points are ``(N, 2)`` float64 arrays of ``(x, y)`` rows, ``x`` = column, ``y`` = row, origin
+at the centre of the top-left pixel. A homography ``H`` maps source to destination,
+``x_dst ~ H @ x_src`` in homogeneous coordinates, and is normalised so that ``H[2, 2] = 1``
+where that entry is not (numerically) zero, otherwise to unit Frobenius norm.
+
+The estimator is the normalised direct linear transform (DLT) of Hartley & Zisserman,
+*Multiple View Geometry*, 2nd ed., Algorithm 4.2, optionally followed by the maximum-likelihood
+("gold standard") refinement of Algorithm 4.3, which minimises the geometric reprojection error
+in both images over ``H`` and the corrected points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+
+from pipeline.errors import DegenerateGeometryError
+
+#: Smallest number of correspondences that determines a homography (8 degrees of freedom).
+MIN_POINTS = 4
+
+
+def as_points(pts, name: str = "points") -> np.ndarray:
+    """Return ``pts`` as a float64 ``(N, 2)`` array, or raise naming ``name``.
+
+    Raises
+    ------
+    ValueError
+        If the shape is not ``(N, 2)`` or a value is NaN or infinite.
+    """
+    arr = np.asarray(pts, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name}: expected an (N, 2) array of (x, y) rows, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(f"{name}: row {bad[0]} holds a NaN or infinite value")
+    return arr
+
+
+def to_homogeneous(pts: np.ndarray) -> np.ndarray:
+    """``(N, 2)`` points to ``(N, 3)`` homogeneous rows ``(x, y, 1)``."""
+    return np.column_stack([pts, np.ones(len(pts))])
+
+
+def apply_homography(H: np.ndarray, pts) -> np.ndarray:
+    """Map ``(N, 2)`` points by ``H``: ``x_dst ~ H @ x_src``.
+
+    Points that ``H`` sends to the line at infinity come back as ``inf``.
+    """
+    pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    ph = to_homogeneous(pts) @ np.asarray(H, dtype=np.float64).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = ph[:, :2] / ph[:, 2:3]
+    out[~np.isfinite(out)] = np.inf
+    return out
+
+
+def normalize_homography(H: np.ndarray) -> np.ndarray:
+    """Scale ``H`` so that ``H[2, 2] = 1``, or to unit norm where ``H[2, 2]`` is about zero."""
+    H = np.asarray(H, dtype=np.float64)
+    scale = np.linalg.norm(H)
+    if scale == 0 or not np.isfinite(scale):
+        raise DegenerateGeometryError(f"homography has norm {scale}; expected a finite non-zero matrix")
+    if abs(H[2, 2]) > 1e-12 * scale:
+        return H / H[2, 2]
+    return H / scale
+
+
+def normalization_transform(pts: np.ndarray) -> np.ndarray:
+    """Similarity ``T`` that moves the centroid to the origin and the mean distance to sqrt(2).
+
+    Notes
+    -----
+    Hartley's normalisation (H&Z §4.4.4): the DLT is not invariant to the image coordinate
+    frame; conditioning the points this way makes its result stable and frame independent.
+    """
+    centroid = pts.mean(axis=0)
+    mean_dist = np.mean(np.linalg.norm(pts - centroid, axis=1))
+    if mean_dist <= 0:
+        raise DegenerateGeometryError("all points coincide; cannot normalise them")
+    s = np.sqrt(2.0) / mean_dist
+    return np.array([[s, 0.0, -s * centroid[0]], [0.0, s, -s * centroid[1]], [0.0, 0.0, 1.0]])
+
+
+def collinearity(pts: np.ndarray) -> float:
+    """Ratio of the smaller to the larger principal spread of ``pts`` (0 = exactly collinear)."""
+    centred = pts - pts.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    return float(sv[1] / sv[0]) if sv[0] > 0 else 0.0
+
+
+def build_dlt_system(pts1: np.ndarray, pts2: np.ndarray) -> np.ndarray:
+    """The ``(2N, 9)`` DLT matrix ``A`` with ``A @ h = 0`` for ``h = H.ravel()``.
+
+    Notes
+    -----
+    From ``x2 × (H x1) = 0`` (H&Z eq. 4.3), keeping the two independent rows per point::
+
+        [ 0ᵀ      -w2 x1ᵀ    y2 x1ᵀ ]
+        [ w2 x1ᵀ    0ᵀ      -x2 x1ᵀ ]   with w2 = 1.
+    """
+    n = len(pts1)
+    X1 = to_homogeneous(pts1)
+    x2, y2 = pts2[:, 0:1], pts2[:, 1:2]
+    zeros = np.zeros((n, 3))
+    rows_a = np.hstack([zeros, -X1, y2 * X1])
+    rows_b = np.hstack([X1, zeros, -x2 * X1])
+    A = np.empty((2 * n, 9))
+    A[0::2] = rows_a
+    A[1::2] = rows_b
+    return A
+
+
+def solve_dlt(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares null vector of ``A`` under ``||h|| = 1``: the last right singular vector.
+
+    Returns
+    -------
+    H : (3, 3) array
+        The solution reshaped row-major (not yet normalised).
+    singular_values : (9,) array
+        Singular values of ``A`` in decreasing order, padded with zeros when ``A`` has fewer
+        than 9 rows, for the degeneracy test.
+    """
+    _, s, vt = np.linalg.svd(A, full_matrices=True)
+    sv = np.zeros(9)
+    sv[: len(s)] = s
+    return vt[-1].reshape(3, 3), sv
+
+
+def transfer_errors(H: np.ndarray, pts1: np.ndarray, pts2: np.ndarray) -> np.ndarray:
+    """One-way transfer error ``||pi(H x1) - x2||`` per correspondence, in pixels of image 2."""
+    return np.linalg.norm(apply_homography(H, pts1) - pts2, axis=1)
+
+
+def rms(values: np.ndarray) -> float:
+    """Root mean square of ``values`` (all their elements)."""
+    values = np.asarray(values, dtype=np.float64)
+    return float(np.sqrt(np.mean(values**2))) if values.size else float("nan")
+
+
+@dataclass(frozen=True)
+class HomographyEstimate:
+    """Result of :func:`estimate_homography`; falsy when the estimate failed.
+
+    Attributes
+    ----------
+    H : (3, 3) array or None
+        ``x2 ~ H @ x1``, normalised; ``None`` when ``success`` is False.
+    success : bool
+    reason : str
+        Why the estimate failed, or ``"ok"``.
+    n_points : int
+    residuals_px : (N,) array
+        One-way transfer errors in image 2 (empty on failure).
+    method : str
+        ``"dlt"`` or ``"dlt+gold_standard"``.
+    """
+
+    H: np.ndarray | None
+    success: bool
+    reason: str
+    n_points: int
+    residuals_px: np.ndarray = field(default_factory=lambda: np.empty(0))
+    method: str = "dlt"
+
+    def __bool__(self) -> bool:
+        return self.success
+
+
+def _fail(reason: str, n: int) -> HomographyEstimate:
+    return HomographyEstimate(H=None, success=False, reason=reason, n_points=n)
+
+
+def estimate_homography(
+    pts1,
+    pts2,
+    *,
+    refine: bool = False,
+    collinearity_tol: float = 1e-3,
+    rank_tol: float = 1e-8,
+) -> HomographyEstimate:
+    """Estimate ``H`` with ``x2 ~ H @ x1`` from ``N >= 4`` correspondences.
+
+    Parameters
+    ----------
+    pts1, pts2 : (N, 2) array_like
+        Corresponding points in image 1 and image 2.
+    refine : bool
+        Follow the DLT with the maximum-likelihood refinement
+        (:func:`refine_homography_gold_standard`).
+    collinearity_tol : float
+        Points whose :func:`collinearity` is below this in either image are refused.
+    rank_tol : float
+        The DLT system is refused as rank deficient when its second smallest singular value is
+        below ``rank_tol`` times its largest (the solution would not be unique).
+
+    Returns
+    -------
+    HomographyEstimate
+        Falsy with a ``reason`` when the points do not determine a homography.
+
+    Convention
+    ----------
+    ``x2 ~ H @ x1``; ``(x, y)`` = (column, row); ``H[2, 2] = 1``.
+
+    Notes
+    -----
+    Normalised DLT (H&Z Algorithm 4.2): ``T1``, ``T2`` condition the points, ``A_n h_n = 0`` is
+    solved by SVD, and ``H = T2^-1 H_n T1``.
+    """
+    p1 = as_points(pts1, "pts1")
+    p2 = as_points(pts2, "pts2")
+    if len(p1) != len(p2):
+        raise ValueError(f"pts1 has {len(p1)} rows but pts2 has {len(p2)}; expected equal counts")
+    n = len(p1)
+    if n < MIN_POINTS:
+        return _fail(f"{n} correspondences given; at least {MIN_POINTS} are needed", n)
+    for name, p in (("pts1", p1), ("pts2", p2)):
+        if len(np.unique(p, axis=0)) < n:
+            return _fail(f"{name} holds repeated points; each correspondence must be distinct", n)
+        c = collinearity(p)
+        if c < collinearity_tol:
+            return _fail(f"{name} points are (nearly) collinear (spread ratio {c:.2e} < {collinearity_tol:g})", n)
+    T1 = normalization_transform(p1)
+    T2 = normalization_transform(p2)
+    n1 = apply_homography(T1, p1)
+    n2 = apply_homography(T2, p2)
+    Hn, sv = solve_dlt(build_dlt_system(n1, n2))
+    if sv[7] < rank_tol * sv[0]:
+        return _fail(
+            "the correspondences do not determine a unique homography (rank-deficient DLT system; "
+            "three or more points on one line?)",
+            n,
+        )
+    H = np.linalg.inv(T2) @ Hn @ T1
+    if abs(np.linalg.det(H)) < 1e-12 * np.linalg.norm(H) ** 3:
+        return _fail("the estimated homography is singular", n)
+    H = normalize_homography(H)
+    method = "dlt"
+    if refine and n > MIN_POINTS:
+        H = refine_homography_gold_standard(H, p1, p2)
+        method = "dlt+gold_standard"
+    res = transfer_errors(H, p1, p2)
+    if not np.all(np.isfinite(res)):
+        return _fail("the estimated homography sends a correspondence to infinity", n)
+    return HomographyEstimate(H=H, success=True, reason="ok", n_points=n, residuals_px=res, method=method)
+
+
+def compute_homography(pts1, pts2, *, refine: bool = False) -> np.ndarray:
+    """The seed's ``computeHomography(pts1, pts2)``: ``H`` with ``pts2 ~ H @ pts1``.
+
+    Same arguments as the seed's MATLAB prototype (``N x 2`` arrays, one point per row). Raises
+    instead of returning a bad matrix; see :func:`estimate_homography` for the details and the
+    result object.
+
+    Raises
+    ------
+    DegenerateGeometryError
+        When the points do not determine a homography; the message says why.
+    """
+    est = estimate_homography(pts1, pts2, refine=refine)
+    if not est:
+        raise DegenerateGeometryError(est.reason)
+    return est.H
+
+
+def _tangent_basis(h: np.ndarray) -> np.ndarray:
+    """``(9, 8)`` orthonormal basis of the plane orthogonal to unit vector ``h``."""
+    _, _, vt = np.linalg.svd(h.reshape(1, 9))
+    return vt[1:].T
+
+
+def refine_homography_gold_standard(H0: np.ndarray, pts1: np.ndarray, pts2: np.ndarray) -> np.ndarray:
+    """Maximum-likelihood ("gold standard") refinement of ``H`` (H&Z Algorithm 4.3).
+
+    Minimises ``sum_i ||x1_i - x̂_i||² + ||x2_i - pi(H x̂_i)||²`` over ``H`` and the corrected
+    points ``x̂_i``, the ML estimate under i.i.d. Gaussian noise in both images.
+
+    Parameters
+    ----------
+    H0 : (3, 3) array
+        Starting estimate (the normalised DLT).
+    pts1, pts2 : (N, 2) arrays
+
+    Returns
+    -------
+    (3, 3) array
+        The refined, normalised ``H``.
+
+    Notes
+    -----
+    Work in Hartley-normalised coordinates for conditioning; residuals are scaled back to pixels
+    so that the cost is the geometric error in each image. ``H`` is updated on the 8-dimensional
+    tangent space of the unit sphere at the current estimate (no gauge freedom), and the sparse
+    Jacobian structure (each point touches ``H`` and its own ``x̂``) is passed to SciPy's
+    trust-region solver.
+    """
+    T1 = normalization_transform(pts1)
+    T2 = normalization_transform(pts2)
+    s1, s2 = T1[0, 0], T2[0, 0]
+    n1 = apply_homography(T1, pts1)
+    n2 = apply_homography(T2, pts2)
+    Hn0 = T2 @ H0 @ np.linalg.inv(T1)
+    h0 = Hn0.ravel() / np.linalg.norm(Hn0)
+    basis = _tangent_basis(h0)
+    n = len(pts1)
+
+    def unpack(params):
+        h = h0 + basis @ params[:8]
+        return h.reshape(3, 3), params[8:].reshape(n, 2)
+
+    def residuals(params):
+        Hn, xh = unpack(params)
+        proj = to_homogeneous(xh) @ Hn.T
+        proj = proj[:, :2] / proj[:, 2:3]
+        return np.concatenate([((n1 - xh) / s1).ravel(), ((n2 - proj) / s2).ravel()])
+
+    sparsity = lil_matrix((4 * n, 8 + 2 * n), dtype=int)
+    idx = np.arange(n)
+    for k in range(2):
+        sparsity[2 * idx + k, 8 + 2 * idx + k] = 1
+        sparsity[2 * n + 2 * idx + k, :8] = 1
+        sparsity[2 * n + 2 * idx + k, 8 + 2 * idx] = 1
+        sparsity[2 * n + 2 * idx + k, 8 + 2 * idx + 1] = 1
+    x0 = np.concatenate([np.zeros(8), n1.ravel()])
+    sol = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12)
+    Hn, _ = unpack(sol.x)
+    return normalize_homography(np.linalg.inv(T2) @ Hn @ T1)

@@ -1,0 +1,59 @@
+"""Scores shared by several stages (pure functions on arrays)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.geometry import apply_homography, rms
+
+
+def grid_points(width: int, height: int, step: int) -> np.ndarray:
+    """Pixel centres on a regular grid of ``step`` pixels over a ``width`` x ``height`` image."""
+    xs = np.arange(0, width, step, dtype=np.float64)
+    ys = np.arange(0, height, step, dtype=np.float64)
+    gx, gy = np.meshgrid(xs, ys)
+    return np.column_stack([gx.ravel(), gy.ravel()])
+
+
+def homography_transfer_rms(H_est: np.ndarray, H_true: np.ndarray, pts: np.ndarray) -> float:
+    """RMS distance between ``pts`` mapped by ``H_est`` and by ``H_true`` (pixels of the target)."""
+    return rms(np.linalg.norm(apply_homography(H_est, pts) - apply_homography(H_true, pts), axis=1))
+
+
+def psnr(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Peak signal-to-noise ratio (dB) of two uint8 images over ``mask`` (all pixels if None)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    diff2 = (a - b) ** 2
+    if diff2.ndim == 3:
+        diff2 = diff2.mean(axis=2)
+    if mask is not None:
+        if not np.any(mask):
+            return float("nan")
+        diff2 = diff2[mask]
+    mse = float(np.mean(diff2))
+    return float("inf") if mse == 0 else float(10 * np.log10(255.0**2 / mse))
+
+
+def tile_squareness(corners: dict[tuple[int, int], np.ndarray]) -> tuple[float, int]:
+    """Mean relative deviation from a square of the tiles whose four corners are all given.
+
+    For each tile ``(i, j)`` with corners ``(i, j), (i+1, j), (i+1, j+1), (i, j+1)`` in
+    ``corners`` (rectified positions), the deviation is the larger of the relative spread of
+    its four sides about their mean and the relative difference of its two diagonals. A perfect
+    square scores 0. Returns the mean over tiles and the number of tiles scored.
+    """
+    errors = []
+    for (i, j), p00 in corners.items():
+        keys = [(i + 1, j), (i + 1, j + 1), (i, j + 1)]
+        if not all(k in corners for k in keys):
+            continue
+        p10, p11, p01 = (corners[k] for k in keys)
+        sides = np.array(
+            [np.linalg.norm(p10 - p00), np.linalg.norm(p11 - p10), np.linalg.norm(p11 - p01), np.linalg.norm(p01 - p00)]
+        )
+        d1, d2 = np.linalg.norm(p11 - p00), np.linalg.norm(p10 - p01)
+        side_err = np.max(np.abs(sides - sides.mean())) / sides.mean()
+        diag_err = abs(d1 - d2) / ((d1 + d2) / 2)
+        errors.append(max(side_err, diag_err))
+    return (float(np.mean(errors)) if errors else float("nan")), len(errors)

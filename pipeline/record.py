@@ -1,0 +1,129 @@
+"""Every Rerun call of the pipeline.
+
+One application id for the whole pipeline and one recording id per scene, so that the
+recordings of all stages of a scene open in the viewer as one recording
+(``rerun results/<scene>/recordings/*.rrd``). Entity paths are ``/<stage>/<view>/image``,
+``/<stage>/<view>/image/<points>`` for 2-D data and ``/world/...`` for the 3-D world, with
+cameras at ``/world/camera/<view>`` so that an image logged under a camera's pinhole lands in
+its frustum.
+
+Each recording is written to a temporary file and renamed when the stage finishes, with its
+footer (``disconnect()``), so ``rerun rrd verify`` passes on every file the pipeline leaves.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from pipeline.camera import PinholeCamera
+from pipeline.io import atomic_path
+
+APPLICATION_ID = "floore_pipeline"
+
+COLORS = {
+    "observed": (255, 200, 0),
+    "predicted": (0, 200, 255),
+    "truth": (0, 255, 0),
+    "error": (255, 60, 60),
+    "grid": (120, 120, 120),
+}
+
+
+@contextlib.contextmanager
+def recording(path: str | Path, *, scene: str, stage: str, blueprint: rrb.Blueprint | None = None):
+    """Open a recording stream that is saved to ``path`` when the block succeeds."""
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=scene)
+    with atomic_path(path) as tmp:
+        rec.save(tmp, default_blueprint=blueprint)
+        rec.send_recording_name(f"{scene}")
+        rec.log(f"/{stage}", rr.TextDocument(f"stage {stage} of scene {scene}"), static=True)
+        try:
+            yield rec
+        finally:
+            rec.disconnect()
+
+
+def log_image(rec: rr.RecordingStream, entity: str, image: np.ndarray, *, static: bool = True) -> None:
+    rec.log(entity, rr.Image(image), static=static)
+
+
+def log_points(
+    rec: rr.RecordingStream,
+    entity: str,
+    pts: np.ndarray,
+    *,
+    color=COLORS["observed"],
+    labels=None,
+    radius: float = 3.0,
+    static: bool = True,
+) -> None:
+    pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    rec.log(entity, rr.Points2D(pts, colors=color, labels=labels, radii=radius), static=static)
+
+
+def log_segments(rec, entity: str, starts: np.ndarray, ends: np.ndarray, *, color=COLORS["error"], static=True) -> None:
+    strips = np.stack([np.asarray(starts), np.asarray(ends)], axis=1)
+    rec.log(entity, rr.LineStrips2D(strips, colors=color, radii=1.0), static=static)
+
+
+def log_outline(rec, entity: str, polyline: np.ndarray, *, label: str | None = None, color=COLORS["truth"]) -> None:
+    """A closed 2-D outline (for example an image frame inside a larger canvas)."""
+    rec.log(
+        entity, rr.LineStrips2D([np.asarray(polyline)], colors=color, labels=[label] if label else None), static=True
+    )
+
+
+def log_camera(rec: rr.RecordingStream, entity: str, camera: PinholeCamera, image: np.ndarray | None = None) -> None:
+    """A camera in the 3-D world: its pose, its pinhole, and optionally its image."""
+    rec.log(entity, rr.Transform3D(translation=camera.center, mat3x3=camera.R.T), static=True)
+    rec.log(
+        f"{entity}/image",
+        rr.Pinhole(
+            image_from_camera=camera.K, resolution=[camera.width, camera.height], camera_xyz=rr.ViewCoordinates.RDF
+        ),
+        static=True,
+    )
+    if image is not None:
+        rec.log(f"{entity}/image", rr.Image(image), static=True)
+
+
+def log_floor_grid(rec: rr.RecordingStream, entity: str, tile_size_m: float, i_range, j_range) -> None:
+    """The floor's grout lines as 3-D line strips on ``z = 0``."""
+    i0, i1 = i_range
+    j0, j1 = j_range
+    strips = [
+        [(i * tile_size_m, j0 * tile_size_m, 0.0), (i * tile_size_m, j1 * tile_size_m, 0.0)] for i in range(i0, i1 + 1)
+    ]
+    strips += [
+        [(i0 * tile_size_m, j * tile_size_m, 0.0), (i1 * tile_size_m, j * tile_size_m, 0.0)] for j in range(j0, j1 + 1)
+    ]
+    rec.log(entity, rr.LineStrips3D(strips, colors=COLORS["grid"], radii=0.002), static=True)
+    rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+
+def log_text(rec: rr.RecordingStream, entity: str, text: str, *, markdown: bool = True) -> None:
+    media = rr.MediaType.MARKDOWN if markdown else rr.MediaType.TEXT
+    rec.log(entity, rr.TextDocument(text, media_type=media), static=True)
+
+
+def log_scalar(rec: rr.RecordingStream, entity: str, value: float) -> None:
+    rec.log(entity, rr.Scalars(float(value)))
+
+
+def set_step(rec: rr.RecordingStream, step: int) -> None:
+    """Position on the ``step`` timeline (one step per item a stage walks through)."""
+    rec.set_time("step", sequence=int(step))
+
+
+def image_views(stage: str, views: list[str], *, with_world: bool = False) -> rrb.Blueprint:
+    """A default blueprint: one 2-D view per image of the stage, and the 3-D world if asked."""
+    panels = [rrb.Spatial2DView(origin=f"/{stage}/{v}", name=v) for v in views]
+    body = rrb.Grid(*panels)
+    if with_world:
+        body = rrb.Horizontal(body, rrb.Spatial3DView(origin="/world", name="world"))
+    return rrb.Blueprint(body, collapse_panels=True)

@@ -1,0 +1,227 @@
+"""A small ray caster: a scene of textured primitives seen by a pinhole camera.
+
+Each pixel is supersampled on a regular ``s x s`` grid; each sample's ray is intersected with
+every primitive, the nearest hit is shaded (ambient plus one point light with hard shadows), and
+the camera adds exposure, vignetting, the sRGB transfer curve and Gaussian sensor noise. The
+result is deterministic for a given scene, camera and seed.
+
+Primitives implement ``intersect(origins, dirs) -> (t, normals)`` with ``t = inf`` on a miss,
+and ``albedo(points) -> (N, 3)`` linear RGB. New solids (boxes, cylinders, boards, sheets) plug in
+without touching the renderer.
+
+Convention
+----------
+World metres, ``z`` up; cameras as in :mod:`pipeline.camera`; images are ``(rows, cols, 3)``
+uint8 **RGB**.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import cv2
+import numpy as np
+
+from pipeline.camera import PinholeCamera
+from pipeline.render.texture import linear_to_srgb, srgb_to_linear
+
+_EPS = 1e-7
+
+
+class Primitive(Protocol):
+    name: str
+
+    def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def albedo(self, points: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class TexturedPlane:
+    """A plane through ``origin`` spanned by orthonormal ``u_axis``, ``v_axis``.
+
+    ``texture(u, v) -> (..., 3)`` gives linear albedo at plane coordinates (metres along the
+    axes). ``extent = (u0, u1, v0, v1)`` bounds it to a rectangle; ``None`` leaves it infinite.
+    The normal is ``u_axis x v_axis``; the plane is visible from both sides.
+    """
+
+    name: str
+    origin: tuple[float, float, float]
+    u_axis: tuple[float, float, float]
+    v_axis: tuple[float, float, float]
+    texture: Callable[[np.ndarray, np.ndarray], np.ndarray]
+    extent: tuple[float, float, float, float] | None = None
+
+    def _frame(self):
+        o = np.asarray(self.origin, dtype=np.float64)
+        u = np.asarray(self.u_axis, dtype=np.float64)
+        v = np.asarray(self.v_axis, dtype=np.float64)
+        return o, u, v, np.cross(u, v)
+
+    def plane_coords(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        o, u, v, _ = self._frame()
+        d = points - o
+        return d @ u, d @ v
+
+    def intersect(self, origins, dirs):
+        o, u, v, n = self._frame()
+        denom = dirs @ n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((o - origins) @ n) / denom
+        t = np.where((np.abs(denom) > 1e-12) & (t > _EPS), t, np.inf)
+        if self.extent is not None:
+            hit = origins + np.where(np.isfinite(t), t, 0.0)[:, None] * dirs
+            pu, pv = self.plane_coords(hit)
+            u0, u1, v0, v1 = self.extent
+            inside = (pu >= u0) & (pu <= u1) & (pv >= v0) & (pv <= v1)
+            t = np.where(inside, t, np.inf)
+        normals = np.broadcast_to(n, dirs.shape)
+        # face the normal toward the ray
+        flip = (dirs @ n) > 0
+        normals = np.where(flip[:, None], -normals, normals)
+        return t, normals
+
+    def albedo(self, points):
+        pu, pv = self.plane_coords(points)
+        return self.texture(pu, pv)
+
+
+@dataclass(frozen=True)
+class PointLight:
+    position: tuple[float, float, float]
+    #: radiance scale: a surface facing the light at distance 1 m receives this much
+    intensity: float = 3.0
+
+
+@dataclass(frozen=True)
+class Scene:
+    primitives: tuple
+    light: PointLight
+    ambient: float = 0.35
+    background_srgb: tuple[float, float, float] = (0.85, 0.86, 0.88)
+    shadows: bool = True
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Camera response applied after shading."""
+
+    exposure: float = 1.0
+    #: relative fall-off at the image corner (0 = none); modelled as ``1 - v r^2``
+    vignetting: float = 0.0
+    #: standard deviation of additive noise, in 8-bit digital numbers
+    noise_sigma: float = 1.5
+    supersample: int = 3
+
+
+def _nearest_hit(primitives, origins, dirs):
+    best_t = np.full(len(origins), np.inf)
+    best_k = np.full(len(origins), -1, dtype=np.int64)
+    best_n = np.zeros_like(dirs)
+    for k, prim in enumerate(primitives):
+        t, n = prim.intersect(origins, dirs)
+        closer = t < best_t
+        best_t = np.where(closer, t, best_t)
+        best_k = np.where(closer, k, best_k)
+        best_n = np.where(closer[:, None], n, best_n)
+    return best_t, best_k, best_n
+
+
+def shade(scene: Scene, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Linear radiance ``(N, 3)`` along each ray, and the index of the primitive hit (-1 = none)."""
+    t, k, n = _nearest_hit(scene.primitives, origins, dirs)
+    out = np.empty((len(origins), 3))
+    out[:] = srgb_to_linear(scene.background_srgb)
+    hit = k >= 0
+    if not np.any(hit):
+        return out, k
+    p = origins[hit] + t[hit, None] * dirs[hit]
+    nrm = n[hit]
+    albedo = np.empty((len(p), 3))
+    kh = k[hit]
+    for idx, prim in enumerate(scene.primitives):
+        sel = kh == idx
+        if np.any(sel):
+            albedo[sel] = prim.albedo(p[sel])
+    to_light = np.asarray(scene.light.position) - p
+    dist = np.linalg.norm(to_light, axis=1)
+    ldir = to_light / dist[:, None]
+    lambert = np.clip(np.einsum("ij,ij->i", nrm, ldir), 0.0, None)
+    direct = scene.light.intensity * lambert / dist**2
+    if scene.shadows:
+        st, _, _ = _nearest_hit(scene.primitives, p + 1e-6 * nrm, ldir)
+        direct = np.where(st < dist, 0.0, direct)
+    out[hit] = albedo * (scene.ambient + direct)[:, None]
+    return out, k
+
+
+def _sample_offsets(s: int) -> np.ndarray:
+    g = (np.arange(s) + 0.5) / s - 0.5
+    gx, gy = np.meshgrid(g, g)
+    return np.column_stack([gx.ravel(), gy.ravel()])
+
+
+def _undistort(camera: PinholeCamera, xy: np.ndarray) -> np.ndarray:
+    """Ideal pixel positions of distorted pixel positions ``xy`` (OpenCV's iterative inverse)."""
+    if not np.any(camera.dist):
+        return xy
+    und = cv2.undistortPointsIter(
+        xy.reshape(-1, 1, 2),
+        camera.K,
+        camera.dist,
+        R=None,
+        P=camera.K,
+        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10),
+    )
+    return und.reshape(-1, 2)
+
+
+def render_radiance(scene: Scene, camera: PinholeCamera, supersample: int = 3, chunk_rows: int = 64):
+    """Mean linear radiance per pixel ``(rows, cols, 3)`` and the majority primitive index per
+    pixel ``(rows, cols)`` (-1 = background), by supersampled ray casting."""
+    w, h = camera.width, camera.height
+    offsets = _sample_offsets(supersample)
+    radiance = np.empty((h, w, 3))
+    labels = np.empty((h, w), dtype=np.int64)
+    Kinv = np.linalg.inv(camera.K)
+    center = camera.center
+    xs = np.arange(w, dtype=np.float64)
+    for r0 in range(0, h, chunk_rows):
+        rows = np.arange(r0, min(h, r0 + chunk_rows), dtype=np.float64)
+        gx, gy = np.meshgrid(xs, rows)
+        pix = np.column_stack([gx.ravel(), gy.ravel()])
+        samples = (pix[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
+        ideal = _undistort(camera, samples)
+        d_cam = np.column_stack([ideal, np.ones(len(ideal))]) @ Kinv.T
+        dirs = d_cam @ camera.R
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        origins = np.broadcast_to(center, dirs.shape)
+        rad, k = shade(scene, origins, dirs)
+        ns = len(offsets)
+        rad = rad.reshape(-1, ns, 3).mean(axis=1)
+        k = k.reshape(-1, ns)
+        # centre-most sample decides the label (ties impossible: one sample)
+        lab = k[:, ns // 2]
+        n_rows = len(rows)
+        radiance[r0 : r0 + n_rows] = rad.reshape(n_rows, w, 3)
+        labels[r0 : r0 + n_rows] = lab.reshape(n_rows, w)
+    return radiance, labels
+
+
+def expose(radiance: np.ndarray, sensor: SensorModel, rng: np.random.Generator) -> np.ndarray:
+    """Camera response: exposure, vignetting, sRGB curve, noise, 8-bit quantisation."""
+    h, w = radiance.shape[:2]
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    r2 = ((xx - (w - 1) / 2) ** 2 + (yy - (h - 1) / 2) ** 2) / (((w - 1) / 2) ** 2 + ((h - 1) / 2) ** 2)
+    gain = sensor.exposure * (1.0 - sensor.vignetting * r2)
+    srgb = linear_to_srgb(radiance * gain[..., None]) * 255.0
+    if sensor.noise_sigma > 0:
+        srgb = srgb + rng.normal(0.0, sensor.noise_sigma, size=srgb.shape)
+    return np.clip(np.rint(srgb), 0, 255).astype(np.uint8)
+
+
+def render_image(scene: Scene, camera: PinholeCamera, sensor: SensorModel, rng: np.random.Generator):
+    """Render one photograph: ``(rows, cols, 3)`` uint8 RGB and the per-pixel primitive labels."""
+    radiance, labels = render_radiance(scene, camera, sensor.supersample)
+    return expose(radiance, sensor, rng), labels

@@ -1,0 +1,104 @@
+"""Procedural textures, evaluated at surface coordinates in metres.
+
+Everything here is a pure function of the coordinates and a seed (hashing, not a stateful
+random generator), so a texel has the same value whichever pixel, sample or view asks for it.
+Colours are linear RGB in [0, 1].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_M1 = np.uint64(0x9E3779B97F4A7C15)
+_M2 = np.uint64(0xC2B2AE3D27D4EB4F)
+_M3 = np.uint64(0x165667B19E3779F9)
+_F1 = np.uint64(0xFF51AFD7ED558CCD)
+_F2 = np.uint64(0xC4CEB9FE1A85EC53)
+
+
+def hash01(i, j, seed: int, channel: int = 0) -> np.ndarray:
+    """Uniform values in [0, 1) from integer lattice coordinates (a 64-bit finaliser hash)."""
+    i = np.asarray(i, dtype=np.int64).view(np.uint64)
+    j = np.asarray(j, dtype=np.int64).view(np.uint64)
+    s = np.uint64((seed * 1_000_003 + channel * 7919) & 0xFFFFFFFFFFFFFFFF)
+    with np.errstate(over="ignore"):
+        h = i * _M1 ^ j * _M2 ^ s * _M3
+        h ^= h >> np.uint64(33)
+        h *= _F1
+        h ^= h >> np.uint64(33)
+        h *= _F2
+        h ^= h >> np.uint64(33)
+    return (h >> np.uint64(11)).astype(np.float64) / float(2**53)
+
+
+def value_noise(u: np.ndarray, v: np.ndarray, scale: float, seed: int, channel: int = 0) -> np.ndarray:
+    """Smooth lattice noise in [0, 1) with feature size ``scale`` (same units as ``u``, ``v``)."""
+    x = u / scale
+    y = v / scale
+    i0 = np.floor(x)
+    j0 = np.floor(y)
+    fx = x - i0
+    fy = y - j0
+    fx = fx * fx * (3 - 2 * fx)
+    fy = fy * fy * (3 - 2 * fy)
+    i0 = i0.astype(np.int64)
+    j0 = j0.astype(np.int64)
+    a = hash01(i0, j0, seed, channel)
+    b = hash01(i0 + 1, j0, seed, channel)
+    c = hash01(i0, j0 + 1, seed, channel)
+    d = hash01(i0 + 1, j0 + 1, seed, channel)
+    return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
+
+
+def srgb_to_linear(c):
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(c):
+    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+@dataclass(frozen=True)
+class TileFloor:
+    """Square floor tiles with grout lines, per-tile colour and a mottled glaze.
+
+    Tile ``(i, j)`` covers ``[i s, (i + 1) s) x [j s, (j + 1) s)`` in world metres, ``s`` =
+    ``tile_size_m``; grout of width ``grout_m`` is centred on the tile edges. Colours are given in
+    sRGB (as a person would pick them) and converted to linear.
+    """
+
+    tile_size_m: float = 0.31
+    grout_m: float = 0.006
+    base_srgb: tuple[float, float, float] = (0.78, 0.72, 0.62)
+    grout_srgb: tuple[float, float, float] = (0.40, 0.39, 0.37)
+    tile_variation: float = 0.10
+    mottle: float = 0.12
+    mottle_scale_m: float = 0.02
+    seed: int = 0
+
+    def albedo(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        s = self.tile_size_m
+        i = np.floor(u / s)
+        j = np.floor(v / s)
+        fu = u - i * s
+        fv = v - j * s
+        edge = np.minimum(np.minimum(fu, s - fu), np.minimum(fv, s - fv))
+        ii = i.astype(np.int64)
+        jj = j.astype(np.int64)
+        base = srgb_to_linear(self.base_srgb)
+        tile = np.empty(u.shape + (3,))
+        lum = 1 + self.tile_variation * (2 * hash01(ii, jj, self.seed, 3) - 1)
+        for c in range(3):
+            tint = 1 + 0.25 * self.tile_variation * (2 * hash01(ii, jj, self.seed, c) - 1)
+            tile[..., c] = base[c] * lum * tint
+        fine = value_noise(u, v, self.mottle_scale_m, self.seed, 11) + 0.5 * value_noise(
+            u, v, self.mottle_scale_m / 2.7, self.seed, 12
+        )
+        tile *= (1 + self.mottle * (fine / 1.5 - 0.5))[..., None]
+        grout = srgb_to_linear(self.grout_srgb) * (1 + 0.3 * (value_noise(u, v, 0.004, self.seed, 13) - 0.5))[..., None]
+        in_grout = (edge < self.grout_m / 2)[..., None]
+        return np.where(in_grout, grout, tile)

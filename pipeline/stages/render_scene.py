@@ -1,0 +1,81 @@
+"""Stage: render a synthetic scene into the scene-folder layout, with its truth.
+
+Writes the photographs (JPEG), the simulated clicks (CSV) and ``truth/*.json`` into
+``--out-dir``, and a recording of the cameras above the floor.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pipeline import io, layout, record
+from pipeline.camera import PinholeCamera
+from pipeline.config import RenderConfig, SyntheticScene, parse_slice
+from pipeline.render.floore import build_floore
+from pipeline.render.raycast import SensorModel
+from pipeline.stages._cli import log, parser, run
+
+STAGE = "scene"
+
+
+def main(args) -> None:
+    cfg: RenderConfig = parse_slice(RenderConfig, args.params, "render")
+    scene: SyntheticScene = parse_slice(SyntheticScene, args.scene_params, f"scenes.{args.scene}")
+    out = Path(args.out_dir)
+    if scene.kind != "floore":
+        raise ValueError(f"scenes.{args.scene}.kind: the renderer knows 'floore' only so far, got {scene.kind!r}")
+    focal = cfg.focal_px * cfg.image_width / 640.0
+    sensor = SensorModel(vignetting=cfg.vignetting, noise_sigma=cfg.noise_sigma, supersample=cfg.supersample)
+    log.info(
+        "rendering Floor-E's floor views at %d x %d, %d samples per pixel",
+        cfg.image_width,
+        cfg.image_height,
+        cfg.supersample**2,
+    )
+    rendered = build_floore(
+        seed=scene.seed,
+        width=cfg.image_width,
+        height=cfg.image_height,
+        focal_px=focal,
+        tile_size_m=scene.tile_size_m,
+        sensor=sensor,
+        n_points=cfg.n_clicks,
+        click_noise_px=cfg.click_noise_px,
+        margin_px=cfg.click_margin_px,
+    )
+    for name, image in rendered.images.items():
+        io.write_image(out / f"{name}.jpg", image, jpeg_quality=cfg.jpeg_quality)
+        log.info("wrote %s.jpg", name)
+    for name, clicks in rendered.clicks.items():
+        io.write_csv(out / "correspondences" / f"{name}.csv", clicks.columns, clicks.rows)
+    io.write_json(out / layout.TRUTH_FLOORE, rendered.truth)
+
+    with record.recording(
+        args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views("world", [], with_world=True)
+    ) as rec:
+        s = scene.tile_size_m
+        record.log_floor_grid(rec, "/world/floor", s, (-1, 10), (-2, 10))
+        for name, cam in rendered.truth["views"].items():
+            record.log_camera(rec, f"/world/camera/{name}", PinholeCamera.from_dict(cam), rendered.images[name])
+        clicks = rendered.clicks["floor2_floor3"].rows
+        record.log_points(rec, "/world/camera/floor2/image/clicks", clicks[:, :2])
+        record.log_points(rec, "/world/camera/floor3/image/clicks", clicks[:, 2:])
+        record.log_text(
+            rec,
+            "/scene/summary",
+            f"Seed {scene.seed}; views: {', '.join(rendered.images)}; {len(clicks)} clicks per pair.",
+        )
+
+
+def cli(argv=None) -> None:
+    p = parser(STAGE, __doc__.splitlines()[0])
+    p.add_argument("--scene-params", required=True)
+    p.add_argument("--out-dir", required=True)
+    p.add_argument("--recording", required=True)
+    args = p.parse_args(argv)
+    outs = [Path(args.out_dir) / f for f in layout.RENDERED_FLOORE] + [Path(args.recording)]
+    run(STAGE, main, args, outs)
+
+
+if __name__ == "__main__":
+    cli()

@@ -1,0 +1,220 @@
+"""Image warps by a homography, by inverse mapping (seed 000 §2.2).
+
+Convention
+----------
+``H`` maps input pixels to output pixels, ``x_out ~ H @ x_in``, with ``(x, y)`` = (column, row)
+and the origin at the centre of the top-left pixel. Every output pixel is computed by mapping
+it back through ``H^-1`` into the input and interpolating there (the "inverse map" of
+scikit-image's ``warp``), so the output has no holes.
+
+The output canvas is placed in the output frame by an integer ``offset = (ox, oy)``: canvas
+pixel ``(u, v)`` is output-frame point ``(u + ox, v + oy)``. :func:`canvas_for` computes the
+canvas that covers the warped image corners (and, optionally, a reference frame such as the
+input's own, so that a pure shift shows as a shift).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from pipeline.errors import CanvasTooLargeError, DegenerateGeometryError
+from pipeline.geometry import apply_homography, to_homogeneous
+
+_INTERPOLATION = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC}
+
+
+@dataclass(frozen=True)
+class Canvas:
+    """An output raster: ``width`` x ``height`` pixels whose pixel (0, 0) sits at output-frame
+    point ``(ox, oy)``."""
+
+    width: int
+    height: int
+    ox: int = 0
+    oy: int = 0
+
+    @property
+    def n_pixels(self) -> int:
+        return self.width * self.height
+
+    def translation(self) -> np.ndarray:
+        """``T`` with ``canvas_pixel = T @ output_frame_point``."""
+        return np.array([[1.0, 0.0, -self.ox], [0.0, 1.0, -self.oy], [0.0, 0.0, 1.0]])
+
+
+def image_corners(shape) -> np.ndarray:
+    """The four corner pixel centres of an image of ``shape`` (rows, cols, ...), as (4, 2)."""
+    h, w = shape[:2]
+    return np.array([[0.0, 0.0], [w - 1.0, 0.0], [w - 1.0, h - 1.0], [0.0, h - 1.0]])
+
+
+def warp_points_checked(H: np.ndarray, pts: np.ndarray, what: str = "image corner") -> np.ndarray:
+    """Map points by ``H``, refusing any that ``H`` sends to or beyond the line at infinity.
+
+    A point whose homogeneous ``w`` is not positive (with ``H`` scaled so that the first point's
+    ``w`` sign is the reference) lies on the far side of the horizon: the warped image would be
+    unbounded or folded, so no finite canvas holds it.
+
+    Raises
+    ------
+    DegenerateGeometryError
+    """
+    H = np.asarray(H, dtype=np.float64)
+    if H.shape != (3, 3) or not np.all(np.isfinite(H)):
+        raise DegenerateGeometryError(f"H: expected a finite 3 x 3 matrix, got {np.asarray(H).tolist()}")
+    if abs(np.linalg.det(H)) < 1e-12 * max(np.linalg.norm(H), 1e-300) ** 3:
+        raise DegenerateGeometryError(
+            f"H is singular (det {np.linalg.det(H):.3g}); it does not map an image to an image"
+        )
+    w = to_homogeneous(pts) @ H[2]
+    sign = np.sign(w[np.argmax(np.abs(w))])
+    w = w * sign
+    scale = np.max(np.abs(w))
+    bad = w <= 1e-9 * scale
+    if np.any(bad):
+        p = pts[np.argmax(bad)]
+        raise DegenerateGeometryError(
+            f"H sends {what} ({p[0]:g}, {p[1]:g}) to or beyond the line at infinity; "
+            "the warped image would be unbounded"
+        )
+    return apply_homography(H, pts)
+
+
+def canvas_for(points: np.ndarray, *, max_pixels: int) -> Canvas:
+    """Smallest integer canvas that holds every point of ``points`` (output-frame (N, 2)).
+
+    Raises
+    ------
+    CanvasTooLargeError
+        When the canvas would hold more than ``max_pixels`` pixels.
+    """
+    lo = np.floor(points.min(axis=0)).astype(np.int64)
+    hi = np.ceil(points.max(axis=0)).astype(np.int64)
+    width, height = (hi - lo + 1).tolist()
+    if width * height > max_pixels:
+        raise CanvasTooLargeError(
+            f"the warped image needs a {width} x {height} canvas ({width * height / 1e6:.1f} MP), "
+            f"more than the limit of {max_pixels / 1e6:.1f} MP (warp.max_output_pixels); "
+            "check the homography or raise the limit"
+        )
+    return Canvas(width=int(width), height=int(height), ox=int(lo[0]), oy=int(lo[1]))
+
+
+def warped_canvas(shape, H: np.ndarray, *, max_pixels: int, include_frame=None) -> Canvas:
+    """Canvas covering the input of ``shape`` warped by ``H``.
+
+    Parameters
+    ----------
+    shape : tuple
+        Input image shape.
+    H : (3, 3) array
+        ``x_out ~ H @ x_in``.
+    max_pixels : int
+        Size guard, see :func:`canvas_for`.
+    include_frame : tuple or None
+        Shape ``(rows, cols)`` of a frame at the output origin that the canvas must also cover
+        (for example the input's own frame, so that a shift stays visible).
+    """
+    pts = warp_points_checked(H, image_corners(shape))
+    if include_frame is not None:
+        pts = np.vstack([pts, image_corners(include_frame)])
+    return canvas_for(pts, max_pixels=max_pixels)
+
+
+def warp_to_canvas(
+    image: np.ndarray,
+    H: np.ndarray,
+    canvas: Canvas,
+    *,
+    interpolation: str = "linear",
+) -> tuple[np.ndarray, np.ndarray]:
+    """Warp ``image`` by ``H`` onto ``canvas`` by inverse mapping.
+
+    Returns
+    -------
+    warped : array, canvas-sized, same dtype and channels as ``image``
+        Zero where no input pixel maps.
+    valid : (height, width) bool array
+        Where the output was sampled from inside the input.
+
+    Notes
+    -----
+    ``cv2.warpPerspective`` with ``T @ H`` (``T`` the canvas translation) computes, for each
+    canvas pixel, ``x_in = (T H)^-1 x_canvas`` and interpolates: the inverse mapping the seed
+    asks for.
+    """
+    if interpolation not in _INTERPOLATION:
+        raise ValueError(f"interpolation: expected one of {sorted(_INTERPOLATION)}, got {interpolation!r}")
+    M = canvas.translation() @ np.asarray(H, dtype=np.float64)
+    size = (canvas.width, canvas.height)
+    warped = cv2.warpPerspective(
+        image, M, size, flags=_INTERPOLATION[interpolation], borderMode=cv2.BORDER_CONSTANT, borderValue=0
+    )
+    ones = np.full(image.shape[:2], 255, np.uint8)
+    valid = cv2.warpPerspective(ones, M, size, flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT) > 0
+    front = in_front_mask(M, image.shape, canvas)
+    if not np.all(front):
+        warped[~front] = 0
+        valid &= front
+    return warped, valid
+
+
+def in_front_mask(M: np.ndarray, shape, canvas: Canvas) -> np.ndarray:
+    """Canvas pixels whose inverse image lies on the same side of the horizon as the input.
+
+    For a canvas point ``x_c ~ M x_in`` the third component of ``M^-1 x_c`` has the sign of
+    ``(M x_in)_3``; canvas pixels with the other sign are the mirror image of points behind the
+    camera, which a plain division by ``w`` would paint in. They are masked out.
+    """
+    Minv = np.linalg.inv(M)
+    h, w = shape[:2]
+    s0 = np.sign(M[2] @ np.array([(w - 1) / 2, (h - 1) / 2, 1.0]))
+    u = np.arange(canvas.width, dtype=np.float64)[None, :]
+    v = np.arange(canvas.height, dtype=np.float64)[:, None]
+    w_in = Minv[2, 0] * u + Minv[2, 1] * v + Minv[2, 2]
+    return np.sign(w_in) == s0
+
+
+def warp_image(
+    image: np.ndarray,
+    H: np.ndarray,
+    *,
+    max_pixels: int = 40_000_000,
+    keep_frame: bool = True,
+    interpolation: str = "linear",
+) -> np.ndarray:
+    """The seed's ``warpImage(inputImage, H)``: ``image`` warped so that ``x_out ~ H @ x_in``.
+
+    Same arguments as the seed's MATLAB prototype; the keywords are this project's additions.
+
+    Parameters
+    ----------
+    image : (rows, cols) or (rows, cols, channels) array
+    H : (3, 3) array
+    max_pixels : int
+        Refuse (``CanvasTooLargeError``) an output canvas larger than this.
+    keep_frame : bool
+        Let the canvas also cover the input's own frame at the output origin, so that a pure
+        translation appears as one (the seed's H2 "shifts the image"). With False the canvas is
+        the bounding box of the warped image alone.
+    interpolation : {"nearest", "linear", "cubic"}
+
+    Returns
+    -------
+    array
+        The warped image on the smallest canvas covering it; zero outside the warped input.
+
+    Convention
+    ----------
+    ``x_out ~ H @ x_in``; canvas pixel ``(u, v)`` = output point ``(u + ox, v + oy)`` with the
+    offset from :func:`warped_canvas`.
+    """
+    image = np.asarray(image)
+    if image.ndim not in (2, 3) or image.shape[0] < 1 or image.shape[1] < 1:
+        raise ValueError(f"image: expected a (rows, cols[, channels]) array, got shape {image.shape}")
+    canvas = warped_canvas(image.shape, H, max_pixels=max_pixels, include_frame=image.shape if keep_frame else None)
+    warped, _ = warp_to_canvas(image, H, canvas, interpolation=interpolation)
+    return warped

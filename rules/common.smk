@@ -1,0 +1,118 @@
+# Helpers shared by the rules: the validated config, the scene folders, the per-stage params.
+import sys
+from pathlib import Path
+
+from snakemake.exceptions import WorkflowError
+
+BASE = Path(workflow.basedir)
+sys.path.insert(0, str(BASE))
+
+from pipeline import layout
+from pipeline.config import load_config, scene_params, stage_params
+from pipeline.errors import ConfigError, InputFileError
+from pipeline.io import read_yaml
+
+#: the interpreter running Snakemake, so stages run with the same installed packages
+PY = sys.executable
+
+
+def _deep_update(base, extra):
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            _deep_update(base[key], value)
+        else:
+            base[key] = value
+    return base
+
+
+def _load():
+    # With --configfile, the config is exactly those files (so their scenes replace the
+    # defaults); otherwise config.yaml beside this Snakefile, with any --config overrides.
+    if workflow.overwrite_configfiles:
+        source = ", ".join(str(f) for f in workflow.overwrite_configfiles)
+        raw = dict(config)
+    else:
+        default = BASE / "config.yaml"
+        source = str(default)
+        raw = _deep_update(read_yaml(default), dict(config))
+    try:
+        return load_config(raw, source)
+    except (ConfigError, InputFileError) as err:
+        raise WorkflowError(str(err)) from None
+
+
+CFG = _load()
+SCENES = dict(CFG.scenes)
+SYNTHETIC = [name for name, s in SCENES.items() if s.source == "synthetic"]
+NONE_MATCHES = "(?!x)x"
+
+wildcard_constraints:
+    scene="|".join(sorted(SCENES)) or NONE_MATCHES,
+
+#: per-stage config slices as canonical JSON strings (tracked by Snakemake's params trigger)
+P = {stage: stage_params(CFG, stage) for stage in ("render", "correspondences", "homography", "warps", "overhead")}
+
+#: the code each stage runs, as inputs, so that editing a stage reruns it and its dependents
+SHARED_CODE = [str(BASE / "pipeline" / f) for f in ("__init__.py", "config.py", "errors.py", "io.py", "record.py", "layout.py", "stages/_cli.py")]
+
+
+def code(*modules):
+    return SHARED_CODE + [str(BASE / "pipeline" / m) for m in modules]
+
+
+def scene_dir(scene):
+    s = SCENES[scene]
+    return Path(f"results/{scene}/scene") if s.source == "synthetic" else Path(s.path)
+
+
+def scene_files(*names):
+    """Input function: the named files of the wildcard scene's folder."""
+
+    def files(wildcards):
+        return [str(scene_dir(wildcards.scene) / n) for n in names]
+
+    return files
+
+
+def scene_dir_param(wildcards):
+    return str(scene_dir(wildcards.scene))
+
+
+def scene_param(wildcards):
+    return scene_params(CFG, wildcards.scene)
+
+
+def tile_size_param(wildcards):
+    return SCENES[wildcards.scene].tile_size_m
+
+
+def truth_files(wildcards):
+    """The scene's truth file, for synthetic scenes only (a folder scene has none)."""
+    if SCENES[wildcards.scene].source == "synthetic":
+        return [f"results/{wildcards.scene}/scene/{layout.TRUTH_FLOORE}"]
+    return []
+
+
+def truth_arg(wildcards):
+    files = truth_files(wildcards)
+    return f"--truth {files[0]}" if files else ""
+
+
+def scene_targets(scene):
+    d = f"results/{scene}/deliverables"
+    m = f"results/{scene}/metrics"
+    r = f"results/{scene}/recordings"
+    targets = [
+        f"{d}/sec2_3.mat", f"{d}/floor_2_to_3.jpg",
+        f"{d}/floor1_h1.jpg", f"{d}/floor1_h2.jpg", f"{d}/floor1_h3.jpg",
+        f"{d}/floor2_to_top.jpg",
+    ]
+    targets += [f"{m}/{s}.json" for s in ("correspondences", "homography", "warps", "overhead")]
+    targets += [f"{r}/{s}.rrd" for s in ("correspondences", "homography", "warps", "overhead")]
+    if SCENES[scene].source == "synthetic":
+        targets.append(f"{r}/scene.rrd")
+    return targets
+
+
+def all_targets():
+    return [t for scene in SCENES for t in scene_targets(scene)]

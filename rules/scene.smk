@@ -1,0 +1,23 @@
+# Rendering of synthetic scenes into the scene-folder layout (pipeline/stages/render_scene.py).
+
+
+rule render_scene:
+    input:
+        code=code("camera.py", "geometry.py", "render/raycast.py", "render/texture.py", "render/floore.py", "stages/render_scene.py"),
+    output:
+        images=expand("results/{{scene}}/scene/{name}", name=(layout.FLOOR1, layout.FLOOR2, layout.FLOOR3)),
+        clicks=expand("results/{{scene}}/scene/{name}", name=(layout.FLOOR2_FLOOR3, layout.FLOOR2_TILES)),
+        truth=f"results/{{scene}}/scene/{layout.TRUTH_FLOORE}",
+        rrd="results/{scene}/recordings/scene.rrd",
+    params:
+        render=P["render"],
+        scene=scene_param,
+    wildcard_constraints:
+        scene="|".join(SYNTHETIC) or NONE_MATCHES,
+    log:
+        "logs/{scene}/render_scene.log",
+    resources:
+        mem_mb=800,
+    shell:
+        "{PY:q} -m pipeline.stages.render_scene --scene {wildcards.scene} --params {params.render:q}"
+        " --scene-params {params.scene:q} --out-dir results/{wildcards.scene}/scene --recording {output.rrd} 2> {log}"
