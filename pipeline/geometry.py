@@ -224,8 +224,6 @@ def estimate_homography(
     if n < MIN_POINTS:
         return _fail(f"{n} correspondences given; at least {MIN_POINTS} are needed", n)
     for name, p in (("pts1", p1), ("pts2", p2)):
-        if len(np.unique(p, axis=0)) < n:
-            return _fail(f"{name} holds repeated points; each correspondence must be distinct", n)
         c = collinearity(p)
         if c < collinearity_tol:
             return _fail(f"{name} points are (nearly) collinear (spread ratio {c:.2e} < {collinearity_tol:g})", n)

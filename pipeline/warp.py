@@ -130,8 +130,13 @@ def warp_to_canvas(
     canvas: Canvas,
     *,
     interpolation: str = "linear",
+    reference_point=None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Warp ``image`` by ``H`` onto ``canvas`` by inverse mapping.
+
+    ``reference_point`` is an input ``(x, y)`` known to lie on the valid side of ``H``'s
+    horizon (default: the image centre); canvas pixels whose preimage lies on the other side
+    are left black (see :func:`in_front_mask`).
 
     Returns
     -------
@@ -146,32 +151,54 @@ def warp_to_canvas(
     canvas pixel, ``x_in = (T H)^-1 x_canvas`` and interpolates: the inverse mapping the seed
     asks for.
     """
-    if interpolation not in _INTERPOLATION:
-        raise ValueError(f"interpolation: expected one of {sorted(_INTERPOLATION)}, got {interpolation!r}")
+    warped = _warp(image, H, canvas, interpolation)
     M = canvas.translation() @ np.asarray(H, dtype=np.float64)
     size = (canvas.width, canvas.height)
-    warped = cv2.warpPerspective(
-        image, M, size, flags=_INTERPOLATION[interpolation], borderMode=cv2.BORDER_CONSTANT, borderValue=0
-    )
     ones = np.full(image.shape[:2], 255, np.uint8)
     valid = cv2.warpPerspective(ones, M, size, flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT) > 0
-    front = in_front_mask(M, image.shape, canvas)
-    if not np.all(front):
+    if straddles_horizon(M, image.shape):
+        front = in_front_mask(M, image.shape, canvas, reference_point)
         warped[~front] = 0
         valid &= front
     return warped, valid
 
 
-def in_front_mask(M: np.ndarray, shape, canvas: Canvas) -> np.ndarray:
+def _warp(image: np.ndarray, H: np.ndarray, canvas: Canvas, interpolation: str) -> np.ndarray:
+    if interpolation not in _INTERPOLATION:
+        raise ValueError(f"interpolation: expected one of {sorted(_INTERPOLATION)}, got {interpolation!r}")
+    M = canvas.translation() @ np.asarray(H, dtype=np.float64)
+    return cv2.warpPerspective(
+        image,
+        M,
+        (canvas.width, canvas.height),
+        flags=_INTERPOLATION[interpolation],
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
+
+
+def straddles_horizon(M: np.ndarray, shape) -> bool:
+    """Whether the line that ``M`` sends to infinity crosses the input image.
+
+    If it does not, every input pixel has the same sign of ``w`` and every canvas pixel whose
+    preimage falls inside the input is a true image of it (no mirrored content is possible).
+    """
+    w = to_homogeneous(image_corners(shape)) @ np.asarray(M, dtype=np.float64)[2]
+    return bool(np.any(w > 0) and np.any(w <= 0))
+
+
+def in_front_mask(M: np.ndarray, shape, canvas: Canvas, reference_point=None) -> np.ndarray:
     """Canvas pixels whose inverse image lies on the same side of the horizon as the input.
 
     For a canvas point ``x_c ~ M x_in`` the third component of ``M^-1 x_c`` has the sign of
     ``(M x_in)_3``; canvas pixels with the other sign are the mirror image of points behind the
-    camera, which a plain division by ``w`` would paint in. They are masked out.
+    camera, which a plain division by ``w`` would paint in. They are masked out. The valid
+    side is the side of ``reference_point`` (input ``(x, y)``; default the image centre).
     """
     Minv = np.linalg.inv(M)
     h, w = shape[:2]
-    s0 = np.sign(M[2] @ np.array([(w - 1) / 2, (h - 1) / 2, 1.0]))
+    ref = np.array([(w - 1) / 2, (h - 1) / 2]) if reference_point is None else np.asarray(reference_point, float)
+    s0 = np.sign(M[2] @ np.array([ref[0], ref[1], 1.0]))
     u = np.arange(canvas.width, dtype=np.float64)[None, :]
     v = np.arange(canvas.height, dtype=np.float64)[:, None]
     w_in = Minv[2, 0] * u + Minv[2, 1] * v + Minv[2, 2]
@@ -216,5 +243,5 @@ def warp_image(
     if image.ndim not in (2, 3) or image.shape[0] < 1 or image.shape[1] < 1:
         raise ValueError(f"image: expected a (rows, cols[, channels]) array, got shape {image.shape}")
     canvas = warped_canvas(image.shape, H, max_pixels=max_pixels, include_frame=image.shape if keep_frame else None)
-    warped, _ = warp_to_canvas(image, H, canvas, interpolation=interpolation)
-    return warped
+    # warped_canvas refused any corner beyond the horizon, so no pixel can be mirrored
+    return _warp(image, H, canvas, interpolation)

@@ -54,7 +54,7 @@ def main(args) -> None:
         refine=cfg.refine,
     )
     H = view.H_top_from_img
-    top, valid = warp_to_canvas(img, H, view.canvas)
+    top, valid = warp_to_canvas(img, H, view.canvas, reference_point=xy.mean(axis=0))
     log.info(
         "top view %d x %d px at %.0f px/m from %d tile corners",
         view.canvas.width,

@@ -1,0 +1,74 @@
+"""Shared fixtures: the repository root, the real-data folder, and a small run of the pipeline."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = ROOT.parent / "shared" / "data"
+
+#: a config small enough to build in seconds: 320 x 240 images, one sample per pixel
+SMALL_CONFIG = {
+    "scenes": {"mini": {"source": "synthetic", "kind": "floore", "seed": 3}},
+    "render": {"image_width": 320, "image_height": 240, "supersample": 1},
+}
+
+
+def shared_data(*parts: str) -> Path:
+    """A path under ``../shared/data``; the test skips with a reason where it is absent."""
+    path = SHARED_DATA.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"real test data not available: {path} is absent")
+    return path
+
+
+def snakemake(
+    workdir: Path, *args: str, configfile: Path | None = None, check: bool = True
+) -> subprocess.CompletedProcess:
+    """Run the repository's real Snakefile with ``workdir`` as its working directory."""
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir), "--cores", "2"]
+    if configfile is not None:
+        cmd += ["--configfile", str(configfile)]
+    cmd += list(args)
+    env = dict(os.environ, CI="1")
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"snakemake failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    return proc
+
+
+def write_config(path: Path, data: dict) -> Path:
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+@pytest.fixture(scope="session")
+def small_run(tmp_path_factory):
+    """One complete build of the small config, shared by the read-only workflow tests."""
+    work = tmp_path_factory.mktemp("small_run")
+    cfg = write_config(work / "config.yaml", SMALL_CONFIG)
+    snakemake(work, configfile=cfg)
+    return work
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20261213)
+
+
+def copy_workflow(dst: Path) -> Path:
+    """A copy of the workflow's files (Snakefile, rules, pipeline sources, config) under ``dst``."""
+    dst.mkdir(parents=True, exist_ok=True)
+    for name in ("Snakefile", "config.yaml"):
+        shutil.copy2(ROOT / name, dst / name)
+    for folder in ("rules", "pipeline"):
+        shutil.copytree(ROOT / folder, dst / folder, ignore=shutil.ignore_patterns("__pycache__"))
+    return dst

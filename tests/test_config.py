@@ -1,0 +1,74 @@
+"""Config validation and the canonical per-stage slices that drive Snakemake's reruns."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+
+from pipeline.config import ConfigError, load_config, scene_params, stage_params
+from tests.conftest import ROOT
+
+MINIMAL = {"scenes": {"s": {"source": "synthetic"}}}
+
+
+def test_shipped_config_validates():
+    cfg = load_config(yaml.safe_load((ROOT / "config.yaml").read_text()))
+    assert list(cfg.scenes) == ["floore"]
+    assert cfg.scenes["floore"].tile_size_m == 0.31  # seed 000 §3.3
+
+
+@pytest.mark.parametrize(
+    "patch, key, expected",
+    [
+        ({"homography": {"refine": "maybe"}}, "homography.refine", "boolean"),
+        ({"homography": {"refnie": True}}, "homography.refnie", "unknown key"),
+        ({"render": {"supersample": 0}}, "render.supersample", "greater than or equal to 1"),
+        ({"warps": {"h1": [[1, 0, 0], [0, 1, 0]]}}, "warps.h1", ""),
+        ({"warps": {"h2": [[1, 0, 0], [0, 1, 0], [0, 0, 0]]}}, "warps.h2", "singular"),
+        ({"scenes": {"s": {"source": "synthetic", "seed": -1}}}, "scenes.s.seed", "greater than or equal to 0"),
+        ({"scenes": {"s": {"source": "tape"}}}, "scenes.s", "tag"),
+        ({"scenes": {}}, "scenes", "at least 1"),
+        ({"scenes": {"bad name": {"source": "synthetic"}}}, "scenes", "scene name"),
+    ],
+)
+def test_bad_values_name_the_key_path(patch, key, expected):
+    data = {**MINIMAL, **patch}
+    with pytest.raises(ConfigError) as err:
+        load_config(data, "test.yaml")
+    text = str(err.value)
+    assert text.startswith("test.yaml:")
+    assert f"  {key}" in text
+    assert expected in text
+
+
+def test_folder_scene_paths_are_checked(tmp_path):
+    missing = tmp_path / "nope"
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config({"scenes": {"s": {"source": "folder", "path": str(missing)}}})
+    f = tmp_path / "file.txt"
+    f.write_text("x")
+    with pytest.raises(ConfigError, match="is a file"):
+        load_config({"scenes": {"s": {"source": "folder", "path": str(f)}}})
+    cfg = load_config({"scenes": {"s": {"source": "folder", "path": str(tmp_path)}}})
+    assert cfg.scenes["s"].path == tmp_path.resolve()
+
+
+def test_slices_are_canonical():
+    a = load_config(
+        {"scenes": {"s": {"source": "synthetic"}}, "warps": {"max_output_pixels": 40000000, "keep_frame": True}}
+    )
+    b = load_config({"warps": {"keep_frame": True}, "scenes": {"s": {"seed": 0, "source": "synthetic"}}})
+    c = load_config({**MINIMAL, "overhead": {"px_per_m": 400}})
+    d = load_config({**MINIMAL, "overhead": {"px_per_m": 400.0}})
+    assert stage_params(a, "warps") == stage_params(b, "warps")
+    assert scene_params(a, "s") == scene_params(b, "s")
+    assert stage_params(c, "overhead") == stage_params(d, "overhead")
+    e = load_config({**MINIMAL, "overhead": {"px_per_m": 401}})
+    assert stage_params(e, "overhead") != stage_params(c, "overhead")
+    assert stage_params(e, "warps") == stage_params(c, "warps")
+
+
+def test_models_are_frozen():
+    cfg = load_config(MINIMAL)
+    with pytest.raises(Exception):
+        cfg.homography.refine = False

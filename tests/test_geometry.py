@@ -1,0 +1,175 @@
+"""Homography estimation: exact fits, noisy fits against OpenCV, the ML refinement, degeneracy,
+and real photographs with a published ground truth."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline.errors import DegenerateGeometryError
+from pipeline.geometry import (
+    apply_homography,
+    build_dlt_system,
+    compute_homography,
+    estimate_homography,
+    normalization_transform,
+    normalize_homography,
+    transfer_errors,
+)
+from tests.conftest import shared_data
+
+
+def random_homography(rng) -> np.ndarray:
+    """A well-conditioned projective map of a 640 x 480 frame onto itself, roughly."""
+    src = np.array([[0, 0], [639, 0], [639, 479], [0, 479]], float)
+    dst = src + rng.uniform(-60, 60, size=(4, 2))
+    return cv2.getPerspectiveTransform(src.astype(np.float32), dst.astype(np.float32))
+
+
+def test_exact_fit_on_four_points_recovers_h(rng):
+    H = normalize_homography(random_homography(rng))
+    pts1 = np.array([[10, 20], [600, 30], [620, 460], [15, 450]], float)
+    pts2 = apply_homography(H, pts1)
+    H_est = compute_homography(pts1, pts2)
+    np.testing.assert_allclose(H_est, H, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(transfer_errors(H_est, pts1, pts2), 0, atol=1e-8)
+
+
+def test_four_point_fit_matches_opencv_get_perspective_transform(rng):
+    pts1 = rng.uniform(0, 640, size=(4, 2))
+    pts2 = pts1 + rng.uniform(-40, 40, size=(4, 2))
+    H_cv = cv2.getPerspectiveTransform(pts1.astype(np.float32), pts2.astype(np.float32))
+    np.testing.assert_allclose(compute_homography(pts1, pts2), normalize_homography(H_cv), rtol=1e-4, atol=1e-6)
+
+
+def test_dlt_rows_vanish_for_the_true_h(rng):
+    H = random_homography(rng)
+    pts1 = rng.uniform(0, 640, size=(10, 2))
+    A = build_dlt_system(pts1, apply_homography(H, pts1))
+    np.testing.assert_allclose(A @ (H.ravel() / np.linalg.norm(H)), 0, atol=1e-9 * np.abs(A).max())
+
+
+def test_normalization_moves_centroid_and_scales_mean_distance(rng):
+    pts = rng.uniform(100, 900, size=(30, 2))
+    n = apply_homography(normalization_transform(pts), pts)
+    np.testing.assert_allclose(n.mean(axis=0), 0, atol=1e-12)
+    assert np.mean(np.linalg.norm(n, axis=1)) == pytest.approx(np.sqrt(2))
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_overdetermined_noisy_fit_agrees_with_opencv(rng, refine):
+    H = random_homography(rng)
+    pts1 = rng.uniform(0, 640, size=(40, 2))
+    pts2 = apply_homography(H, pts1) + rng.normal(0, 0.5, size=(40, 2))
+    est = estimate_homography(pts1, pts2, refine=refine)
+    H_cv, _ = cv2.findHomography(pts1, pts2, 0)
+    grid = rng.uniform(0, 640, size=(200, 2))
+    gap = np.linalg.norm(apply_homography(est.H, grid) - apply_homography(H_cv, grid), axis=1)
+    # both are least-squares estimates from the same points: they agree far below the noise
+    assert np.sqrt(np.mean(gap**2)) < 0.25
+
+
+def test_gold_standard_does_not_increase_the_geometric_cost(rng):
+    """The ML refinement minimises reprojection error in both images, so its cost, with the
+    optimal corrected points, is at most the DLT's (evaluated with the same correction)."""
+    H = random_homography(rng)
+    pts1 = rng.uniform(0, 640, size=(25, 2)) + 0
+    clean2 = apply_homography(H, pts1)
+    noisy1 = pts1 + rng.normal(0, 1.0, size=pts1.shape)
+    noisy2 = clean2 + rng.normal(0, 1.0, size=pts1.shape)
+
+    def sampson_cost(Hm):
+        # first-order geometric error (H&Z eq. 4.12), independent of our implementation
+        err = 0.0
+        for (x, y), (u, v) in zip(noisy1, noisy2):
+            X = np.array([x, y, 1.0])
+            hx = Hm @ X
+            e = np.array([u * hx[2] - hx[0], v * hx[2] - hx[1]])
+            J = np.array(
+                [
+                    [u * Hm[2, 0] - Hm[0, 0], u * Hm[2, 1] - Hm[0, 1], hx[2], 0.0],
+                    [v * Hm[2, 0] - Hm[1, 0], v * Hm[2, 1] - Hm[1, 1], 0.0, hx[2]],
+                ]
+            )
+            err += e @ np.linalg.solve(J @ J.T, e)
+        return err
+
+    dlt = estimate_homography(noisy1, noisy2, refine=False).H
+    ml = estimate_homography(noisy1, noisy2, refine=True).H
+    assert sampson_cost(ml) <= sampson_cost(dlt) * (1 + 1e-6)
+
+
+def test_round_trip_through_inverse(rng):
+    H = compute_homography(rng.uniform(0, 500, (8, 2)), rng.uniform(0, 500, (8, 2)) + 3)
+    pts = rng.uniform(0, 500, (50, 2))
+    np.testing.assert_allclose(apply_homography(np.linalg.inv(H), apply_homography(H, pts)), pts, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "pts1, reason",
+    [
+        (np.array([[0, 0], [1, 0], [0, 1]], float), "at least 4"),
+        (np.array([[0, 0], [10, 0], [20, 0], [30, 0], [40, 0]], float), "collinear"),
+        (np.array([[0, 0], [10, 0], [20, 0], [5, 9]], float), "rank-deficient"),
+    ],
+    ids=["three points", "collinear", "three of four collinear"],
+)
+def test_degenerate_input_gives_a_falsy_result_with_reason(pts1, reason):
+    pts2 = pts1 * 2.0 + 5.0
+    est = estimate_homography(pts1, pts2)
+    assert not est
+    assert est.H is None
+    assert reason in est.reason
+    with pytest.raises(DegenerateGeometryError, match=reason):
+        compute_homography(pts1, pts2)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_points_are_refused(bad):
+    pts = np.array([[0, 0], [10, 0], [10, 10], [0, 10]], float)
+    pts2 = pts.copy()
+    pts2[2, 1] = bad
+    with pytest.raises(ValueError, match="pts2: row 2"):
+        estimate_homography(pts, pts2)
+
+
+def test_shape_errors_name_the_argument():
+    with pytest.raises(ValueError, match=r"pts1: expected an \(N, 2\) array"):
+        estimate_homography(np.zeros((4, 3)), np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="equal counts"):
+        estimate_homography(np.zeros((5, 2)), np.zeros((4, 2)))
+
+
+def _graf_matches():
+    folder = shared_data("oxford_affine")
+    img1 = cv2.imread(str(folder / "graf1.png"), cv2.IMREAD_GRAYSCALE)
+    img2 = cv2.imread(str(folder / "graf2.png"), cv2.IMREAD_GRAYSCALE)
+    H_full = np.loadtxt(folder / "H1to2p_fullres.txt")
+    S = np.diag([0.5, 0.5, 1.0])
+    H_true = S @ H_full @ np.linalg.inv(S)
+    sift = cv2.SIFT_create()
+    k1, d1 = sift.detectAndCompute(img1, None)
+    k2, d2 = sift.detectAndCompute(img2, None)
+    matches = cv2.BFMatcher().knnMatch(d1, d2, k=2)
+    good = [m for m, n in matches if m.distance < 0.8 * n.distance]
+    p1 = np.array([k1[m.queryIdx].pt for m in good])
+    p2 = np.array([k2[m.trainIdx].pt for m in good])
+    return img1.shape, p1, p2, H_true
+
+
+def test_real_photographs_graf_against_published_homography():
+    """On OpenCV's RANSAC inliers of real SIFT matches, our refined fit is at least as close to
+    the published ground truth as OpenCV's own RANSAC estimate (both scored by corner error)."""
+    shape, p1, p2, H_true = _graf_matches()
+    H_cv, mask = cv2.findHomography(p1, p2, cv2.RANSAC, 3.0)
+    inl = mask.ravel().astype(bool)
+    est = estimate_homography(p1[inl], p2[inl], refine=True)
+    assert est
+    h, w = shape
+    corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float)
+    ours = np.mean(np.linalg.norm(apply_homography(est.H, corners) - apply_homography(H_true, corners), axis=1))
+    theirs = np.mean(np.linalg.norm(apply_homography(H_cv, corners) - apply_homography(H_true, corners), axis=1))
+    assert ours <= theirs * 1.05
+    # shared/data README: OpenCV SIFT + RANSAC reaches about 0.49 px here
+    assert ours < 0.5

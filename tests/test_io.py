@@ -1,0 +1,132 @@
+"""Reading the scene folder: images and CSV correspondences, with errors that name the file."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from pipeline import io
+from pipeline.correspondences import PAIR_COLUMNS, check_pairs
+from pipeline.errors import InputFileError
+
+
+@pytest.fixture
+def jpeg(tmp_path, rng):
+    path = tmp_path / "img.jpg"
+    io.write_image(path, rng.integers(0, 255, size=(40, 50, 3), dtype=np.uint8), jpeg_quality=90)
+    return path
+
+
+def test_image_round_trip_png_is_exact(tmp_path, rng):
+    img = rng.integers(0, 255, size=(20, 30, 3), dtype=np.uint8)
+    io.write_image(tmp_path / "a.png", img)
+    np.testing.assert_array_equal(io.read_image(tmp_path / "a.png"), img)
+
+
+def test_rgb_order_is_kept(tmp_path):
+    img = np.zeros((4, 4, 3), np.uint8)
+    img[..., 0] = 255  # pure red in RGB
+    io.write_image(tmp_path / "r.png", img)
+    import cv2
+
+    bgr = cv2.imread(str(tmp_path / "r.png"))
+    assert bgr[0, 0].tolist() == [0, 0, 255]
+
+
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda p, j: None, "file not found"),
+        (lambda p, j: p.write_bytes(b""), "empty"),
+        (lambda p, j: p.write_bytes(j.read_bytes()[: len(j.read_bytes()) // 2]), "truncated JPEG"),
+        (lambda p, j: p.write_text("not an image at all"), "not an image"),
+    ],
+    ids=["missing", "zero bytes", "truncated", "not an image"],
+)
+def test_bad_images_name_the_file(tmp_path, jpeg, make, message):
+    bad = tmp_path / "floor2.jpg"
+    make(bad, jpeg)
+    with pytest.raises(InputFileError, match=message) as err:
+        io.read_image(bad)
+    assert str(bad) in str(err.value)
+
+
+def test_grey_image_where_colour_is_needed(tmp_path):
+    io.write_image(tmp_path / "g.png", np.zeros((10, 10), np.uint8))
+    with pytest.raises(InputFileError, match="single-channel"):
+        io.read_image(tmp_path / "g.png")
+    assert io.read_image(tmp_path / "g.png", color=False).shape == (10, 10)
+
+
+def _csv(tmp_path, text):
+    p = tmp_path / "floor2_floor3.csv"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("x1,y1,x2\n1,2,3\n", "missing column(s) y2"),
+        ("x1,y1,x2,y2\n1,2,3\n", "line 2 has 3 fields"),
+        ("x1,y1,x2,y2\n1,2,nan,4\n", "not a finite number"),
+        ("x1,y1,x2,y2\n1,2,abc,4\n", "'abc' is not a number"),
+        ("", "empty"),
+    ],
+)
+def test_bad_csv_names_file_line_and_column(tmp_path, text, message):
+    p = _csv(tmp_path, text)
+    with pytest.raises(InputFileError, match=re.escape(message)) as err:
+        io.read_csv_table(p, PAIR_COLUMNS)
+    assert str(p) in str(err.value)
+
+
+GOOD = np.array([[10, 10, 12, 11], [100, 12, 104, 15], [95, 90, 99, 95], [12, 85, 15, 88], [50, 50, 53, 52]], float)
+
+
+def test_good_pairs_pass():
+    p1, p2 = check_pairs(GOOD, source="f.csv", shape1=(120, 160), shape2=(120, 160))
+    np.testing.assert_array_equal(p1, GOOD[:, :2])
+    np.testing.assert_array_equal(p2, GOOD[:, 2:])
+
+
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        (GOOD[:3], "at least 4"),
+        (np.vstack([GOOD, GOOD[1]]), "appears more than once"),
+        (
+            np.column_stack([np.arange(6) * 10.0, np.arange(6) * 5.0, np.arange(6) * 9.0 + 1, np.arange(6) * 3.0 + 2]),
+            "collinear",
+        ),
+        (np.vstack([GOOD, [[170, 10, 20, 20]]]), "outside the 160 x 120 image"),
+    ],
+    ids=["fewer than 4", "duplicate", "collinear", "outside"],
+)
+def test_bad_pairs_are_refused_naming_the_file(table, message):
+    with pytest.raises(InputFileError, match=message) as err:
+        check_pairs(table, source="scene/correspondences/floor2_floor3.csv", shape1=(120, 160), shape2=(120, 160))
+    assert "floor2_floor3.csv" in str(err.value)
+
+
+def test_atomic_write_leaves_nothing_on_failure(tmp_path):
+    target = tmp_path / "out.json"
+    with pytest.raises(RuntimeError):
+        with io.atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("killed")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_json_writes_nan_as_null(tmp_path):
+    io.write_json(tmp_path / "m.json", {"a": float("nan"), "b": np.float64(1.5), "c": np.arange(2)})
+    assert io.read_json(tmp_path / "m.json") == {"a": None, "b": 1.5, "c": [0, 1]}
+
+
+def test_yaml_is_read_safely(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("a: !!python/object/apply:os.system ['echo hi']\n")
+    with pytest.raises(InputFileError, match="not valid YAML"):
+        io.read_yaml(p)

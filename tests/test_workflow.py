@@ -1,0 +1,260 @@
+"""The real Snakefile end to end: deliverables, metrics, recordings, reruns, scenes, errors."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import rerun.chunk as rrc
+import scipy.io
+import yaml
+
+from pipeline import io
+from tests.conftest import SMALL_CONFIG, copy_workflow, write_config
+
+pytestmark = pytest.mark.workflow
+
+DELIVERABLES = (
+    "sec2_3.mat",
+    "floor_2_to_3.jpg",
+    "floor1_h1.jpg",
+    "floor1_h2.jpg",
+    "floor1_h3.jpg",
+    "floor2_to_top.jpg",
+)
+STAGES = ("correspondences", "homography", "warps", "overhead")
+
+
+def run_smk(flow: Path, work: Path, *args, configfile=None, check=True):
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(flow / "Snakefile"), "-d", str(work), "--cores", "2"]
+    if configfile is not None:
+        cmd += ["--configfile", str(configfile)]
+    proc = subprocess.run(cmd + list(args), capture_output=True, text=True, env=dict(os.environ, CI="1"))
+    if check and proc.returncode != 0:
+        raise AssertionError(f"snakemake failed ({proc.returncode}):\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}")
+    return proc
+
+
+def planned_jobs(proc) -> dict[str, int]:
+    """Rule -> job count from a dry run's "Job stats" table (empty when nothing is to be done)."""
+    text = proc.stdout + proc.stderr
+    if "Nothing to be done" in text:
+        return {}
+    table = text.split("Job stats:")[1].split("total")[0]
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r"^(\w+)\s+(\d+)\s*$", table, re.M)}
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """A copy of the workflow and one complete build of the small config with it."""
+    root = tmp_path_factory.mktemp("flow")
+    flow = copy_workflow(root / "flow")
+    work = root / "work"
+    work.mkdir()
+    cfg = write_config(work / "config.yaml", SMALL_CONFIG)
+    run_smk(flow, work, configfile=cfg)
+    return flow, work, cfg
+
+
+def test_every_deliverable_metric_and_recording_is_built(built):
+    _, work, _ = built
+    res = work / "results" / "mini"
+    for name in DELIVERABLES:
+        assert (res / "deliverables" / name).stat().st_size > 0, name
+    for stage in STAGES:
+        assert (res / "metrics" / f"{stage}.json").is_file()
+        assert (res / "recordings" / f"{stage}.rrd").is_file()
+    assert (res / "recordings" / "scene.rrd").is_file()
+    for stage in STAGES:
+        assert (work / "logs" / "mini" / f"{stage}.log").read_text().strip().endswith("s")  # "done in ... s"
+
+
+def test_recordings_verify(built):
+    _, work, _ = built
+    exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+    for rrd in sorted((work / "results" / "mini" / "recordings").glob("*.rrd")):
+        proc = subprocess.run(
+            [exe, "rrd", "verify", str(rrd)], capture_output=True, text=True, env=dict(os.environ, CI="1")
+        )
+        assert proc.returncode == 0, f"{rrd}: {proc.stderr}"
+
+
+def test_sec2_3_mat_holds_a_homography_that_maps_pts1_to_pts2(built):
+    _, work, _ = built
+    res = work / "results" / "mini"
+    mat = scipy.io.loadmat(res / "deliverables" / "sec2_3.mat")
+    pts1, pts2, H = mat["pts1"], mat["pts2"], mat["H"]
+    assert pts1.shape == pts2.shape == (12, 2) and H.shape == (3, 3)
+    mapped = cv2.perspectiveTransform(pts1.reshape(-1, 1, 2), H).reshape(-1, 2)  # independent of our code
+    err = np.linalg.norm(mapped - pts2, axis=1)
+    metrics = io.read_json(res / "metrics" / "homography.json")
+    assert np.sqrt(np.mean(err**2)) == pytest.approx(metrics["residual_rms_px"], rel=1e-9)
+    # clicks are the scene's own CSV rows
+    csv = np.loadtxt(res / "scene" / "correspondences" / "floor2_floor3.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(np.hstack([pts1, pts2]), csv)
+
+
+def test_homography_is_scored_against_the_truth(built):
+    _, work, _ = built
+    res = work / "results" / "mini"
+    m = io.read_json(res / "metrics" / "homography.json")
+    truth = io.read_json(res / "scene" / "truth" / "floore.json")
+    np.testing.assert_allclose(m["H_true"], truth["homographies"]["floor3_from_floor2"])
+    assert m["h_transfer_grid_points"] > 100
+    # both least-squares fits of the same clicks; the ML fit should not be clearly worse
+    assert m["h_transfer_rms_px"] <= 1.25 * m["cv2_h_transfer_rms_px"]
+    o = io.read_json(res / "metrics" / "overhead.json")
+    assert o["tile_squareness_source"] == "truth" and o["tile_squareness_tiles"] >= 4
+    assert o["tile_squareness_error"] < 0.05  # perspective tiles in floor2 deviate by > 0.1
+
+
+def test_recording_holds_the_points_and_images(built):
+    _, work, _ = built
+    res = work / "results" / "mini"
+    chunks = list(rrc.RrdReader(res / "recordings" / "homography.rrd").stream())
+    by_entity = {c.entity_path: c.to_record_batch() for c in chunks}
+    pts = np.array(by_entity["/homography/floor2/image/pts1"].column("Points2D:positions")[0].as_py())
+    mat = scipy.io.loadmat(res / "deliverables" / "sec2_3.mat")
+    np.testing.assert_allclose(pts, mat["pts1"], atol=1e-4)  # float32 in the recording
+    assert "/homography/floor_2_to_3/image" in by_entity
+    assert "/world/camera/floor3" in by_entity
+    store = rrc.RrdReader(res / "recordings" / "warps.rrd").recordings()[0]
+    assert store.application_id == "floore_pipeline" and store.recording_id == "mini"
+
+
+def test_no_op_rerun_does_nothing(built):
+    flow, work, cfg = built
+    assert planned_jobs(run_smk(flow, work, "-n", configfile=cfg)) == {}
+
+
+def test_equivalent_configs_rerun_nothing(built, tmp_path):
+    flow, work, _ = built
+    same = {
+        "render": {"supersample": 1, "image_height": 240, "image_width": 320.0 if False else 320, "noise_sigma": 1.5},
+        "homography": {"refine": True, "grid_step_px": 8},
+        "overhead": {"px_per_m": 400},
+        "scenes": {"mini": {"seed": 3, "kind": "floore", "source": "synthetic", "tile_size_m": 0.31}},
+    }
+    cfg = write_config(tmp_path / "same.yaml", same)
+    assert planned_jobs(run_smk(flow, work, "-n", configfile=cfg)) == {}
+
+
+@pytest.mark.parametrize(
+    "patch, expected",
+    [
+        ({"warps": {"h1": [[1, 0, 0], [0, 3, 0], [0, 0, 1]]}}, {"warps"}),
+        ({"overhead": {"px_per_m": 300}}, {"overhead"}),
+        ({"homography": {"refine": False}}, {"homography"}),
+        ({"correspondences": {"collinearity_tol": 0.002}}, {"correspondences", "homography", "overhead"}),
+        ({"render": {"noise_sigma": 2.0}}, {"render_scene", "correspondences", "homography", "warps", "overhead"}),
+    ],
+    ids=["warps.h1", "overhead.px_per_m", "homography.refine", "correspondences", "render"],
+)
+def test_one_value_change_reruns_exactly_its_stages(built, tmp_path, patch, expected):
+    flow, work, _ = built
+    data = yaml.safe_load(yaml.safe_dump(SMALL_CONFIG))
+    for key, value in patch.items():
+        data.setdefault(key, {}).update(value)
+    cfg = write_config(tmp_path / "changed.yaml", data)
+    jobs = planned_jobs(run_smk(flow, work, "-n", configfile=cfg))
+    assert set(jobs) - {"all"} == expected
+
+
+@pytest.mark.parametrize(
+    "module, expected",
+    [
+        ("stages/warps.py", {"warps"}),
+        ("overhead.py", {"overhead"}),
+        ("warp.py", {"homography", "warps", "overhead"}),
+    ],
+)
+def test_editing_a_stage_module_reruns_its_stages(built, module, expected):
+    flow, work, cfg = built
+    path = flow / "pipeline" / module
+    original = path.read_bytes()
+    before = path.stat()
+    try:
+        path.write_bytes(original + b"\n# an edit\n")
+        jobs = planned_jobs(run_smk(flow, work, "-n", configfile=cfg))
+    finally:
+        path.write_bytes(original)
+        os.utime(path, ns=(before.st_atime_ns, before.st_mtime_ns))
+    assert set(jobs) - {"all"} == expected
+
+
+def test_configfile_builds_exactly_its_scenes(built, tmp_path):
+    flow, _, _ = built
+    cfg = write_config(tmp_path / "other.yaml", {"scenes": {"other": {"source": "synthetic", "seed": 9}}})
+    proc = run_smk(flow, tmp_path, "-n", configfile=cfg)
+    text = proc.stdout + proc.stderr
+    assert "results/other/" in text and "results/floore/" not in text
+
+
+def test_bad_config_stops_before_any_job(built, tmp_path):
+    flow, _, _ = built
+    cfg = write_config(
+        tmp_path / "bad.yaml", {"scenes": {"x": {"source": "synthetic"}}, "homography": {"refine": "perhaps"}}
+    )
+    proc = run_smk(flow, tmp_path, configfile=cfg, check=False)
+    assert proc.returncode != 0
+    text = proc.stdout + proc.stderr
+    assert "homography.refine" in text and "perhaps" in text and "bad.yaml" in text
+    assert not (tmp_path / "results").exists()
+
+
+def test_folder_scene_builds_without_truth(built, tmp_path):
+    """A user's own folder: the rendered scene copied without its truth."""
+    _, work, _ = built
+    flow = built[0]
+    folder = tmp_path / "my_floor"
+    shutil.copytree(work / "results" / "mini" / "scene", folder, ignore=shutil.ignore_patterns("truth"))
+    cfg = write_config(
+        tmp_path / "mine.yaml",
+        {"scenes": {"mine": {"source": "folder", "path": str(folder)}}, "render": SMALL_CONFIG["render"]},
+    )
+    run_smk(flow, tmp_path, configfile=cfg)
+    res = tmp_path / "results" / "mine"
+    for name in DELIVERABLES:
+        assert (res / "deliverables" / name).is_file()
+    m = io.read_json(res / "metrics" / "homography.json")
+    assert "h_transfer_rms_px" not in m and "H_true" not in m
+    # same clicks, same images: the same homography as the synthetic scene's
+    np.testing.assert_allclose(m["H"], io.read_json(work / "results" / "mini" / "metrics" / "homography.json")["H"])
+    o = io.read_json(res / "metrics" / "overhead.json")
+    assert o["tile_squareness_source"] == "clicked" and "top_view_corner_error_m" not in o
+    assert not (res / "scene").exists()
+
+
+def test_folder_scene_missing_files_are_listed(built, tmp_path):
+    flow = built[0]
+    folder = tmp_path / "empty_scene"
+    folder.mkdir()
+    cfg = write_config(tmp_path / "c.yaml", {"scenes": {"e": {"source": "folder", "path": str(folder)}}})
+    proc = run_smk(flow, tmp_path, configfile=cfg, check=False)
+    assert proc.returncode != 0
+    text = proc.stdout + proc.stderr
+    assert "Missing input files" in text and str(folder / "floor2.jpg") in text
+
+
+def test_bad_correspondences_fail_the_stage_with_one_line_and_no_outputs(built, tmp_path):
+    _, work, _ = built
+    flow = built[0]
+    folder = tmp_path / "scene"
+    shutil.copytree(work / "results" / "mini" / "scene", folder, ignore=shutil.ignore_patterns("truth"))
+    csv = folder / "correspondences" / "floor2_floor3.csv"
+    lines = csv.read_text().splitlines()
+    csv.write_text("\n".join(lines[:4]) + "\n")  # header + 3 rows
+    cfg = write_config(tmp_path / "c.yaml", {"scenes": {"bad": {"source": "folder", "path": str(folder)}}})
+    proc = run_smk(flow, tmp_path, configfile=cfg, check=False)
+    assert proc.returncode != 0
+    log = (tmp_path / "logs" / "bad" / "correspondences.log").read_text().strip().splitlines()
+    assert log[-1].startswith("ERROR correspondences:") and "floor2_floor3.csv" in log[-1] and "at least 4" in log[-1]
+    assert not (tmp_path / "results" / "bad" / "work" / "correspondences.json").exists()
+    assert not (tmp_path / "results" / "bad" / "deliverables" / "sec2_3.mat").exists()
