@@ -9,6 +9,10 @@ scenes:
     kind: floore
     seed: 0
     tile_size_m: 0.31
+  worksheet:
+    source: synthetic
+    kind: worksheet
+    seed: 0
 
 # The embedded world's camera and sensor (synthetic scenes only).
 render:
@@ -53,3 +57,34 @@ overhead:
   refine: true
   max_output_pixels: 40000000
   jpeg_quality: 95
+
+# Seed 001: the webcam photograph of the printed worksheet (synthetic worksheet scenes only).
+render_worksheet:
+  supersample: 2
+  noise_sigma: 2.0
+  vignetting: 0.15
+  jpeg_quality: 90
+
+# Seed 001: colour segmentation, the nine reference circles, and the targets.
+worksheet:
+  reference_circles_cm: [[25.2, 1.3], [13.2, 1.3], [1.0, 1.3], [25.2, 12.0], [12.8, 12.4],
+                         [1.3, 12.0], [25.2, 20.5], [12.0, 20.7], [1.4, 20.5]]
+  thresholds: {red: 0.45, green: 0.45, blue: 0.45}   # the seed's getColor threshold
+  min_area_px: 150
+  circularity_min: 0.86
+  x_dir_px: [1.0, 0.0]      # image direction of the sheet's +x axis
+  y_dir_px: [0.0, -1.0]     # image direction of the sheet's +y axis
+  max_reference_residual_cm: 0.6
+  max_target_offset_cm: 2.0
+  targets:
+    - {name: red_rectangle, color: red, kind: rectangle, ruler_cm: [20.1, 15.6]}
+    - {name: green_rectangle, color: green, kind: rectangle, ruler_cm: [6.8, 14.6]}
+    - {name: red_circle, color: red, kind: circle, ruler_cm: [7.4, 19.0]}
+  jpeg_quality: 95
+
+# Seed 001: the two-link arm (cm).
+arm:
+  L1_cm: 15.0
+  L2_cm: 15.0
+  elbow: plus               # sin(theta2) >= 0, the seed's formula
+  rim_tol_cm: 0.001

@@ -160,6 +160,101 @@ class OverheadConfig(_Model):
     jpeg_quality: int = Field(95, ge=10, le=100)
 
 
+class RenderWorksheetConfig(_Model):
+    """The webcam photograph of the worksheet (synthetic worksheet scenes only). Its geometry is
+    fixed by the seed's nine printed pixel / ruler pairs (a 1280 x 720 image)."""
+
+    supersample: int = Field(2, ge=1, le=8)
+    #: a laptop webcam is noisier than the robot's camera
+    noise_sigma: float = Field(2.0, ge=0.0, le=50.0)
+    vignetting: float = Field(0.15, ge=0.0, le=0.9)
+    jpeg_quality: int = Field(90, ge=10, le=100)
+
+
+Color = Literal["red", "green", "blue"]
+Point2 = tuple[float, float]
+
+
+class TargetConfig(_Model):
+    """A shape the arm is sent to: the detected shape of this colour and kind nearest to
+    ``ruler_cm`` (the position measured on the printed sheet)."""
+
+    name: str = Field(pattern=r"^[A-Za-z0-9_]+$")
+    color: Color
+    kind: Literal["circle", "rectangle"]
+    ruler_cm: Point2
+
+
+class ColorThresholds(_Model):
+    """Chromaticity thresholds of the seed's ``getColor`` (it uses 0.45 for every colour)."""
+
+    red: float = Field(0.45, gt=1 / 3, lt=1.0)
+    green: float = Field(0.45, gt=1 / 3, lt=1.0)
+    blue: float = Field(0.45, gt=1 / 3, lt=1.0)
+
+
+SEED_TARGETS = (
+    TargetConfig(name="red_rectangle", color="red", kind="rectangle", ruler_cm=(20.1, 15.6)),
+    TargetConfig(name="green_rectangle", color="green", kind="rectangle", ruler_cm=(6.8, 14.6)),
+    TargetConfig(name="red_circle", color="red", kind="circle", ruler_cm=(7.4, 19.0)),
+)
+
+
+class WorksheetConfig(_Model):
+    """Worksheet mapping (seed 001): colour segmentation, the nine reference circles, targets."""
+
+    #: ruler positions of the nine blue reference circles, in order (the seed's values)
+    reference_circles_cm: tuple[Point2, ...] = Field(
+        default=(
+            (25.2, 1.3),
+            (13.2, 1.3),
+            (1.0, 1.3),
+            (25.2, 12.0),
+            (12.8, 12.4),
+            (1.3, 12.0),
+            (25.2, 20.5),
+            (12.0, 20.7),
+            (1.4, 20.5),
+        ),
+        min_length=9,
+        max_length=9,
+    )
+    thresholds: ColorThresholds = ColorThresholds()
+    #: regions smaller than this are noise, not shapes (a 1.6 cm circle covers ~1800 px)
+    min_area_px: int = Field(150, ge=1, le=10**7)
+    #: ``4 pi A / P^2`` at or above this is a circle (disc 1.0, square 0.785, 3 x 2 rectangle 0.75)
+    circularity_min: float = Field(0.86, gt=0.0, le=1.0)
+    #: image directions of the sheet's +x and +y axes (the seed's webcam: right and up)
+    x_dir_px: Point2 = (1.0, 0.0)
+    y_dir_px: Point2 = (0.0, -1.0)
+    #: a reference circle further than this from the fitted homography stops the stage
+    max_reference_residual_cm: float = Field(0.6, gt=0.0, le=10.0)
+    #: a target's detected shape must lie within this of its ruler position
+    max_target_offset_cm: float = Field(2.0, gt=0.0, le=50.0)
+    targets: tuple[TargetConfig, ...] = SEED_TARGETS
+    jpeg_quality: int = Field(95, ge=10, le=100)
+
+    @field_validator("targets")
+    @classmethod
+    def _unique_names(cls, targets):
+        names = [t.name for t in targets]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"target names must be unique; repeated: {sorted(dup)}")
+        return targets
+
+
+class ArmConfig(_Model):
+    """The two-link arm of seed 001 (lengths in cm, its unit)."""
+
+    L1_cm: float = Field(15.0, gt=0.0, le=1000.0)
+    L2_cm: float = Field(15.0, gt=0.0, le=1000.0)
+    #: ``plus``: sin(theta2) >= 0, the seed's formula; ``minus``: the other elbow
+    elbow: Literal["plus", "minus"] = "plus"
+    #: targets this close to the rim of the reachable annulus are refused (elbow singularity)
+    rim_tol_cm: float = Field(1e-3, ge=0.0, le=10.0)
+
+
 class PipelineConfig(_Model):
     """The whole of ``config.yaml``."""
 
@@ -169,6 +264,9 @@ class PipelineConfig(_Model):
     homography: HomographyConfig = HomographyConfig()
     warps: WarpsConfig = WarpsConfig()
     overhead: OverheadConfig = OverheadConfig()
+    render_worksheet: RenderWorksheetConfig = RenderWorksheetConfig()
+    worksheet: WorksheetConfig = WorksheetConfig()
+    arm: ArmConfig = ArmConfig()
 
     @field_validator("scenes")
     @classmethod
@@ -182,7 +280,7 @@ class PipelineConfig(_Model):
 
 
 #: Stage name -> attribute of :class:`PipelineConfig` holding its slice.
-STAGES = ("render", "correspondences", "homography", "warps", "overhead")
+STAGES = ("render", "correspondences", "homography", "warps", "overhead", "render_worksheet", "worksheet", "arm")
 
 
 def _format_errors(err: ValidationError, source: str) -> str:

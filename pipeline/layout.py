@@ -30,3 +30,8 @@ STAGE_INPUTS = {
 
 #: Everything the synthetic Floor-E render writes into the scene folder.
 RENDERED_FLOORE = (FLOOR1, FLOOR2, FLOOR3, FLOOR2_FLOOR3, FLOOR2_TILES, TRUTH_FLOORE)
+
+#: The worksheet photograph of seed 001 (the seed's own file name) and its truth.
+SHEET = "sheet.jpg"
+TRUTH_WORKSHEET = "truth/worksheet.json"
+RENDERED_WORKSHEET = (SHEET, TRUTH_WORKSHEET)

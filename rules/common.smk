@@ -8,7 +8,7 @@ BASE = Path(workflow.basedir)
 sys.path.insert(0, str(BASE))
 
 from pipeline import layout
-from pipeline.config import load_config, scene_params, stage_params
+from pipeline.config import STAGES, load_config, scene_params, stage_params
 from pipeline.errors import ConfigError, InputFileError
 from pipeline.io import read_yaml
 
@@ -44,13 +44,22 @@ def _load():
 CFG = _load()
 SCENES = dict(CFG.scenes)
 SYNTHETIC = [name for name, s in SCENES.items() if s.source == "synthetic"]
+FLOORE = [name for name, s in SCENES.items() if s.kind == "floore"]
+WORKSHEET = [name for name, s in SCENES.items() if s.kind == "worksheet"]
 NONE_MATCHES = "(?!x)x"
 
+
+def one_of(names):
+    """A wildcard constraint matching exactly these scene names (or nothing)."""
+    return "|".join(sorted(names)) or NONE_MATCHES
+
+
+
 wildcard_constraints:
-    scene="|".join(sorted(SCENES)) or NONE_MATCHES,
+    scene=one_of(SCENES),
 
 #: per-stage config slices as canonical JSON strings (tracked by Snakemake's params trigger)
-P = {stage: stage_params(CFG, stage) for stage in ("render", "correspondences", "homography", "warps", "overhead")}
+P = {stage: stage_params(CFG, stage) for stage in STAGES}
 
 #: the code each stage runs, as inputs, so that editing a stage reruns it and its dependents
 SHARED_CODE = [str(BASE / "pipeline" / f) for f in ("__init__.py", "config.py", "errors.py", "io.py", "record.py", "layout.py", "stages/_cli.py")]
@@ -86,10 +95,14 @@ def tile_size_param(wildcards):
     return SCENES[wildcards.scene].tile_size_m
 
 
+TRUTH = {"floore": layout.TRUTH_FLOORE, "worksheet": layout.TRUTH_WORKSHEET}
+
+
 def truth_files(wildcards):
     """The scene's truth file, for synthetic scenes only (a folder scene has none)."""
-    if SCENES[wildcards.scene].source == "synthetic":
-        return [f"results/{wildcards.scene}/scene/{layout.TRUTH_FLOORE}"]
+    s = SCENES[wildcards.scene]
+    if s.source == "synthetic":
+        return [f"results/{wildcards.scene}/scene/{TRUTH[s.kind]}"]
     return []
 
 
@@ -98,19 +111,34 @@ def truth_arg(wildcards):
     return f"--truth {files[0]}" if files else ""
 
 
-def scene_targets(scene):
+TARGET_NAMES = [t.name for t in CFG.worksheet.targets]
+
+
+def floore_targets(scene):
     d = f"results/{scene}/deliverables"
-    m = f"results/{scene}/metrics"
-    r = f"results/{scene}/recordings"
     targets = [
         f"{d}/sec2_3.mat", f"{d}/floor_2_to_3.jpg",
         f"{d}/floor1_h1.jpg", f"{d}/floor1_h2.jpg", f"{d}/floor1_h3.jpg",
         f"{d}/floor2_to_top.jpg",
     ]
-    targets += [f"{m}/{s}.json" for s in ("correspondences", "homography", "warps", "overhead")]
-    targets += [f"{r}/{s}.rrd" for s in ("correspondences", "homography", "warps", "overhead")]
-    if SCENES[scene].source == "synthetic":
-        targets.append(f"{r}/scene.rrd")
+    stages = ("correspondences", "homography", "warps", "overhead")
+    targets += [f"results/{scene}/metrics/{s}.json" for s in stages]
+    targets += [f"results/{scene}/recordings/{s}.rrd" for s in stages]
+    return targets
+
+
+def worksheet_targets(scene):
+    d = f"results/{scene}/deliverables"
+    files = [f"{d}/{f}" for f in ("sheet_homography.txt", "shapes.csv", "joint_angles.csv", "paper_comparison.md")]
+    files += [f"{d}/arm_{t}.png" for t in TARGET_NAMES]
+    return files + [f"results/{scene}/metrics/worksheet.json", f"results/{scene}/recordings/worksheet.rrd"]
+
+
+def scene_targets(scene):
+    s = SCENES[scene]
+    targets = floore_targets(scene) if s.kind == "floore" else worksheet_targets(scene)
+    if s.source == "synthetic":
+        targets.append(f"results/{scene}/recordings/scene.rrd")
     return targets
 
 

@@ -13,6 +13,8 @@ rule correspondences:
     params:
         cfg=P["correspondences"],
         scene_dir=scene_dir_param,
+    wildcard_constraints:
+        scene=one_of(FLOORE),
     log:
         "logs/{scene}/correspondences.log",
     resources:

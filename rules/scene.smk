@@ -1,9 +1,11 @@
 # Rendering of synthetic scenes into the scene-folder layout (pipeline/stages/render_scene.py).
 
+RENDER_CODE = code("camera.py", "geometry.py", "render/raycast.py", "render/texture.py", "stages/render_scene.py")
 
-rule render_scene:
+
+rule render_floore:
     input:
-        code=code("camera.py", "geometry.py", "render/raycast.py", "render/texture.py", "render/floore.py", "stages/render_scene.py"),
+        code=RENDER_CODE + code("render/floore.py"),
     output:
         images=expand("results/{{scene}}/scene/{name}", name=(layout.FLOOR1, layout.FLOOR2, layout.FLOOR3)),
         clicks=expand("results/{{scene}}/scene/{name}", name=(layout.FLOOR2_FLOOR3, layout.FLOOR2_TILES)),
@@ -13,7 +15,28 @@ rule render_scene:
         render=P["render"],
         scene=scene_param,
     wildcard_constraints:
-        scene="|".join(SYNTHETIC) or NONE_MATCHES,
+        scene=one_of(set(SYNTHETIC) & set(FLOORE)),
+    log:
+        "logs/{scene}/render_scene.log",
+    resources:
+        mem_mb=800,
+    shell:
+        "{PY:q} -m pipeline.stages.render_scene --scene {wildcards.scene} --params {params.render:q}"
+        " --scene-params {params.scene:q} --out-dir results/{wildcards.scene}/scene --recording {output.rrd} 2> {log}"
+
+
+rule render_worksheet:
+    input:
+        code=RENDER_CODE + code("render/worksheet.py", "render/floore.py", "seed001.py"),
+    output:
+        sheet=f"results/{{scene}}/scene/{layout.SHEET}",
+        truth=f"results/{{scene}}/scene/{layout.TRUTH_WORKSHEET}",
+        rrd="results/{scene}/recordings/scene.rrd",
+    params:
+        render=P["render_worksheet"],
+        scene=scene_param,
+    wildcard_constraints:
+        scene=one_of(set(SYNTHETIC) & set(WORKSHEET)),
     log:
         "logs/{scene}/render_scene.log",
     resources:

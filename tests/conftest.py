@@ -17,8 +17,12 @@ SHARED_DATA = ROOT.parent / "shared" / "data"
 
 #: a config small enough to build in seconds: 320 x 240 images, one sample per pixel
 SMALL_CONFIG = {
-    "scenes": {"mini": {"source": "synthetic", "kind": "floore", "seed": 3}},
+    "scenes": {
+        "mini": {"source": "synthetic", "kind": "floore", "seed": 3},
+        "sheet": {"source": "synthetic", "kind": "worksheet", "seed": 3},
+    },
     "render": {"image_width": 320, "image_height": 240, "supersample": 1},
+    "render_worksheet": {"supersample": 1},
 }
 
 

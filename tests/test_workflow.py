@@ -137,10 +137,15 @@ def test_no_op_rerun_does_nothing(built):
 def test_equivalent_configs_rerun_nothing(built, tmp_path):
     flow, work, _ = built
     same = {
-        "render": {"supersample": 1, "image_height": 240, "image_width": 320.0 if False else 320, "noise_sigma": 1.5},
+        "render_worksheet": {"supersample": 1, "noise_sigma": 2},
+        "render": {"supersample": 1, "image_height": 240, "image_width": 320, "noise_sigma": 1.5},
         "homography": {"refine": True, "grid_step_px": 8},
         "overhead": {"px_per_m": 400},
-        "scenes": {"mini": {"seed": 3, "kind": "floore", "source": "synthetic", "tile_size_m": 0.31}},
+        "arm": {"L1_cm": 15, "elbow": "plus"},
+        "scenes": {
+            "sheet": {"kind": "worksheet", "source": "synthetic", "seed": 3},
+            "mini": {"seed": 3, "kind": "floore", "source": "synthetic", "tile_size_m": 0.31},
+        },
     }
     cfg = write_config(tmp_path / "same.yaml", same)
     assert planned_jobs(run_smk(flow, work, "-n", configfile=cfg)) == {}
@@ -153,9 +158,11 @@ def test_equivalent_configs_rerun_nothing(built, tmp_path):
         ({"overhead": {"px_per_m": 300}}, {"overhead"}),
         ({"homography": {"refine": False}}, {"homography"}),
         ({"correspondences": {"collinearity_tol": 0.002}}, {"correspondences", "homography", "overhead"}),
-        ({"render": {"noise_sigma": 2.0}}, {"render_scene", "correspondences", "homography", "warps", "overhead"}),
+        ({"render": {"noise_sigma": 2.0}}, {"render_floore", "correspondences", "homography", "warps", "overhead"}),
+        ({"arm": {"elbow": "minus"}}, {"worksheet"}),
+        ({"render_worksheet": {"noise_sigma": 3.0}}, {"render_worksheet", "worksheet"}),
     ],
-    ids=["warps.h1", "overhead.px_per_m", "homography.refine", "correspondences", "render"],
+    ids=["warps.h1", "overhead.px_per_m", "homography.refine", "correspondences", "render", "arm", "render_worksheet"],
 )
 def test_one_value_change_reruns_exactly_its_stages(built, tmp_path, patch, expected):
     flow, work, _ = built
@@ -258,3 +265,78 @@ def test_bad_correspondences_fail_the_stage_with_one_line_and_no_outputs(built, 
     assert log[-1].startswith("ERROR correspondences:") and "floor2_floor3.csv" in log[-1] and "at least 4" in log[-1]
     assert not (tmp_path / "results" / "bad" / "work" / "correspondences.json").exists()
     assert not (tmp_path / "results" / "bad" / "deliverables" / "sec2_3.mat").exists()
+
+
+def test_worksheet_targets_within_goal_of_the_truth(built):
+    _, work, _ = built
+    res = work / "results" / "sheet"
+    m = io.read_json(res / "metrics" / "worksheet.json")
+    for name in ("red_rectangle", "green_rectangle", "red_circle"):
+        t = m["targets"][name]
+        assert t["status"] == "ok"
+        assert t["world_error_cm"] < 0.05  # issue goal; the seed's own were 0.14 to 0.25 cm off
+    for name in (
+        "sheet_homography.txt",
+        "shapes.csv",
+        "joint_angles.csv",
+        "paper_comparison.md",
+        "arm_red_rectangle.png",
+        "arm_green_rectangle.png",
+        "arm_red_circle.png",
+    ):
+        assert (res / "deliverables" / name).stat().st_size > 0
+    H = np.loadtxt(res / "deliverables" / "sheet_homography.txt")
+    np.testing.assert_allclose(H, m["H_sheet_from_px"], rtol=1e-8)
+
+
+def test_worksheet_angles_table_agrees_with_forward_kinematics(built):
+    _, work, _ = built
+    import csv
+
+    with open(work / "results" / "sheet" / "deliverables" / "joint_angles.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["target"] for r in rows] == ["red_rectangle", "green_rectangle", "red_circle"]
+    for r in rows:
+        q1, q2 = np.radians(float(r["theta1_deg"])), np.radians(float(r["theta2_deg"]))
+        x = 15 * np.cos(q1) + 15 * np.cos(q1 + q2)
+        y = 15 * np.sin(q1) + 15 * np.sin(q1 + q2)
+        assert (x, y) == pytest.approx((float(r["x_cm"]), float(r["y_cm"])), abs=1e-3)
+
+
+def test_unreachable_targets_are_refused_without_angles(built, tmp_path):
+    flow, work, _ = built
+    data = {
+        "scenes": {"sheet": SMALL_CONFIG["scenes"]["sheet"]},
+        "render_worksheet": {"supersample": 1},
+        "arm": {"L1_cm": 6.0, "L2_cm": 5.0},
+    }
+    shutil.copytree(work / "results" / "sheet" / "scene", tmp_path / "results" / "sheet" / "scene")
+    cfg = write_config(tmp_path / "short_arm.yaml", data)
+    run_smk(flow, tmp_path, configfile=cfg)
+    import csv
+
+    with open(tmp_path / "results" / "sheet" / "deliverables" / "joint_angles.csv") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        assert r["status"] == "refused" and "outside the reachable annulus 1 <= r <= 11" in r["reason"]
+        assert r["theta1_deg"] == "" and r["theta2_deg"] == ""
+    m = io.read_json(tmp_path / "results" / "sheet" / "metrics" / "worksheet.json")
+    assert all("q_deg" not in t for t in m["targets"].values())
+
+
+def test_a_colour_with_no_blobs_fails_the_stage_naming_the_key(built, tmp_path):
+    flow, work, _ = built
+    shutil.copytree(work / "results" / "sheet" / "scene", tmp_path / "results" / "sheet" / "scene")
+    data = {
+        "scenes": {"sheet": SMALL_CONFIG["scenes"]["sheet"]},
+        "render_worksheet": {"supersample": 1},
+        "worksheet": {"thresholds": {"blue": 0.99}},
+    }
+    cfg = write_config(tmp_path / "c.yaml", data)
+    proc = run_smk(flow, tmp_path, configfile=cfg, check=False)
+    assert proc.returncode != 0
+    last = (tmp_path / "logs" / "sheet" / "worksheet.log").read_text().strip().splitlines()[-1]
+    assert (
+        last.startswith("ERROR worksheet:") and "found 0 blue circles" in last and "worksheet.thresholds.blue" in last
+    )
+    assert not (tmp_path / "results" / "sheet" / "deliverables" / "joint_angles.csv").exists()

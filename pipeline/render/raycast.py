@@ -225,3 +225,46 @@ def render_image(scene: Scene, camera: PinholeCamera, sensor: SensorModel, rng: 
     """Render one photograph: ``(rows, cols, 3)`` uint8 RGB and the per-pixel primitive labels."""
     radiance, labels = render_radiance(scene, camera, sensor.supersample)
     return expose(radiance, sensor, rng), labels
+
+
+def render_plane_by_homography(
+    texture: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    H_plane_from_px: np.ndarray,
+    width: int,
+    height: int,
+    *,
+    supersample: int = 2,
+    illumination: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    background_srgb: tuple[float, float, float] = (0.36, 0.35, 0.34),
+    chunk_rows: int = 64,
+) -> np.ndarray:
+    """Linear radiance ``(rows, cols, 3)`` of a textured plane seen through a plane homography.
+
+    For a camera looking at a single plane, the pixel -> plane map is a homography; given it
+    directly (for example one measured from a photograph, which need not decompose into a
+    zero-skew pinhole), each supersample's plane point is ``H_plane_from_px @ (x, y, 1)``.
+    Samples that map through or beyond the plane's horizon get ``background_srgb``.
+    ``texture(u, v)`` and ``illumination(u, v)`` are evaluated at plane coordinates.
+    """
+    offsets = _sample_offsets(supersample)
+    H = np.asarray(H_plane_from_px, dtype=np.float64)
+    s0 = np.sign(H[2] @ np.array([(width - 1) / 2, (height - 1) / 2, 1.0]))
+    background = srgb_to_linear(background_srgb)
+    out = np.empty((height, width, 3))
+    xs = np.arange(width, dtype=np.float64)
+    for r0 in range(0, height, chunk_rows):
+        rows = np.arange(r0, min(height, r0 + chunk_rows), dtype=np.float64)
+        gx, gy = np.meshgrid(xs, rows)
+        pix = np.column_stack([gx.ravel(), gy.ravel()])
+        samples = (pix[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
+        ph = np.column_stack([samples, np.ones(len(samples))]) @ H.T
+        front = np.sign(ph[:, 2]) == s0
+        w = np.where(front, ph[:, 2], 1.0)
+        u, v = ph[:, 0] / w, ph[:, 1] / w
+        rad = texture(u, v)
+        if illumination is not None:
+            rad = rad * illumination(u, v)[:, None]
+        rad[~front] = background
+        n = len(rows)
+        out[r0 : r0 + n] = rad.reshape(n * width, len(offsets), 3).mean(axis=1).reshape(n, width, 3)
+    return out

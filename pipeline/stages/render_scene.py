@@ -8,22 +8,27 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from pipeline import io, layout, record
 from pipeline.camera import PinholeCamera
-from pipeline.config import RenderConfig, SyntheticScene, parse_slice
+from pipeline.config import (
+    RenderConfig,
+    RenderWorksheetConfig,
+    SyntheticScene,
+    parse_slice,
+)
+from pipeline.geometry import apply_homography
 from pipeline.render.floore import build_floore
 from pipeline.render.raycast import SensorModel
+from pipeline.render.worksheet import build_worksheet
 from pipeline.stages._cli import log, parser, run
 
 STAGE = "scene"
 
 
-def main(args) -> None:
+def render_floore(args, scene: SyntheticScene, out: Path) -> None:
     cfg: RenderConfig = parse_slice(RenderConfig, args.params, "render")
-    scene: SyntheticScene = parse_slice(SyntheticScene, args.scene_params, f"scenes.{args.scene}")
-    out = Path(args.out_dir)
-    if scene.kind != "floore":
-        raise ValueError(f"scenes.{args.scene}.kind: the renderer knows 'floore' only so far, got {scene.kind!r}")
     focal = cfg.focal_px * cfg.image_width / 640.0
     sensor = SensorModel(vignetting=cfg.vignetting, noise_sigma=cfg.noise_sigma, supersample=cfg.supersample)
     log.info(
@@ -53,8 +58,7 @@ def main(args) -> None:
     with record.recording(
         args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views("world", [], with_world=True)
     ) as rec:
-        s = scene.tile_size_m
-        record.log_floor_grid(rec, "/world/floor", s, (-1, 10), (-2, 10))
+        record.log_floor_grid(rec, "/world/floor", scene.tile_size_m, (-1, 10), (-2, 10))
         for name, cam in rendered.truth["views"].items():
             record.log_camera(rec, f"/world/camera/{name}", PinholeCamera.from_dict(cam), rendered.images[name])
         clicks = rendered.clicks["floor2_floor3"].rows
@@ -67,13 +71,44 @@ def main(args) -> None:
         )
 
 
+def render_sheet(args, scene: SyntheticScene, out: Path) -> None:
+    cfg: RenderWorksheetConfig = parse_slice(RenderWorksheetConfig, args.params, "render_worksheet")
+    sensor = SensorModel(vignetting=cfg.vignetting, noise_sigma=cfg.noise_sigma, supersample=cfg.supersample)
+    log.info("rendering the worksheet photograph, %d samples per pixel", cfg.supersample**2)
+    rendered = build_worksheet(seed=scene.seed, sensor=sensor)
+    io.write_image(out / layout.SHEET, rendered.images["sheet"], jpeg_quality=cfg.jpeg_quality)
+    io.write_json(out / layout.TRUTH_WORKSHEET, rendered.truth)
+    with record.recording(
+        args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views(STAGE, ["sheet"])
+    ) as rec:
+        record.log_image(rec, f"/{STAGE}/sheet/image", rendered.images["sheet"])
+        H_px = np.asarray(rendered.truth["H_px_from_sheet"])
+        centres = np.array([s["center_cm"] for s in rendered.truth["shapes"]])
+        record.log_points(
+            rec,
+            f"/{STAGE}/sheet/image/truth",
+            apply_homography(H_px, centres),
+            color=record.COLORS["truth"],
+            labels=[s["name"] for s in rendered.truth["shapes"]],
+        )
+
+
+def main(args) -> None:
+    scene: SyntheticScene = parse_slice(SyntheticScene, args.scene_params, f"scenes.{args.scene}")
+    out = Path(args.out_dir)
+    if scene.kind == "floore":
+        render_floore(args, scene, out)
+    else:
+        render_sheet(args, scene, out)
+
+
 def cli(argv=None) -> None:
     p = parser(STAGE, __doc__.splitlines()[0])
     p.add_argument("--scene-params", required=True)
     p.add_argument("--out-dir", required=True)
     p.add_argument("--recording", required=True)
     args = p.parse_args(argv)
-    outs = [Path(args.out_dir) / f for f in layout.RENDERED_FLOORE] + [Path(args.recording)]
+    outs = [Path(args.out_dir) / f for f in layout.RENDERED_FLOORE + layout.RENDERED_WORKSHEET] + [Path(args.recording)]
     run(STAGE, main, args, outs)
 
 

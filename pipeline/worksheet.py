@@ -1,0 +1,187 @@
+"""Coloured shapes on a printed worksheet and the pixel -> sheet homography (seed 001).
+
+The seed's ``getColor`` segments a colour by its chromaticity after undoing the sRGB curve: a
+pixel is "red" when ``R / (R + G + B) > thr`` in linear RGB. Connected regions are labelled,
+their centroids taken, and each is classified as a circle or a rectangle by its circularity
+``4 pi A / P^2`` (1 for a disc, pi/4 for a square, less for elongated rectangles).
+
+The nine blue reference circles are matched to the reference list by geometry, not by label
+numbers: both sets are split into three rows along the sheet's ``y`` direction and ordered along
+``x`` within each row, using the photograph's orientation (where the sheet's ``+x`` and ``+y``
+point in the image) from config.
+
+Convention
+----------
+Pixels ``(u, v)`` = (column, row) from the centre of the top-left pixel; sheet coordinates
+``(x, y)`` in centimetres from the ruler's origin; ``x_sheet ~ H_sheet_from_px @ x_px``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from skimage.measure import label, regionprops
+
+from pipeline.errors import DegenerateGeometryError
+from pipeline.geometry import HomographyEstimate, apply_homography, estimate_homography
+from pipeline.render.texture import srgb_to_linear
+
+CHANNEL = {"red": 0, "green": 1, "blue": 2}
+
+
+def chromaticity(image: np.ndarray) -> np.ndarray:
+    """Per-pixel linear-RGB chromaticity ``c / (R + G + B)``, ``(rows, cols, 3)``."""
+    lin = srgb_to_linear(np.asarray(image, dtype=np.float64) / 255.0)
+    total = lin.sum(axis=2, keepdims=True)
+    return np.divide(lin, total, out=np.full_like(lin, 1.0 / 3.0), where=total > 1e-9)
+
+
+def color_mask(image: np.ndarray, color: str, threshold: float) -> np.ndarray:
+    """The seed's ``getColor(im, clr, thr)``: pixels whose ``color`` chromaticity exceeds ``threshold``."""
+    if color not in CHANNEL:
+        raise ValueError(f"color: expected one of {sorted(CHANNEL)}, got {color!r}")
+    return chromaticity(image)[..., CHANNEL[color]] > threshold
+
+
+@dataclass(frozen=True)
+class Shape:
+    """A detected shape: its colour, kind, pixel centroid ``(u, v)``, area and circularity."""
+
+    color: str
+    kind: str
+    uv: tuple[float, float]
+    area_px: int
+    circularity: float
+
+
+def find_shapes(mask: np.ndarray, color: str, *, min_area_px: int, circularity_min: float) -> list[Shape]:
+    """Connected regions of ``mask`` larger than ``min_area_px``, classified by circularity.
+
+    Regions touching the image border are skipped (their shape and centroid are cut off).
+    """
+    lab = label(mask, connectivity=2)
+    h, w = mask.shape
+    shapes = []
+    for reg in regionprops(lab):
+        if reg.area < min_area_px:
+            continue
+        r0, c0, r1, c1 = reg.bbox
+        if r0 == 0 or c0 == 0 or r1 == h or c1 == w:
+            continue
+        perim = reg.perimeter_crofton
+        circ = float(4 * np.pi * reg.area / perim**2) if perim > 0 else 0.0
+        kind = "circle" if circ >= circularity_min else "rectangle"
+        cy, cx = reg.centroid
+        shapes.append(Shape(color=color, kind=kind, uv=(float(cx), float(cy)), area_px=int(reg.area), circularity=circ))
+    return shapes
+
+
+def _rows(points: np.ndarray, along: np.ndarray, across: np.ndarray, n_rows: int) -> list[np.ndarray]:
+    """Indices of ``points`` in ``n_rows`` rows (sorted along ``across``), each sorted along ``along``."""
+    order = np.argsort(points @ across, kind="stable")
+    size = len(points) // n_rows
+    rows = []
+    for r in range(n_rows):
+        idx = order[r * size : (r + 1) * size]
+        rows.append(idx[np.argsort(points[idx] @ along, kind="stable")])
+    return rows
+
+
+def order_reference_circles(
+    circles_px: np.ndarray,
+    reference_cm: np.ndarray,
+    *,
+    x_dir_px: tuple[float, float],
+    y_dir_px: tuple[float, float],
+    n_rows: int = 3,
+) -> np.ndarray:
+    """Put detected circle centres in the order of ``reference_cm``.
+
+    Parameters
+    ----------
+    circles_px : (9, 2) array
+        Detected centres, any order.
+    reference_cm : (9, 2) array
+        Ruler positions on the sheet, in the reference list's order.
+    x_dir_px, y_dir_px : (2,) tuples
+        Rough image directions of the sheet's ``+x`` and ``+y`` axes (the photograph's
+        orientation; the seed's webcam sees ``+x`` to the right and ``+y`` up, ``(1, 0)`` and
+        ``(0, -1)``).
+
+    Returns
+    -------
+    (9, 2) array
+        ``circles_px`` re-ordered so that row ``k`` corresponds to ``reference_cm[k]``.
+    """
+    if len(circles_px) != len(reference_cm):
+        raise ValueError(f"{len(circles_px)} circles detected but {len(reference_cm)} references given")
+    if len(circles_px) % n_rows:
+        raise ValueError(f"{len(circles_px)} references cannot form {n_rows} equal rows")
+    ref_rows = _rows(reference_cm, np.array([1.0, 0.0]), np.array([0.0, 1.0]), n_rows)
+    img_rows = _rows(circles_px, np.asarray(x_dir_px, float), np.asarray(y_dir_px, float), n_rows)
+    ordered = np.empty_like(circles_px)
+    for r_idx, i_idx in zip(ref_rows, img_rows):
+        ordered[r_idx] = circles_px[i_idx]
+    return ordered
+
+
+def fit_sheet_homography(
+    circles_px: np.ndarray, reference_cm: np.ndarray, *, max_residual_cm: float
+) -> HomographyEstimate:
+    """``H_sheet_from_px`` from the ordered reference circles (normalised DLT).
+
+    Raises
+    ------
+    DegenerateGeometryError
+        When the fit fails or a residual exceeds ``max_residual_cm`` (the circles were ordered
+        wrongly or one of them is not a reference circle).
+    """
+    est = estimate_homography(circles_px, reference_cm)
+    if not est:
+        raise DegenerateGeometryError(f"reference circles: {est.reason}")
+    worst = float(np.max(est.residuals_px))
+    if worst > max_residual_cm:
+        k = int(np.argmax(est.residuals_px))
+        raise DegenerateGeometryError(
+            f"reference circle {k + 1} at {reference_cm[k].tolist()} cm is {worst:.2f} cm off the fitted homography "
+            f"(limit worksheet.max_reference_residual_cm = {max_residual_cm:g}); check the orientation "
+            "(worksheet.x_dir_px, worksheet.y_dir_px) and the reference list"
+        )
+    return est
+
+
+def sheet_positions(H_sheet_from_px: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Sheet coordinates (cm) of pixel positions ``(N, 2)``."""
+    return apply_homography(H_sheet_from_px, uv)
+
+
+@dataclass(frozen=True)
+class TargetMatch:
+    """The detected shape chosen for a target, or why none was."""
+
+    shape: Shape | None
+    sheet_cm: np.ndarray | None
+    reason: str
+
+    def __bool__(self) -> bool:
+        return self.shape is not None
+
+
+def select_target(
+    shapes: list[Shape], sheet_cm: np.ndarray, *, color: str, kind: str, ruler_cm, max_offset_cm: float
+) -> TargetMatch:
+    """The shape of ``color`` and ``kind`` nearest to ``ruler_cm`` (within ``max_offset_cm``)."""
+    idx = [k for k, s in enumerate(shapes) if s.color == color and s.kind == kind]
+    if not idx:
+        return TargetMatch(None, None, f"no {color} {kind} detected")
+    d = np.linalg.norm(sheet_cm[idx] - np.asarray(ruler_cm, float), axis=1)
+    best = int(np.argmin(d))
+    if d[best] > max_offset_cm:
+        return TargetMatch(
+            None,
+            None,
+            f"nearest {color} {kind} is {d[best]:.2f} cm from {tuple(ruler_cm)}, beyond {max_offset_cm:g} cm",
+        )
+    k = idx[best]
+    return TargetMatch(shapes[k], sheet_cm[k], "ok")

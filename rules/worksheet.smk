@@ -1,0 +1,32 @@
+# Seed 001: worksheet photograph -> sheet coordinates -> inverse kinematics of the two-link arm.
+
+
+rule worksheet:
+    input:
+        scene=scene_files(layout.SHEET),
+        truth=truth_files,
+        code=code("geometry.py", "worksheet.py", "kinematics.py", "draw.py", "seed001.py", "render/texture.py", "stages/worksheet.py"),
+    output:
+        homography="results/{scene}/deliverables/sheet_homography.txt",
+        shapes="results/{scene}/deliverables/shapes.csv",
+        angles="results/{scene}/deliverables/joint_angles.csv",
+        comparison="results/{scene}/deliverables/paper_comparison.md",
+        arms=expand("results/{{scene}}/deliverables/arm_{target}.png", target=TARGET_NAMES),
+        metrics="results/{scene}/metrics/worksheet.json",
+        rrd="results/{scene}/recordings/worksheet.rrd",
+    params:
+        cfg=P["worksheet"],
+        arm=P["arm"],
+        scene_dir=scene_dir_param,
+        truth=truth_arg,
+        targets=",".join(TARGET_NAMES),
+    wildcard_constraints:
+        scene=one_of(WORKSHEET),
+    log:
+        "logs/{scene}/worksheet.log",
+    resources:
+        mem_mb=600,
+    shell:
+        "{PY:q} -m pipeline.stages.worksheet --scene {wildcards.scene} --params {params.cfg:q} --arm {params.arm:q}"
+        " --scene-dir {params.scene_dir:q} {params.truth} --out-dir results/{wildcards.scene}/deliverables"
+        " --targets {params.targets:q} --out-metrics {output.metrics} --recording {output.rrd} 2> {log}"

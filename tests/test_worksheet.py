@@ -1,0 +1,83 @@
+"""Worksheet mapping: the seed's homography, colour segmentation and circle ordering."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline import seed001
+from pipeline.errors import DegenerateGeometryError
+from pipeline.geometry import apply_homography, compute_homography, normalize_homography
+from pipeline.render.raycast import SensorModel
+from pipeline.render.worksheet import build_worksheet
+from pipeline.worksheet import (
+    color_mask,
+    find_shapes,
+    fit_sheet_homography,
+    order_reference_circles,
+)
+
+PX = np.asarray(seed001.REFERENCE_PX_MATLAB)
+CM = np.asarray(seed001.REFERENCE_CM)
+
+
+def test_homography_of_the_seed_pairs_agrees_with_opencv():
+    ours = compute_homography(PX, CM)
+    theirs, _ = cv2.findHomography(PX, CM, 0)
+    grid = np.array([[x, y] for x in range(100, 900, 100) for y in range(50, 700, 100)], float)
+    gap = np.linalg.norm(apply_homography(ours, grid) - apply_homography(theirs, grid), axis=1)
+    # both fit the same nine pairs whose residuals are ~0.25 cm; they agree to a fraction of that
+    assert gap.max() < 0.05
+
+
+def test_seed_printed_homography_matches_up_to_scale():
+    """The seed prints H to 4 decimals; an OpenCV least-squares fit of its pairs reproduces
+    every entry within that rounding (after scaling to its H[2,2] = 1.0053)."""
+    printed = np.asarray(seed001.H_PRINTED)
+    H, _ = cv2.findHomography(PX, CM, 0)
+    H = normalize_homography(H) * printed[2, 2]
+    np.testing.assert_allclose(H, printed, atol=6e-4)
+
+
+def test_ordering_by_geometry_undoes_any_shuffle(rng):
+    H = compute_homography(CM, PX)
+    for _ in range(5):
+        shuffled = apply_homography(H, CM)[rng.permutation(9)]
+        ordered = order_reference_circles(shuffled, CM, x_dir_px=(1.0, 0.0), y_dir_px=(0.0, -1.0))
+        np.testing.assert_allclose(ordered, apply_homography(H, CM))
+
+
+def test_wrong_orientation_is_caught_by_the_residual_check():
+    H = compute_homography(CM, PX)
+    px = apply_homography(H, CM)
+    flipped = order_reference_circles(px, CM, x_dir_px=(-1.0, 0.0), y_dir_px=(0.0, -1.0))
+    with pytest.raises(DegenerateGeometryError, match="x_dir_px"):
+        fit_sheet_homography(flipped, CM, max_residual_cm=0.6)
+
+
+@pytest.fixture(scope="module")
+def sheet():
+    return build_worksheet(seed=1, sensor=SensorModel(noise_sigma=2.0, supersample=2, vignetting=0.15))
+
+
+@pytest.mark.parametrize("color", ["red", "green", "blue"])
+def test_segmentation_finds_every_printed_shape(sheet, color):
+    shapes = find_shapes(color_mask(sheet.images["sheet"], color, 0.45), color, min_area_px=150, circularity_min=0.86)
+    truth = [s for s in sheet.truth["shapes"] if s["color"] == color]
+    assert len(shapes) == len(truth)
+    H = np.asarray(sheet.truth["H_px_from_sheet"])
+    for s in truth:
+        px = apply_homography(H, [s["center_cm"]])[0]
+        near = min(shapes, key=lambda d: np.hypot(d.uv[0] - px[0], d.uv[1] - px[1]))
+        assert (
+            np.hypot(near.uv[0] - px[0], near.uv[1] - px[1]) < 1.0
+        )  # px; perspective bias of a centroid is far smaller
+        assert near.kind == s["kind"]
+
+
+def test_getcolor_threshold_on_known_pixels():
+    img = np.array([[[230, 230, 225], [220, 30, 30], [30, 150, 60], [35, 60, 215]]], np.uint8)
+    assert color_mask(img, "red", 0.45).tolist() == [[False, True, False, False]]
+    assert color_mask(img, "green", 0.45).tolist() == [[False, False, True, False]]
+    assert color_mask(img, "blue", 0.45).tolist() == [[False, False, False, True]]
