@@ -13,7 +13,7 @@ MINIMAL = {"scenes": {"s": {"source": "synthetic"}}}
 
 def test_shipped_config_validates():
     cfg = load_config(yaml.safe_load((ROOT / "config.yaml").read_text()))
-    assert list(cfg.scenes) == ["floore"]
+    assert list(cfg.scenes) == ["floore", "worksheet"]
     assert cfg.scenes["floore"].tile_size_m == 0.31  # seed 000 §3.3
 
 
