@@ -88,3 +88,23 @@ arm:
   L2_cm: 15.0
   elbow: plus               # sin(theta2) >= 0, the seed's formula
   rim_tol_cm: 0.001
+
+# Seed 001 part 7: arm dynamics and independent-joint PD control.
+control:
+  units: seed               # seed: its cm numbers with g = 9.8 (reproduces its report); si: metres
+  M1_kg: 1.0
+  M2_kg: 0.5
+  Jm: 0.01                  # motor inertia
+  cm: 0.1                   # motor friction
+  kt: 10.0                  # motor constant
+  N: 1.0                    # gear ratio
+  untuned: {Kp: [80.0, 80.0], Kd: [5.0, 5.0]}   # the seed's gains before tuning
+  design_overshoot_pct: 0.0                     # linear design specs (0 % = critical damping)
+  design_settling_time_s: 0.5
+  gravity_compensation: true
+  current_limit_A: null
+  seed_target_cm: [10.0, 20.0]                  # the seed's case, from q = (0, 0)
+  start_q_deg: [0.0, 0.0]
+  duration_s: 4.0
+  dt_s: 0.002
+  speed_limit_rad_s: 1000.0

@@ -255,6 +255,59 @@ class ArmConfig(_Model):
     rim_tol_cm: float = Field(1e-3, ge=0.0, le=10.0)
 
 
+class GainsConfig(_Model):
+    """PD gains per joint (current per radian, current per radian per second)."""
+
+    Kp: tuple[float, float] = Field((80.0, 80.0))
+    Kd: tuple[float, float] = Field((5.0, 5.0))
+
+    @field_validator("Kp")
+    @classmethod
+    def _kp_positive(cls, v):
+        if any(not (k > 0) for k in v):
+            raise ValueError(
+                f"Kp must be > 0 on both joints (a zero or negative gain does not stabilise), got {list(v)}"
+            )
+        return v
+
+    @field_validator("Kd")
+    @classmethod
+    def _kd_nonnegative(cls, v):
+        if any(not (k >= 0) for k in v):
+            raise ValueError(f"Kd must be >= 0 on both joints (negative damping is unstable), got {list(v)}")
+        return v
+
+
+class ControlConfig(_Model):
+    """Arm dynamics and independent-joint PD control (seed 001, part 7)."""
+
+    #: ``seed``: its numbers (cm with g = 9.8), reproducing what it reports; ``si``: metres, g = 9.81
+    units: Literal["seed", "si"] = "seed"
+    M1_kg: float = Field(1.0, gt=0.0, le=1e4)
+    M2_kg: float = Field(0.5, gt=0.0, le=1e4)
+    #: motor rotor inertia, friction and torque constant, gear ratio (the seed's values)
+    Jm: float = Field(0.01, gt=0.0, le=1e4)
+    cm: float = Field(0.1, ge=0.0, le=1e4)
+    kt: float = Field(10.0, gt=0.0, le=1e4)
+    N: float = Field(1.0, gt=0.0, le=1e4)
+    #: the seed's gains before tuning
+    untuned: GainsConfig = GainsConfig()
+    #: design specs on the linear joint loop; 0 % overshoot gives critical damping, which leaves
+    #: room for the coupling between the joints in the nonlinear arm
+    design_overshoot_pct: float = Field(0.0, ge=0.0, lt=100.0)
+    design_settling_time_s: float = Field(0.5, gt=0.0, le=100.0)
+    gravity_compensation: bool = True
+    #: motor current limit of the designed loops (None: unlimited)
+    current_limit_A: float | None = Field(None, gt=0.0)
+    #: the seed's case: from q = (0, 0) to (xd, yd)
+    seed_target_cm: Point2 = (10.0, 20.0)
+    start_q_deg: Point2 = (0.0, 0.0)
+    duration_s: float = Field(4.0, gt=0.0, le=600.0)
+    dt_s: float = Field(0.002, gt=0.0, le=1.0)
+    #: a joint faster than this means the simulation diverged
+    speed_limit_rad_s: float = Field(1000.0, gt=0.0)
+
+
 class PipelineConfig(_Model):
     """The whole of ``config.yaml``."""
 
@@ -267,6 +320,7 @@ class PipelineConfig(_Model):
     render_worksheet: RenderWorksheetConfig = RenderWorksheetConfig()
     worksheet: WorksheetConfig = WorksheetConfig()
     arm: ArmConfig = ArmConfig()
+    control: ControlConfig = ControlConfig()
 
     @field_validator("scenes")
     @classmethod
@@ -280,7 +334,17 @@ class PipelineConfig(_Model):
 
 
 #: Stage name -> attribute of :class:`PipelineConfig` holding its slice.
-STAGES = ("render", "correspondences", "homography", "warps", "overhead", "render_worksheet", "worksheet", "arm")
+STAGES = (
+    "render",
+    "correspondences",
+    "homography",
+    "warps",
+    "overhead",
+    "render_worksheet",
+    "worksheet",
+    "arm",
+    "control",
+)
 
 
 def _format_errors(err: ValidationError, source: str) -> str:

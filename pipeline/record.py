@@ -127,3 +127,27 @@ def image_views(stage: str, views: list[str], *, with_world: bool = False) -> rr
     if with_world:
         body = rrb.Horizontal(body, rrb.Spatial3DView(origin="/world", name="world"))
     return rrb.Blueprint(body, collapse_panels=True)
+
+
+def log_series(
+    rec: rr.RecordingStream, entity: str, timeline: str, t: np.ndarray, values: np.ndarray, name: str | None = None
+) -> None:
+    """A scalar time series on ``timeline`` (seconds), sent as one column."""
+    if name:
+        rec.log(entity, rr.SeriesLines(names=[name]), static=True)
+    rec.send_columns(
+        entity,
+        indexes=[rr.TimeColumn(timeline, duration=np.asarray(t, float))],
+        columns=rr.Scalars.columns(scalars=np.asarray(values, float)),
+    )
+
+
+def log_arm_motion(rec: rr.RecordingStream, entity: str, timeline: str, t: np.ndarray, joints: np.ndarray) -> None:
+    """The arm as a line strip (base, elbow, hand) in its plane ``z = 0`` at each time ``t``:
+    ``joints`` is (T, 3, 2), shown in 3-D so that the plane's ``y`` points up."""
+    for ti, strip in zip(t, joints):
+        rec.set_time(timeline, duration=float(ti))
+        pts = np.column_stack([strip, np.zeros(len(strip))])
+        rec.log(
+            entity, rr.LineStrips3D([pts], colors=(255, 160, 0), radii=0.004 * float(np.ptp(joints[..., 0]) + 1e-9))
+        )

@@ -112,6 +112,7 @@ def truth_arg(wildcards):
 
 
 TARGET_NAMES = [t.name for t in CFG.worksheet.targets]
+CONTROL_SCENARIOS = ["seed_untuned", "seed_designed"] + [f"target_{t}" for t in TARGET_NAMES]
 
 
 def floore_targets(scene):
@@ -131,7 +132,9 @@ def worksheet_targets(scene):
     d = f"results/{scene}/deliverables"
     files = [f"{d}/{f}" for f in ("sheet_homography.txt", "shapes.csv", "joint_angles.csv", "paper_comparison.md")]
     files += [f"{d}/arm_{t}.png" for t in TARGET_NAMES]
-    return files + [f"results/{scene}/metrics/worksheet.json", f"results/{scene}/recordings/worksheet.rrd"]
+    files += [f"{d}/control_{s}.png" for s in CONTROL_SCENARIOS]
+    files += [f"results/{scene}/metrics/{s}.json" for s in ("worksheet", "control")]
+    return files + [f"results/{scene}/recordings/{s}.rrd" for s in ("worksheet", "control")]
 
 
 def scene_targets(scene):

@@ -30,3 +30,27 @@ rule worksheet:
         "{PY:q} -m pipeline.stages.worksheet --scene {wildcards.scene} --params {params.cfg:q} --arm {params.arm:q}"
         " --scene-dir {params.scene_dir:q} {params.truth} --out-dir results/{wildcards.scene}/deliverables"
         " --targets {params.targets:q} --out-metrics {output.metrics} --recording {output.rrd} 2> {log}"
+
+
+rule control:
+    input:
+        worksheet="results/{scene}/metrics/worksheet.json",
+        code=code("dynamics.py", "pd_control.py", "kinematics.py", "plots.py", "stages/control.py"),
+    output:
+        figures=expand("results/{{scene}}/deliverables/control_{scenario}.png", scenario=CONTROL_SCENARIOS),
+        metrics="results/{scene}/metrics/control.json",
+        rrd="results/{scene}/recordings/control.rrd",
+    params:
+        cfg=P["control"],
+        arm=P["arm"],
+        targets=",".join(TARGET_NAMES),
+    wildcard_constraints:
+        scene=one_of(WORKSHEET),
+    log:
+        "logs/{scene}/control.log",
+    resources:
+        mem_mb=500,
+    shell:
+        "{PY:q} -m pipeline.stages.control --scene {wildcards.scene} --params {params.cfg:q} --arm {params.arm:q}"
+        " --worksheet {input.worksheet} --targets {params.targets:q} --out-dir results/{wildcards.scene}/deliverables"
+        " --out-metrics {output.metrics} --recording {output.rrd} 2> {log}"

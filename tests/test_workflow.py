@@ -159,10 +159,20 @@ def test_equivalent_configs_rerun_nothing(built, tmp_path):
         ({"homography": {"refine": False}}, {"homography"}),
         ({"correspondences": {"collinearity_tol": 0.002}}, {"correspondences", "homography", "overhead"}),
         ({"render": {"noise_sigma": 2.0}}, {"render_floore", "correspondences", "homography", "warps", "overhead"}),
-        ({"arm": {"elbow": "minus"}}, {"worksheet"}),
-        ({"render_worksheet": {"noise_sigma": 3.0}}, {"render_worksheet", "worksheet"}),
+        ({"arm": {"elbow": "minus"}}, {"worksheet", "control"}),
+        ({"control": {"design_settling_time_s": 0.4}}, {"control"}),
+        ({"render_worksheet": {"noise_sigma": 3.0}}, {"render_worksheet", "worksheet", "control"}),
     ],
-    ids=["warps.h1", "overhead.px_per_m", "homography.refine", "correspondences", "render", "arm", "render_worksheet"],
+    ids=[
+        "warps.h1",
+        "overhead.px_per_m",
+        "homography.refine",
+        "correspondences",
+        "render",
+        "arm",
+        "control",
+        "render_worksheet",
+    ],
 )
 def test_one_value_change_reruns_exactly_its_stages(built, tmp_path, patch, expected):
     flow, work, _ = built
@@ -340,3 +350,28 @@ def test_a_colour_with_no_blobs_fails_the_stage_naming_the_key(built, tmp_path):
         last.startswith("ERROR worksheet:") and "found 0 blue circles" in last and "worksheet.thresholds.blue" in last
     )
     assert not (tmp_path / "results" / "sheet" / "deliverables" / "joint_angles.csv").exists()
+
+
+def test_control_scenarios_meet_the_goals_and_reproduce_the_seed(built):
+    _, work, _ = built
+    res = work / "results" / "sheet"
+    m = io.read_json(res / "metrics" / "control.json")
+    names = ["seed_untuned", "seed_designed", "target_red_rectangle", "target_green_rectangle", "target_red_circle"]
+    assert sorted(m["scenarios"]) == sorted(names)
+    for n in names:
+        assert (res / "deliverables" / f"control_{n}.png").stat().st_size > 0
+    designed = m["scenarios"]["seed_designed"]
+    for axis in ("x", "y"):
+        a = designed[axis]
+        assert a["settling_time_s"] is not None and a["settling_time_s"] <= 1.0  # issue goal
+        assert a["overshoot_pct"] <= 2.0
+        assert a["steady_state_error_cm"] <= 0.01
+    untuned = m["scenarios"]["seed_untuned"]
+    assert untuned["gains"] == {"Kp": [80.0, 80.0], "Kd": [5.0, 5.0]}
+    # the seed reports overshoot, oscillation and not reaching the target before tuning
+    assert max(untuned["x"]["overshoot_pct"], untuned["y"]["overshoot_pct"]) > 10
+    assert untuned["x"]["settling_time_s"] is None or untuned["y"]["settling_time_s"] is None
+    chunks = list(rrc.RrdReader(res / "recordings" / "control.rrd").stream())
+    timelines = {tl for c in chunks for tl in c.timeline_names}
+    assert "sim_time" in timelines
+    assert any(c.entity_path == "/control/seed_designed/arm" for c in chunks)

@@ -1,0 +1,53 @@
+"""Figures of the pipeline, rendered off-screen to RGB arrays (the writer lives in io.py)."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _to_rgb(fig) -> np.ndarray:
+    fig.canvas.draw()
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    plt.close(fig)
+    return np.ascontiguousarray(rgba[..., :3])
+
+
+def step_response_figure(title: str, t, xy, xy_ref, q_deg, q_ref_deg, tau, unit: str, torque_unit: str) -> np.ndarray:
+    """Actual against desired x and y (the seed's figures 14-17), joint angles and torques."""
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), dpi=100, sharex=True)
+    for k, (ax, name) in enumerate(zip(axes[0], ("x", "y"))):
+        ax.plot(t, xy[:, k], label=f"actual {name}")
+        ax.axhline(xy_ref[k], color="k", ls="--", lw=1, label=f"desired {name}")
+        ax.set_ylabel(f"{name} ({unit})")
+        ax.legend(loc="best", fontsize=8)
+        ax.grid(alpha=0.3)
+    ax = axes[1, 0]
+    for j in range(2):
+        ax.plot(t, q_deg[:, j], label=f"theta{j + 1}")
+        ax.axhline(q_ref_deg[j], color=f"C{j}", ls="--", lw=1)
+    ax.set_ylabel("joint angle (deg)")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(alpha=0.3)
+    ax = axes[1, 1]
+    for j in range(2):
+        ax.plot(t, tau[:, j], label=f"tau{j + 1}")
+    ax.set_ylabel(f"motor torque ({torque_unit})")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _to_rgb(fig)
+
+
+def message_figure(title: str, text: str) -> np.ndarray:
+    """A figure that says why a scenario has no response (a refused target)."""
+    fig = plt.figure(figsize=(10, 2), dpi=100)
+    fig.text(0.02, 0.6, title, fontsize=14)
+    fig.text(0.02, 0.3, text, fontsize=10)
+    return _to_rgb(fig)
