@@ -58,6 +58,21 @@ overhead:
   max_output_pixels: 40000000
   jpeg_quality: 95
 
+# Non-planar objects and the world map (seed 000 §3).
+objects:
+  refine: true
+  align_tolerance_px: 1    # misalignment the difference forgives (0 = plain difference)
+  threshold: 30.0          # difference (largest channel, 8-bit) that is "not floor"
+  median_ksize: 3
+  open_radius: 1           # removes thin residue
+  close_radius: 9          # joins an object's pieces
+  min_area_px: 150
+  border_px: 4
+  contact_band_px: 2
+  min_overlap_fraction: 0.05
+  max_output_pixels: 40000000
+  jpeg_quality: 95
+
 # Seed 001: the webcam photograph of the printed worksheet (synthetic worksheet scenes only).
 render_worksheet:
   supersample: 2

@@ -160,6 +160,41 @@ class OverheadConfig(_Model):
     jpeg_quality: int = Field(95, ge=10, le=100)
 
 
+class ObjectsConfig(_Model):
+    """Non-planar object detection and the world map (seed 000 §3)."""
+
+    refine: bool = True
+    #: misalignment (px) the difference forgives before clean-up (0 = the plain difference);
+    #: a homography from a dozen clicks is off by a pixel or two
+    align_tolerance_px: int = Field(1, ge=0, le=10)
+    #: difference (8-bit, largest channel) above which a pixel is "not floor"
+    threshold: float = Field(30.0, gt=0.0, lt=255.0)
+    #: median filter aperture (odd; 1 = off) against sensor and JPEG noise
+    median_ksize: int = Field(3, ge=1, le=31)
+
+    @field_validator("median_ksize")
+    @classmethod
+    def _odd(cls, k: int) -> int:
+        if k % 2 == 0:
+            raise ValueError(f"must be odd (a median filter needs a centre pixel), got {k}")
+        return k
+
+    #: opening radius: removes residue thinner than about 2 r + 1 px
+    open_radius: int = Field(1, ge=0, le=50)
+    #: closing radius: joins the pieces of one object
+    close_radius: int = Field(9, ge=0, le=100)
+    #: regions smaller than this are noise
+    min_area_px: int = Field(150, ge=1, le=10**7)
+    #: cleared band along the edge of the overlap, where interpolation mixes in the outside
+    border_px: int = Field(4, ge=0, le=100)
+    #: rows above the bottom of a blob averaged for its ground-contact point
+    contact_band_px: int = Field(2, ge=0, le=50)
+    #: the two views must overlap on at least this fraction of floor6 under the homography
+    min_overlap_fraction: float = Field(0.05, gt=0.0, le=1.0)
+    max_output_pixels: int = Field(40_000_000, ge=1000, le=2_000_000_000)
+    jpeg_quality: int = Field(95, ge=10, le=100)
+
+
 class RenderWorksheetConfig(_Model):
     """The webcam photograph of the worksheet (synthetic worksheet scenes only). Its geometry is
     fixed by the seed's nine printed pixel / ruler pairs (a 1280 x 720 image)."""
@@ -317,6 +352,7 @@ class PipelineConfig(_Model):
     homography: HomographyConfig = HomographyConfig()
     warps: WarpsConfig = WarpsConfig()
     overhead: OverheadConfig = OverheadConfig()
+    objects: ObjectsConfig = ObjectsConfig()
     render_worksheet: RenderWorksheetConfig = RenderWorksheetConfig()
     worksheet: WorksheetConfig = WorksheetConfig()
     arm: ArmConfig = ArmConfig()
@@ -340,6 +376,7 @@ STAGES = (
     "homography",
     "warps",
     "overhead",
+    "objects",
     "render_worksheet",
     "worksheet",
     "arm",

@@ -56,3 +56,15 @@ def caption(image: np.ndarray, text: str) -> np.ndarray:
     cv2.rectangle(out, (0, 0), (out.shape[1], 34), (30, 30, 30), -1)
     cv2.putText(out, text, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.65, (255, 255, 255), 1, cv2.LINE_AA)
     return out
+
+
+def draw_axes(image: np.ndarray, origin, x_end, y_end, *, labels=("X", "Y")) -> np.ndarray:
+    """A world frame drawn on the floor: arrows from ``origin`` to ``x_end`` and ``y_end``."""
+    out = np.ascontiguousarray(image.copy())
+    for end, color, text in ((x_end, (255, 40, 40), labels[0]), (y_end, (40, 220, 40), labels[1])):
+        cv2.arrowedLine(out, _pt(origin), _pt(end), color, 3, cv2.LINE_AA, _SHIFT, 0.08)
+        org = (int(end[0]) + 6, int(end[1]) - 6)
+        cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 0, 0), 4, cv2.LINE_AA)
+        cv2.putText(out, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.8, color, 2, cv2.LINE_AA)
+    cv2.circle(out, _pt(origin), 6 << _SHIFT, (255, 255, 255), -1, cv2.LINE_AA, _SHIFT)
+    return out

@@ -208,3 +208,17 @@ def read_mat(path) -> dict:
     _require_file(path)
     d = scipy.io.loadmat(path)
     return {k: v for k, v in d.items() if not k.startswith("__")}
+
+
+def write_masks(path, masks: dict[str, np.ndarray]) -> None:
+    """Boolean masks as a compressed ``.npz`` (plain arrays, no pickles)."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **{k: np.asarray(v, dtype=bool) for k, v in masks.items()})
+
+
+def read_masks(path) -> dict[str, np.ndarray]:
+    path = Path(path)
+    _require_file(path)
+    with np.load(path, allow_pickle=False) as data:
+        return {k: data[k] for k in data.files}

@@ -17,8 +17,19 @@ FLOOR2_FLOOR3 = "correspondences/floor2_floor3.csv"
 #: ``x,y,i,j``: tile corners clicked in floor2.jpg with their tile-corner indices (§2.3.1).
 FLOOR2_TILES = "correspondences/floor2_tiles.csv"
 
-#: Ground truth of a rendered Floor-E scene (cameras, plane homographies, world).
+#: The cluttered floor of seed 000 §3, and floor6 with the world frame drawn on it.
+FLOOR6 = "floor6.jpg"
+FLOOR7 = "floor7.jpg"
+FLOOR6_WORLD = "floor6_world.jpg"
+#: ``x1,y1,x2,y2``: floor points (never on an object) clicked in floor6.jpg and floor7.jpg.
+FLOOR6_FLOOR7 = "correspondences/floor6_floor7.csv"
+#: ``x,y,X,Y``: tile corners clicked in floor6.jpg and their world position in metres.
+FLOOR6_WORLD_CSV = "correspondences/floor6_world.csv"
+
+#: Ground truth of a rendered Floor-E scene (cameras, plane homographies, world, objects).
 TRUTH_FLOORE = "truth/floore.json"
+#: Per-view object masks of the cluttered views (``<view>/<object>`` boolean arrays).
+TRUTH_MASKS = "truth/object_masks.npz"
 
 #: Scene files each stage reads, for the rule inputs and the "missing files" message.
 STAGE_INPUTS = {
@@ -26,10 +37,15 @@ STAGE_INPUTS = {
     "homography": (FLOOR2, FLOOR3),
     "warps": (FLOOR1,),
     "overhead": (FLOOR2,),
+    "objects": (FLOOR6, FLOOR7, FLOOR6_FLOOR7, FLOOR6_WORLD_CSV),
 }
 
 #: Everything the synthetic Floor-E render writes into the scene folder.
-RENDERED_FLOORE = (FLOOR1, FLOOR2, FLOOR3, FLOOR2_FLOOR3, FLOOR2_TILES, TRUTH_FLOORE)
+RENDERED_FLOORE = (
+    FLOOR1, FLOOR2, FLOOR3, FLOOR6, FLOOR7, FLOOR6_WORLD,
+    FLOOR2_FLOOR3, FLOOR2_TILES, FLOOR6_FLOOR7, FLOOR6_WORLD_CSV,
+    TRUTH_FLOORE, TRUTH_MASKS,
+)  # fmt: skip
 
 #: The worksheet photograph of seed 001 (the seed's own file name) and its truth.
 SHEET = "sheet.jpg"

@@ -151,3 +151,63 @@ def log_arm_motion(rec: rr.RecordingStream, entity: str, timeline: str, t: np.nd
         rec.log(
             entity, rr.LineStrips3D([pts], colors=(255, 160, 0), radii=0.004 * float(np.ptp(joints[..., 0]) + 1e-9))
         )
+
+
+def log_heatmap(rec: rr.RecordingStream, entity: str, values: np.ndarray) -> None:
+    """A single-channel image shown through a colour map (a heat map of e.g. a difference)."""
+    import cv2
+
+    v = np.asarray(values, dtype=np.float64)
+    scaled = np.clip(255.0 * v / max(1e-9, float(v.max())), 0, 255).astype(np.uint8)
+    rec.log(entity, rr.Image(cv2.applyColorMap(scaled, cv2.COLORMAP_INFERNO)[..., ::-1]), static=True)
+
+
+def log_segmentation(rec: rr.RecordingStream, entity: str, labels: np.ndarray) -> None:
+    rec.log(entity, rr.SegmentationImage(np.asarray(labels, dtype=np.uint16)), static=True)
+
+
+def _footprint_outline(kind: str, fp, z: float = 0.001) -> np.ndarray:
+    if kind == "cylinder":
+        a = np.linspace(0, 2 * np.pi, 33)
+        return np.column_stack([fp[0] + fp[2] * np.cos(a), fp[1] + fp[2] * np.sin(a), np.full(33, z)])
+    x0, x1, y0, y1 = fp
+    return np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z], [x0, y0, z]])
+
+
+def log_world_map(
+    rec,
+    entity: str,
+    contacts_world: np.ndarray,
+    centroids_world: np.ndarray,
+    *,
+    truth: dict | None,
+    tile_size_m: float = 0.31,
+) -> None:
+    """Top-down world map (§3.3): the tile grid, each object's estimated ground-contact point
+    (cyan) and centroid position (yellow), and, where known, the true footprints (green)."""
+    s = truth["tile_size_m"] if truth else tile_size_m
+    o = np.asarray(truth["world_frame"]["origin_floor_m"]) if truth else np.zeros(2)
+    strips = [[(i * s - o[0], -s - o[1], 0.0), (i * s - o[0], 6 * s - o[1], 0.0)] for i in range(-1, 7)]
+    strips += [[(-s - o[0], j * s - o[1], 0.0), (6 * s - o[0], j * s - o[1], 0.0)] for j in range(-1, 7)]
+    rec.log(f"{entity}/tiles", rr.LineStrips3D(strips, colors=COLORS["grid"], radii=0.002), static=True)
+    rec.log(
+        f"{entity}/contacts",
+        rr.Points3D(np.column_stack([contacts_world, np.zeros(len(contacts_world))]), colors=(0, 255, 255), radii=0.01),
+        static=True,
+    )
+    rec.log(
+        f"{entity}/centroids",
+        rr.Points3D(
+            np.column_stack([centroids_world, np.zeros(len(centroids_world))]), colors=(255, 255, 0), radii=0.008
+        ),
+        static=True,
+    )
+    if truth:
+        outlines = [_footprint_outline(ob["kind"], ob["footprint_world_m"]) for ob in truth["objects"]]
+        rec.log(
+            f"{entity}/truth",
+            rr.LineStrips3D(
+                outlines, colors=COLORS["truth"], radii=0.003, labels=[ob["name"] for ob in truth["objects"]]
+            ),
+            static=True,
+        )

@@ -111,6 +111,17 @@ def truth_arg(wildcards):
     return f"--truth {files[0]}" if files else ""
 
 
+def mask_files(wildcards):
+    if SCENES[wildcards.scene].source == "synthetic":
+        return [f"results/{wildcards.scene}/scene/{layout.TRUTH_MASKS}"]
+    return []
+
+
+def mask_arg(wildcards):
+    files = mask_files(wildcards)
+    return f"--masks {files[0]}" if files else ""
+
+
 TARGET_NAMES = [t.name for t in CFG.worksheet.targets]
 CONTROL_SCENARIOS = ["seed_untuned", "seed_designed"] + [f"target_{t}" for t in TARGET_NAMES]
 
@@ -122,7 +133,8 @@ def floore_targets(scene):
         f"{d}/floor1_h1.jpg", f"{d}/floor1_h2.jpg", f"{d}/floor1_h3.jpg",
         f"{d}/floor2_to_top.jpg",
     ]
-    stages = ("correspondences", "homography", "warps", "overhead")
+    targets += [f"{d}/{f}" for f in ("floor6_to_7.jpg", "floor7_to_6.jpg", "diffImage.jpg", "binaryDiffImage.jpg", "worldmap.jpg", "sec3_3.mat")]
+    stages = ("correspondences", "homography", "warps", "overhead", "objects")
     targets += [f"results/{scene}/metrics/{s}.json" for s in stages]
     targets += [f"results/{scene}/recordings/{s}.rrd" for s in stages]
     return targets

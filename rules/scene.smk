@@ -5,11 +5,18 @@ RENDER_CODE = code("camera.py", "geometry.py", "render/raycast.py", "render/text
 
 rule render_floore:
     input:
-        code=RENDER_CODE + code("render/floore.py"),
+        code=RENDER_CODE + code("render/floore.py", "draw.py"),
     output:
-        images=expand("results/{{scene}}/scene/{name}", name=(layout.FLOOR1, layout.FLOOR2, layout.FLOOR3)),
-        clicks=expand("results/{{scene}}/scene/{name}", name=(layout.FLOOR2_FLOOR3, layout.FLOOR2_TILES)),
+        images=expand(
+            "results/{{scene}}/scene/{name}",
+            name=(layout.FLOOR1, layout.FLOOR2, layout.FLOOR3, layout.FLOOR6, layout.FLOOR7, layout.FLOOR6_WORLD),
+        ),
+        clicks=expand(
+            "results/{{scene}}/scene/{name}",
+            name=(layout.FLOOR2_FLOOR3, layout.FLOOR2_TILES, layout.FLOOR6_FLOOR7, layout.FLOOR6_WORLD_CSV),
+        ),
         truth=f"results/{{scene}}/scene/{layout.TRUTH_FLOORE}",
+        masks=f"results/{{scene}}/scene/{layout.TRUTH_MASKS}",
         rrd="results/{scene}/recordings/scene.rrd",
     params:
         render=P["render"],

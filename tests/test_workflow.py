@@ -157,8 +157,12 @@ def test_equivalent_configs_rerun_nothing(built, tmp_path):
         ({"warps": {"h1": [[1, 0, 0], [0, 3, 0], [0, 0, 1]]}}, {"warps"}),
         ({"overhead": {"px_per_m": 300}}, {"overhead"}),
         ({"homography": {"refine": False}}, {"homography"}),
-        ({"correspondences": {"collinearity_tol": 0.002}}, {"correspondences", "homography", "overhead"}),
-        ({"render": {"noise_sigma": 2.0}}, {"render_floore", "correspondences", "homography", "warps", "overhead"}),
+        ({"correspondences": {"collinearity_tol": 0.002}}, {"correspondences", "homography", "overhead", "objects"}),
+        (
+            {"render": {"noise_sigma": 2.0}},
+            {"render_floore", "correspondences", "homography", "warps", "overhead", "objects"},
+        ),
+        ({"objects": {"threshold": 35.0}}, {"objects"}),
         ({"arm": {"elbow": "minus"}}, {"worksheet", "control"}),
         ({"control": {"design_settling_time_s": 0.4}}, {"control"}),
         ({"render_worksheet": {"noise_sigma": 3.0}}, {"render_worksheet", "worksheet", "control"}),
@@ -169,6 +173,7 @@ def test_equivalent_configs_rerun_nothing(built, tmp_path):
         "homography.refine",
         "correspondences",
         "render",
+        "objects",
         "arm",
         "control",
         "render_worksheet",
@@ -189,7 +194,8 @@ def test_one_value_change_reruns_exactly_its_stages(built, tmp_path, patch, expe
     [
         ("stages/warps.py", {"warps"}),
         ("overhead.py", {"overhead"}),
-        ("warp.py", {"homography", "warps", "overhead"}),
+        ("warp.py", {"homography", "warps", "overhead", "objects"}),
+        ("detection.py", {"objects"}),
     ],
 )
 def test_editing_a_stage_module_reruns_its_stages(built, module, expected):
@@ -375,3 +381,35 @@ def test_control_scenarios_meet_the_goals_and_reproduce_the_seed(built):
     timelines = {tl for c in chunks for tl in c.timeline_names}
     assert "sim_time" in timelines
     assert any(c.entity_path == "/control/seed_designed/arm" for c in chunks)
+
+
+def test_sec3_3_mat_holds_the_world_homography_and_stats(built):
+    _, work, _ = built
+    res = work / "results" / "mini"
+    mat = scipy.io.loadmat(res / "deliverables" / "sec3_3.mat")
+    m = io.read_json(res / "metrics" / "objects.json")
+    imgpts, worldpts, H, stats = mat["imgpts"], mat["worldpts"], mat["H"], mat["stats"]
+    assert imgpts.shape == worldpts.shape and imgpts.shape[1] == 2 and H.shape == (3, 3)
+    assert stats.shape == (4, m["n_blobs"])
+    mapped = cv2.perspectiveTransform(imgpts.reshape(-1, 1, 2), H).reshape(-1, 2)
+    err = np.linalg.norm(mapped - worldpts, axis=1)
+    assert np.sqrt(np.mean(err**2)) == pytest.approx(m["world_fit_residual_rms_m"], rel=1e-9)
+    centroids_world = cv2.perspectiveTransform(stats[:2].T.reshape(-1, 1, 2), H).reshape(-1, 2)
+    np.testing.assert_allclose(centroids_world, stats[2:].T, atol=1e-9)
+    assert m["flat_object_reported"] is False and m["false_blobs"] == 0
+
+
+def test_views_of_different_sizes_are_refused(built, tmp_path):
+    flow, work, _ = built
+    folder = tmp_path / "scene"
+    shutil.copytree(work / "results" / "mini" / "scene", folder, ignore=shutil.ignore_patterns("truth"))
+    img = io.read_image(folder / "floor7.jpg")
+    io.write_image(folder / "floor7.jpg", img[:-10])
+    cfg = write_config(tmp_path / "c.yaml", {"scenes": {"odd": {"source": "folder", "path": str(folder)}}})
+    proc = run_smk(flow, tmp_path, configfile=cfg, check=False, *["--keep-going"])
+    assert proc.returncode != 0
+    last = (tmp_path / "logs" / "odd" / "objects.log").read_text().strip().splitlines()[-1]
+    assert last.startswith("ERROR objects:") and "floor7.jpg" in last and "differs" in last
+    assert not (tmp_path / "results" / "odd" / "deliverables" / "sec3_3.mat").exists()
+    # the other stages of the scene still built their deliverables
+    assert (tmp_path / "results" / "odd" / "deliverables" / "sec2_3.mat").exists()

@@ -23,11 +23,14 @@ from pipeline.camera import (
     project_points,
 )
 from pipeline.render.raycast import (
+    Box,
+    Cylinder,
     PointLight,
     Scene,
     SensorModel,
     TexturedPlane,
     render_image,
+    solid_color,
 )
 from pipeline.render.texture import TileFloor
 
@@ -38,6 +41,38 @@ FLOOR_VIEWS = {
     "floor2": ((0.80, -0.40, 0.58), (0.95, 0.30, 0.0)),
     "floor3": ((1.30, -0.30, 0.50), (1.02, 0.36, 0.0)),
 }
+
+#: The cluttered floor of seed 000 §3, seen from two positions.
+CLUTTER_VIEWS = {
+    "floor6": ((0.95, -0.55, 0.62), (1.00, 0.55, 0.0)),
+    "floor7": ((1.30, -0.50, 0.60), (1.02, 0.58, 0.0)),
+}
+
+#: The world frame of floor6_world.jpg: origin at tile corner (i, j), axes along +i and +j.
+WORLD_ORIGIN_TILE = (2, 1)
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """An object on the floor; ``footprint`` is (x0, x1, y0, y1) for boxes and sheets or
+    (cx, cy, r) for cylinders, floor metres."""
+
+    name: str
+    kind: str  # box, cylinder, flat
+    footprint: tuple[float, ...]
+    height_m: float
+    color_srgb: tuple[float, float, float]
+
+
+#: Five solids of different shapes, colours and heights, and one flat sheet of paper.
+CLUTTER = (
+    ObjectSpec("red_box", "box", (0.52, 0.72, 0.58, 0.72), 0.12, (0.75, 0.12, 0.10)),
+    ObjectSpec("blue_can", "cylinder", (1.02, 0.98, 0.05), 0.28, (0.12, 0.25, 0.70)),
+    ObjectSpec("green_crate", "box", (1.30, 1.50, 0.50, 0.64), 0.20, (0.15, 0.55, 0.20)),
+    ObjectSpec("yellow_tin", "cylinder", (0.70, 1.22, 0.07), 0.08, (0.90, 0.75, 0.10)),
+    ObjectSpec("purple_pillar", "box", (0.30, 0.42, 1.10, 1.22), 0.38, (0.45, 0.18, 0.55)),
+    ObjectSpec("paper", "flat", (0.86, 1.16, 0.28, 0.49), 0.0005, (0.96, 0.96, 0.94)),
+)
 
 
 @dataclass(frozen=True)
@@ -55,6 +90,8 @@ class RenderedScene:
     images: dict[str, np.ndarray] = field(default_factory=dict)
     clicks: dict[str, ClickSet] = field(default_factory=dict)
     truth: dict = field(default_factory=dict)
+    #: per view, per object name, a boolean (rows, cols) mask (where the object is visible)
+    masks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
 
 def floor_scene(tile_size_m: float, seed: int) -> Scene:
@@ -70,9 +107,38 @@ def floor_scene(tile_size_m: float, seed: int) -> Scene:
     return Scene(primitives=(plane,), light=PointLight(position=(1.2, 1.0, 2.4), intensity=4.0), ambient=0.30)
 
 
+def object_primitive(spec: ObjectSpec, seed: int, k: int):
+    # printed and worn surfaces: strong texture, so that a misaligned view of an object differs
+    # from the object everywhere, not only along its outline
+    color = solid_color(spec.color_srgb, seed, 40 + k, mottle=0.0 if spec.kind == "flat" else 0.7, scale_m=0.012)
+    if spec.kind == "box":
+        x0, x1, y0, y1 = spec.footprint
+        return Box(spec.name, x0, x1, y0, y1, spec.height_m, color)
+    if spec.kind == "cylinder":
+        cx, cy, r = spec.footprint
+        return Cylinder(spec.name, cx, cy, r, spec.height_m, color)
+    x0, x1, y0, y1 = spec.footprint
+    return TexturedPlane(
+        name=spec.name,
+        origin=(0.0, 0.0, spec.height_m),
+        u_axis=(1.0, 0.0, 0.0),
+        v_axis=(0.0, 1.0, 0.0),
+        texture=lambda u, v, c=color: c(np.column_stack([u, v, np.zeros_like(u)])),
+        extent=(x0, x1, y0, y1),
+    )
+
+
+def cluttered_scene(tile_size_m: float, seed: int) -> Scene:
+    """The floor with the objects of :data:`CLUTTER` on it."""
+    base = floor_scene(tile_size_m, seed)
+    prims = base.primitives + tuple(object_primitive(o, seed, k) for k, o in enumerate(CLUTTER))
+    return Scene(primitives=prims, light=base.light, ambient=base.ambient)
+
+
 def floor_camera(name: str, width: int, height: int, focal_px: float) -> PinholeCamera:
-    """The ideal-lens camera of floor view ``name`` (a key of :data:`FLOOR_VIEWS`)."""
-    eye, target = FLOOR_VIEWS[name]
+    """The ideal-lens camera of floor view ``name`` (a key of :data:`FLOOR_VIEWS` or
+    :data:`CLUTTER_VIEWS`)."""
+    eye, target = {**FLOOR_VIEWS, **CLUTTER_VIEWS}[name]
     scale = width / 640.0
     eye = np.asarray(eye)
     R, t = look_at(eye, target)
@@ -127,6 +193,36 @@ def simulate_clicks(
     return ij[pick], clicked
 
 
+def floor_only_clicks(
+    cameras: list[PinholeCamera],
+    labels: list[np.ndarray],
+    tile_size_m: float,
+    n_points: int,
+    noise_px: float,
+    margin_px: float,
+    rng: np.random.Generator,
+    clearance_px: int = 4,
+):
+    """Like :func:`simulate_clicks`, but only tile corners whose neighbourhood shows bare
+    floor (primitive 0) in every view: a person clicks floor points, not objects."""
+    ij, pix = visible_tile_corners(cameras, tile_size_m, margin_px)
+    keep = np.ones(len(ij), dtype=bool)
+    for xy, lab in zip(pix, labels):
+        r = np.rint(xy).astype(int)
+        for dy in range(-clearance_px, clearance_px + 1):
+            for dx in range(-clearance_px, clearance_px + 1):
+                rr = np.clip(r[:, 1] + dy, 0, lab.shape[0] - 1)
+                cc = np.clip(r[:, 0] + dx, 0, lab.shape[1] - 1)
+                keep &= lab[rr, cc] == 0
+    ij, pix = ij[keep], [p[keep] for p in pix]
+    if len(ij) < n_points:
+        raise ValueError(
+            f"only {len(ij)} bare-floor tile corners are visible in all views; cannot simulate {n_points} clicks"
+        )
+    pick = np.sort(rng.choice(len(ij), size=n_points, replace=False))
+    return ij[pick], [p[pick] + rng.normal(0.0, noise_px, size=(n_points, 2)) for p in pix]
+
+
 def build_floore(
     *,
     seed: int,
@@ -139,14 +235,18 @@ def build_floore(
     click_noise_px: float,
     margin_px: float,
 ) -> RenderedScene:
-    """Render ``floor1..3.jpg`` of Floor-E's world with the clicks and the truth."""
+    """Render Floor-E's views (``floor1..3``, the cluttered ``floor6``, ``floor7``) with the
+    clicks and the truth (cameras, plane homographies, objects and their masks)."""
     scene = floor_scene(tile_size_m, seed)
+    clutter = cluttered_scene(tile_size_m, seed)
     out = RenderedScene()
-    cams = {name: floor_camera(name, width, height, focal_px) for name in FLOOR_VIEWS}
+    cams = {name: floor_camera(name, width, height, focal_px) for name in (*FLOOR_VIEWS, *CLUTTER_VIEWS)}
+    labels = {}
     for k, (name, cam) in enumerate(cams.items()):
         rng = np.random.default_rng([seed, 1000 + k])
-        image, _ = render_image(scene, cam, sensor, rng)
+        image, lab = render_image(clutter if name in CLUTTER_VIEWS else scene, cam, sensor, rng)
         out.images[name] = image
+        labels[name] = lab
 
     rng = np.random.default_rng([seed, 1])
     _, (p2, p3) = simulate_clicks(
@@ -155,7 +255,25 @@ def build_floore(
     out.clicks["floor2_floor3"] = ClickSet(("x1", "y1", "x2", "y2"), np.hstack([p2, p3]))
     ij, (pt,) = simulate_clicks([cams["floor2"]], tile_size_m, n_points, click_noise_px, margin_px, rng)
     out.clicks["floor2_tiles"] = ClickSet(("x", "y", "i", "j"), np.hstack([pt, ij.astype(np.float64)]))
+    _, (p6, p7) = floor_only_clicks(
+        [cams["floor6"], cams["floor7"]],
+        [labels["floor6"], labels["floor7"]],
+        tile_size_m,
+        n_points,
+        click_noise_px,
+        margin_px,
+        rng,
+    )
+    out.clicks["floor6_floor7"] = ClickSet(("x1", "y1", "x2", "y2"), np.hstack([p6, p7]))
+    ij6, (pw,) = floor_only_clicks(
+        [cams["floor6"]], [labels["floor6"]], tile_size_m, n_points, click_noise_px, margin_px, rng
+    )
+    world = (ij6 - np.asarray(WORLD_ORIGIN_TILE)) * tile_size_m
+    out.clicks["floor6_world"] = ClickSet(("x", "y", "X", "Y"), np.hstack([pw, world]))
 
+    names = [p.name for p in clutter.primitives]
+    out.masks = {view: {o.name: labels[view] == names.index(o.name) for o in CLUTTER} for view in CLUTTER_VIEWS}
+    origin = np.asarray(WORLD_ORIGIN_TILE, float) * tile_size_m
     out.truth = {
         "kind": "floore",
         "seed": seed,
@@ -164,7 +282,33 @@ def build_floore(
         "homographies": {
             "floor3_from_floor2": homography_between_views(cams["floor2"], cams["floor3"]).tolist(),
             "floor2_from_world": homography_image_from_plane(cams["floor2"]).tolist(),
+            "floor7_from_floor6": homography_between_views(cams["floor6"], cams["floor7"]).tolist(),
         },
+        "world_frame": {
+            "origin_tile": list(WORLD_ORIGIN_TILE),
+            "origin_floor_m": origin.tolist(),
+            "note": "world X = floor x - origin x, world Y = floor y - origin y (floor6_world.jpg)",
+        },
+        "objects": [
+            {
+                "name": o.name,
+                "kind": o.kind,
+                "solid": o.kind != "flat",
+                "height_m": o.height_m,
+                "color_srgb": list(o.color_srgb),
+                "footprint_floor_m": list(o.footprint),
+                "footprint_world_m": list(_shift_footprint(o, origin)),
+            }
+            for o in CLUTTER
+        ],
         "clicks": {"noise_px": click_noise_px, "n_points": n_points},
     }
     return out
+
+
+def _shift_footprint(o: ObjectSpec, origin: np.ndarray) -> tuple[float, ...]:
+    if o.kind == "cylinder":
+        cx, cy, r = o.footprint
+        return (cx - origin[0], cy - origin[1], r)
+    x0, x1, y0, y1 = o.footprint
+    return (x0 - origin[0], x1 - origin[0], y0 - origin[1], y1 - origin[1])

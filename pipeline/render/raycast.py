@@ -268,3 +268,98 @@ def render_plane_by_homography(
         n = len(rows)
         out[r0 : r0 + n] = rad.reshape(n * width, len(offsets), 3).mean(axis=1).reshape(n, width, 3)
     return out
+
+
+def solid_color(srgb, seed: int, channel: int, mottle: float = 0.06, scale_m: float = 0.01):
+    """Albedo function of a painted solid: one colour with a faint mottle (world-point based)."""
+    from pipeline.render.texture import value_noise
+
+    base = srgb_to_linear(srgb)
+
+    def albedo(points: np.ndarray) -> np.ndarray:
+        n = value_noise(points[:, 0] + 0.37 * points[:, 2], points[:, 1] - 0.61 * points[:, 2], scale_m, seed, channel)
+        return base[None, :] * (1 + mottle * (n - 0.5))[:, None]
+
+    return albedo
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box standing on the floor: ``x0 <= x <= x1``, ``y0 <= y <= y1``,
+    ``0 <= z <= height`` (metres)."""
+
+    name: str
+    x0: float
+    x1: float
+    y0: float
+    y1: float
+    height: float
+    color_fn: Callable[[np.ndarray], np.ndarray]
+
+    def intersect(self, origins, dirs):
+        lo = np.array([self.x0, self.y0, 0.0])
+        hi = np.array([self.x1, self.y1, self.height])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / dirs
+            t0 = (lo - origins) * inv
+            t1 = (hi - origins) * inv
+        tmin = np.minimum(t0, t1)
+        tmax = np.maximum(t0, t1)
+        tmin = np.where(np.isnan(tmin), -np.inf, tmin)
+        tmax = np.where(np.isnan(tmax), np.inf, tmax)
+        t_near = tmin.max(axis=1)
+        t_far = tmax.min(axis=1)
+        hit = (t_near <= t_far) & (t_near > _EPS)
+        t = np.where(hit, t_near, np.inf)
+        axis = np.argmax(tmin, axis=1)
+        normals = np.zeros_like(dirs)
+        idx = np.arange(len(dirs))
+        normals[idx, axis] = -np.sign(dirs[idx, axis])
+        return t, normals
+
+    def albedo(self, points):
+        return self.color_fn(points)
+
+
+@dataclass(frozen=True)
+class Cylinder:
+    """A vertical cylinder standing on the floor: centre ``(cx, cy)``, ``radius``, ``height``."""
+
+    name: str
+    cx: float
+    cy: float
+    radius: float
+    height: float
+    color_fn: Callable[[np.ndarray], np.ndarray]
+
+    def intersect(self, origins, dirs):
+        ox, oy = origins[:, 0] - self.cx, origins[:, 1] - self.cy
+        dx, dy = dirs[:, 0], dirs[:, 1]
+        a = dx * dx + dy * dy
+        b = 2 * (ox * dx + oy * dy)
+        c = ox * ox + oy * oy - self.radius**2
+        disc = b * b - 4 * a * c
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
+            t_side = (-b - sq) / (2 * a)
+        z_side = origins[:, 2] + t_side * dirs[:, 2]
+        side_ok = (disc >= 0) & (a > 1e-15) & (t_side > _EPS) & (z_side >= 0) & (z_side <= self.height)
+        t_side = np.where(side_ok, t_side, np.inf)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_top = (self.height - origins[:, 2]) / dirs[:, 2]
+        px = ox + t_top * dx
+        py = oy + t_top * dy
+        top_ok = (t_top > _EPS) & (px * px + py * py <= self.radius**2) & (dirs[:, 2] < 0)
+        t_top = np.where(top_ok, t_top, np.inf)
+        t = np.minimum(t_side, t_top)
+        normals = np.zeros_like(dirs)
+        side = t_side <= t_top
+        hx = ox + np.where(np.isfinite(t), t, 0) * dx
+        hy = oy + np.where(np.isfinite(t), t, 0) * dy
+        normals[:, 0] = np.where(side, hx / self.radius, 0.0)
+        normals[:, 1] = np.where(side, hy / self.radius, 0.0)
+        normals[:, 2] = np.where(side, 0.0, 1.0)
+        return t, normals
+
+    def albedo(self, points):
+        return self.color_fn(points)

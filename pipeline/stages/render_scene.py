@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline import io, layout, record
-from pipeline.camera import PinholeCamera
+from pipeline import draw, io, layout, record
+from pipeline.camera import PinholeCamera, project_points
 from pipeline.config import (
     RenderConfig,
     RenderWorksheetConfig,
@@ -53,7 +53,11 @@ def render_floore(args, scene: SyntheticScene, out: Path) -> None:
         log.info("wrote %s.jpg", name)
     for name, clicks in rendered.clicks.items():
         io.write_csv(out / "correspondences" / f"{name}.csv", clicks.columns, clicks.rows)
+    io.write_image(
+        out / layout.FLOOR6_WORLD, world_frame_image(rendered, scene.tile_size_m), jpeg_quality=cfg.jpeg_quality
+    )
     io.write_json(out / layout.TRUTH_FLOORE, rendered.truth)
+    io.write_masks(out / layout.TRUTH_MASKS, {f"{v}/{o}": m for v, ms in rendered.masks.items() for o, m in ms.items()})
 
     with record.recording(
         args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views("world", [], with_world=True)
@@ -69,6 +73,15 @@ def render_floore(args, scene: SyntheticScene, out: Path) -> None:
             "/scene/summary",
             f"Seed {scene.seed}; views: {', '.join(rendered.images)}; {len(clicks)} clicks per pair.",
         )
+
+
+def world_frame_image(rendered, tile_size_m: float) -> np.ndarray:
+    """floor6.jpg with the world origin and axes (two tiles long) drawn on the floor."""
+    cam = PinholeCamera.from_dict(rendered.truth["views"]["floor6"])
+    o = np.asarray(rendered.truth["world_frame"]["origin_floor_m"])
+    pts = np.array([[o[0], o[1], 0], [o[0] + 2 * tile_size_m, o[1], 0], [o[0], o[1] + 2 * tile_size_m, 0]])
+    px = project_points(cam, pts)
+    return draw.draw_axes(rendered.images["floor6"], px[0], px[1], px[2])
 
 
 def render_sheet(args, scene: SyntheticScene, out: Path) -> None:

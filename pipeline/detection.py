@@ -1,0 +1,195 @@
+"""Objects that stick out of the floor, found by differencing homography-warped views
+(seed 000 §3).
+
+Points on the floor map exactly from one view to the other by the floor's homography; points
+above it do not (seed §2.1.1). So the difference of a view and the other view warped into it is
+small on the floor and large where an object stands, both where the object is seen and where
+the other view's image of it lands (its "ghost"). Both touch the object's footprint, so the
+lowest image point of a blob (nearest the camera, for a camera looking down and forward) is a
+point where the object meets the floor: a better ground position than the blob's centroid,
+which the seed itself notes is not where the object stands.
+
+Convention
+----------
+Images ``(rows, cols, 3)`` uint8 RGB; ``H`` maps ``img1`` pixels to ``img2`` pixels,
+``x2 ~ H @ x1``; points ``(x, y)`` = (column, row).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+from skimage.measure import label, regionprops
+from skimage.morphology import disk, remove_small_objects
+
+from pipeline.errors import DegenerateGeometryError
+from pipeline.warp import Canvas, warp_to_canvas
+
+
+def warp_into(image: np.ndarray, H: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray]:
+    """``image`` warped by ``H`` onto the frame of an image of ``shape``, with its valid mask."""
+    return warp_to_canvas(image, H, Canvas(width=shape[1], height=shape[0]))
+
+
+def detect_non_planar_objects(img1: np.ndarray, img2: np.ndarray, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The seed's ``detectNonPlanarObjects(img1, img2, H)``: ``|H(img1) - img2|`` where the
+    warped ``img1`` overlaps ``img2``, zero elsewhere, in ``img2``'s frame.
+
+    Returns
+    -------
+    diff : (rows, cols, 3) uint8
+    overlap : (rows, cols) bool
+
+    Raises
+    ------
+    DegenerateGeometryError
+        When the warped image does not overlap ``img2`` at all.
+    """
+    if img1.ndim != img2.ndim or img1.shape[2:] != img2.shape[2:]:
+        raise ValueError(f"img1 and img2 must have the same channels, got shapes {img1.shape} and {img2.shape}")
+    warped, overlap = warp_into(img1, H, img2.shape)
+    if not overlap.any():
+        raise DegenerateGeometryError("the two views do not overlap under H (zero overlapping pixels)")
+    diff = cv2.absdiff(warped, img2)
+    diff[~overlap] = 0
+    return diff, overlap
+
+
+def tolerant_difference(img: np.ndarray, warped: np.ndarray, overlap: np.ndarray, radius: int) -> np.ndarray:
+    """Per-pixel difference that forgives a misalignment of up to ``radius`` pixels:
+    ``min over |dx|, |dy| <= radius of max over channels |img(x) - warped(x + d)|``.
+
+    A homography fitted to a dozen clicks is off by a pixel or two; on a tiled floor that leaves
+    bright lines along every grout edge in the plain difference. Objects displace by tens of
+    pixels, so a tolerance of one or two pixels removes the lines and keeps the objects.
+    """
+    a = img.astype(np.int16)
+    h, w = a.shape[:2]
+    padded = cv2.copyMakeBorder(warped, radius, radius, radius, radius, cv2.BORDER_REPLICATE).astype(np.int16)
+    best = None
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            shifted = padded[radius + dy : radius + dy + h, radius + dx : radius + dx + w]
+            d = np.abs(a - shifted)
+            d = d.max(axis=2) if d.ndim == 3 else d
+            best = d if best is None else np.minimum(best, d)
+    out = best.astype(np.uint8)
+    out[~overlap] = 0
+    return out
+
+
+def clean_difference(
+    diff: np.ndarray,
+    overlap: np.ndarray,
+    *,
+    threshold: float,
+    median_ksize: int,
+    open_radius: int,
+    close_radius: int,
+    min_area_px: int,
+    border_px: int,
+) -> np.ndarray:
+    """Difference image -> binary object mask (seed §3.2).
+
+    Grey level (``rgb2gray``'s weights), median filter against noise, threshold, morphological
+    opening (removes the thin residue of grout lines and resampling), closing (joins an
+    object's pieces), hole filling, and removal of regions under ``min_area_px``. Pixels within
+    ``border_px`` of the edge of the overlap are cleared: interpolation there mixes in the
+    black outside.
+    """
+    gray = cv2.cvtColor(diff, cv2.COLOR_RGB2GRAY) if diff.ndim == 3 else diff
+    if median_ksize > 1:
+        gray = cv2.medianBlur(gray, median_ksize)
+    binary = gray > threshold
+    if border_px > 0:
+        inner = cv2.erode(overlap.astype(np.uint8), np.ones((2 * border_px + 1,) * 2, np.uint8)).astype(bool)
+        binary &= inner
+    if open_radius > 0:
+        binary = cv2.morphologyEx(binary.astype(np.uint8), cv2.MORPH_OPEN, disk(open_radius).astype(np.uint8)).astype(
+            bool
+        )
+    if close_radius > 0:
+        binary = cv2.morphologyEx(binary.astype(np.uint8), cv2.MORPH_CLOSE, disk(close_radius).astype(np.uint8)).astype(
+            bool
+        )
+    binary = ndimage.binary_fill_holes(binary)
+    return remove_small_objects(binary, max_size=min_area_px - 1) if min_area_px > 1 else binary
+
+
+@dataclass(frozen=True)
+class Blob:
+    """One labelled region of the binary image."""
+
+    label: int
+    area_px: int
+    centroid: tuple[float, float]
+    contact: tuple[float, float]
+    bbox: tuple[int, int, int, int]  # min_row, min_col, max_row, max_col (exclusive)
+
+
+def contact_point(coords: np.ndarray, band_px: int) -> tuple[float, float]:
+    """Lowest point of a region: mean column of its pixels within ``band_px`` rows of its
+    bottom row, at that bottom row. ``coords`` are ``(row, col)`` pixels."""
+    bottom = coords[:, 0].max()
+    near = coords[coords[:, 0] >= bottom - band_px]
+    return float(near[:, 1].mean()), float(bottom)
+
+
+def find_blobs(binary: np.ndarray, *, contact_band_px: int) -> tuple[np.ndarray, list[Blob]]:
+    """Label the binary image (8-connectivity; MATLAB's ``bwlabel``) and measure each region."""
+    lab = label(binary, connectivity=2)
+    blobs = []
+    for reg in regionprops(lab):
+        cy, cx = reg.centroid
+        blobs.append(
+            Blob(
+                label=int(reg.label),
+                area_px=int(reg.area),
+                centroid=(float(cx), float(cy)),
+                contact=contact_point(reg.coords, contact_band_px),
+                bbox=tuple(int(v) for v in reg.bbox),
+            )
+        )
+    return lab, blobs
+
+
+def stats_matrix(blobs: list[Blob], H_world_from_img: np.ndarray) -> np.ndarray:
+    """The seed's ``stats``: 4 x N, one column per blob: image centroid ``x, y`` and its world
+    ``X, Y``. An empty ``(4, 0)`` array when there are no blobs."""
+    from pipeline.geometry import apply_homography
+
+    if not blobs:
+        return np.zeros((4, 0))
+    c = np.array([b.centroid for b in blobs])
+    return np.vstack([c.T, apply_homography(H_world_from_img, c).T])
+
+
+def distance_to_footprint(point: np.ndarray, kind: str, footprint) -> float:
+    """Distance (metres) from a floor point to an object's footprint, 0 inside it."""
+    x, y = point
+    if kind == "cylinder":
+        cx, cy, r = footprint
+        return max(0.0, float(np.hypot(x - cx, y - cy) - r))
+    x0, x1, y0, y1 = footprint
+    dx = max(x0 - x, 0.0, x - x1)
+    dy = max(y0 - y, 0.0, y - y1)
+    return float(np.hypot(dx, dy))
+
+
+def footprint_center(kind: str, footprint) -> np.ndarray:
+    if kind == "cylinder":
+        return np.array(footprint[:2], float)
+    x0, x1, y0, y1 = footprint
+    return np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+
+
+def require_overlap(overlap: np.ndarray, min_fraction: float) -> None:
+    frac = float(overlap.mean())
+    if frac < min_fraction:
+        raise DegenerateGeometryError(
+            f"the views overlap on {100 * frac:.2f}% of the image under the floor homography; at least "
+            f"{100 * min_fraction:g}% is needed (objects.min_overlap_fraction)"
+        )

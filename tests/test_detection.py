@@ -1,0 +1,224 @@
+"""Non-planar object detection: the homography-difference principle, clean-up and blobs."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline.camera import PinholeCamera
+from pipeline.detection import (
+    clean_difference,
+    contact_point,
+    detect_non_planar_objects,
+    distance_to_footprint,
+    find_blobs,
+    stats_matrix,
+    tolerant_difference,
+    warp_into,
+)
+from pipeline.errors import DegenerateGeometryError
+from pipeline.render.floore import CLUTTER, cluttered_scene, floor_camera
+from pipeline.render.raycast import SensorModel, render_image
+
+
+@pytest.fixture(scope="module")
+def views():
+    scene = cluttered_scene(0.31, 0)
+    out = {}
+    for k, name in enumerate(("floor6", "floor7")):
+        cam = floor_camera(name, 320, 240, 230)
+        img, lab = render_image(scene, cam, SensorModel(noise_sigma=1.0, supersample=2), np.random.default_rng(k))
+        out[name] = (cam, img, lab)
+    return out
+
+
+def _true_h(views):
+    from pipeline.camera import homography_between_views
+
+    return homography_between_views(views["floor6"][0], views["floor7"][0])
+
+
+def test_floor_cancels_and_objects_remain_under_the_true_homography(views):
+    """With the true floor homography, the difference is at noise level on bare floor and large
+    on the objects (ground truth: the renderer's per-pixel labels)."""
+    H76 = _true_h(views)
+    _, img6, lab6 = views["floor6"]
+    _, img7, lab7 = views["floor7"]
+    diff, overlap = detect_non_planar_objects(img7, img6, np.linalg.inv(H76))
+    warped, _ = warp_into(img7, np.linalg.inv(H76), img6.shape)
+    # at 320 x 240 the far grout lines are finer than a pixel: forgive the one-pixel resampling
+    g = tolerant_difference(img6, warped, overlap, 1)
+    # where floor6 sees bare floor and floor7's warped pixel is bare floor too
+    lab7_in_6, _ = warp_into(lab7.astype(np.float32), np.linalg.inv(H76), img6.shape)
+    both_floor = (lab6 == 0) & (np.rint(lab7_in_6) == 0) & overlap
+    both_floor = cv2.erode(both_floor.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+    assert np.percentile(g[both_floor], 99) < 20
+    # every solid stands out over a good part of its image (its sides and edges; the inside of a
+    # uniformly coloured object can match its own misplaced image), the flat paper nowhere
+    for k, o in enumerate(CLUTTER):
+        on = (lab6 == k + 1) & overlap
+        frac = float((g[on] > 30).mean())
+        assert (frac > 0.1) if o.kind != "flat" else (frac < 0.01), (o.name, frac)
+
+
+def test_flat_paper_does_not_stand_out(views):
+    H76 = _true_h(views)
+    _, img6, lab6 = views["floor6"]
+    _, img7, _ = views["floor7"]
+    diff, overlap = detect_non_planar_objects(img7, img6, np.linalg.inv(H76))
+    paper = [k + 1 for k, o in enumerate(CLUTTER) if o.kind == "flat"]
+    inner = cv2.erode(np.isin(lab6, paper).astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) & overlap
+    assert inner.sum() > 50
+    assert np.percentile(diff.max(axis=2)[inner], 95) < 20
+
+
+def test_tolerant_difference_forgives_a_one_pixel_shift(rng):
+    img = cv2.GaussianBlur(rng.integers(0, 255, (60, 80, 3), dtype=np.uint8), (0, 0), 1.0)
+    shifted = np.roll(img, 1, axis=1)
+    ov = np.ones(img.shape[:2], bool)
+    plain = np.abs(img.astype(int) - shifted.astype(int)).max(axis=2)[:, 2:-2]
+    tol = tolerant_difference(img, shifted, ov, 1)[:, 2:-2]
+    assert plain.mean() > 3
+    assert tol.max() == 0
+
+
+def test_views_that_do_not_overlap_are_refused(views):
+    _, img6, _ = views["floor6"]
+    H = np.array([[1.0, 0, 5000.0], [0, 1.0, 0], [0, 0, 1.0]])
+    with pytest.raises(DegenerateGeometryError, match="do not overlap"):
+        detect_non_planar_objects(img6, img6, H)
+
+
+def test_clean_up_keeps_big_regions_and_drops_specks(rng):
+    diff = np.zeros((100, 120), np.uint8)
+    diff[20:50, 20:45] = 200  # an object
+    diff[70:90, 80:110] = 200  # another
+    specks = rng.integers(0, 100 * 120, 40)
+    diff.flat[specks] = 255  # isolated noise pixels
+    binary = clean_difference(
+        diff,
+        np.ones_like(diff, bool),
+        threshold=30,
+        median_ksize=3,
+        open_radius=1,
+        close_radius=3,
+        min_area_px=50,
+        border_px=2,
+    )
+    lab, blobs = find_blobs(binary, contact_band_px=0)
+    assert len(blobs) == 2
+    # the opening rounds off each rectangle's four corner pixels, nothing more
+    assert sorted(b.area_px for b in blobs) == [20 * 30 - 4, 30 * 25 - 4]
+
+
+def test_contact_point_is_the_bottom_of_the_region():
+    rows, cols = np.mgrid[0:10, 0:10]
+    tri = np.column_stack([rows[rows >= cols], cols[rows >= cols]])  # lower triangle
+    x, y = contact_point(tri, band_px=0)
+    assert y == 9 and x == pytest.approx(4.5)
+
+
+def test_stats_is_four_by_n_and_empty_without_blobs():
+    assert stats_matrix([], np.eye(3)).shape == (4, 0)
+    binary = np.zeros((20, 20), bool)
+    binary[2:6, 2:6] = True
+    binary[10:14, 12:18] = True
+    _, blobs = find_blobs(binary, contact_band_px=0)
+    H = np.diag([0.01, 0.01, 1.0])
+    stats = stats_matrix(blobs, H)
+    assert stats.shape == (4, 2)
+    np.testing.assert_allclose(stats[2:], stats[:2] * 0.01)
+
+
+@pytest.mark.parametrize(
+    "point, kind, fp, expected",
+    [
+        ((0.5, 0.5), "box", (0, 1, 0, 1), 0.0),
+        ((2.0, 0.5), "box", (0, 1, 0, 1), 1.0),
+        ((2.0, 2.0), "box", (0, 1, 0, 1), np.sqrt(2)),
+        ((0.0, 0.0), "cylinder", (0, 0, 1), 0.0),
+        ((3.0, 4.0), "cylinder", (0, 0, 1), 4.0),
+    ],
+)
+def test_distance_to_footprint(point, kind, fp, expected):
+    assert distance_to_footprint(np.array(point), kind, fp) == pytest.approx(expected)
+
+
+def test_pinhole_round_trip(views):
+    cam: PinholeCamera = views["floor6"][0]
+    assert PinholeCamera.from_dict(cam.to_dict()).projection_matrix() == pytest.approx(cam.projection_matrix())
+
+
+@pytest.fixture(scope="module")
+def default_world_metrics(tmp_path_factory):
+    """The objects stage on the default world (default render and objects config), run through
+    its entry point on a scene folder holding only what the stage reads."""
+    import json
+    import subprocess
+    import sys
+
+    from pipeline import io, layout
+    from pipeline.config import CorrespondencesConfig, ObjectsConfig, RenderConfig
+    from pipeline.render.floore import build_floore
+
+    r = RenderConfig()
+    folder = tmp_path_factory.mktemp("default_world")
+    scene = build_floore(
+        seed=0,
+        width=r.image_width,
+        height=r.image_height,
+        focal_px=r.focal_px,
+        tile_size_m=0.31,
+        sensor=SensorModel(vignetting=r.vignetting, noise_sigma=r.noise_sigma, supersample=r.supersample),
+        n_points=r.n_clicks,
+        click_noise_px=r.click_noise_px,
+        margin_px=r.click_margin_px,
+    )
+    for v in ("floor6", "floor7"):
+        io.write_image(folder / f"{v}.jpg", scene.images[v], jpeg_quality=r.jpeg_quality)
+    for c in ("floor6_floor7", "floor6_world"):
+        io.write_csv(folder / "correspondences" / f"{c}.csv", scene.clicks[c].columns, scene.clicks[c].rows)
+    io.write_json(folder / layout.TRUTH_FLOORE, scene.truth)
+    io.write_masks(folder / layout.TRUTH_MASKS, {f"{v}/{o}": m for v, ms in scene.masks.items() for o, m in ms.items()})
+    out = tmp_path_factory.mktemp("default_world_out")
+    cmd = [
+        sys.executable,
+        "-m",
+        "pipeline.stages.objects",
+        "--scene",
+        "t",
+        "--params",
+        ObjectsConfig().model_dump_json(),
+        "--correspondences",
+        CorrespondencesConfig().model_dump_json(),
+        "--scene-dir",
+        str(folder),
+        "--truth",
+        str(folder / layout.TRUTH_FLOORE),
+        "--masks",
+        str(folder / layout.TRUTH_MASKS),
+        "--out-dir",
+        str(out),
+        "--out-metrics",
+        str(out / "objects.json"),
+        "--recording",
+        str(out / "objects.rrd"),
+    ]
+    subprocess.run(cmd, check=True, capture_output=True)
+    return json.loads((out / "objects.json").read_text())
+
+
+def test_default_world_every_solid_found_and_nothing_else(default_world_metrics):
+    m = default_world_metrics
+    assert m["recall"] == 1.0
+    assert m["precision"] == 1.0 and m["false_blobs"] == 0
+    assert m["flat_object_reported"] is False
+
+
+def test_ground_contact_beats_the_centroid(default_world_metrics):
+    """The seed notes a blob's centroid is not where an object stands; the contact point is
+    much closer to the true footprint for every object (truth: the renderer's footprints)."""
+    for name, o in default_world_metrics["objects"].items():
+        if o["solid"]:
+            assert o["contact_world_error_m"] < 0.25 * o["centroid_world_error_m"], name
