@@ -23,6 +23,7 @@ render:
   noise_sigma: 1.5       # sensor noise, 8-bit units
   vignetting: 0.10
   jpeg_quality: 92
+  distortion: [-0.015, 0.003, 0.0004, -0.0003, 0.0]   # k1 k2 p1 p2 k3 of Floor-E's lens
   n_clicks: 12           # simulated manual clicks per correspondence file
   click_noise_px: 0.5
   click_margin_px: 12.0
@@ -72,6 +73,21 @@ objects:
   min_overlap_fraction: 0.05
   max_output_pixels: 40000000
   jpeg_quality: 95
+
+# Checkerboard calibration, extrinsics and the hummingbird (seed 000 §4).
+calibration:
+  images_glob: "check[0-9]*.jpg"   # check1..check8
+  squares_x: 5                     # the seed's board: 5 x 7 squares of 30 mm
+  squares_y: 7
+  square_mm: 30.0
+  winx: 5                          # the toolbox's sub-pixel window (seed: winx = winy = 5)
+  winy: 5
+  detector: sb                     # sb (sector-based) or classic
+  distortion_model: k1k2p1p2k3
+  corner_order: marker             # corner 1 beside the board's red dot (check_convention.jpg)
+  min_views: 3
+  hummingbird_mm: [488.5, 151.5, 355.0]   # board frame of check_ext.jpg, in front of the blue can
+  origin_check_tol_px: 1.0
 
 # Seed 001: the webcam photograph of the printed worksheet (synthetic worksheet scenes only).
 render_worksheet:

@@ -106,6 +106,32 @@ def distort_normalized(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
     return np.column_stack([xd, yd])
 
 
+def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 30) -> np.ndarray:
+    """Invert :func:`distort_normalized` by fixed-point iteration (as OpenCV's
+    ``undistortPoints`` does): ``x <- (x_d - tangential(x)) / radial(x)``."""
+    k1, k2, p1, p2, k3 = dist
+    xd, yd = xy_d[:, 0], xy_d[:, 1]
+    x, y = xd.copy(), yd.copy()
+    for _ in range(iterations):
+        r2 = x * x + y * y
+        radial = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
+        dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        x = (xd - dx) / radial
+        y = (yd - dy) / radial
+    return np.column_stack([x, y])
+
+
+def undistort_pixels(camera: "PinholeCamera", xy: np.ndarray) -> np.ndarray:
+    """Ideal (undistorted) pixel positions of observed pixels ``xy`` (N, 2)."""
+    if not np.any(camera.dist):
+        return np.asarray(xy, dtype=np.float64)
+    K = camera.K
+    n = np.column_stack([xy, np.ones(len(xy))]) @ np.linalg.inv(K).T
+    u = undistort_normalized(n[:, :2], camera.dist)
+    return np.column_stack([u, np.ones(len(u))]) @ K.T[:, :2]
+
+
 def project_points(camera: PinholeCamera, X) -> np.ndarray:
     """Project world points ``(N, 3)`` to pixels ``(N, 2)``; points behind the camera give NaN."""
     X = np.asarray(X, dtype=np.float64).reshape(-1, 3)

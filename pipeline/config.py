@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from pipeline.errors import ConfigError
 
@@ -57,10 +57,11 @@ class SyntheticScene(_Model):
 
 
 class FolderScene(_Model):
-    """A user's own folder in the scene-folder layout (see README, "Your own scene")."""
+    """A user's own folder in the scene-folder layout (see README, "Your own scene").
+    ``kind: calibration`` is a folder of checkerboard photographs alone (intrinsics only)."""
 
     source: Literal["folder"]
-    kind: SceneKind = "floore"
+    kind: Literal["floore", "worksheet", "calibration"] = "floore"
     path: Path
     tile_size_m: float = Field(0.31, gt=0.01, le=5.0)
 
@@ -96,6 +97,9 @@ class RenderConfig(_Model):
     vignetting: float = Field(0.10, ge=0.0, le=0.9)
     #: quality of the scene's JPEG photographs
     jpeg_quality: int = Field(92, ge=10, le=100)
+    #: Floor-E's lens distortion (OpenCV k1, k2, p1, p2, k3): a mild barrel, about 4 px at
+    #: the image corners at 640 x 480
+    distortion: tuple[float, float, float, float, float] = (-0.015, 0.003, 0.0004, -0.0003, 0.0)
     #: simulated manual clicks per correspondence file (more than the 4 of a minimal fit)
     n_clicks: int = Field(12, ge=4, le=200)
     #: click noise per coordinate, pixels (a careful person with cpselect: about 0.5 px)
@@ -193,6 +197,39 @@ class ObjectsConfig(_Model):
     min_overlap_fraction: float = Field(0.05, gt=0.0, le=1.0)
     max_output_pixels: int = Field(40_000_000, ge=1000, le=2_000_000_000)
     jpeg_quality: int = Field(95, ge=10, le=100)
+
+
+class CalibrationConfig(_Model):
+    """Checkerboard calibration, extrinsics and projection (seed 000 §4)."""
+
+    #: the calibration photographs in the scene folder (the seed's check1..check8)
+    images_glob: str = "check[0-9]*.jpg"
+    #: squares of the printed board (the seed's 5 x 7 squares of 30 mm)
+    squares_x: int = Field(5, ge=3, le=100)
+    squares_y: int = Field(7, ge=3, le=100)
+    square_mm: float = Field(30.0, gt=0.0, le=10000.0)
+    #: the toolbox's sub-pixel window half-size (seed: winx = winy = 5)
+    winx: int = Field(5, ge=1, le=50)
+    winy: int = Field(5, ge=1, le=50)
+    #: ``sb``: OpenCV's sector-based detector (sub-pixel from the start); ``classic``: the
+    #: quad-based one, several pixels off on small or strongly tilted boards
+    detector: Literal["sb", "classic"] = "sb"
+    distortion_model: Literal["none", "k1k2", "k1k2p1p2", "k1k2p1p2k3"] = "k1k2p1p2k3"
+    #: corner order of the extrinsics view: ``marker``: corner 1 is the grid corner beside the
+    #: board's red dot (needed when the pattern is symmetric under a half turn); ``opencv``:
+    #: OpenCV's order as it comes
+    corner_order: Literal["marker", "opencv"] = "marker"
+    min_views: int = Field(3, ge=3, le=1000)
+    #: the hummingbird (board frame, mm): hovering 0.36 m above the floor in front of the blue can
+    hummingbird_mm: tuple[float, float, float] = (488.5, 151.5, 355.0)
+    #: M must map the board origin onto the detected corner 1 within this distance
+    origin_check_tol_px: float = Field(1.0, gt=0.0, le=100.0)
+
+    @model_validator(mode="after")
+    def _board_has_corners(self):
+        if (self.squares_x - 1) * (self.squares_y - 1) < 4:
+            raise ValueError("the board needs at least 2 x 2 inner corners")
+        return self
 
 
 class RenderWorksheetConfig(_Model):
@@ -353,6 +390,7 @@ class PipelineConfig(_Model):
     warps: WarpsConfig = WarpsConfig()
     overhead: OverheadConfig = OverheadConfig()
     objects: ObjectsConfig = ObjectsConfig()
+    calibration: CalibrationConfig = CalibrationConfig()
     render_worksheet: RenderWorksheetConfig = RenderWorksheetConfig()
     worksheet: WorksheetConfig = WorksheetConfig()
     arm: ArmConfig = ArmConfig()
@@ -377,6 +415,7 @@ STAGES = (
     "warps",
     "overhead",
     "objects",
+    "calibration",
     "render_worksheet",
     "worksheet",
     "arm",

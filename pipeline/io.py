@@ -222,3 +222,23 @@ def read_masks(path) -> dict[str, np.ndarray]:
     _require_file(path)
     with np.load(path, allow_pickle=False) as data:
         return {k: data[k] for k in data.files}
+
+
+def write_labels(path, labels: np.ndarray) -> None:
+    """A label image (0 = background) as a lossless 16-bit PNG."""
+    labels = np.asarray(labels)
+    if labels.max(initial=0) > 65535:
+        raise ValueError(f"{path}: {labels.max()} labels do not fit a 16-bit PNG")
+    ok, buf = cv2.imencode(".png", labels.astype(np.uint16))
+    if not ok:
+        raise ValueError(f"{path}: OpenCV could not encode the label image")
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(buf.tobytes())
+
+
+def read_labels(path) -> np.ndarray:
+    path = Path(path)
+    arr = cv2.imdecode(np.frombuffer(_require_file(path), np.uint8), cv2.IMREAD_UNCHANGED)
+    if arr is None or arr.ndim != 2:
+        raise InputFileError(f"{path}: expected a single-channel label PNG")
+    return arr.astype(np.int64)

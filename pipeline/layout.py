@@ -26,6 +26,14 @@ FLOOR6_FLOOR7 = "correspondences/floor6_floor7.csv"
 #: ``x,y,X,Y``: tile corners clicked in floor6.jpg and their world position in metres.
 FLOOR6_WORLD_CSV = "correspondences/floor6_world.csv"
 
+#: Calibration photographs of seed 000 §4 (the board held up; the board on the floor; the
+#: corner-numbering convention).
+CHECKS = tuple(f"check{k}.jpg" for k in range(1, 9))
+CHECK_EXT = "check_ext.jpg"
+CHECK_CONVENTION = "check_convention.jpg"
+TRUTH_CALIBRATION = "truth/calibration.json"
+RENDERED_CHECKS = (*CHECKS, CHECK_EXT, CHECK_CONVENTION, TRUTH_CALIBRATION)
+
 #: Ground truth of a rendered Floor-E scene (cameras, plane homographies, world, objects).
 TRUTH_FLOORE = "truth/floore.json"
 #: Per-view object masks of the cluttered views (``<view>/<object>`` boolean arrays).

@@ -211,3 +211,17 @@ def log_world_map(
             ),
             static=True,
         )
+
+
+def log_points3d(rec, entity: str, pts: np.ndarray, *, color=COLORS["observed"], radius: float = 0.01) -> None:
+    rec.log(entity, rr.Points3D(np.asarray(pts, dtype=np.float64).reshape(-1, 3), colors=color, radii=radius), static=True)
+
+
+def log_board_poses(rec, entity: str, boards: list[np.ndarray], inner: tuple[int, int]) -> None:
+    """Each calibration board pose as the outline of its inner corners (3-D, metres)."""
+    nx, ny = inner
+    outlines = []
+    for pts in boards:
+        grid = np.asarray(pts).reshape(ny, nx, 3)
+        outlines.append(np.vstack([grid[0, 0], grid[0, -1], grid[-1, -1], grid[-1, 0], grid[0, 0]]))
+    rec.log(entity, rr.LineStrips3D(outlines, colors=(255, 200, 0), radii=0.002, labels=[f"view {k + 1}" for k in range(len(boards))]), static=True)

@@ -45,6 +45,7 @@ CFG = _load()
 SCENES = dict(CFG.scenes)
 SYNTHETIC = [name for name, s in SCENES.items() if s.source == "synthetic"]
 FLOORE = [name for name, s in SCENES.items() if s.kind == "floore"]
+CALIBRATION_ONLY = [name for name, s in SCENES.items() if s.kind == "calibration"]
 WORKSHEET = [name for name, s in SCENES.items() if s.kind == "worksheet"]
 NONE_MATCHES = "(?!x)x"
 
@@ -149,12 +150,49 @@ def worksheet_targets(scene):
     return files + [f"results/{scene}/recordings/{s}.rrd" for s in ("worksheet", "control")]
 
 
+def calibration_targets(scene, full):
+    d = f"results/{scene}/deliverables"
+    files = [f"{d}/sec4_1.mat", f"results/{scene}/metrics/calibration.json", f"results/{scene}/recordings/calibration.rrd"]
+    return files + ([f"{d}/sec4_2.mat", f"{d}/sec4_3.mat"] if full else [])
+
+
 def scene_targets(scene):
     s = SCENES[scene]
-    targets = floore_targets(scene) if s.kind == "floore" else worksheet_targets(scene)
+    if s.kind == "floore":
+        targets = floore_targets(scene) + calibration_targets(scene, full=True)
+    elif s.kind == "worksheet":
+        targets = worksheet_targets(scene)
+    else:
+        targets = calibration_targets(scene, full=False)
     if s.source == "synthetic":
         targets.append(f"results/{scene}/recordings/scene.rrd")
+        if s.kind == "floore":
+            targets.append(f"results/{scene}/recordings/scene_checks.rrd")
     return targets
+
+
+def calibration_images(wildcards):
+    """The checkerboard photographs: the rendered check1..8, or the folder's glob matches."""
+    s = SCENES[wildcards.scene]
+    if s.source == "synthetic":
+        return [f"results/{wildcards.scene}/scene/{n}" for n in layout.CHECKS]
+    files = sorted(str(p) for p in Path(s.path).glob(CFG.calibration.images_glob))
+    if not files:
+        raise WorkflowError(f"scenes.{wildcards.scene}: no file in {s.path} matches calibration.images_glob = {CFG.calibration.images_glob!r}")
+    return files
+
+
+def calibration_truth(wildcards):
+    if SCENES[wildcards.scene].source == "synthetic":
+        return [f"results/{wildcards.scene}/scene/{layout.TRUTH_CALIBRATION}"]
+    return []
+
+
+def calibration_truth_args(wildcards):
+    if SCENES[wildcards.scene].source != "synthetic":
+        return ""
+    d = f"results/{wildcards.scene}/scene"
+    return f"--truth-calibration {d}/{layout.TRUTH_CALIBRATION} --truth-floore {d}/{layout.TRUTH_FLOORE} --masks {d}/{layout.TRUTH_MASKS}"
 
 
 def all_targets():

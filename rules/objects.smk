@@ -13,6 +13,7 @@ rule objects:
         binary="results/{scene}/deliverables/binaryDiffImage.jpg",
         worldmap="results/{scene}/deliverables/worldmap.jpg",
         mat="results/{scene}/deliverables/sec3_3.mat",
+        labels="results/{scene}/work/floor6_blobs.png",
         metrics="results/{scene}/metrics/objects.json",
         rrd="results/{scene}/recordings/objects.rrd",
     params:
@@ -30,4 +31,4 @@ rule objects:
     shell:
         "{PY:q} -m pipeline.stages.objects --scene {wildcards.scene} --params {params.cfg:q}"
         " --correspondences {params.corr:q} --scene-dir {params.scene_dir:q} {params.truth} {params.masks}"
-        " --out-dir results/{wildcards.scene}/deliverables --out-metrics {output.metrics} --recording {output.rrd} 2> {log}"
+        " --out-dir results/{wildcards.scene}/deliverables --out-labels {output.labels} --out-metrics {output.metrics} --recording {output.rrd} 2> {log}"

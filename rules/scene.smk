@@ -51,3 +51,24 @@ rule render_worksheet:
     shell:
         "{PY:q} -m pipeline.stages.render_scene --scene {wildcards.scene} --params {params.render:q}"
         " --scene-params {params.scene:q} --out-dir results/{wildcards.scene}/scene --recording {output.rrd} 2> {log}"
+
+
+rule render_checks:
+    input:
+        code=RENDER_CODE + code("render/floore.py", "render/board.py", "render/checks.py", "draw.py"),
+    output:
+        images=expand("results/{{scene}}/scene/{name}", name=(*layout.CHECKS, layout.CHECK_EXT, layout.CHECK_CONVENTION)),
+        truth=f"results/{{scene}}/scene/{layout.TRUTH_CALIBRATION}",
+        rrd="results/{scene}/recordings/scene_checks.rrd",
+    params:
+        render=P["render"],
+        scene=scene_param,
+    wildcard_constraints:
+        scene=one_of(set(SYNTHETIC) & set(FLOORE)),
+    log:
+        "logs/{scene}/render_checks.log",
+    resources:
+        mem_mb=800,
+    shell:
+        "{PY:q} -m pipeline.stages.render_scene --scene {wildcards.scene} --params {params.render:q} --part checks"
+        " --scene-params {params.scene:q} --out-dir results/{wildcards.scene}/scene --recording {output.rrd} 2> {log}"

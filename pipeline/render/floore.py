@@ -135,15 +135,15 @@ def cluttered_scene(tile_size_m: float, seed: int) -> Scene:
     return Scene(primitives=prims, light=base.light, ambient=base.ambient)
 
 
-def floor_camera(name: str, width: int, height: int, focal_px: float) -> PinholeCamera:
-    """The ideal-lens camera of floor view ``name`` (a key of :data:`FLOOR_VIEWS` or
-    :data:`CLUTTER_VIEWS`)."""
+def floor_camera(name: str, width: int, height: int, focal_px: float, dist=None) -> PinholeCamera:
+    """Floor-E's camera at view ``name`` (a key of :data:`FLOOR_VIEWS` or :data:`CLUTTER_VIEWS`),
+    with lens distortion ``dist`` (OpenCV's ``k1, k2, p1, p2, k3``; ``None`` = ideal)."""
     eye, target = {**FLOOR_VIEWS, **CLUTTER_VIEWS}[name]
     scale = width / 640.0
     eye = np.asarray(eye)
     R, t = look_at(eye, target)
     K = intrinsics(focal_px, focal_px, (width - 1) / 2 + 3.0 * scale, (height - 1) / 2 - 2.0 * scale)
-    return PinholeCamera(K=K, R=R, t=t, width=width, height=height)
+    return PinholeCamera(K=K, R=R, t=t, width=width, height=height, dist=dist)
 
 
 def visible_tile_corners(cameras: list[PinholeCamera], tile_size_m: float, margin_px: float, span: int = 12):
@@ -234,13 +234,14 @@ def build_floore(
     n_points: int,
     click_noise_px: float,
     margin_px: float,
+    dist=None,
 ) -> RenderedScene:
     """Render Floor-E's views (``floor1..3``, the cluttered ``floor6``, ``floor7``) with the
     clicks and the truth (cameras, plane homographies, objects and their masks)."""
     scene = floor_scene(tile_size_m, seed)
     clutter = cluttered_scene(tile_size_m, seed)
     out = RenderedScene()
-    cams = {name: floor_camera(name, width, height, focal_px) for name in (*FLOOR_VIEWS, *CLUTTER_VIEWS)}
+    cams = {name: floor_camera(name, width, height, focal_px, dist) for name in (*FLOOR_VIEWS, *CLUTTER_VIEWS)}
     labels = {}
     for k, (name, cam) in enumerate(cams.items()):
         rng = np.random.default_rng([seed, 1000 + k])
@@ -283,6 +284,7 @@ def build_floore(
             "floor3_from_floor2": homography_between_views(cams["floor2"], cams["floor3"]).tolist(),
             "floor2_from_world": homography_image_from_plane(cams["floor2"]).tolist(),
             "floor7_from_floor6": homography_between_views(cams["floor6"], cams["floor7"]).tolist(),
+            "note": "exact for the ideal projection; the views also carry the lens distortion of views.*.dist",
         },
         "world_frame": {
             "origin_tile": list(WORLD_ORIGIN_TILE),

@@ -23,7 +23,7 @@ from typing import Callable, Protocol
 import cv2
 import numpy as np
 
-from pipeline.camera import PinholeCamera
+from pipeline.camera import PinholeCamera, undistort_pixels
 from pipeline.render.texture import linear_to_srgb, srgb_to_linear
 
 _EPS = 1e-7
@@ -113,6 +113,11 @@ class SensorModel:
     #: standard deviation of additive noise, in 8-bit digital numbers
     noise_sigma: float = 1.5
     supersample: int = 3
+    #: pixels whose base samples disagree by more than ``edge_threshold`` (linear radiance) are
+    #: sampled again on an ``edge_supersample`` grid: edges (grout lines, board corners, object
+    #: outlines) get accurate coverage without paying for it on flat areas. 0 = off.
+    edge_supersample: int = 6
+    edge_threshold: float = 0.02
 
 
 def _nearest_hit(primitives, origins, dirs):
@@ -162,47 +167,68 @@ def _sample_offsets(s: int) -> np.ndarray:
     return np.column_stack([gx.ravel(), gy.ravel()])
 
 
-def _undistort(camera: PinholeCamera, xy: np.ndarray) -> np.ndarray:
-    """Ideal pixel positions of distorted pixel positions ``xy`` (OpenCV's iterative inverse)."""
-    if not np.any(camera.dist):
-        return xy
-    und = cv2.undistortPointsIter(
-        xy.reshape(-1, 1, 2),
-        camera.K,
-        camera.dist,
-        R=None,
-        P=camera.K,
-        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10),
-    )
-    return und.reshape(-1, 2)
+_IDEAL_SAMPLES: dict = {}
 
 
-def render_radiance(scene: Scene, camera: PinholeCamera, supersample: int = 3, chunk_rows: int = 64):
-    """Mean linear radiance per pixel ``(rows, cols, 3)`` and the majority primitive index per
-    pixel ``(rows, cols)`` (-1 = background), by supersampled ray casting."""
+def _ideal_samples(camera: PinholeCamera, supersample: int) -> np.ndarray:
+    """Ideal (undistorted) positions of every supersample of the image, ``(rows * cols * s^2, 2)``
+    in row-major pixel order. Views of one camera share its lens, so this is computed once per
+    intrinsics and lens and reused."""
+    key = (camera.K.tobytes(), camera.dist.tobytes(), camera.width, camera.height, supersample)
+    if key not in _IDEAL_SAMPLES:
+        offsets = _sample_offsets(supersample)
+        gx, gy = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
+        pix = np.column_stack([gx.ravel(), gy.ravel()])
+        samples = (pix[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
+        _IDEAL_SAMPLES.clear()
+        _IDEAL_SAMPLES[key] = undistort_pixels(camera, samples)
+    return _IDEAL_SAMPLES[key]
+
+
+def _cast(scene: Scene, camera: PinholeCamera, ideal: np.ndarray):
+    d_cam = np.column_stack([ideal, np.ones(len(ideal))]) @ np.linalg.inv(camera.K).T
+    dirs = d_cam @ camera.R
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    return shade(scene, np.broadcast_to(camera.center, dirs.shape), dirs)
+
+
+def render_radiance(
+    scene: Scene,
+    camera: PinholeCamera,
+    supersample: int = 3,
+    chunk_rows: int = 64,
+    *,
+    edge_supersample: int = 0,
+    edge_threshold: float = 0.02,
+):
+    """Mean linear radiance per pixel ``(rows, cols, 3)`` and a primitive index per pixel
+    ``(rows, cols)`` (-1 = background), by supersampled ray casting, with adaptive refinement
+    of edge pixels (see :class:`SensorModel`)."""
     w, h = camera.width, camera.height
     offsets = _sample_offsets(supersample)
     radiance = np.empty((h, w, 3))
     labels = np.empty((h, w), dtype=np.int64)
-    Kinv = np.linalg.inv(camera.K)
-    center = camera.center
-    xs = np.arange(w, dtype=np.float64)
+    all_ideal = _ideal_samples(camera, supersample)
+    per_row = w * len(offsets)
     for r0 in range(0, h, chunk_rows):
         rows = np.arange(r0, min(h, r0 + chunk_rows), dtype=np.float64)
-        gx, gy = np.meshgrid(xs, rows)
-        pix = np.column_stack([gx.ravel(), gy.ravel()])
-        samples = (pix[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
-        ideal = _undistort(camera, samples)
-        d_cam = np.column_stack([ideal, np.ones(len(ideal))]) @ Kinv.T
-        dirs = d_cam @ camera.R
-        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-        origins = np.broadcast_to(center, dirs.shape)
-        rad, k = shade(scene, origins, dirs)
+        ideal = all_ideal[r0 * per_row : (r0 + len(rows)) * per_row]
+        rad, k = _cast(scene, camera, ideal)
         ns = len(offsets)
-        rad = rad.reshape(-1, ns, 3).mean(axis=1)
+        rad = rad.reshape(-1, ns, 3)
         k = k.reshape(-1, ns)
-        # centre-most sample decides the label (ties impossible: one sample)
-        lab = k[:, ns // 2]
+        lab = k[:, ns // 2]  # one sample decides the label: the centre sample for odd supersampling
+        spread = (rad.max(axis=1) - rad.min(axis=1)).max(axis=1)
+        rad = rad.mean(axis=1)
+        if edge_supersample > supersample:
+            edge = np.flatnonzero(spread > edge_threshold)
+            if len(edge):
+                hi = _sample_offsets(edge_supersample)
+                gx, gy = np.meshgrid(np.arange(w, dtype=np.float64), rows)
+                pix = np.column_stack([gx.ravel(), gy.ravel()])[edge]
+                samples = (pix[:, None, :] + hi[None, :, :]).reshape(-1, 2)
+                rad_hi, _ = _cast(scene, camera, undistort_pixels(camera, samples))
+                rad[edge] = rad_hi.reshape(len(edge), len(hi), 3).mean(axis=1)
         n_rows = len(rows)
         radiance[r0 : r0 + n_rows] = rad.reshape(n_rows, w, 3)
         labels[r0 : r0 + n_rows] = lab.reshape(n_rows, w)
@@ -223,7 +249,9 @@ def expose(radiance: np.ndarray, sensor: SensorModel, rng: np.random.Generator) 
 
 def render_image(scene: Scene, camera: PinholeCamera, sensor: SensorModel, rng: np.random.Generator):
     """Render one photograph: ``(rows, cols, 3)`` uint8 RGB and the per-pixel primitive labels."""
-    radiance, labels = render_radiance(scene, camera, sensor.supersample)
+    radiance, labels = render_radiance(
+        scene, camera, sensor.supersample, edge_supersample=sensor.edge_supersample, edge_threshold=sensor.edge_threshold
+    )
     return expose(radiance, sensor, rng), labels
 
 

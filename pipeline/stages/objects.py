@@ -197,6 +197,7 @@ def main(args) -> None:
     io.write_image(out / "binaryDiffImage.jpg", (binary * 255).astype(np.uint8), jpeg_quality=cfg.jpeg_quality)
     io.write_image(out / "worldmap.jpg", worldmap, jpeg_quality=cfg.jpeg_quality)
     io.write_mat(out / "sec3_3.mat", {"imgpts": imgpts, "worldpts": worldpts, "H": H_world, "stats": stats})
+    io.write_labels(args.out_labels, lab)
     io.write_json(args.out_metrics, metrics)
 
     views = ["floor6", "floor7", "floor7_to_6", "diff", "binary", "worldmap"]
@@ -227,11 +228,12 @@ def cli(argv=None) -> None:
     p.add_argument("--truth", type=optional_path, default=None)
     p.add_argument("--masks", type=optional_path, default=None)
     p.add_argument("--out-dir", required=True)
+    p.add_argument("--out-labels", required=True, help="the blob label image of floor6 (16-bit PNG)")
     p.add_argument("--out-metrics", required=True)
     p.add_argument("--recording", required=True)
     args = p.parse_args(argv)
     out = Path(args.out_dir)
-    files = [
+    files = [Path(args.out_labels)] + [
         out / f
         for f in (
             "floor6_to_7.jpg",

@@ -19,7 +19,8 @@ from pipeline.config import (
     parse_slice,
 )
 from pipeline.geometry import apply_homography
-from pipeline.render.floore import build_floore
+from pipeline.render.checks import build_checks
+from pipeline.render.floore import build_floore, floor_camera
 from pipeline.render.raycast import SensorModel
 from pipeline.render.worksheet import build_worksheet
 from pipeline.stages._cli import log, parser, run
@@ -47,6 +48,7 @@ def render_floore(args, scene: SyntheticScene, out: Path) -> None:
         n_points=cfg.n_clicks,
         click_noise_px=cfg.click_noise_px,
         margin_px=cfg.click_margin_px,
+        dist=cfg.distortion,
     )
     for name, image in rendered.images.items():
         io.write_image(out / f"{name}.jpg", image, jpeg_quality=cfg.jpeg_quality)
@@ -106,22 +108,42 @@ def render_sheet(args, scene: SyntheticScene, out: Path) -> None:
         )
 
 
+def render_checks(args, scene: SyntheticScene, out: Path) -> None:
+    cfg: RenderConfig = parse_slice(RenderConfig, args.params, "render")
+    focal = cfg.focal_px * cfg.image_width / 640.0
+    sensor = SensorModel(vignetting=cfg.vignetting, noise_sigma=cfg.noise_sigma, supersample=cfg.supersample)
+    camera = floor_camera("floor6", cfg.image_width, cfg.image_height, focal, cfg.distortion)
+    log.info("rendering the calibration views with floor6's camera")
+    rendered = build_checks(seed=scene.seed, camera=camera, tile_size_m=scene.tile_size_m, sensor=sensor)
+    for name, image in rendered.images.items():
+        io.write_image(out / f"{name}.jpg", image, jpeg_quality=cfg.jpeg_quality)
+        log.info("wrote %s.jpg", name)
+    io.write_json(out / layout.TRUTH_CALIBRATION, rendered.truth)
+    with record.recording(args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views("world", [], with_world=True)) as rec:
+        record.log_camera(rec, "/world/camera/floore", camera, rendered.images["check_ext"])
+        record.log_floor_grid(rec, "/world/floor", scene.tile_size_m, (-1, 10), (-2, 10))
+
+
 def main(args) -> None:
     scene: SyntheticScene = parse_slice(SyntheticScene, args.scene_params, f"scenes.{args.scene}")
     out = Path(args.out_dir)
-    if scene.kind == "floore":
-        render_floore(args, scene, out)
-    else:
+    if scene.kind == "worksheet":
         render_sheet(args, scene, out)
+    elif args.part == "checks":
+        render_checks(args, scene, out)
+    else:
+        render_floore(args, scene, out)
 
 
 def cli(argv=None) -> None:
     p = parser(STAGE, __doc__.splitlines()[0])
     p.add_argument("--scene-params", required=True)
+    p.add_argument("--part", choices=("views", "checks"), default="views", help="floore scenes: the floor views or the calibration views")
     p.add_argument("--out-dir", required=True)
     p.add_argument("--recording", required=True)
     args = p.parse_args(argv)
-    outs = [Path(args.out_dir) / f for f in layout.RENDERED_FLOORE + layout.RENDERED_WORKSHEET] + [Path(args.recording)]
+    files = {"views": layout.RENDERED_FLOORE + layout.RENDERED_WORKSHEET, "checks": layout.RENDERED_CHECKS}[args.part]
+    outs = [Path(args.out_dir) / f for f in files] + [Path(args.recording)]
     run(STAGE, main, args, outs)
 
 
