@@ -86,7 +86,7 @@ calibration:
   distortion_model: k1k2p1p2k3
   corner_order: marker             # corner 1 beside the board's red dot (check_convention.jpg)
   min_views: 3
-  hummingbird_mm: [488.5, 151.5, 355.0]   # board frame of check_ext.jpg, in front of the blue can
+  hummingbird_mm: [288.5, 341.5, 355.0]   # board frame of check_ext.jpg (mm), in front of the blue can
   origin_check_tol_px: 1.0
 
 # Seed 001: the webcam photograph of the printed worksheet (synthetic worksheet scenes only).

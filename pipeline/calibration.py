@@ -42,7 +42,9 @@ def board_points(inner: tuple[int, int], square: float) -> np.ndarray:
     return np.column_stack([i.ravel() * square, j.ravel() * square, np.zeros(nx * ny)]).astype(np.float64)
 
 
-def find_corners(gray: np.ndarray, inner: tuple[int, int], win: tuple[int, int], detector: str = "sb") -> np.ndarray | None:
+def find_corners(
+    gray: np.ndarray, inner: tuple[int, int], win: tuple[int, int], detector: str = "sb"
+) -> np.ndarray | None:
     """Inner corners ``(nx * ny, 2)`` refined to sub-pixel accuracy, or ``None`` if not found.
 
     ``detector="sb"`` uses OpenCV's sector-based detector (``findChessboardCornersSB``), whose
@@ -65,7 +67,9 @@ def find_corners(gray: np.ndarray, inner: tuple[int, int], win: tuple[int, int],
     return np.asarray(refined, dtype=np.float64).reshape(-1, 2)
 
 
-def red_marker(image: np.ndarray, near: np.ndarray | None = None, reach_px: float = 0.0, min_area_px: int = 8) -> np.ndarray | None:
+def red_marker(
+    image: np.ndarray, near: np.ndarray | None = None, reach_px: float = 0.0, min_area_px: int = 8
+) -> np.ndarray | None:
     """Centroids ``(M, 2)`` of strongly red regions (the board's corner-1 marker), keeping only
     those within ``reach_px`` of the bounding box of ``near`` (the detected corners) when given,
     so that red things elsewhere in the scene are not taken for the marker."""
@@ -88,14 +92,20 @@ def order_by_marker(corners: np.ndarray, inner: tuple[int, int], markers: np.nda
     rows along the board's ``X``.
     """
     if markers is None or len(markers) == 0:
-        raise CalibrationError(f"{source}: no corner-1 marker (red dot) found; set calibration.corner_order: opencv for an unmarked board")
+        raise CalibrationError(
+            f"{source}: no corner-1 marker (red dot) found; set calibration.corner_order: opencv for an unmarked board"
+        )
     nx, ny = inner
     grid = corners.reshape(ny, nx, 2)
     ends = {(0, 0): grid[0, 0], (0, 1): grid[0, -1], (1, 0): grid[-1, 0], (1, 1): grid[-1, -1]}
     spacing = float(np.median(np.linalg.norm(np.diff(grid[0], axis=0), axis=1)))
-    dist, (flip_rows, flip_cols) = min((float(np.linalg.norm(markers - p, axis=1).min()), key) for key, p in ends.items())
+    dist, (flip_rows, flip_cols) = min(
+        (float(np.linalg.norm(markers - p, axis=1).min()), key) for key, p in ends.items()
+    )
     if dist > 4 * spacing:
-        raise CalibrationError(f"{source}: the red marker is {dist:.0f} px from every board corner; cannot fix corner 1")
+        raise CalibrationError(
+            f"{source}: the red marker is {dist:.0f} px from every board corner; cannot fix corner 1"
+        )
     if flip_rows:
         grid = grid[::-1]
     if flip_cols:
@@ -113,7 +123,9 @@ class Calibration:
     tvecs: list[np.ndarray]
 
 
-def calibrate(object_points: list[np.ndarray], image_points: list[np.ndarray], image_size: tuple[int, int], model: str) -> Calibration:
+def calibrate(
+    object_points: list[np.ndarray], image_points: list[np.ndarray], image_size: tuple[int, int], model: str
+) -> Calibration:
     """Intrinsics from several views of the board (Zhang 2000), OpenCV's implementation.
 
     Raises
@@ -132,13 +144,21 @@ def calibrate(object_points: list[np.ndarray], image_points: list[np.ndarray], i
     for o, p, rv, tv in zip(obj, img, rvecs, tvecs):
         proj, _ = cv2.projectPoints(o, rv, tv, K, dist)
         per_view.append(float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - p.reshape(-1, 2)) ** 2, axis=1)))))
-    return Calibration(K=K, dist=np.asarray(dist).ravel()[:5], rms_px=float(rms), per_view_rms_px=per_view,
-                       rvecs=list(rvecs), tvecs=list(tvecs))
+    return Calibration(
+        K=K,
+        dist=np.asarray(dist).ravel()[:5],
+        rms_px=float(rms),
+        per_view_rms_px=per_view,
+        rvecs=list(rvecs),
+        tvecs=list(tvecs),
+    )
 
 
 def board_pose(obj: np.ndarray, img: np.ndarray, K: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(R, t)`` of the board (camera from board) by ``cv2.solvePnP`` (iterative, LM-refined)."""
-    ok, rvec, tvec = cv2.solvePnP(obj.astype(np.float64), img.astype(np.float64).reshape(-1, 1, 2), K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
+    ok, rvec, tvec = cv2.solvePnP(
+        obj.astype(np.float64), img.astype(np.float64).reshape(-1, 1, 2), K, dist, flags=cv2.SOLVEPNP_ITERATIVE
+    )
     if not ok:
         raise CalibrationError("solvePnP found no pose for the board")
     R, _ = cv2.Rodrigues(rvec)
@@ -148,7 +168,9 @@ def board_pose(obj: np.ndarray, img: np.ndarray, K: np.ndarray, dist: np.ndarray
 def project(X: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
     """Pixels ``(N, 2)`` of board-frame points ``(N, 3)``, distortion included (OpenCV's model)."""
     rvec, _ = cv2.Rodrigues(np.asarray(R, dtype=np.float64))
-    pts, _ = cv2.projectPoints(np.asarray(X, dtype=np.float64).reshape(-1, 1, 3), rvec, np.asarray(t, dtype=np.float64), K, dist)
+    pts, _ = cv2.projectPoints(
+        np.asarray(X, dtype=np.float64).reshape(-1, 1, 3), rvec, np.asarray(t, dtype=np.float64), K, dist
+    )
     return pts.reshape(-1, 2)
 
 

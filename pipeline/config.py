@@ -18,7 +18,14 @@ from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from pipeline.errors import ConfigError
 
@@ -221,7 +228,7 @@ class CalibrationConfig(_Model):
     corner_order: Literal["marker", "opencv"] = "marker"
     min_views: int = Field(3, ge=3, le=1000)
     #: the hummingbird (board frame, mm): hovering 0.36 m above the floor in front of the blue can
-    hummingbird_mm: tuple[float, float, float] = (488.5, 151.5, 355.0)
+    hummingbird_mm: tuple[float, float, float] = (288.5, 341.5, 355.0)
     #: M must map the board origin onto the detected corner 1 within this distance
     origin_check_tol_px: float = Field(1.0, gt=0.0, le=100.0)
 

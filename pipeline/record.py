@@ -214,7 +214,9 @@ def log_world_map(
 
 
 def log_points3d(rec, entity: str, pts: np.ndarray, *, color=COLORS["observed"], radius: float = 0.01) -> None:
-    rec.log(entity, rr.Points3D(np.asarray(pts, dtype=np.float64).reshape(-1, 3), colors=color, radii=radius), static=True)
+    rec.log(
+        entity, rr.Points3D(np.asarray(pts, dtype=np.float64).reshape(-1, 3), colors=color, radii=radius), static=True
+    )
 
 
 def log_board_poses(rec, entity: str, boards: list[np.ndarray], inner: tuple[int, int]) -> None:
@@ -224,4 +226,10 @@ def log_board_poses(rec, entity: str, boards: list[np.ndarray], inner: tuple[int
     for pts in boards:
         grid = np.asarray(pts).reshape(ny, nx, 3)
         outlines.append(np.vstack([grid[0, 0], grid[0, -1], grid[-1, -1], grid[-1, 0], grid[0, 0]]))
-    rec.log(entity, rr.LineStrips3D(outlines, colors=(255, 200, 0), radii=0.002, labels=[f"view {k + 1}" for k in range(len(boards))]), static=True)
+    rec.log(
+        entity,
+        rr.LineStrips3D(
+            outlines, colors=(255, 200, 0), radii=0.002, labels=[f"view {k + 1}" for k in range(len(boards))]
+        ),
+        static=True,
+    )

@@ -177,9 +177,8 @@ def calibration_images(wildcards):
     if s.source == "synthetic":
         return [f"results/{wildcards.scene}/scene/{n}" for n in layout.CHECKS]
     files = sorted(str(p) for p in Path(s.path).glob(CFG.calibration.images_glob))
-    if not files:
-        raise WorkflowError(f"scenes.{wildcards.scene}: no file in {s.path} matches calibration.images_glob = {CFG.calibration.images_glob!r}")
-    return files
+    # nothing matches: name the pattern itself, so Snakemake's missing-input message shows it
+    return files or [str(Path(s.path) / CFG.calibration.images_glob)]
 
 
 def calibration_truth(wildcards):

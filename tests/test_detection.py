@@ -174,6 +174,7 @@ def default_world_metrics(tmp_path_factory):
         n_points=r.n_clicks,
         click_noise_px=r.click_noise_px,
         margin_px=r.click_margin_px,
+        dist=r.distortion,
     )
     for v in ("floor6", "floor7"):
         io.write_image(folder / f"{v}.jpg", scene.images[v], jpeg_quality=r.jpeg_quality)
@@ -200,6 +201,8 @@ def default_world_metrics(tmp_path_factory):
         str(folder / layout.TRUTH_MASKS),
         "--out-dir",
         str(out),
+        "--out-labels",
+        str(out / "labels.png"),
         "--out-metrics",
         str(out / "objects.json"),
         "--recording",

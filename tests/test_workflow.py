@@ -157,12 +157,25 @@ def test_equivalent_configs_rerun_nothing(built, tmp_path):
         ({"warps": {"h1": [[1, 0, 0], [0, 3, 0], [0, 0, 1]]}}, {"warps"}),
         ({"overhead": {"px_per_m": 300}}, {"overhead"}),
         ({"homography": {"refine": False}}, {"homography"}),
-        ({"correspondences": {"collinearity_tol": 0.002}}, {"correspondences", "homography", "overhead", "objects"}),
+        (
+            {"correspondences": {"collinearity_tol": 0.002}},
+            {"correspondences", "homography", "overhead", "objects", "calibration"},
+        ),
         (
             {"render": {"noise_sigma": 2.0}},
-            {"render_floore", "correspondences", "homography", "warps", "overhead", "objects"},
+            {
+                "render_floore",
+                "render_checks",
+                "correspondences",
+                "homography",
+                "warps",
+                "overhead",
+                "objects",
+                "calibration",
+            },
         ),
-        ({"objects": {"threshold": 35.0}}, {"objects"}),
+        ({"objects": {"threshold": 35.0}}, {"objects", "calibration"}),
+        ({"calibration": {"winx": 4}}, {"calibration"}),
         ({"arm": {"elbow": "minus"}}, {"worksheet", "control"}),
         ({"control": {"design_settling_time_s": 0.4}}, {"control"}),
         ({"render_worksheet": {"noise_sigma": 3.0}}, {"render_worksheet", "worksheet", "control"}),
@@ -174,6 +187,7 @@ def test_equivalent_configs_rerun_nothing(built, tmp_path):
         "correspondences",
         "render",
         "objects",
+        "calibration",
         "arm",
         "control",
         "render_worksheet",
@@ -194,8 +208,9 @@ def test_one_value_change_reruns_exactly_its_stages(built, tmp_path, patch, expe
     [
         ("stages/warps.py", {"warps"}),
         ("overhead.py", {"overhead"}),
-        ("warp.py", {"homography", "warps", "overhead", "objects"}),
-        ("detection.py", {"objects"}),
+        ("warp.py", {"homography", "warps", "overhead", "objects", "calibration"}),
+        ("detection.py", {"objects", "calibration"}),
+        ("calibration.py", {"calibration"}),
     ],
 )
 def test_editing_a_stage_module_reruns_its_stages(built, module, expected):
@@ -413,3 +428,43 @@ def test_views_of_different_sizes_are_refused(built, tmp_path):
     assert not (tmp_path / "results" / "odd" / "deliverables" / "sec3_3.mat").exists()
     # the other stages of the scene still built their deliverables
     assert (tmp_path / "results" / "odd" / "deliverables" / "sec2_3.mat").exists()
+
+
+def test_calibration_deliverables_and_the_hummingbird(built):
+    _, work, _ = built
+    res = work / "results" / "mini"
+    m = io.read_json(res / "metrics" / "calibration.json")
+    k = scipy.io.loadmat(res / "deliverables" / "sec4_1.mat")["k"]
+    np.testing.assert_allclose(k, m["k"])
+    ext = scipy.io.loadmat(res / "deliverables" / "sec4_2.mat")
+    R, t, M = ext["R"], ext["t"], ext["M"]
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-9)  # a rotation
+    np.testing.assert_allclose(M, k @ np.hstack([R, t]), rtol=1e-9)
+    assert m["origin_check_passed"] is True
+    pt = scipy.io.loadmat(res / "deliverables" / "sec4_3.mat")["pt"].ravel()
+    # independent: OpenCV's projection of the hummingbird with the saved R, t, k and distortion
+    rvec, _ = cv2.Rodrigues(R)
+    ref, _ = cv2.projectPoints(
+        np.asarray(m["hummingbird_mm"], float).reshape(1, 1, 3), rvec, t, k, np.asarray(m["distortion"])
+    )
+    np.testing.assert_allclose(pt, ref.ravel(), atol=1e-6)
+    assert m["hummingbird_correct"] is True and m["hummingbird_object"] == m["hummingbird_true_object"]
+    assert m["fx_rel_error"] < 0.02  # a 320 x 240 render with one sample per pixel; the goals hold at the default size
+    assert "floor_frames_disagreement_rms_m" in m
+
+
+def test_board_never_found_and_too_few_views(built, tmp_path):
+    flow, work, _ = built
+    folder = tmp_path / "scene"
+    shutil.copytree(work / "results" / "mini" / "scene", folder, ignore=shutil.ignore_patterns("truth"))
+    blank = np.full((240, 320, 3), 128, np.uint8)
+    for k in range(1, 7):  # six of the eight views show no board
+        io.write_image(folder / f"check{k}.jpg", blank)
+    cfg = write_config(tmp_path / "c.yaml", {"scenes": {"few": {"source": "folder", "path": str(folder)}}})
+    proc = run_smk(flow, tmp_path, "--keep-going", configfile=cfg, check=False)
+    assert proc.returncode != 0
+    log = (tmp_path / "logs" / "few" / "calibration.log").read_text()
+    assert "check1.jpg: board not found; view skipped" in log
+    last = log.strip().splitlines()[-1]
+    assert last.startswith("ERROR calibration:") and "2 usable view(s) of 8" in last and "min_views = 3" in last
+    assert not (tmp_path / "results" / "few" / "deliverables" / "sec4_1.mat").exists()

@@ -12,12 +12,18 @@ import numpy as np
 
 from pipeline.camera import PinholeCamera, project_points
 from pipeline.draw import draw_labelled_points
-from pipeline.render.board import HELD_POSES, BoardSpec, board_plane, held_pose_in_camera, pose_to_world
+from pipeline.render.board import (
+    HELD_POSES,
+    BoardSpec,
+    board_plane,
+    held_pose_in_camera,
+    pose_to_world,
+)
 from pipeline.render.floore import RenderedScene, cluttered_scene, floor_scene
 from pipeline.render.raycast import Scene, SensorModel, render_image
 
 #: Where corner 1 of the board lies on the floor in check_ext (floor metres), axes along +x, +y.
-EXT_ORIGIN_FLOOR = (0.50, 0.14)
+EXT_ORIGIN_FLOOR = (0.70, -0.05)
 #: The board's face sits this far above the floor (paper on card).
 EXT_LIFT_M = 0.001
 
@@ -26,21 +32,29 @@ def _with_board(base: Scene, board) -> Scene:
     return Scene(primitives=base.primitives + (board,), light=base.light, ambient=base.ambient)
 
 
-def build_checks(*, seed: int, camera: PinholeCamera, tile_size_m: float, sensor: SensorModel, spec: BoardSpec = BoardSpec()) -> RenderedScene:
+def build_checks(
+    *, seed: int, camera: PinholeCamera, tile_size_m: float, sensor: SensorModel, spec: BoardSpec = BoardSpec()
+) -> RenderedScene:
     out = RenderedScene()
     floor = floor_scene(tile_size_m, seed)
     poses = {}
     for k, pose in enumerate(HELD_POSES, start=1):
         Rcb, tcb = held_pose_in_camera(spec, pose)
         Rwb, owb = pose_to_world(Rcb, tcb, camera.R, camera.t)
-        img, _ = render_image(_with_board(floor, board_plane(spec, Rwb, owb)), camera, sensor, np.random.default_rng([seed, 3000 + k]))
+        img, _ = render_image(
+            _with_board(floor, board_plane(spec, Rwb, owb)), camera, sensor, np.random.default_rng([seed, 3000 + k])
+        )
         out.images[f"check{k}"] = img
         poses[f"check{k}"] = {"R_cam_from_board": Rcb.tolist(), "t_cam_from_board_m": tcb.tolist()}
 
     origin = np.array([EXT_ORIGIN_FLOOR[0], EXT_ORIGIN_FLOOR[1], EXT_LIFT_M])
     Rwb = np.eye(3)
-    img, _ = render_image(_with_board(cluttered_scene(tile_size_m, seed), board_plane(spec, Rwb, origin)), camera, sensor,
-                          np.random.default_rng([seed, 3100]))
+    img, _ = render_image(
+        _with_board(cluttered_scene(tile_size_m, seed), board_plane(spec, Rwb, origin)),
+        camera,
+        sensor,
+        np.random.default_rng([seed, 3100]),
+    )
     out.images["check_ext"] = img
     R_cb = camera.R @ Rwb
     t_cb = camera.R @ origin + camera.t
@@ -48,13 +62,22 @@ def build_checks(*, seed: int, camera: PinholeCamera, tile_size_m: float, sensor
 
     Rcb, tcb = held_pose_in_camera(spec, HELD_POSES[0])
     Rwb1, owb1 = pose_to_world(Rcb, tcb, camera.R, camera.t)
-    img, _ = render_image(_with_board(floor, board_plane(spec, Rwb1, owb1)), camera, sensor, np.random.default_rng([seed, 3200]))
+    img, _ = render_image(
+        _with_board(floor, board_plane(spec, Rwb1, owb1)), camera, sensor, np.random.default_rng([seed, 3200])
+    )
     corners = project_points(camera, spec.object_points() @ Rwb1.T + owb1)
-    out.images["check_convention"] = draw_labelled_points(img, corners, [str(k + 1) for k in range(len(corners))], color=(255, 60, 60))
+    out.images["check_convention"] = draw_labelled_points(
+        img, corners, [str(k + 1) for k in range(len(corners))], color=(255, 60, 60)
+    )
 
     out.truth = {
-        "board": {"squares_x": spec.squares_x, "squares_y": spec.squares_y, "square_mm": spec.square_m * 1000,
-                  "inner_corners": list(spec.inner), "marker": "red dot on the margin beside corner 1"},
+        "board": {
+            "squares_x": spec.squares_x,
+            "squares_y": spec.squares_y,
+            "square_mm": spec.square_m * 1000,
+            "inner_corners": list(spec.inner),
+            "marker": "red dot on the margin beside corner 1",
+        },
         "camera": camera.to_dict(),
         "poses": poses,
         "ext_board_origin_floor_m": origin.tolist(),

@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Protocol
 
-import cv2
 import numpy as np
 
 from pipeline.camera import PinholeCamera, undistort_pixels
@@ -250,7 +249,11 @@ def expose(radiance: np.ndarray, sensor: SensorModel, rng: np.random.Generator) 
 def render_image(scene: Scene, camera: PinholeCamera, sensor: SensorModel, rng: np.random.Generator):
     """Render one photograph: ``(rows, cols, 3)`` uint8 RGB and the per-pixel primitive labels."""
     radiance, labels = render_radiance(
-        scene, camera, sensor.supersample, edge_supersample=sensor.edge_supersample, edge_threshold=sensor.edge_threshold
+        scene,
+        camera,
+        sensor.supersample,
+        edge_supersample=sensor.edge_supersample,
+        edge_threshold=sensor.edge_threshold,
     )
     return expose(radiance, sensor, rng), labels
 

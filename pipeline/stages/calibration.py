@@ -15,12 +15,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline import io, layout, record
+from pipeline import io, record
 from pipeline.calibration import (
     CalibrationError,
     backproject_to_plane,
-    board_pose,
     board_points,
+    board_pose,
     calibrate,
     find_corners,
     fit_rigid_2d,
@@ -41,13 +41,14 @@ def detect(path: Path, cfg: CalibrationConfig, *, fix_corner_1: bool = False):
     """The image and its board corners (``None`` when no board is found). The corner order
     only matters where the board defines a frame (``check_ext``): a half-turned order of a
     symmetric board is just another valid pose for the intrinsics."""
-    img = io.read_image(path)
-    gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    gray = io.read_image(path, color=False)
+    img = gray
     inner = (cfg.squares_x - 1, cfg.squares_y - 1)
     corners = find_corners(gray, inner, (cfg.winx, cfg.winy), cfg.detector)
     if corners is None:
         return img, None
     if fix_corner_1 and cfg.corner_order == "marker":
+        img = io.read_image(path)  # the red marker needs colour
         spacing = float(np.median(np.linalg.norm(np.diff(corners[: inner[0]], axis=0), axis=1)))
         corners = order_by_marker(corners, inner, red_marker(img, corners, 3 * spacing), str(path))
     return img, corners
@@ -64,7 +65,9 @@ def intrinsics(scene: Path, cfg: CalibrationConfig):
         if size is None:
             size = (img.shape[1], img.shape[0])
         elif (img.shape[1], img.shape[0]) != size:
-            raise CalibrationError(f"{f}: {img.shape[1]} x {img.shape[0]} differs from the first view's {size[0]} x {size[1]}")
+            raise CalibrationError(
+                f"{f}: {img.shape[1]} x {img.shape[0]} differs from the first view's {size[0]} x {size[1]}"
+            )
         if corners is None:
             log.warning("%s: board not found; view skipped", f.name)
             skipped.append(f.name)
@@ -76,7 +79,9 @@ def intrinsics(scene: Path, cfg: CalibrationConfig):
             f"calibration.min_views = {cfg.min_views} are needed"
         )
     cal = calibrate([obj] * len(views), [v[2] for v in views], size, cfg.distortion_model)
-    log.info("calibrated from %d views: RMS %.3f px, fx %.2f, fy %.2f", len(views), cal.rms_px, cal.K[0, 0], cal.K[1, 1])
+    log.info(
+        "calibrated from %d views: RMS %.3f px, fx %.2f, fy %.2f", len(views), cal.rms_px, cal.K[0, 0], cal.K[1, 1]
+    )
     return obj, views, skipped, size, cal
 
 
@@ -98,8 +103,12 @@ def main(args) -> None:
     truth_cal = io.read_json(args.truth_calibration) if args.truth_calibration else None
     if truth_cal:
         Kt = np.asarray(truth_cal["camera"]["K"])
-        metrics.update(fx_rel_error=abs(K[0, 0] - Kt[0, 0]) / Kt[0, 0], fy_rel_error=abs(K[1, 1] - Kt[1, 1]) / Kt[1, 1],
-                       cx_error_px=abs(K[0, 2] - Kt[0, 2]), cy_error_px=abs(K[1, 2] - Kt[1, 2]))
+        metrics.update(
+            fx_rel_error=abs(K[0, 0] - Kt[0, 0]) / Kt[0, 0],
+            fy_rel_error=abs(K[1, 1] - Kt[1, 1]) / Kt[1, 1],
+            cx_error_px=abs(K[0, 2] - Kt[0, 2]),
+            cy_error_px=abs(K[1, 2] - Kt[1, 2]),
+        )
     io.write_mat(args.out_k, {"k": K})
 
     ext = None
@@ -107,7 +116,12 @@ def main(args) -> None:
         ext = extrinsics_and_projection(args, cfg, obj, K, dist, metrics, truth_cal)
     io.write_json(args.out_metrics, metrics)
 
-    with record.recording(args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views(STAGE, [v[0].stem for v in views], with_world=True)) as rec:
+    with record.recording(
+        args.recording,
+        scene=args.scene,
+        stage=STAGE,
+        blueprint=record.image_views(STAGE, [v[0].stem for v in views], with_world=True),
+    ) as rec:
         cam_w = PinholeCamera(K=K, R=np.eye(3), t=np.zeros(3), width=size[0], height=size[1])
         record.log_camera(rec, "/world/camera/calibrated", cam_w)
         boards = []
@@ -116,15 +130,29 @@ def main(args) -> None:
             reproj = project(obj, R, tv.ravel(), K, dist)
             record.log_image(rec, f"/{STAGE}/{f.stem}/image", img)
             record.log_points(rec, f"/{STAGE}/{f.stem}/image/detected", corners, radius=2.0)
-            record.log_points(rec, f"/{STAGE}/{f.stem}/image/reprojected", reproj, color=record.COLORS["predicted"], radius=1.5)
+            record.log_points(
+                rec, f"/{STAGE}/{f.stem}/image/reprojected", reproj, color=record.COLORS["predicted"], radius=1.5
+            )
             boards.append((obj @ R.T + tv.ravel()) / 1000.0)  # camera frame, metres
         record.log_board_poses(rec, "/world/camera/calibrated/boards", boards, (cfg.squares_x - 1, cfg.squares_y - 1))
         if ext is not None:
             img_ext, corners_ext, pt, hb_cam = ext
             record.log_image(rec, f"/{STAGE}/check_ext/image", img_ext)
-            record.log_points(rec, f"/{STAGE}/check_ext/image/corners", corners_ext, radius=2.0,
-                              labels=["1"] + [""] * (len(corners_ext) - 1))
-            record.log_points(rec, f"/{STAGE}/check_ext/image/hummingbird", pt, color=(255, 0, 255), radius=6.0, labels=["hummingbird"])
+            record.log_points(
+                rec,
+                f"/{STAGE}/check_ext/image/corners",
+                corners_ext,
+                radius=2.0,
+                labels=["1"] + [""] * (len(corners_ext) - 1),
+            )
+            record.log_points(
+                rec,
+                f"/{STAGE}/check_ext/image/hummingbird",
+                pt,
+                color=(255, 0, 255),
+                radius=6.0,
+                labels=["hummingbird"],
+            )
             record.log_points3d(rec, "/world/camera/calibrated/hummingbird", hb_cam[None] / 1000.0, color=(255, 0, 255))
 
 
@@ -137,8 +165,14 @@ def extrinsics_and_projection(args, cfg: CalibrationConfig, obj, K, dist, metric
     M = K @ np.hstack([R, t[:, None]])
     origin_px = project(np.zeros((1, 3)), R, t, K, dist)[0]
     origin_err = float(np.linalg.norm(origin_px - corners[0]))
-    metrics.update(R=R, t_mm=t, M=M, origin_to_corner1_px=origin_err, origin_check_tol_px=cfg.origin_check_tol_px,
-                   origin_check_passed=origin_err <= cfg.origin_check_tol_px)
+    metrics.update(
+        R=R,
+        t_mm=t,
+        M=M,
+        origin_to_corner1_px=origin_err,
+        origin_check_tol_px=cfg.origin_check_tol_px,
+        origin_check_passed=origin_err <= cfg.origin_check_tol_px,
+    )
     if truth_cal:
         pose = truth_cal["poses"]["check_ext"]
         metrics["rotation_error_deg"] = rotation_angle_deg(R, np.asarray(pose["R_cam_from_board"]))
@@ -201,13 +235,19 @@ def cross_check_frames(args, K, dist, R, t, shape) -> dict:
     board = backproject_to_plane(grid, K, dist, R, t) / 1000.0
     Rf, tf = fit_rigid_2d(tile, board)
     resid = np.linalg.norm(tile @ Rf.T + tf - board, axis=1)
-    out = {"frames_rotation_deg": float(np.degrees(np.arctan2(Rf[1, 0], Rf[0, 0]))), "frames_translation_m": tf,
-           "floor_frames_disagreement_rms_m": rms(resid), "floor_frames_disagreement_max_m": float(resid.max())}
+    out = {
+        "frames_rotation_deg": float(np.degrees(np.arctan2(Rf[1, 0], Rf[0, 0]))),
+        "frames_translation_m": tf,
+        "floor_frames_disagreement_rms_m": rms(resid),
+        "floor_frames_disagreement_max_m": float(resid.max()),
+    }
     if args.truth_floore and args.truth_calibration:
         truth = io.read_json(args.truth_floore)
         cal_truth = io.read_json(args.truth_calibration)
         # both frames have their axes along the floor's x, y: board = tile + (tile origin - board origin)
-        expected = np.asarray(truth["world_frame"]["origin_floor_m"]) - np.asarray(cal_truth["ext_board_origin_floor_m"][:2])
+        expected = np.asarray(truth["world_frame"]["origin_floor_m"]) - np.asarray(
+            cal_truth["ext_board_origin_floor_m"][:2]
+        )
         out["frames_translation_error_m"] = float(np.linalg.norm(tf - expected))
     return out
 

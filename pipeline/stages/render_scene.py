@@ -119,7 +119,9 @@ def render_checks(args, scene: SyntheticScene, out: Path) -> None:
         io.write_image(out / f"{name}.jpg", image, jpeg_quality=cfg.jpeg_quality)
         log.info("wrote %s.jpg", name)
     io.write_json(out / layout.TRUTH_CALIBRATION, rendered.truth)
-    with record.recording(args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views("world", [], with_world=True)) as rec:
+    with record.recording(
+        args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views("world", [], with_world=True)
+    ) as rec:
         record.log_camera(rec, "/world/camera/floore", camera, rendered.images["check_ext"])
         record.log_floor_grid(rec, "/world/floor", scene.tile_size_m, (-1, 10), (-2, 10))
 
@@ -138,7 +140,12 @@ def main(args) -> None:
 def cli(argv=None) -> None:
     p = parser(STAGE, __doc__.splitlines()[0])
     p.add_argument("--scene-params", required=True)
-    p.add_argument("--part", choices=("views", "checks"), default="views", help="floore scenes: the floor views or the calibration views")
+    p.add_argument(
+        "--part",
+        choices=("views", "checks"),
+        default="views",
+        help="floore scenes: the floor views or the calibration views",
+    )
     p.add_argument("--out-dir", required=True)
     p.add_argument("--recording", required=True)
     args = p.parse_args(argv)
