@@ -5,6 +5,7 @@
 include: "rules/common.smk"
 include: "rules/scene.smk"
 include: "rules/homography.smk"
+include: "rules/mosaic.smk"
 include: "rules/objects.smk"
 include: "rules/calibration.smk"
 include: "rules/worksheet.smk"

@@ -59,6 +59,23 @@ overhead:
   max_output_pixels: 40000000
   jpeg_quality: 95
 
+# The two-image mosaic pittsburgh_panorama.jpg (seed 000 §2.4).
+mosaic:
+  left: left.jpg
+  right: right.jpg
+  correspondences: manual     # manual: correspondences/left_right.csv; auto: SIFT (AutoStitch's way)
+  blending: feather           # none, feather or multiband
+  gain_compensation: true
+  ratio: 0.8                  # Lowe's ratio test (auto)
+  robust_method: usac_magsac  # or ransac (auto)
+  ransac_threshold_px: 3.0
+  min_matches: 20
+  min_inliers: 12
+  refine: true
+  multiband_bands: 5
+  max_output_pixels: 40000000
+  jpeg_quality: 95
+
 # Non-planar objects and the world map (seed 000 §3).
 objects:
   refine: true

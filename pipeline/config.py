@@ -65,10 +65,11 @@ class SyntheticScene(_Model):
 
 class FolderScene(_Model):
     """A user's own folder in the scene-folder layout (see README, "Your own scene").
-    ``kind: calibration`` is a folder of checkerboard photographs alone (intrinsics only)."""
+    ``kind: calibration`` is a folder of checkerboard photographs alone (intrinsics only);
+    ``kind: panorama`` a folder holding one pair to mosaic."""
 
     source: Literal["folder"]
-    kind: Literal["floore", "worksheet", "calibration"] = "floore"
+    kind: Literal["floore", "worksheet", "calibration", "panorama"] = "floore"
     path: Path
     tile_size_m: float = Field(0.31, gt=0.01, le=5.0)
 
@@ -202,6 +203,29 @@ class ObjectsConfig(_Model):
     contact_band_px: int = Field(2, ge=0, le=50)
     #: the two views must overlap on at least this fraction of floor6 under the homography
     min_overlap_fraction: float = Field(0.05, gt=0.0, le=1.0)
+    max_output_pixels: int = Field(40_000_000, ge=1000, le=2_000_000_000)
+    jpeg_quality: int = Field(95, ge=10, le=100)
+
+
+class MosaicConfig(_Model):
+    """The two-image mosaic (seed 000 §2.4)."""
+
+    #: the pair in the scene folder (the seed's left.jpg and right.jpg)
+    left: str = "left.jpg"
+    right: str = "right.jpg"
+    #: ``manual``: correspondences/left_right.csv; ``auto``: SIFT matches (AutoStitch's way)
+    correspondences: Literal["manual", "auto"] = "manual"
+    blending: Literal["none", "feather", "multiband"] = "feather"
+    #: match the right shot's exposure to the left's over the overlap (a gain in linear RGB)
+    gain_compensation: bool = True
+    #: Lowe's ratio test
+    ratio: float = Field(0.8, gt=0.0, le=1.0)
+    robust_method: Literal["usac_magsac", "ransac"] = "usac_magsac"
+    ransac_threshold_px: float = Field(3.0, gt=0.0, le=100.0)
+    min_matches: int = Field(20, ge=4, le=100000)
+    min_inliers: int = Field(12, ge=4, le=100000)
+    refine: bool = True
+    multiband_bands: int = Field(5, ge=1, le=10)
     max_output_pixels: int = Field(40_000_000, ge=1000, le=2_000_000_000)
     jpeg_quality: int = Field(95, ge=10, le=100)
 
@@ -396,6 +420,7 @@ class PipelineConfig(_Model):
     homography: HomographyConfig = HomographyConfig()
     warps: WarpsConfig = WarpsConfig()
     overhead: OverheadConfig = OverheadConfig()
+    mosaic: MosaicConfig = MosaicConfig()
     objects: ObjectsConfig = ObjectsConfig()
     calibration: CalibrationConfig = CalibrationConfig()
     render_worksheet: RenderWorksheetConfig = RenderWorksheetConfig()
@@ -421,6 +446,7 @@ STAGES = (
     "homography",
     "warps",
     "overhead",
+    "mosaic",
     "objects",
     "calibration",
     "render_worksheet",

@@ -34,6 +34,15 @@ CHECK_CONVENTION = "check_convention.jpg"
 TRUTH_CALIBRATION = "truth/calibration.json"
 RENDERED_CHECKS = (*CHECKS, CHECK_EXT, CHECK_CONVENTION, TRUTH_CALIBRATION)
 
+#: The panorama pair of seed 000 §2.4, its clicks, and (rendered scenes) the truth and the
+#: ideal panorama on the mosaic's canvas.
+LEFT = "left.jpg"
+RIGHT = "right.jpg"
+LEFT_RIGHT = "correspondences/left_right.csv"
+TRUTH_PANORAMA = "truth/panorama.json"
+TRUTH_PANORAMA_IDEAL = "truth/panorama_ideal.png"
+RENDERED_PANORAMA = (LEFT, RIGHT, LEFT_RIGHT, TRUTH_PANORAMA, TRUTH_PANORAMA_IDEAL)
+
 #: Ground truth of a rendered Floor-E scene (cameras, plane homographies, world, objects).
 TRUTH_FLOORE = "truth/floore.json"
 #: Per-view object masks of the cluttered views (``<view>/<object>`` boolean arrays).

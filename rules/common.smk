@@ -46,6 +46,8 @@ SCENES = dict(CFG.scenes)
 SYNTHETIC = [name for name, s in SCENES.items() if s.source == "synthetic"]
 FLOORE = [name for name, s in SCENES.items() if s.kind == "floore"]
 CALIBRATION_ONLY = [name for name, s in SCENES.items() if s.kind == "calibration"]
+#: scenes with a panorama pair: every Floor-E scene, and folder scenes of kind panorama
+MOSAIC = FLOORE + [name for name, s in SCENES.items() if s.kind == "panorama"]
 WORKSHEET = [name for name, s in SCENES.items() if s.kind == "worksheet"]
 NONE_MATCHES = "(?!x)x"
 
@@ -156,19 +158,46 @@ def calibration_targets(scene, full):
     return files + ([f"{d}/sec4_2.mat", f"{d}/sec4_3.mat"] if full else [])
 
 
+def mosaic_targets(scene):
+    return [f"results/{scene}/deliverables/pittsburgh_panorama.jpg", f"results/{scene}/metrics/mosaic.json",
+            f"results/{scene}/recordings/mosaic.rrd"]
+
+
 def scene_targets(scene):
     s = SCENES[scene]
     if s.kind == "floore":
-        targets = floore_targets(scene) + calibration_targets(scene, full=True)
+        targets = floore_targets(scene) + calibration_targets(scene, full=True) + mosaic_targets(scene)
     elif s.kind == "worksheet":
         targets = worksheet_targets(scene)
+    elif s.kind == "panorama":
+        targets = mosaic_targets(scene)
     else:
         targets = calibration_targets(scene, full=False)
     if s.source == "synthetic":
         targets.append(f"results/{scene}/recordings/scene.rrd")
         if s.kind == "floore":
-            targets.append(f"results/{scene}/recordings/scene_checks.rrd")
+            targets += [f"results/{scene}/recordings/scene_checks.rrd", f"results/{scene}/recordings/scene_panorama.rrd"]
     return targets
+
+
+def mosaic_inputs(wildcards):
+    d = scene_dir(wildcards.scene)
+    files = [str(d / CFG.mosaic.left), str(d / CFG.mosaic.right)]
+    if CFG.mosaic.correspondences == "manual":
+        files.append(str(d / layout.LEFT_RIGHT))
+    return files
+
+
+def mosaic_truth(wildcards):
+    if SCENES[wildcards.scene].source == "synthetic":
+        d = f"results/{wildcards.scene}/scene"
+        return [f"{d}/{layout.TRUTH_PANORAMA}", f"{d}/{layout.TRUTH_PANORAMA_IDEAL}"]
+    return []
+
+
+def mosaic_truth_args(wildcards):
+    files = mosaic_truth(wildcards)
+    return f"--truth {files[0]} --ideal {files[1]}" if files else ""
 
 
 def calibration_images(wildcards):

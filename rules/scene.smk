@@ -72,3 +72,26 @@ rule render_checks:
     shell:
         "{PY:q} -m pipeline.stages.render_scene --scene {wildcards.scene} --params {params.render:q} --part checks"
         " --scene-params {params.scene:q} --out-dir results/{wildcards.scene}/scene --recording {output.rrd} 2> {log}"
+
+
+rule render_panorama:
+    input:
+        code=RENDER_CODE + code("render/floore.py", "render/skyline.py"),
+    output:
+        images=expand("results/{{scene}}/scene/{name}", name=(layout.LEFT, layout.RIGHT)),
+        clicks=f"results/{{scene}}/scene/{layout.LEFT_RIGHT}",
+        truth=f"results/{{scene}}/scene/{layout.TRUTH_PANORAMA}",
+        ideal=f"results/{{scene}}/scene/{layout.TRUTH_PANORAMA_IDEAL}",
+        rrd="results/{scene}/recordings/scene_panorama.rrd",
+    params:
+        render=P["render"],
+        scene=scene_param,
+    wildcard_constraints:
+        scene=one_of(set(SYNTHETIC) & set(FLOORE)),
+    log:
+        "logs/{scene}/render_panorama.log",
+    resources:
+        mem_mb=800,
+    shell:
+        "{PY:q} -m pipeline.stages.render_scene --scene {wildcards.scene} --params {params.render:q} --part panorama"
+        " --scene-params {params.scene:q} --out-dir results/{wildcards.scene}/scene --recording {output.rrd} 2> {log}"

@@ -172,10 +172,13 @@ def test_equivalent_configs_rerun_nothing(built, tmp_path):
                 "overhead",
                 "objects",
                 "calibration",
+                "render_panorama",
+                "mosaic",
             },
         ),
         ({"objects": {"threshold": 35.0}}, {"objects", "calibration"}),
         ({"calibration": {"winx": 4}}, {"calibration"}),
+        ({"mosaic": {"blending": "multiband"}}, {"mosaic"}),
         ({"arm": {"elbow": "minus"}}, {"worksheet", "control"}),
         ({"control": {"design_settling_time_s": 0.4}}, {"control"}),
         ({"render_worksheet": {"noise_sigma": 3.0}}, {"render_worksheet", "worksheet", "control"}),
@@ -188,6 +191,7 @@ def test_equivalent_configs_rerun_nothing(built, tmp_path):
         "render",
         "objects",
         "calibration",
+        "mosaic",
         "arm",
         "control",
         "render_worksheet",
@@ -208,7 +212,8 @@ def test_one_value_change_reruns_exactly_its_stages(built, tmp_path, patch, expe
     [
         ("stages/warps.py", {"warps"}),
         ("overhead.py", {"overhead"}),
-        ("warp.py", {"homography", "warps", "overhead", "objects", "calibration"}),
+        ("warp.py", {"homography", "warps", "overhead", "objects", "calibration", "mosaic"}),
+        ("mosaic.py", {"mosaic"}),
         ("detection.py", {"objects", "calibration"}),
         ("calibration.py", {"calibration"}),
     ],
@@ -468,3 +473,40 @@ def test_board_never_found_and_too_few_views(built, tmp_path):
     last = log.strip().splitlines()[-1]
     assert last.startswith("ERROR calibration:") and "2 usable view(s) of 8" in last and "min_views = 3" in last
     assert not (tmp_path / "results" / "few" / "deliverables" / "sec4_1.mat").exists()
+
+
+def test_mosaic_metrics_against_the_truth(built):
+    _, work, _ = built
+    m = io.read_json(work / "results" / "mini" / "metrics" / "mosaic.json")
+    truth = io.read_json(work / "results" / "mini" / "scene" / "truth" / "panorama.json")
+    assert m["n_inliers"] == m["n_matches"] == 12  # the simulated clicks
+    assert m["h_corner_error_px"] < 20  # 12 clicks of 0.5 px noise, extrapolated to the far corners
+    # gain compensation estimates the exposure ratio the renderer used
+    np.testing.assert_allclose(m["gain"], truth["exposure"]["left"] / truth["exposure"]["right"], rtol=0.1)
+    assert set(m["seam_visibility"]) == {"none", "feather", "multiband"}
+    assert m["seam_visibility"]["feather"] < m["seam_visibility"]["none"]
+    pano = io.read_image(work / "results" / "mini" / "deliverables" / "pittsburgh_panorama.jpg")
+    assert (pano.shape[1], pano.shape[0]) == (m["canvas"]["width"], m["canvas"]["height"])
+
+
+@pytest.mark.parametrize("pair", [("wall1.png", "wall2.png"), ("leuven1.png", "leuven2.png")], ids=["wall", "leuven"])
+def test_real_pairs_as_a_users_panorama_scene(built, tmp_path, pair):
+    """A user's own pair, no clicks: a folder scene of kind panorama with automatic matches."""
+    from tests.conftest import shared_data
+
+    folder = shared_data("oxford_affine")
+    flow = built[0]
+    cfg = write_config(
+        tmp_path / "c.yaml",
+        {
+            "scenes": {"pair": {"source": "folder", "kind": "panorama", "path": str(folder)}},
+            "mosaic": {"left": pair[0], "right": pair[1], "correspondences": "auto", "blending": "multiband"},
+        },
+    )
+    run_smk(flow, tmp_path, configfile=cfg)
+    res = tmp_path / "results" / "pair"
+    m = io.read_json(res / "metrics" / "mosaic.json")
+    assert m["n_inliers"] >= 12 and "h_corner_error_px" not in m and "psnr_vs_truth_db" not in m
+    pano = io.read_image(res / "deliverables" / "pittsburgh_panorama.jpg")
+    left = io.read_image(folder / pair[0])
+    assert pano.shape[0] >= left.shape[0] and pano.shape[1] >= left.shape[1]

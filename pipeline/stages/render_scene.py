@@ -22,6 +22,7 @@ from pipeline.geometry import apply_homography
 from pipeline.render.checks import build_checks
 from pipeline.render.floore import build_floore, floor_camera
 from pipeline.render.raycast import SensorModel
+from pipeline.render.skyline import build_panorama
 from pipeline.render.worksheet import build_worksheet
 from pipeline.stages._cli import log, parser, run
 
@@ -126,6 +127,35 @@ def render_checks(args, scene: SyntheticScene, out: Path) -> None:
         record.log_floor_grid(rec, "/world/floor", scene.tile_size_m, (-1, 10), (-2, 10))
 
 
+def render_pano(args, scene: SyntheticScene, out: Path) -> None:
+    cfg: RenderConfig = parse_slice(RenderConfig, args.params, "render")
+    focal = cfg.focal_px * cfg.image_width / 640.0
+    sensor = SensorModel(noise_sigma=cfg.noise_sigma, supersample=cfg.supersample)
+    log.info("rendering the skyline pair and the ideal panorama")
+    rendered = build_panorama(
+        seed=scene.seed,
+        width=cfg.image_width,
+        height=cfg.image_height,
+        focal_px=focal,
+        sensor=sensor,
+        n_points=cfg.n_clicks,
+        click_noise_px=cfg.click_noise_px,
+        margin_px=cfg.click_margin_px,
+    )
+    io.write_image(out / layout.LEFT, rendered.images["left"], jpeg_quality=cfg.jpeg_quality)
+    io.write_image(out / layout.RIGHT, rendered.images["right"], jpeg_quality=cfg.jpeg_quality)
+    io.write_image(out / layout.TRUTH_PANORAMA_IDEAL, rendered.images["panorama_ideal"])
+    clicks = rendered.clicks["left_right"]
+    io.write_csv(out / layout.LEFT_RIGHT, clicks.columns, clicks.rows)
+    io.write_json(out / layout.TRUTH_PANORAMA, rendered.truth)
+    with record.recording(
+        args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views(STAGE, ["left", "right", "ideal"])
+    ) as rec:
+        record.log_image(rec, f"/{STAGE}/left/image", rendered.images["left"])
+        record.log_image(rec, f"/{STAGE}/right/image", rendered.images["right"])
+        record.log_image(rec, f"/{STAGE}/ideal/image", rendered.images["panorama_ideal"])
+
+
 def main(args) -> None:
     scene: SyntheticScene = parse_slice(SyntheticScene, args.scene_params, f"scenes.{args.scene}")
     out = Path(args.out_dir)
@@ -133,6 +163,8 @@ def main(args) -> None:
         render_sheet(args, scene, out)
     elif args.part == "checks":
         render_checks(args, scene, out)
+    elif args.part == "panorama":
+        render_pano(args, scene, out)
     else:
         render_floore(args, scene, out)
 
@@ -142,14 +174,18 @@ def cli(argv=None) -> None:
     p.add_argument("--scene-params", required=True)
     p.add_argument(
         "--part",
-        choices=("views", "checks"),
+        choices=("views", "checks", "panorama"),
         default="views",
-        help="floore scenes: the floor views or the calibration views",
+        help="floore scenes: the floor views, the calibration views or the panorama pair",
     )
     p.add_argument("--out-dir", required=True)
     p.add_argument("--recording", required=True)
     args = p.parse_args(argv)
-    files = {"views": layout.RENDERED_FLOORE + layout.RENDERED_WORKSHEET, "checks": layout.RENDERED_CHECKS}[args.part]
+    files = {
+        "views": layout.RENDERED_FLOORE + layout.RENDERED_WORKSHEET,
+        "checks": layout.RENDERED_CHECKS,
+        "panorama": layout.RENDERED_PANORAMA,
+    }[args.part]
     outs = [Path(args.out_dir) / f for f in files] + [Path(args.recording)]
     run(STAGE, main, args, outs)
 

@@ -1,0 +1,272 @@
+"""Two-image mosaics (seed 000 §2.4): canvas, exposure (gain) compensation and blending, and
+automatic correspondences (SIFT, ratio test, robust fit, refinement).
+
+Convention
+----------
+``H`` maps ``img2`` pixels to ``img1`` pixels, ``x1 ~ H @ x2``; the mosaic is drawn in
+``img1``'s pixel frame, shifted by the canvas offset (canvas pixel ``(u, v)`` is ``img1`` point
+``(u + ox, v + oy)``). Images are ``(rows, cols, 3)`` uint8 RGB.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from pipeline.errors import DegenerateGeometryError, PipelineError
+from pipeline.geometry import estimate_homography, rms
+from pipeline.render.texture import linear_to_srgb, srgb_to_linear
+from pipeline.warp import (
+    Canvas,
+    canvas_for,
+    image_corners,
+    warp_points_checked,
+    warp_to_canvas,
+)
+
+BLENDINGS = ("none", "feather", "multiband")
+
+
+class MatchingError(PipelineError, ValueError):
+    """Too few feature matches or inliers to trust an automatic homography."""
+
+
+def mosaic_canvas(shape1, shape2, H: np.ndarray, *, max_pixels: int) -> Canvas:
+    """The canvas covering ``img1``'s frame and ``img2`` warped by ``H`` (refusing corners sent
+    beyond the horizon and canvases over ``max_pixels``)."""
+    pts = np.vstack([image_corners(shape1), warp_points_checked(H, image_corners(shape2), "img2 corner")])
+    return canvas_for(pts, max_pixels=max_pixels)
+
+
+def overlap_gain(img1: np.ndarray, m1: np.ndarray, img2: np.ndarray, m2: np.ndarray) -> np.ndarray:
+    """Per-channel gain for ``img2`` (in linear RGB) that matches its mean over the overlap to
+    ``img1``'s: a camera's exposure is a gain on linear intensity."""
+    both = m1 & m2
+    if both.sum() < 100:
+        return np.ones(3)
+    a = srgb_to_linear(img1[both] / 255.0).mean(axis=0)
+    b = srgb_to_linear(img2[both] / 255.0).mean(axis=0)
+    return a / np.maximum(b, 1e-6)
+
+
+def apply_gain(img: np.ndarray, gain: np.ndarray) -> np.ndarray:
+    lin = srgb_to_linear(img / 255.0) * gain
+    return np.clip(np.rint(linear_to_srgb(lin) * 255), 0, 255).astype(np.uint8)
+
+
+def feather_weights(mask: np.ndarray) -> np.ndarray:
+    """Distance of each valid pixel to the nearest invalid one (the feathering weight)."""
+    return cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+
+
+def blend(w1: np.ndarray, m1: np.ndarray, w2: np.ndarray, m2: np.ndarray, mode: str, bands: int = 5) -> np.ndarray:
+    """Combine two images on one canvas.
+
+    ``none`` pastes ``img1`` over ``img2``; ``feather`` weights each by its distance to its own
+    border (a linear ramp across the overlap); ``multiband`` is Burt & Adelson's Laplacian-pyramid
+    blend ("A multiresolution spline with application to image mosaics", ACM TOG 2(4), 1983),
+    in floating point so that it reconstructs an unblended image exactly.
+    """
+    if mode == "none":
+        out = np.zeros_like(w1)
+        out[m2] = w2[m2]
+        out[m1] = w1[m1]
+        return out
+    if mode == "feather":
+        d1, d2 = feather_weights(m1), feather_weights(m2)
+        tot = d1 + d2
+        a = np.divide(d1, tot, out=np.zeros_like(tot), where=tot > 0)[..., None]
+        out = a * w1.astype(np.float64) + (1 - a) * w2.astype(np.float64)
+        return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+    if mode == "multiband":
+        # each image owns the pixels nearer its own centre than the other's (a distance-based
+        # seam); the Laplacian pyramid spreads the transition over a width that grows with scale
+        d1, d2 = feather_weights(m1), feather_weights(m2)
+        own1 = (m1 & ((d1 >= d2) | ~m2)).astype(np.float32)
+        # fill each image's outside with the other's content so that no black bleeds across
+        a = np.where(m1[..., None], w1, w2).astype(np.float32)
+        b = np.where(m2[..., None], w2, w1).astype(np.float32)
+        out = laplacian_blend(a, b, own1, bands)
+        out = np.clip(np.rint(out), 0, 255).astype(np.uint8)
+        out[~(m1 | m2)] = 0
+        return out
+    raise ValueError(f"blending: expected one of {BLENDINGS}, got {mode!r}")
+
+
+def laplacian_blend(a: np.ndarray, b: np.ndarray, weight_a: np.ndarray, bands: int) -> np.ndarray:
+    """Blend float images ``a`` and ``b`` with per-pixel weight ``weight_a`` in [0, 1] band by
+    band: Laplacian levels of the images mixed by the Gaussian levels of the weight."""
+    ga = [weight_a]
+    la, lb = [], []
+    ca, cb = a, b
+    for _ in range(bands):
+        if min(ca.shape[:2]) < 4:
+            break
+        da, db = cv2.pyrDown(ca), cv2.pyrDown(cb)
+        size = (ca.shape[1], ca.shape[0])
+        la.append(ca - cv2.pyrUp(da, dstsize=size))
+        lb.append(cb - cv2.pyrUp(db, dstsize=size))
+        ga.append(cv2.pyrDown(ga[-1]))
+        ca, cb = da, db
+    out = ga[len(la)][..., None] * ca + (1 - ga[len(la)][..., None]) * cb
+    for level in range(len(la) - 1, -1, -1):
+        size = (la[level].shape[1], la[level].shape[0])
+        g = ga[level][..., None]
+        out = cv2.pyrUp(out, dstsize=size) + g * la[level] + (1 - g) * lb[level]
+    return out
+
+
+@dataclass(frozen=True)
+class Mosaic:
+    image: np.ndarray
+    canvas: Canvas
+    mask1: np.ndarray
+    mask2: np.ndarray
+    gain: np.ndarray
+    warped1: np.ndarray
+    warped2: np.ndarray
+
+
+def create_mosaic(
+    img1: np.ndarray,
+    img2: np.ndarray,
+    H: np.ndarray,
+    *,
+    blending: str = "feather",
+    gain_compensation: bool = True,
+    max_pixels: int = 40_000_000,
+    bands: int = 5,
+) -> Mosaic:
+    """The seed's ``createMosaic(img1, img2, H)``: both images on one canvas, ``x1 ~ H x2``.
+
+    Every canvas pixel is computed by inverse mapping into each source (no holes); the canvas
+    covers both images whatever their sizes.
+
+    Raises
+    ------
+    ValueError
+        Images with different channel counts.
+    DegenerateGeometryError, CanvasTooLargeError
+        An ``H`` that sends a corner of ``img2`` to infinity, is singular, or needs a canvas
+        larger than ``max_pixels``.
+    """
+    img1, img2 = np.asarray(img1), np.asarray(img2)
+    if img1.ndim != 3 or img2.ndim != 3 or img1.shape[2] != img2.shape[2]:
+        raise ValueError(
+            f"img1 and img2 must be colour images with the same channels, got shapes {img1.shape} and {img2.shape}"
+        )
+    canvas = mosaic_canvas(img1.shape, img2.shape, H, max_pixels=max_pixels)
+    w1, m1 = warp_to_canvas(img1, np.eye(3), canvas)
+    w2, m2 = warp_to_canvas(img2, H, canvas)
+    gain = overlap_gain(w1, m1, w2, m2) if gain_compensation else np.ones(3)
+    if gain_compensation:
+        w2 = apply_gain(w2, gain)
+        w2[~m2] = 0
+    return Mosaic(
+        image=blend(w1, m1, w2, m2, blending, bands),
+        canvas=canvas,
+        mask1=m1,
+        mask2=m2,
+        gain=gain,
+        warped1=w1,
+        warped2=w2,
+    )
+
+
+# --------------------------------------------------------------------------- automatic matches
+
+
+@dataclass(frozen=True)
+class AutoMatch:
+    H: np.ndarray
+    pts_src: np.ndarray
+    pts_dst: np.ndarray
+    inliers: np.ndarray
+    inlier_rms_px: float
+
+
+def sift_matches(img_src: np.ndarray, img_dst: np.ndarray, *, ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """SIFT keypoints matched by Lowe's ratio test ("Distinctive image features from
+    scale-invariant keypoints", IJCV 60(2), 2004, §7.1): ``(pts_src, pts_dst)``, ``(N, 2)`` each."""
+    gray = [cv2.cvtColor(i, cv2.COLOR_RGB2GRAY) if i.ndim == 3 else i for i in (img_src, img_dst)]
+    sift = cv2.SIFT_create()
+    k1, d1 = sift.detectAndCompute(gray[0], None)
+    k2, d2 = sift.detectAndCompute(gray[1], None)
+    if d1 is None or d2 is None or len(k1) < 2 or len(k2) < 2:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d1, d2, k=2)
+    good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < ratio * p[1].distance]
+    return np.array([k1[m.queryIdx].pt for m in good]).reshape(-1, 2), np.array(
+        [k2[m.trainIdx].pt for m in good]
+    ).reshape(-1, 2)
+
+
+def auto_homography(
+    img_src: np.ndarray,
+    img_dst: np.ndarray,
+    *,
+    ratio: float,
+    threshold_px: float,
+    method: str,
+    min_matches: int,
+    min_inliers: int,
+    refine: bool,
+) -> AutoMatch:
+    """``H`` with ``x_dst ~ H x_src`` from SIFT matches, a robust estimator (OpenCV's USAC
+    MAGSAC++ or RANSAC) and a final least-squares (optionally maximum-likelihood) fit on the
+    inliers.
+
+    Raises
+    ------
+    MatchingError
+        Naming how many matches or inliers were found and how many are required.
+    """
+    src, dst = sift_matches(img_src, img_dst, ratio=ratio)
+    if len(src) < min_matches:
+        raise MatchingError(
+            f"{len(src)} SIFT matches passed the ratio test ({ratio:g}); mosaic.min_matches = {min_matches} are required"
+        )
+    flag = {"usac_magsac": cv2.USAC_MAGSAC, "ransac": cv2.RANSAC}[method]
+    H0, mask = cv2.findHomography(src, dst, flag, threshold_px, maxIters=10000, confidence=0.9999)
+    if H0 is None or mask is None:
+        raise MatchingError(f"the robust estimator found no homography among {len(src)} matches")
+    inl = mask.ravel().astype(bool)
+    if inl.sum() < min_inliers:
+        raise MatchingError(
+            f"{int(inl.sum())} inliers of {len(src)} matches; mosaic.min_inliers = {min_inliers} are required"
+        )
+    est = estimate_homography(src[inl], dst[inl], refine=refine)
+    if not est:
+        raise DegenerateGeometryError(f"inlier refit failed: {est.reason}")
+    return AutoMatch(H=est.H, pts_src=src, pts_dst=dst, inliers=inl, inlier_rms_px=rms(est.residuals_px))
+
+
+# ---------------------------------------------------------------------------------- scoring
+
+
+def seam_band(m1: np.ndarray, m2: np.ndarray, mode: str, width: int = 2) -> np.ndarray:
+    """Where ``mode`` puts its seam, widened by ``width``: for ``none`` (``img1`` pasted on top)
+    the border of ``img1`` where ``img2`` continues beyond it; for ``feather`` and ``multiband``
+    the line inside the overlap where the two images' border distances are equal (their weights
+    cross one half)."""
+    if mode == "none":
+        edge = cv2.morphologyEx(m1.astype(np.uint8), cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)).astype(bool)
+        line = edge & cv2.erode(m2.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    else:
+        d1, d2 = feather_weights(m1), feather_weights(m2)
+        line = m1 & m2 & (np.abs(d1 - d2) <= 1.0) & (np.minimum(d1, d2) > 3)
+    return cv2.dilate(line.astype(np.uint8), np.ones((2 * width + 1,) * 2, np.uint8)).astype(bool) & (m1 | m2)
+
+
+def seam_visibility(mosaic: np.ndarray, ideal: np.ndarray, band: np.ndarray) -> float:
+    """Mean gradient magnitude of ``mosaic - ideal`` (grey, Sobel) over a seam band: zero for a
+    mosaic of the true scene; smooth exposure or vignetting differences add little, a step or a
+    double image along the seam adds much. The ideal removes the scene's own edges."""
+    diff = cv2.cvtColor(mosaic, cv2.COLOR_RGB2GRAY).astype(np.float64) - cv2.cvtColor(ideal, cv2.COLOR_RGB2GRAY).astype(
+        np.float64
+    )
+    gx = cv2.Sobel(diff, cv2.CV_64F, 1, 0, ksize=3)
+    gy = cv2.Sobel(diff, cv2.CV_64F, 0, 1, ksize=3)
+    return float(np.mean(np.hypot(gx, gy)[band])) if band.any() else float("nan")

@@ -1,0 +1,181 @@
+"""Floor-E's panorama pair (seed 000 §2.4): a distant city skyline at sunset.
+
+The skyline is far enough to be a function of the viewing direction alone (an environment at
+infinity), and the camera turns about its own centre between the two shots, so the views are
+related by the exact homography ``H_left_from_right = K R_L R_R^T K^-1`` (H&Z §8.4.2). The two
+shots differ in exposure and both have vignetting, so that pasting shows a seam.
+
+World frame: ``X`` east, ``Y`` north, ``Z`` up; azimuth from north towards east, elevation
+above the horizon.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.camera import PinholeCamera, intrinsics
+from pipeline.render.floore import ClickSet, RenderedScene
+from pipeline.render.raycast import SensorModel, expose
+from pipeline.render.texture import hash01, srgb_to_linear, value_noise
+
+#: Yaw of the two shots (degrees east of north), their pitch, and their exposures. With a
+#: 70-degree lens a turn of 30 degrees overlaps the shots by about half; a wider turn would send
+#: the far edge of the right shot towards infinity on a planar mosaic.
+YAW_DEG = {"left": -15.0, "right": 15.0}
+PITCH_DEG = 0.0
+EXPOSURE = {"left": 1.0, "right": 0.78}
+VIGNETTING = 0.28
+
+
+def camera_rotation(yaw_deg: float, pitch_deg: float) -> np.ndarray:
+    """``R_cam_from_world`` of a camera at the origin looking at azimuth ``yaw``, tilted up by
+    ``pitch`` (OpenCV camera axes: x right, y down, z forward)."""
+    yaw, pitch = np.radians(yaw_deg), np.radians(pitch_deg)
+    fwd = np.array([np.sin(yaw) * np.cos(pitch), np.cos(yaw) * np.cos(pitch), np.sin(pitch)])
+    right = np.array([np.cos(yaw), -np.sin(yaw), 0.0])
+    down = np.cross(fwd, right)
+    return np.vstack([right, down, fwd])
+
+
+def skyline_radiance(dirs: np.ndarray, seed: int) -> np.ndarray:
+    """Linear radiance ``(N, 3)`` of the sunset skyline seen along unit directions ``(N, 3)``."""
+    az = np.degrees(np.arctan2(dirs[:, 0], dirs[:, 1]))
+    el = np.degrees(np.arctan2(dirs[:, 2], np.hypot(dirs[:, 0], dirs[:, 1])))
+    t = np.clip(el / 40.0, 0.0, 1.0)[:, None]
+    horizon = srgb_to_linear((0.98, 0.55, 0.25))
+    zenith = srgb_to_linear((0.12, 0.16, 0.38))
+    sky = horizon * (1 - t) ** 1.6 + zenith * (1 - (1 - t) ** 1.6)
+    sun_d = np.hypot(az - 8.0, el - 2.5)
+    sky = sky + (np.exp(-((sun_d / 1.2) ** 2)) * 6.0 + np.exp(-((sun_d / 8.0) ** 2)) * 0.5)[:, None] * srgb_to_linear(
+        (1.0, 0.8, 0.5)
+    )
+    clouds = value_noise(az / 6.0, el / 1.5, 1.0, seed, 51)
+    sky = sky * (1 - 0.25 * np.clip(clouds - 0.55, 0, 1)[:, None])
+
+    # buildings: azimuth slots of varying width, each with a height and a window grid
+    slot_w = 1.3
+    slot = np.floor(az / slot_w).astype(np.int64)
+    h_bld = 0.6 + 7.5 * hash01(slot, 0, seed, 52) ** 2.2
+    tower = hash01(slot, 1, seed, 53) > 0.9
+    h_bld = np.where(tower, h_bld + 6.0, h_bld)
+    in_bld = (el < h_bld) & (el > -0.8)
+    base = srgb_to_linear((0.10, 0.08, 0.14)) * (0.8 + 0.4 * hash01(slot, 2, seed, 54))[:, None]
+    wx = np.floor((az - slot * slot_w) / 0.16).astype(np.int64)
+    wy = np.floor(el / 0.22).astype(np.int64)
+    frac_x = ((az - slot * slot_w) / 0.16) % 1.0
+    frac_y = (el / 0.22) % 1.0
+    lit = (
+        (hash01(slot * 97 + wx, wy, seed, 55) > 0.62)
+        & (frac_x > 0.25)
+        & (frac_x < 0.75)
+        & (frac_y > 0.3)
+        & (frac_y < 0.8)
+    )
+    window = srgb_to_linear((1.0, 0.82, 0.45)) * 0.9
+    bld = np.where(lit[:, None], window, base)
+
+    water = el <= -0.8
+    reflect = (
+        srgb_to_linear((0.35, 0.20, 0.16)) * (0.7 + 0.3 * value_noise(az / 0.4, el / 0.05, 1.0, seed, 56))[:, None]
+    )
+    out = np.where(in_bld[:, None], bld, sky)
+    return np.where(water[:, None], reflect, out)
+
+
+def render_directions(
+    camera: PinholeCamera, seed: int, supersample: int, pixels=None, shape=None, offset=(0, 0)
+) -> np.ndarray:
+    """Mean radiance per pixel of the skyline through ``camera`` (rotation only), supersampled.
+
+    ``shape`` and ``offset`` render a canvas of ``shape`` whose pixel ``(0, 0)`` is the
+    camera's pixel ``offset`` (for the ideal panorama on the mosaic's canvas).
+    """
+    h, w = shape if shape is not None else (camera.height, camera.width)
+    g = (np.arange(supersample) + 0.5) / supersample - 0.5
+    ox, oy = offset
+    Kinv = np.linalg.inv(camera.K)
+    out = np.empty((h, w, 3))
+    for r0 in range(0, h, 64):
+        rows = np.arange(r0, min(h, r0 + 64))
+        acc = np.zeros((len(rows) * w, 3))
+        for dy in g:
+            for dx in g:
+                gx, gy = np.meshgrid(np.arange(w) + ox + dx, rows + oy + dy)
+                pix = np.column_stack([gx.ravel(), gy.ravel(), np.ones(gx.size)])
+                d = (pix @ Kinv.T) @ camera.R
+                d /= np.linalg.norm(d, axis=1, keepdims=True)
+                acc += skyline_radiance(d, seed)
+        out[r0 : r0 + len(rows)] = (acc / supersample**2).reshape(len(rows), w, 3)
+    return out
+
+
+def pano_camera(name: str, width: int, height: int, focal_px: float) -> PinholeCamera:
+    K = intrinsics(focal_px, focal_px, (width - 1) / 2, (height - 1) / 2)
+    return PinholeCamera(K=K, R=camera_rotation(YAW_DEG[name], PITCH_DEG), t=np.zeros(3), width=width, height=height)
+
+
+def homography_left_from_right(left: PinholeCamera, right: PinholeCamera) -> np.ndarray:
+    H = left.K @ left.R @ right.R.T @ np.linalg.inv(right.K)
+    return H / H[2, 2]
+
+
+def build_panorama(
+    *,
+    seed: int,
+    width: int,
+    height: int,
+    focal_px: float,
+    sensor: SensorModel,
+    n_points: int,
+    click_noise_px: float,
+    margin_px: float,
+) -> RenderedScene:
+    """``left.jpg``, ``right.jpg``, their simulated clicks, and the truth with the ideal panorama
+    (the scene rendered on the mosaic's canvas in the left view's frame, at the left exposure,
+    without vignetting or noise)."""
+    out = RenderedScene()
+    cams = {n: pano_camera(n, width, height, focal_px) for n in ("left", "right")}
+    for k, (name, cam) in enumerate(cams.items()):
+        rad = render_directions(cam, seed, sensor.supersample)
+        s = SensorModel(
+            exposure=EXPOSURE[name],
+            vignetting=VIGNETTING,
+            noise_sigma=sensor.noise_sigma,
+            supersample=sensor.supersample,
+        )
+        out.images[name] = expose(rad, s, np.random.default_rng([seed, 4000 + k]))
+    H = homography_left_from_right(cams["left"], cams["right"])
+    # the ideal panorama on the canvas covering both views, in the left view's pixels
+    corners = np.array([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], float)
+    ph = np.column_stack([corners, np.ones(4)]) @ H.T
+    mapped = ph[:, :2] / ph[:, 2:3]
+    pts = np.vstack([corners, mapped])
+    lo, hi = np.floor(pts.min(axis=0)).astype(int), np.ceil(pts.max(axis=0)).astype(int)
+    shape = (int(hi[1] - lo[1] + 1), int(hi[0] - lo[0] + 1))
+    ideal = render_directions(cams["left"], seed, sensor.supersample, shape=shape, offset=(lo[0], lo[1]))
+    out.images["panorama_ideal"] = expose(
+        ideal, SensorModel(exposure=EXPOSURE["left"], vignetting=0.0, noise_sigma=0.0), np.random.default_rng(0)
+    )
+
+    rng = np.random.default_rng([seed, 4100])
+    Hinv = np.linalg.inv(H)
+    cand = rng.uniform([margin_px, margin_px], [width - 1 - margin_px, height - 1 - margin_px], size=(20 * n_points, 2))
+    ph = np.column_stack([cand, np.ones(len(cand))]) @ Hinv.T
+    in_right = ph[:, :2] / ph[:, 2:3]
+    ok = np.all((in_right >= margin_px) & (in_right <= [width - 1 - margin_px, height - 1 - margin_px]), axis=1)
+    if ok.sum() < n_points:
+        raise ValueError(f"only {int(ok.sum())} candidate clicks fall in the overlap; cannot simulate {n_points}")
+    left_pts = cand[ok][:n_points] + rng.normal(0, click_noise_px, (n_points, 2))
+    right_pts = in_right[ok][:n_points] + rng.normal(0, click_noise_px, (n_points, 2))
+    out.clicks["left_right"] = ClickSet(("x1", "y1", "x2", "y2"), np.hstack([left_pts, right_pts]))
+    out.truth = {
+        "kind": "panorama",
+        "seed": seed,
+        "views": {n: c.to_dict() for n, c in cams.items()},
+        "exposure": EXPOSURE,
+        "vignetting": VIGNETTING,
+        "H_left_from_right": H.tolist(),
+        "ideal_canvas_offset": [int(lo[0]), int(lo[1])],
+        "note": "panorama_ideal.png is the skyline on the mosaic canvas in left's pixels: canvas (u, v) = left (u + ox, v + oy)",
+    }
+    return out

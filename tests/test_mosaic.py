@@ -1,0 +1,125 @@
+"""Mosaics: canvas, gain compensation, blending, automatic matches (real photographs with a
+published homography), and the rendered panorama's own truth."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline.errors import CanvasTooLargeError, DegenerateGeometryError
+from pipeline.geometry import apply_homography
+from pipeline.metrics import psnr
+from pipeline.mosaic import (
+    BLENDINGS,
+    MatchingError,
+    apply_gain,
+    auto_homography,
+    create_mosaic,
+    overlap_gain,
+)
+from pipeline.render.raycast import SensorModel
+from pipeline.render.skyline import build_panorama
+from pipeline.warp import Canvas, warp_to_canvas
+from tests.conftest import shared_data
+
+AUTO = dict(ratio=0.8, threshold_px=3.0, method="usac_magsac", min_matches=20, min_inliers=12, refine=True)
+
+
+@pytest.fixture
+def photo(rng):
+    base = rng.uniform(0, 255, size=(24, 32, 3))
+    return cv2.resize(base, (160, 120), interpolation=cv2.INTER_CUBIC).clip(0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("mode", BLENDINGS)
+def test_identity_mosaic_is_the_image(photo, mode):
+    m = create_mosaic(photo, photo, np.eye(3), blending=mode, gain_compensation=False)
+    assert m.image.shape == photo.shape
+    assert np.abs(m.image.astype(int) - photo.astype(int)).max() <= 1
+
+
+def test_canvas_covers_both_images(photo):
+    H = np.array([[1.0, 0, 100.0], [0, 1.0, -30.0], [0, 0, 1.0]])  # img2 100 px right, 30 px up
+    m = create_mosaic(photo, photo, H, blending="none", gain_compensation=False)
+    assert (m.canvas.width, m.canvas.height) == (160 + 100, 120 + 30)
+    assert (m.canvas.ox, m.canvas.oy) == (0, -30)
+    np.testing.assert_array_equal(m.image[30:, :160], photo)  # img1 pasted on top, in place
+
+
+def test_gain_compensation_recovers_an_exposure_change(photo):
+    darker = apply_gain(photo, np.full(3, 0.8))
+    gain = overlap_gain(photo, np.ones(photo.shape[:2], bool), darker, np.ones(photo.shape[:2], bool))
+    # exposure is a linear gain: the estimate is its inverse (up to 8-bit rounding and clipping)
+    np.testing.assert_allclose(gain, 1 / 0.8, rtol=0.02)
+
+
+def test_feather_is_a_ramp_across_the_overlap():
+    a = np.full((10, 100, 3), 200, np.uint8)
+    b = np.full((10, 100, 3), 100, np.uint8)
+    H = np.array([[1.0, 0, 50.0], [0, 1.0, 0], [0, 0, 1.0]])
+    m = create_mosaic(a, b, H, blending="feather", gain_compensation=False)
+    row = m.image[5, :, 0].astype(int)
+    assert row[10] == 200 and row[140] == 100
+    overlap = row[55:95]
+    assert np.all(np.diff(overlap) <= 0)  # monotone from img1's value to img2's
+    assert abs(int(row[75]) - 150) <= 6  # the middle of the overlap is the average
+
+
+def test_bad_inputs_are_refused(photo):
+    with pytest.raises(ValueError, match="same channels"):
+        create_mosaic(photo, photo[..., 0], np.eye(3))
+    with pytest.raises(DegenerateGeometryError, match="line at infinity"):
+        create_mosaic(photo, photo, np.array([[1.0, 0, 0], [0, 1.0, 0], [-0.02, 0, 1.0]]))
+    with pytest.raises(CanvasTooLargeError):
+        create_mosaic(photo, photo, np.diag([200.0, 200.0, 1.0]), max_pixels=10**6)
+
+
+def test_featureless_pair_reports_the_match_count():
+    flat = np.full((120, 160, 3), 128, np.uint8)
+    with pytest.raises(MatchingError, match=r"0 SIFT matches .*mosaic.min_matches = 20"):
+        auto_homography(flat, flat, **AUTO)
+
+
+@pytest.fixture(scope="module")
+def pano():
+    return build_panorama(
+        seed=2,
+        width=320,
+        height=240,
+        focal_px=230,
+        sensor=SensorModel(noise_sigma=1.0, supersample=2),
+        n_points=12,
+        click_noise_px=0.5,
+        margin_px=6,
+    )
+
+
+def test_rendered_pair_obeys_its_true_homography(pano):
+    """Warping right by the truth's H onto left's frame reproduces left over the overlap, once
+    the exposure difference is undone (provenance: the renderer's rotation-only cameras)."""
+    H = np.asarray(pano.truth["H_left_from_right"])
+    left, right = pano.images["left"], pano.images["right"]
+    warped, valid = warp_to_canvas(right, H, Canvas(320, 240))
+    gain = overlap_gain(left, np.ones((240, 320), bool), warped, valid)
+    good = psnr(left, apply_gain(warped, gain), valid)
+    shifted, v2 = warp_to_canvas(right, np.array([[1, 0, 2.0], [0, 1, 0], [0, 0, 1]]) @ H, Canvas(320, 240))
+    bad = psnr(left, apply_gain(shifted, gain), valid & v2)
+    assert good > bad + 3
+    # the exposure the renderer gave the two shots
+    np.testing.assert_allclose(gain, pano.truth["exposure"]["left"] / pano.truth["exposure"]["right"], rtol=0.1)
+
+
+def test_auto_on_graffiti_meets_the_published_homography():
+    """graf1 -> graf2 at half resolution (shared data README): the auto path's corner error
+    against the published homography is at most 0.5 px (OpenCV's plain SIFT + RANSAC: ~0.49)."""
+    folder = shared_data("oxford_affine")
+    img1 = cv2.cvtColor(cv2.imread(str(folder / "graf1.png")), cv2.COLOR_BGR2RGB)
+    img2 = cv2.cvtColor(cv2.imread(str(folder / "graf2.png")), cv2.COLOR_BGR2RGB)
+    S = np.diag([0.5, 0.5, 1.0])
+    H_true = S @ np.loadtxt(folder / "H1to2p_fullres.txt") @ np.linalg.inv(S)
+    m = auto_homography(img1, img2, **AUTO)  # x2 ~ H x1
+    h, w = img1.shape[:2]
+    corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float)
+    err = np.mean(np.linalg.norm(apply_homography(m.H, corners) - apply_homography(H_true, corners), axis=1))
+    assert err <= 0.5
