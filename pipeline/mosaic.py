@@ -57,8 +57,10 @@ def apply_gain(img: np.ndarray, gain: np.ndarray) -> np.ndarray:
 
 
 def feather_weights(mask: np.ndarray) -> np.ndarray:
-    """Distance of each valid pixel to the nearest invalid one (the feathering weight)."""
-    return cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    """Distance of each valid pixel to the nearest invalid one or to the canvas edge (the
+    feathering weight), float64."""
+    padded = cv2.copyMakeBorder(mask.astype(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    return cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1].astype(np.float64)
 
 
 def blend(w1: np.ndarray, m1: np.ndarray, w2: np.ndarray, m2: np.ndarray, mode: str, bands: int = 5) -> np.ndarray:
