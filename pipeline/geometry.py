@@ -329,6 +329,10 @@ def refine_homography_gold_standard(H0: np.ndarray, pts1: np.ndarray, pts2: np.n
         sparsity[2 * n + 2 * idx + k, 8 + 2 * idx] = 1
         sparsity[2 * n + 2 * idx + k, 8 + 2 * idx + 1] = 1
     x0 = np.concatenate([np.zeros(8), n1.ravel()])
-    sol = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12)
+    # consistent data converge in a handful of iterations; the cap bounds the time spent on data
+    # that no homography explains (the fit then keeps its best point so far)
+    sol = least_squares(
+        residuals, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, max_nfev=100
+    )
     Hn, _ = unpack(sol.x)
     return normalize_homography(np.linalg.inv(T2) @ Hn @ T1)

@@ -38,10 +38,9 @@ def snakemake(
     workdir: Path, *args: str, configfile: Path | None = None, check: bool = True
 ) -> subprocess.CompletedProcess:
     """Run the repository's real Snakefile with ``workdir`` as its working directory."""
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir), "--cores", "2"]
-    if configfile is not None:
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir), "--cores", "2", *args]
+    if configfile is not None:  # last: --configfile takes every following word as a file
         cmd += ["--configfile", str(configfile)]
-    cmd += list(args)
     env = dict(os.environ, CI="1")
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if check and proc.returncode != 0:

@@ -33,10 +33,10 @@ STAGES = ("correspondences", "homography", "warps", "overhead")
 
 
 def run_smk(flow: Path, work: Path, *args, configfile=None, check=True):
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(flow / "Snakefile"), "-d", str(work), "--cores", "2"]
-    if configfile is not None:
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(flow / "Snakefile"), "-d", str(work), "--cores", "2", *args]
+    if configfile is not None:  # last: --configfile takes every following word as a file
         cmd += ["--configfile", str(configfile)]
-    proc = subprocess.run(cmd + list(args), capture_output=True, text=True, env=dict(os.environ, CI="1"))
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CI="1"))
     if check and proc.returncode != 0:
         raise AssertionError(f"snakemake failed ({proc.returncode}):\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}")
     return proc
@@ -345,6 +345,7 @@ def test_unreachable_targets_are_refused_without_angles(built, tmp_path):
         "scenes": {"sheet": SMALL_CONFIG["scenes"]["sheet"]},
         "render_worksheet": {"supersample": 1},
         "arm": {"L1_cm": 6.0, "L2_cm": 5.0},
+        "control": {"seed_target_cm": [5.0, 5.0]},  # the seed's (10, 20) is out of this arm's reach
     }
     shutil.copytree(work / "results" / "sheet" / "scene", tmp_path / "results" / "sheet" / "scene")
     cfg = write_config(tmp_path / "short_arm.yaml", data)

@@ -121,6 +121,9 @@ def main(args) -> None:
         kt=cfg.kt,
         N=cfg.N,
     )
+    seed_ik = inverse_kinematics(*cfg.seed_target_cm, arm.L1_cm, arm.L2_cm, elbow=arm.elbow, rim_tol=arm.rim_tol_cm)
+    if not seed_ik:
+        raise ValueError(f"control.seed_target_cm = {list(cfg.seed_target_cm)}: {seed_ik.reason}")
     unit = "cm"
     torque_unit = "N m" if cfg.units == "si" else "kg cm^2 / s^2"
     metrics = {"units": cfg.units, "torque_unit": torque_unit, "scenarios": {}}

@@ -1,0 +1,274 @@
+"""Bad input through the real Snakefile: each case ends with a non-zero exit, a message naming
+the file, key or value and what was expected, and no deliverable of the failed stage, while the
+stages that do not read the bad input still build."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline import io
+from tests.conftest import SMALL_CONFIG, snakemake, write_config
+
+pytestmark = pytest.mark.workflow
+
+D = "results/bad/deliverables"
+
+
+def _blank(path: Path) -> None:
+    io.write_image(path, np.full((240, 320, 3), 128, np.uint8))
+
+
+def _csv(rows: str):
+    def mutate(folder: Path, cfg: dict) -> None:
+        (folder / "correspondences" / "floor2_floor3.csv").write_text(rows)
+
+    return mutate
+
+
+def _edit_csv(fn):
+    def mutate(folder: Path, cfg: dict) -> None:
+        path = folder / "correspondences" / "floor2_floor3.csv"
+        lines = path.read_text().splitlines()
+        path.write_text("\n".join(fn(lines)) + "\n")
+
+    return mutate
+
+
+def _cfg(patch: dict):
+    def mutate(folder: Path, cfg: dict) -> None:
+        for key, value in patch.items():
+            cfg.setdefault(key, {}).update(value)
+
+    return mutate
+
+
+def _scene(**fields):
+    def mutate(folder: Path, cfg: dict) -> None:
+        cfg["scenes"]["bad"].update(fields)
+
+    return mutate
+
+
+def _file(name: str, action):
+    def mutate(folder: Path, cfg: dict) -> None:
+        action(folder / name)
+
+    return mutate
+
+
+def _truncate(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+def _shrink(path: Path) -> None:
+    io.write_image(path, io.read_image(path)[:-8])
+
+
+def _grey(path: Path) -> None:
+    io.write_image(path.with_suffix(".png"), io.read_image(path, color=False))
+    path.unlink()
+    path.with_suffix(".png").rename(path)
+
+
+def _all_checks_blank(folder: Path, cfg: dict) -> None:
+    for k in range(1, 9):
+        _blank(folder / f"check{k}.jpg")
+
+
+def _six_checks_blank(folder: Path, cfg: dict) -> None:
+    for k in range(1, 7):
+        _blank(folder / f"check{k}.jpg")
+
+
+GOOD_ROWS = None  # filled from the built scene
+
+# (id, mutation, targets, expected fragments of the message, log of the failing rule or None)
+CASES = [
+    (
+        "config unknown key",
+        _cfg({"homography": {"refnie": True}}),
+        [f"{D}/sec2_3.mat"],
+        ["homography.refnie", "unknown key"],
+        None,
+    ),
+    (
+        "config wrong type",
+        _cfg({"warps": {"keep_frame": "sometimes"}}),
+        [f"{D}/floor1_h1.jpg"],
+        ["warps.keep_frame", "boolean"],
+        None,
+    ),
+    (
+        "config out of range",
+        _cfg({"objects": {"threshold": 400}}),
+        [f"{D}/sec3_3.mat"],
+        ["objects.threshold", "less than 255"],
+        None,
+    ),
+    (
+        "scene path missing",
+        _scene(path="/nonexistent/floor"),
+        [f"{D}/sec2_3.mat"],
+        ["scenes.bad.path", "does not exist"],
+        None,
+    ),
+    ("scene path is a file", None, [f"{D}/sec2_3.mat"], ["scenes.bad.path", "is a file"], None),
+    (
+        "image missing",
+        _file("floor2.jpg", Path.unlink),
+        [f"{D}/sec2_3.mat"],
+        ["Missing input files", "floor2.jpg"],
+        None,
+    ),
+    (
+        "image zero bytes",
+        _file("floor2.jpg", lambda p: p.write_bytes(b"")),
+        [f"{D}/sec2_3.mat"],
+        ["floor2.jpg", "empty (0 bytes)"],
+        "correspondences",
+    ),
+    (
+        "image truncated",
+        _file("floor3.jpg", _truncate),
+        [f"{D}/sec2_3.mat"],
+        ["floor3.jpg", "truncated JPEG"],
+        "correspondences",
+    ),
+    (
+        "not an image",
+        _file("floor1.jpg", lambda p: p.write_text("hello")),
+        [f"{D}/floor1_h1.jpg"],
+        ["floor1.jpg", "not an image"],
+        "warps",
+    ),
+    (
+        "views of different sizes",
+        _file("floor7.jpg", _shrink),
+        [f"{D}/sec3_3.mat"],
+        ["floor7.jpg", "differs"],
+        "objects",
+    ),
+    (
+        "single-channel image",
+        _file("floor6.jpg", _grey),
+        [f"{D}/sec3_3.mat"],
+        ["floor6.jpg", "single-channel"],
+        "objects",
+    ),
+    (
+        "csv missing column",
+        _csv("x1,y1,x2\n1,2,3\n"),
+        [f"{D}/sec2_3.mat"],
+        ["floor2_floor3.csv", "missing column(s) y2"],
+        "correspondences",
+    ),
+    (
+        "csv fewer than 4 rows",
+        _edit_csv(lambda lines: lines[:4]),
+        [f"{D}/sec2_3.mat"],
+        ["floor2_floor3.csv", "at least 4"],
+        "correspondences",
+    ),
+    (
+        "csv NaN",
+        _edit_csv(lambda lines: lines[:2] + ["nan,1,2,3"] + lines[3:]),
+        [f"{D}/sec2_3.mat"],
+        ["floor2_floor3.csv", "line 3", "not a finite number"],
+        "correspondences",
+    ),
+    (
+        "csv duplicated rows",
+        _edit_csv(lambda lines: lines + [lines[1]]),
+        [f"{D}/sec2_3.mat"],
+        ["floor2_floor3.csv", "appears more than once"],
+        "correspondences",
+    ),
+    (
+        "csv collinear points",
+        _csv("x1,y1,x2,y2\n" + "".join(f"{10 + 20 * k},{20 + 10 * k},{15 + 18 * k},{30 + 9 * k}\n" for k in range(6))),
+        [f"{D}/sec2_3.mat"],
+        ["floor2_floor3.csv", "collinear"],
+        "correspondences",
+    ),
+    (
+        "csv point outside the image",
+        _edit_csv(lambda lines: lines + ["900,10,20,30"]),
+        [f"{D}/sec2_3.mat"],
+        ["floor2_floor3.csv", "outside the 320 x 240 image"],
+        "correspondences",
+    ),
+    (
+        "homography to infinity",
+        _cfg({"warps": {"h3": [[1, 0, 0], [0, 1, 0], [-0.01, 0, 1]]}}),
+        [f"{D}/floor1_h1.jpg"],
+        ["line at infinity"],
+        "warps",
+    ),
+    (
+        "canvas over the limit",
+        _cfg({"warps": {"max_output_pixels": 100000}}),
+        [f"{D}/floor1_h1.jpg"],
+        ["max_output_pixels", "canvas"],
+        "warps",
+    ),
+    (
+        "board never found",
+        _all_checks_blank,
+        [f"{D}/sec4_1.mat"],
+        ["0 usable view(s) of 8", "min_views"],
+        "calibration",
+    ),
+    ("fewer than 3 usable views", _six_checks_blank, [f"{D}/sec4_1.mat"], ["2 usable view(s) of 8"], "calibration"),
+    (
+        "arm unreachable seed target",
+        _cfg({"control": {"seed_target_cm": [45.0, 0.0]}}),
+        ["results/sheet/metrics/control.json"],
+        ["control.seed_target_cm", "outside the reachable annulus"],
+        "control",
+    ),
+    (
+        "arm unstable gains",
+        _cfg({"control": {"untuned": {"Kp": [-80.0, 80.0], "Kd": [5.0, 5.0]}}}),
+        ["results/sheet/metrics/control.json"],
+        ["control.untuned.Kp", "Kp must be > 0"],
+        None,
+    ),
+]
+
+
+@pytest.fixture(scope="module")
+def good_scene(small_run):
+    return small_run / "results" / "mini" / "scene", small_run / "results" / "sheet"
+
+
+@pytest.mark.parametrize("name, mutate, targets, fragments, rule_log", CASES, ids=[c[0] for c in CASES])
+def test_bad_input_fails_cleanly(good_scene, tmp_path, name, mutate, targets, fragments, rule_log):
+    scene, sheet = good_scene
+    folder = tmp_path / "scene"
+    shutil.copytree(scene, folder, ignore=shutil.ignore_patterns("truth"))
+    cfg = {"scenes": {"bad": {"source": "folder", "path": str(folder)}}, "render": dict(SMALL_CONFIG["render"])}
+    if targets[0].startswith("results/sheet"):
+        cfg["scenes"] = {"sheet": {"source": "folder", "kind": "worksheet", "path": str(sheet / "scene")}}
+    if name == "scene path is a file":
+        (tmp_path / "a_file").write_text("x")
+        cfg["scenes"]["bad"]["path"] = str(tmp_path / "a_file")
+    elif mutate is not None:
+        mutate(folder, cfg)
+    proc = snakemake(tmp_path, *targets, configfile=write_config(tmp_path / "c.yaml", cfg), check=False)
+    assert proc.returncode != 0, name
+    if rule_log is None:
+        text = proc.stdout + proc.stderr
+    else:
+        scene_name = "sheet" if targets[0].startswith("results/sheet") else "bad"
+        lines = (tmp_path / "logs" / scene_name / f"{rule_log}.log").read_text().strip().splitlines()
+        text = lines[-1]
+        assert text.startswith(f"ERROR {rule_log}:"), text
+    for fragment in fragments:
+        assert fragment in text, (fragment, text[-600:])
+    for t in targets:
+        assert not (tmp_path / t).exists()

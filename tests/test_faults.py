@@ -1,0 +1,106 @@
+"""Reproducibility and interrupted runs: the same deliverables from --cores 1 and --cores 2, and
+from a run killed in the middle and started again."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.io
+
+from tests.conftest import ROOT, SMALL_CONFIG, snakemake, write_config
+
+pytestmark = pytest.mark.workflow
+
+CONFIG = {"scenes": {"mini": SMALL_CONFIG["scenes"]["mini"]}, "render": SMALL_CONFIG["render"]}
+
+
+def deliverables(work: Path) -> dict[str, Path]:
+    root = work / "results" / "mini"
+    files = sorted((root / "deliverables").iterdir()) + sorted((root / "metrics").iterdir())
+    return {f.relative_to(root).as_posix(): f for f in files}
+
+
+def assert_same_deliverables(a: Path, b: Path) -> None:
+    da, db = deliverables(a), deliverables(b)
+    assert sorted(da) == sorted(db)
+    for name in da:
+        if name.endswith(".mat"):  # the .mat header carries a creation time; compare contents
+            ma, mb = scipy.io.loadmat(da[name]), scipy.io.loadmat(db[name])
+            keys = sorted(k for k in ma if not k.startswith("__"))
+            assert keys == sorted(k for k in mb if not k.startswith("__"))
+            for k in keys:
+                np.testing.assert_array_equal(ma[k], mb[k], err_msg=name)
+        else:
+            assert da[name].read_bytes() == db[name].read_bytes(), name
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    work = tmp_path_factory.mktemp("ref")
+    snakemake(work, configfile=write_config(work / "c.yaml", CONFIG))
+    return work
+
+
+def test_one_core_and_two_cores_give_identical_deliverables(reference, tmp_path):
+    cmd_cfg = write_config(tmp_path / "c.yaml", CONFIG)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "snakemake",
+            "-s",
+            str(ROOT / "Snakefile"),
+            "-d",
+            str(tmp_path),
+            "--cores",
+            "1",
+            "--configfile",
+            str(cmd_cfg),
+        ],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, CI="1"),
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert_same_deliverables(reference, tmp_path)
+
+
+def test_a_killed_run_finishes_when_started_again(reference, tmp_path):
+    cfg = write_config(tmp_path / "c.yaml", CONFIG)
+    cmd = [
+        sys.executable,
+        "-m",
+        "snakemake",
+        "-s",
+        str(ROOT / "Snakefile"),
+        "-d",
+        str(tmp_path),
+        "--cores",
+        "2",
+        "--configfile",
+        str(cfg),
+    ]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=dict(os.environ, CI="1"), start_new_session=True
+    )
+    # wait until a stage after the renders is running, then kill the whole run
+    marker = tmp_path / "logs" / "mini" / "correspondences.log"
+    deadline = time.time() + 120
+    while not marker.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (tmp_path / "results" / "mini" / "deliverables" / "sec4_3.mat").exists()
+    # a killed Snakemake leaves its lock; --unlock removes it, and the workflow profile's
+    # rerun-incomplete redoes the jobs the kill interrupted
+    snakemake(tmp_path, "--unlock", configfile=cfg)
+    snakemake(tmp_path, configfile=cfg)
+    assert_same_deliverables(reference, tmp_path)
