@@ -9,6 +9,7 @@ include: "rules/mosaic.smk"
 include: "rules/objects.smk"
 include: "rules/calibration.smk"
 include: "rules/worksheet.smk"
+include: "rules/report.smk"
 
 
 rule all:

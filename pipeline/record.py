@@ -233,3 +233,24 @@ def log_board_poses(rec, entity: str, boards: list[np.ndarray], inner: tuple[int
         ),
         static=True,
     )
+
+
+def save_run_blueprint(path: str | Path, stages: list[str]) -> None:
+    """The default blueprint of a scene's run: one tab per stage (its 2-D views in a grid, and
+    the 3-D world beside them), saved as a ``.rbl`` for the viewer."""
+    tabs = []
+    for stage in stages:
+        origin = "/world" if stage.startswith("scene") else f"/{stage}"
+        if stage.startswith("scene"):
+            tabs.append(rrb.Spatial3DView(origin="/world", name=stage))
+        else:
+            tabs.append(
+                rrb.Horizontal(
+                    rrb.Spatial2DView(origin=origin, name=stage),
+                    rrb.Spatial3DView(origin="/world", name="world"),
+                    name=stage,
+                )
+            )
+    bp = rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=True)
+    with atomic_path(path) as tmp:
+        bp.save(APPLICATION_ID, tmp)

@@ -224,4 +224,5 @@ def calibration_truth_args(wildcards):
 
 
 def all_targets():
-    return [t for scene in SCENES for t in scene_targets(scene)]
+    run = [f"results/{scene}/{f}" for scene in SCENES for f in ("metrics/summary.tsv", "recordings/blueprint.rbl")]
+    return [t for scene in SCENES for t in scene_targets(scene)] + run

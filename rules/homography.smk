@@ -33,7 +33,7 @@ rule homography:
         code=code("geometry.py", "warp.py", "metrics.py", "camera.py", "stages/homography.py"),
     output:
         mat="results/{scene}/deliverables/sec2_3.mat",
-        warp="results/{scene}/deliverables/floor_2_to_3.jpg",
+        warp=report("results/{scene}/deliverables/floor_2_to_3.jpg", caption="../report/homography.rst", category="{scene}", subcategory="000 §2.3 homography"),
         metrics="results/{scene}/metrics/homography.json",
         rrd="results/{scene}/recordings/homography.rrd",
     params:
@@ -56,9 +56,9 @@ rule warps:
         scene=scene_files(*layout.STAGE_INPUTS["warps"]),
         code=code("geometry.py", "warp.py", "stages/warps.py"),
     output:
-        h1="results/{scene}/deliverables/floor1_h1.jpg",
-        h2="results/{scene}/deliverables/floor1_h2.jpg",
-        h3="results/{scene}/deliverables/floor1_h3.jpg",
+        h1=report("results/{scene}/deliverables/floor1_h1.jpg", caption="../report/warps.rst", category="{scene}", subcategory="000 §2.2 warps"),
+        h2=report("results/{scene}/deliverables/floor1_h2.jpg", caption="../report/warps.rst", category="{scene}", subcategory="000 §2.2 warps"),
+        h3=report("results/{scene}/deliverables/floor1_h3.jpg", caption="../report/warps.rst", category="{scene}", subcategory="000 §2.2 warps"),
         metrics="results/{scene}/metrics/warps.json",
         rrd="results/{scene}/recordings/warps.rrd",
     params:
@@ -81,7 +81,7 @@ rule overhead:
         truth=truth_files,
         code=code("geometry.py", "warp.py", "metrics.py", "camera.py", "overhead.py", "stages/overhead.py"),
     output:
-        top="results/{scene}/deliverables/floor2_to_top.jpg",
+        top=report("results/{scene}/deliverables/floor2_to_top.jpg", caption="../report/overhead.rst", category="{scene}", subcategory="000 §2.3.1 overhead"),
         metrics="results/{scene}/metrics/overhead.json",
         rrd="results/{scene}/recordings/overhead.rrd",
     params:

@@ -7,7 +7,7 @@ rule mosaic:
         truth=mosaic_truth,
         code=code("geometry.py", "warp.py", "mosaic.py", "metrics.py", "correspondences.py", "render/texture.py", "stages/mosaic.py"),
     output:
-        panorama="results/{scene}/deliverables/pittsburgh_panorama.jpg",
+        panorama=report("results/{scene}/deliverables/pittsburgh_panorama.jpg", caption="../report/mosaic.rst", category="{scene}", subcategory="000 §2.4 mosaic"),
         metrics="results/{scene}/metrics/mosaic.json",
         rrd="results/{scene}/recordings/mosaic.rrd",
     params:

@@ -1,6 +1,10 @@
 # Seed 000 §3: non-planar objects by differencing homography-warped views, and the world map.
 
 
+def objects_report(path):
+    return report(path, caption="../report/objects.rst", category="{scene}", subcategory="000 §3 objects")
+
+
 rule objects:
     input:
         scene=scene_files(*layout.STAGE_INPUTS["objects"]),
@@ -8,10 +12,10 @@ rule objects:
         masks=mask_files,
         code=code("geometry.py", "warp.py", "correspondences.py", "detection.py", "draw.py", "stages/objects.py"),
     output:
-        warps=expand("results/{{scene}}/deliverables/{f}", f=("floor6_to_7.jpg", "floor7_to_6.jpg")),
-        diff="results/{scene}/deliverables/diffImage.jpg",
-        binary="results/{scene}/deliverables/binaryDiffImage.jpg",
-        worldmap="results/{scene}/deliverables/worldmap.jpg",
+        warps=[objects_report(f"results/{{scene}}/deliverables/{f}") for f in ("floor6_to_7.jpg", "floor7_to_6.jpg")],
+        diff=objects_report("results/{scene}/deliverables/diffImage.jpg"),
+        binary=objects_report("results/{scene}/deliverables/binaryDiffImage.jpg"),
+        worldmap=objects_report("results/{scene}/deliverables/worldmap.jpg"),
         mat="results/{scene}/deliverables/sec3_3.mat",
         labels="results/{scene}/work/floor6_blobs.png",
         metrics="results/{scene}/metrics/objects.json",

@@ -11,7 +11,7 @@ rule worksheet:
         shapes="results/{scene}/deliverables/shapes.csv",
         angles="results/{scene}/deliverables/joint_angles.csv",
         comparison="results/{scene}/deliverables/paper_comparison.md",
-        arms=expand("results/{{scene}}/deliverables/arm_{target}.png", target=TARGET_NAMES),
+        arms=[report(f"results/{{scene}}/deliverables/arm_{t}.png", caption="../report/worksheet.rst", category="{scene}", subcategory="001 worksheet and IK") for t in TARGET_NAMES],
         metrics="results/{scene}/metrics/worksheet.json",
         rrd="results/{scene}/recordings/worksheet.rrd",
     params:
@@ -37,7 +37,7 @@ rule control:
         worksheet="results/{scene}/metrics/worksheet.json",
         code=code("dynamics.py", "pd_control.py", "kinematics.py", "plots.py", "stages/control.py"),
     output:
-        figures=expand("results/{{scene}}/deliverables/control_{scenario}.png", scenario=CONTROL_SCENARIOS),
+        figures=[report(f"results/{{scene}}/deliverables/control_{s}.png", caption="../report/control.rst", category="{scene}", subcategory="001 part 7 control") for s in CONTROL_SCENARIOS],
         metrics="results/{scene}/metrics/control.json",
         rrd="results/{scene}/recordings/control.rrd",
     params:

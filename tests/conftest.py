@@ -72,6 +72,6 @@ def copy_workflow(dst: Path) -> Path:
     dst.mkdir(parents=True, exist_ok=True)
     for name in ("Snakefile", "config.yaml"):
         shutil.copy2(ROOT / name, dst / name)
-    for folder in ("rules", "pipeline"):
+    for folder in ("rules", "pipeline", "report", "profiles"):
         shutil.copytree(ROOT / folder, dst / folder, ignore=shutil.ignore_patterns("__pycache__"))
     return dst

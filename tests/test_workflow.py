@@ -204,7 +204,9 @@ def test_one_value_change_reruns_exactly_its_stages(built, tmp_path, patch, expe
         data.setdefault(key, {}).update(value)
     cfg = write_config(tmp_path / "changed.yaml", data)
     jobs = planned_jobs(run_smk(flow, work, "-n", configfile=cfg))
-    assert set(jobs) - {"all"} == expected
+    # the summary table gathers every metric, so it follows any stage that reran
+    assert set(jobs) - {"all", "metrics_table"} == expected
+    assert "metrics_table" in jobs
 
 
 @pytest.mark.parametrize(
@@ -229,7 +231,9 @@ def test_editing_a_stage_module_reruns_its_stages(built, module, expected):
     finally:
         path.write_bytes(original)
         os.utime(path, ns=(before.st_atime_ns, before.st_mtime_ns))
-    assert set(jobs) - {"all"} == expected
+    # the summary table gathers every metric, so it follows any stage that reran
+    assert set(jobs) - {"all", "metrics_table"} == expected
+    assert "metrics_table" in jobs
 
 
 def test_configfile_builds_exactly_its_scenes(built, tmp_path):
@@ -511,3 +515,34 @@ def test_real_pairs_as_a_users_panorama_scene(built, tmp_path, pair):
     pano = io.read_image(res / "deliverables" / "pittsburgh_panorama.jpg")
     left = io.read_image(folder / pair[0])
     assert pano.shape[0] >= left.shape[0] and pano.shape[1] >= left.shape[1]
+
+
+def test_report_holds_every_deliverable_and_the_metric_tables(built, tmp_path):
+    flow, work, cfg = built
+    out = tmp_path / "report.html"
+    run_smk(flow, work, "--report", str(out), configfile=cfg)
+    html = out.read_text(errors="replace")
+    for name in (
+        "floor1_h1.jpg",
+        "floor_2_to_3.jpg",
+        "floor2_to_top.jpg",
+        "pittsburgh_panorama.jpg",
+        "diffImage.jpg",
+        "worldmap.jpg",
+        "arm_red_rectangle.png",
+        "control_seed_designed.png",
+        "summary.tsv",
+    ):
+        assert name in html, name
+    table = (work / "results" / "mini" / "metrics" / "summary.tsv").read_text().splitlines()
+    assert table[0] == "stage\tmetric\tvalue"
+    m = io.read_json(work / "results" / "mini" / "metrics" / "homography.json")
+    assert f"homography\tresidual_rms_px\t{m['residual_rms_px']}" in table
+
+
+def test_one_blueprint_per_scene_for_the_viewer(built):
+    _, work, _ = built
+    for scene in ("mini", "sheet"):
+        rbl = work / "results" / scene / "recordings" / "blueprint.rbl"
+        stores = rrc.RrdReader(rbl).blueprints()
+        assert stores and stores[0].application_id == "floore_pipeline"
