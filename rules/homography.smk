@@ -5,7 +5,7 @@
 rule correspondences:
     input:
         scene=scene_files(*layout.STAGE_INPUTS["correspondences"]),
-        code=code("geometry.py", "correspondences.py", "stages/correspondences.py"),
+        code=code("geometry.py", "correspondences.py", "stages/_inputs.py", "stages/correspondences.py"),
     output:
         points="results/{scene}/work/correspondences.json",
         metrics="results/{scene}/metrics/correspondences.json",

@@ -5,7 +5,7 @@ rule mosaic:
     input:
         scene=mosaic_inputs,
         truth=mosaic_truth,
-        code=code("geometry.py", "warp.py", "mosaic.py", "metrics.py", "correspondences.py", "render/texture.py", "stages/mosaic.py"),
+        code=code("geometry.py", "warp.py", "mosaic.py", "metrics.py", "correspondences.py", "render/texture.py", "stages/_inputs.py", "stages/mosaic.py"),
     output:
         panorama=report("results/{scene}/deliverables/pittsburgh_panorama.jpg", caption="../report/mosaic.rst", category="{scene}", subcategory="000 §2.4 mosaic"),
         metrics="results/{scene}/metrics/mosaic.json",

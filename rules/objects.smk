@@ -10,7 +10,7 @@ rule objects:
         scene=scene_files(*layout.STAGE_INPUTS["objects"]),
         truth=truth_files,
         masks=mask_files,
-        code=code("geometry.py", "warp.py", "correspondences.py", "detection.py", "draw.py", "stages/objects.py"),
+        code=code("geometry.py", "warp.py", "correspondences.py", "detection.py", "draw.py", "stages/_inputs.py", "stages/objects.py"),
     output:
         warps=[objects_report(f"results/{{scene}}/deliverables/{f}") for f in ("floor6_to_7.jpg", "floor7_to_6.jpg")],
         diff=objects_report("results/{scene}/deliverables/diffImage.jpg"),

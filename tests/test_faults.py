@@ -41,6 +41,23 @@ def assert_same_deliverables(a: Path, b: Path) -> None:
             assert da[name].read_bytes() == db[name].read_bytes(), name
 
 
+def assert_same_recordings(a: Path, b: Path) -> None:
+    """Recordings carry run-specific stamps, so they are compared by content (rerun rrd compare)."""
+    import shutil
+
+    exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+    ra = sorted((a / "results" / "mini" / "recordings").glob("*.rrd"))
+    assert [r.name for r in ra] == [r.name for r in sorted((b / "results" / "mini" / "recordings").glob("*.rrd"))]
+    for r in ra:
+        proc = subprocess.run(
+            [exe, "rrd", "compare", "--unordered", str(r), str(b / "results" / "mini" / "recordings" / r.name)],
+            capture_output=True,
+            text=True,
+            env=dict(os.environ, CI="1"),
+        )
+        assert proc.returncode == 0, f"{r.name}: {proc.stdout[-500:]} {proc.stderr[-500:]}"
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     work = tmp_path_factory.mktemp("ref")
@@ -70,6 +87,7 @@ def test_one_core_and_two_cores_give_identical_deliverables(reference, tmp_path)
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert_same_deliverables(reference, tmp_path)
+    assert_same_recordings(reference, tmp_path)
 
 
 def test_a_killed_run_finishes_when_started_again(reference, tmp_path):

@@ -14,13 +14,11 @@ import numpy as np
 from pipeline import io, layout, record
 from pipeline.config import CorrespondencesConfig, parse_slice
 from pipeline.correspondences import (
-    PAIR_COLUMNS,
     TILE_COLUMNS,
-    check_pairs,
-    check_point_set,
 )
 from pipeline.geometry import collinearity
 from pipeline.stages._cli import log, parser, run
+from pipeline.stages._inputs import load_image_to_plane, load_pairs
 
 STAGE = "correspondences"
 
@@ -31,26 +29,11 @@ def main(args) -> None:
     img2 = io.read_image(scene / layout.FLOOR2)
     img3 = io.read_image(scene / layout.FLOOR3)
     pair_file = scene / layout.FLOOR2_FLOOR3
-    pts2, pts3 = check_pairs(
-        io.read_csv_table(pair_file, PAIR_COLUMNS),
-        source=str(pair_file),
-        shape1=img2.shape,
-        shape2=img3.shape,
-        collinearity_tol=cfg.collinearity_tol,
-        outside_tolerance_px=cfg.outside_tolerance_px,
-    )
+    pts2, pts3 = load_pairs(pair_file, img2.shape, img3.shape, cfg)
     log.info("%s: %d valid correspondences", pair_file.name, len(pts2))
     tile_file = scene / layout.FLOOR2_TILES
-    tiles = io.read_csv_table(tile_file, TILE_COLUMNS)
-    check_point_set(
-        tiles[:, :2],
-        source=str(tile_file),
-        what="image",
-        image_shape=img2.shape,
-        collinearity_tol=cfg.collinearity_tol,
-        outside_tolerance_px=cfg.outside_tolerance_px,
-    )
-    check_point_set(tiles[:, 2:], source=str(tile_file), what="tile-index", collinearity_tol=cfg.collinearity_tol)
+    xy, ij = load_image_to_plane(tile_file, TILE_COLUMNS, img2.shape, cfg, "tile-index")
+    tiles = np.hstack([xy, ij])
     if not np.allclose(tiles[:, 2:], np.round(tiles[:, 2:])):
         bad = int(np.argmax(np.any(np.abs(tiles[:, 2:] - np.round(tiles[:, 2:])) > 1e-9, axis=1)))
         raise ValueError(

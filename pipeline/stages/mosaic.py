@@ -13,8 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline import io, record
-from pipeline.config import MosaicConfig, parse_slice
-from pipeline.correspondences import PAIR_COLUMNS, check_pairs
+from pipeline.config import CorrespondencesConfig, MosaicConfig, parse_slice
 from pipeline.errors import DegenerateGeometryError
 from pipeline.geometry import apply_homography, estimate_homography, rms
 from pipeline.metrics import psnr
@@ -28,6 +27,7 @@ from pipeline.mosaic import (
     seam_visibility,
 )
 from pipeline.stages._cli import log, optional_path, parser, run
+from pipeline.stages._inputs import load_pairs
 from pipeline.warp import image_corners
 
 STAGE = "mosaic"
@@ -37,9 +37,7 @@ CLICKS = "correspondences/left_right.csv"
 def homography(cfg: MosaicConfig, scene: Path, left, right) -> tuple[np.ndarray, dict, tuple]:
     if cfg.correspondences == "manual":
         src = scene / CLICKS
-        pl, pr = check_pairs(
-            io.read_csv_table(src, PAIR_COLUMNS), source=str(src), shape1=left.shape, shape2=right.shape
-        )
+        pl, pr = load_pairs(src, left.shape, right.shape, CorrespondencesConfig())
         est = estimate_homography(pr, pl, refine=cfg.refine)
         if not est:
             raise DegenerateGeometryError(f"{src}: {est.reason}")

@@ -15,10 +15,7 @@ import numpy as np
 from pipeline import draw, io, layout, record
 from pipeline.config import CorrespondencesConfig, ObjectsConfig, parse_slice
 from pipeline.correspondences import (
-    PAIR_COLUMNS,
     WORLD_COLUMNS,
-    check_pairs,
-    check_point_set,
 )
 from pipeline.detection import (
     clean_difference,
@@ -34,6 +31,7 @@ from pipeline.detection import (
 from pipeline.errors import DegenerateGeometryError, InputFileError
 from pipeline.geometry import apply_homography, estimate_homography, rms
 from pipeline.stages._cli import log, optional_path, parser, run
+from pipeline.stages._inputs import load_image_to_plane, load_pairs
 
 STAGE = "objects"
 
@@ -47,26 +45,10 @@ def load_inputs(scene: Path, corr: CorrespondencesConfig):
             f"{layout.FLOOR6}'s {img6.shape[1]} x {img6.shape[0]}; the two views must come from one camera"
         )
     pair_file = scene / layout.FLOOR6_FLOOR7
-    p6, p7 = check_pairs(
-        io.read_csv_table(pair_file, PAIR_COLUMNS),
-        source=str(pair_file),
-        shape1=img6.shape,
-        shape2=img7.shape,
-        collinearity_tol=corr.collinearity_tol,
-        outside_tolerance_px=corr.outside_tolerance_px,
-    )
+    p6, p7 = load_pairs(pair_file, img6.shape, img7.shape, corr)
     world_file = scene / layout.FLOOR6_WORLD_CSV
-    table = io.read_csv_table(world_file, WORLD_COLUMNS)
-    check_point_set(
-        table[:, :2],
-        source=str(world_file),
-        what="image",
-        image_shape=img6.shape,
-        collinearity_tol=corr.collinearity_tol,
-        outside_tolerance_px=corr.outside_tolerance_px,
-    )
-    check_point_set(table[:, 2:], source=str(world_file), what="world", collinearity_tol=corr.collinearity_tol)
-    return img6, img7, (p6, p7, str(pair_file)), (table[:, :2], table[:, 2:], str(world_file))
+    imgpts, worldpts = load_image_to_plane(world_file, WORLD_COLUMNS, img6.shape, corr, "world")
+    return img6, img7, (p6, p7, str(pair_file)), (imgpts, worldpts, str(world_file))
 
 
 def fit(p1, p2, source, refine):
