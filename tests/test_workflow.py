@@ -314,7 +314,7 @@ def test_worksheet_targets_within_goal_of_the_truth(built):
     for name in ("red_rectangle", "green_rectangle", "red_circle"):
         t = m["targets"][name]
         assert t["status"] == "ok"
-        assert t["world_error_cm"] < 0.05  # issue goal; the seed's own were 0.14 to 0.25 cm off
+        assert t["world_error_cm"] < 0.05  # the goal; the seed's own were 0.14 to 0.25 cm off
     for name in (
         "sheet_homography.txt",
         "shapes.csv",
@@ -394,7 +394,7 @@ def test_control_scenarios_meet_the_goals_and_reproduce_the_seed(built):
     designed = m["scenarios"]["seed_designed"]
     for axis in ("x", "y"):
         a = designed[axis]
-        assert a["settling_time_s"] is not None and a["settling_time_s"] <= 1.0  # issue goal
+        assert a["settling_time_s"] is not None and a["settling_time_s"] <= 1.0  # the goal for the designed gains
         assert a["overshoot_pct"] <= 2.0
         assert a["steady_state_error_cm"] <= 0.01
     untuned = m["scenarios"]["seed_untuned"]
