@@ -65,6 +65,32 @@ def pipeline_rows() -> list[tuple[str, float, float]]:
     ]
 
 
+def numpy_warp(img: np.ndarray, M: np.ndarray, width: int, height: int, chunk: int = 256) -> np.ndarray:
+    """A plain numpy inverse-mapping warp (bilinear), the textbook reference implementation."""
+    Minv = np.linalg.inv(M)
+    out = np.zeros((height, width, img.shape[2]), np.uint8)
+    h, w = img.shape[:2]
+    for r0 in range(0, height, chunk):
+        gy, gx = np.mgrid[r0 : min(height, r0 + chunk), 0:width].astype(np.float64)
+        X = Minv[0, 0] * gx + Minv[0, 1] * gy + Minv[0, 2]
+        Y = Minv[1, 0] * gx + Minv[1, 1] * gy + Minv[1, 2]
+        W = Minv[2, 0] * gx + Minv[2, 1] * gy + Minv[2, 2]
+        u, v = X / W, Y / W
+        ok = (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+        u0 = np.clip(np.floor(u).astype(np.int64), 0, w - 2)
+        v0 = np.clip(np.floor(v).astype(np.int64), 0, h - 2)
+        fu, fv = (u - u0)[..., None], (v - v0)[..., None]
+        val = (
+            img[v0, u0] * (1 - fu) * (1 - fv)
+            + img[v0, u0 + 1] * fu * (1 - fv)
+            + img[v0 + 1, u0] * (1 - fu) * fv
+            + img[v0 + 1, u0 + 1] * fu * fv
+        )
+        block = np.where(ok[..., None], np.rint(val), 0).astype(np.uint8)
+        out[r0 : r0 + len(block)] = block
+    return out
+
+
 def warp_rows(repeats: int = 9) -> list[tuple[str, float]]:
     rng = np.random.default_rng(0)
     img = rng.integers(0, 255, size=(3000, 4000, 3), dtype=np.uint8)  # 12 MP colour
@@ -77,6 +103,9 @@ def warp_rows(repeats: int = 9) -> list[tuple[str, float]]:
         "ours": lambda: warp_image(img, H, max_pixels=10**9),
         "cv2": lambda: cv2.warpPerspective(img, M, (canvas.width, canvas.height), flags=cv2.INTER_LINEAR),
     }
+    t0 = time.perf_counter()
+    numpy_warp(img, M, canvas.width, canvas.height)
+    t_np = time.perf_counter() - t0  # once: it is slow
     times = {k: [] for k in fns}
     for _ in range(repeats):  # interleaved, so that machine noise hits both alike
         for k, fn in fns.items():
@@ -84,7 +113,7 @@ def warp_rows(repeats: int = 9) -> list[tuple[str, float]]:
             fn()
             times[k].append(time.perf_counter() - t0)
     t_ours, t_cv = min(times["ours"]), min(times["cv2"])
-    return [("warp_image", mp / t_ours), ("cv2.warpPerspective", mp / t_cv)]
+    return [("warp_image", mp / t_ours), ("cv2.warpPerspective", mp / t_cv), ("plain numpy inverse map", mp / t_np)]
 
 
 def main() -> None:
@@ -99,12 +128,13 @@ def main() -> None:
         print(f"| {name} | {secs:.2f} | {'' if np.isnan(goal) else f'< {goal:g}'} | {met} |")
     print()
     rows = warp_rows()
-    cv_rate = rows[1][1]
-    print("| warp, 12 MP colour, bilinear | MP/s | ratio to OpenCV | goal >= 0.9 |")
+    cv_rate = rows[1][1]  # the OpenCV row
+    print("| warp, 12 MP colour, bilinear | MP/s | ratio to OpenCV | warp_image goal >= 0.9 |")
     print("|---|---:|---:|---|")
     for name, rate in rows:
         ratio = rate / cv_rate
-        print(f"| {name} | {rate:.1f} | {ratio:.2f} | {'yes' if ratio >= 0.9 else 'NO'} |")
+        met = ("yes" if ratio >= 0.9 else "NO") if name == "warp_image" else "n/a"
+        print(f"| {name} | {rate:.1f} | {ratio:.2f} | {met} |")
 
 
 if __name__ == "__main__":
