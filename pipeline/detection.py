@@ -26,6 +26,7 @@ from skimage.measure import label, regionprops
 from skimage.morphology import disk, remove_small_objects
 
 from pipeline.errors import DegenerateGeometryError
+from pipeline.geometry import apply_homography
 from pipeline.warp import Canvas, warp_to_canvas
 
 
@@ -159,8 +160,6 @@ def find_blobs(binary: np.ndarray, *, contact_band_px: int) -> tuple[np.ndarray,
 def stats_matrix(blobs: list[Blob], H_world_from_img: np.ndarray) -> np.ndarray:
     """The seed's ``stats``: 4 x N, one column per blob: image centroid ``x, y`` and its world
     ``X, Y``. An empty ``(4, 0)`` array when there are no blobs."""
-    from pipeline.geometry import apply_homography
-
     if not blobs:
         return np.zeros((4, 0))
     c = np.array([b.centroid for b in blobs])

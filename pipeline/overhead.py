@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.camera import PinholeCamera, project_points
 from pipeline.errors import DegenerateGeometryError
 from pipeline.geometry import HomographyEstimate, estimate_homography
 from pipeline.warp import Canvas, canvas_for
@@ -83,3 +84,21 @@ def fit_top_view(
     corners_top = np.array([[0.0, 0.0], [(hi[0] - lo[0]) * px_per_m, (hi[1] - lo[1]) * px_per_m]])
     canvas = canvas_for(corners_top, max_pixels=max_pixels)
     return TopView(H_world_from_img=fit.H, A_top_from_world=A, canvas=canvas, fit=fit)
+
+
+def visible_tile_corners(cameras: list[PinholeCamera], tile_size_m: float, margin_px: float, span: int = 12):
+    """Tile corner indices ``(M, 2)`` and their pixels in every camera, for corners that all
+    ``cameras`` see at least ``margin_px`` inside the image border."""
+    ii, jj = np.meshgrid(np.arange(-span, span + 1), np.arange(-span, span + 1), indexing="ij")
+    ij = np.column_stack([ii.ravel(), jj.ravel()])
+    world = np.column_stack([ij * tile_size_m, np.zeros(len(ij))])
+    keep = np.ones(len(ij), dtype=bool)
+    pix = []
+    for cam in cameras:
+        xy = project_points(cam, world)
+        ok = np.all(np.isfinite(xy), axis=1)
+        ok &= (xy[:, 0] >= margin_px) & (xy[:, 0] <= cam.width - 1 - margin_px)
+        ok &= (xy[:, 1] >= margin_px) & (xy[:, 1] <= cam.height - 1 - margin_px)
+        keep &= ok
+        pix.append(xy)
+    return ij[keep], [p[keep] for p in pix]

@@ -111,15 +111,6 @@ def log_text(rec: rr.RecordingStream, entity: str, text: str, *, markdown: bool 
     rec.log(entity, rr.TextDocument(text, media_type=media), static=True)
 
 
-def log_scalar(rec: rr.RecordingStream, entity: str, value: float) -> None:
-    rec.log(entity, rr.Scalars(float(value)))
-
-
-def set_step(rec: rr.RecordingStream, step: int) -> None:
-    """Position on the ``step`` timeline (one step per item a stage walks through)."""
-    rec.set_time("step", sequence=int(step))
-
-
 def image_views(stage: str, views: list[str], *, with_world: bool = False) -> rrb.Blueprint:
     """A default blueprint: one 2-D view per image of the stage, and the 3-D world if asked."""
     panels = [rrb.Spatial2DView(origin=f"/{stage}/{v}", name=v) for v in views]

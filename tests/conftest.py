@@ -34,17 +34,40 @@ def shared_data(*parts: str) -> Path:
     return path
 
 
-def snakemake(
-    workdir: Path, *args: str, configfile: Path | None = None, check: bool = True
-) -> subprocess.CompletedProcess:
-    """Run the repository's real Snakefile with ``workdir`` as its working directory."""
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir), "--cores", "2", *args]
+def snakemake_command(
+    workdir: Path, *args: str, configfile: Path | None = None, cores: int = 2, snakefile: Path | None = None
+) -> list[str]:
+    """The command line that runs a Snakefile (the repository's by default) in ``workdir``."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "snakemake",
+        "-s",
+        str(snakefile or ROOT / "Snakefile"),
+        "-d",
+        str(workdir),
+        "--cores",
+        str(cores),
+        *args,
+    ]
     if configfile is not None:  # last: --configfile takes every following word as a file
         cmd += ["--configfile", str(configfile)]
-    env = dict(os.environ, CI="1")
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    return cmd
+
+
+def snakemake(
+    workdir: Path,
+    *args: str,
+    configfile: Path | None = None,
+    check: bool = True,
+    cores: int = 2,
+    snakefile: Path | None = None,
+) -> subprocess.CompletedProcess:
+    """Run a Snakefile (the repository's by default) with ``workdir`` as its working directory."""
+    cmd = snakemake_command(workdir, *args, configfile=configfile, cores=cores, snakefile=snakefile)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CI="1"))
     if check and proc.returncode != 0:
-        raise AssertionError(f"snakemake failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+        raise AssertionError(f"snakemake failed ({proc.returncode}):\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}")
     return proc
 
 

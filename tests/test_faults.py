@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import scipy.io
 
-from tests.conftest import ROOT, SMALL_CONFIG, snakemake, write_config
+from tests.conftest import SMALL_CONFIG, snakemake, snakemake_command, write_config
 
 pytestmark = pytest.mark.workflow
 
@@ -67,44 +67,14 @@ def reference(tmp_path_factory):
 
 def test_one_core_and_two_cores_give_identical_deliverables(reference, tmp_path):
     cmd_cfg = write_config(tmp_path / "c.yaml", CONFIG)
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "snakemake",
-            "-s",
-            str(ROOT / "Snakefile"),
-            "-d",
-            str(tmp_path),
-            "--cores",
-            "1",
-            "--configfile",
-            str(cmd_cfg),
-        ],
-        capture_output=True,
-        text=True,
-        env=dict(os.environ, CI="1"),
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    snakemake(tmp_path, configfile=cmd_cfg, cores=1)
     assert_same_deliverables(reference, tmp_path)
     assert_same_recordings(reference, tmp_path)
 
 
 def test_a_killed_run_finishes_when_started_again(reference, tmp_path):
     cfg = write_config(tmp_path / "c.yaml", CONFIG)
-    cmd = [
-        sys.executable,
-        "-m",
-        "snakemake",
-        "-s",
-        str(ROOT / "Snakefile"),
-        "-d",
-        str(tmp_path),
-        "--cores",
-        "2",
-        "--configfile",
-        str(cfg),
-    ]
+    cmd = snakemake_command(tmp_path, configfile=cfg)
     proc = subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=dict(os.environ, CI="1"), start_new_session=True
     )

@@ -17,7 +17,7 @@ import scipy.io
 import yaml
 
 from pipeline import io
-from tests.conftest import SMALL_CONFIG, copy_workflow, write_config
+from tests.conftest import SMALL_CONFIG, copy_workflow, snakemake, write_config
 
 pytestmark = pytest.mark.workflow
 
@@ -33,13 +33,8 @@ STAGES = ("correspondences", "homography", "warps", "overhead")
 
 
 def run_smk(flow: Path, work: Path, *args, configfile=None, check=True):
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(flow / "Snakefile"), "-d", str(work), "--cores", "2", *args]
-    if configfile is not None:  # last: --configfile takes every following word as a file
-        cmd += ["--configfile", str(configfile)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CI="1"))
-    if check and proc.returncode != 0:
-        raise AssertionError(f"snakemake failed ({proc.returncode}):\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}")
-    return proc
+    """Run the copied workflow's Snakefile in ``work``."""
+    return snakemake(work, *args, configfile=configfile, check=check, snakefile=flow / "Snakefile")
 
 
 def planned_jobs(proc) -> dict[str, int]:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.calibration import board_points
 from pipeline.render.raycast import TexturedPlane
 from pipeline.render.texture import srgb_to_linear
 
@@ -31,9 +32,7 @@ class BoardSpec:
 
     def object_points(self) -> np.ndarray:
         """Inner corners in the board frame, ``(nx * ny, 3)`` metres, in corner-number order."""
-        nx, ny = self.inner
-        j, i = np.mgrid[0:ny, 0:nx]
-        return np.column_stack([i.ravel() * self.square_m, j.ravel() * self.square_m, np.zeros(nx * ny)])
+        return board_points(self.inner, self.square_m)
 
     def extent(self) -> tuple[float, float, float, float]:
         s, m = self.square_m, self.margin_m

@@ -20,8 +20,8 @@ from pipeline.camera import (
     homography_image_from_plane,
     intrinsics,
     look_at,
-    project_points,
 )
+from pipeline.overhead import visible_tile_corners
 from pipeline.render.raycast import (
     Box,
     Cylinder,
@@ -144,24 +144,6 @@ def floor_camera(name: str, width: int, height: int, focal_px: float, dist=None)
     R, t = look_at(eye, target)
     K = intrinsics(focal_px, focal_px, (width - 1) / 2 + 3.0 * scale, (height - 1) / 2 - 2.0 * scale)
     return PinholeCamera(K=K, R=R, t=t, width=width, height=height, dist=dist)
-
-
-def visible_tile_corners(cameras: list[PinholeCamera], tile_size_m: float, margin_px: float, span: int = 12):
-    """Tile corner indices ``(M, 2)`` and their pixels in every camera, for corners that all
-    ``cameras`` see at least ``margin_px`` inside the image border."""
-    ii, jj = np.meshgrid(np.arange(-span, span + 1), np.arange(-span, span + 1), indexing="ij")
-    ij = np.column_stack([ii.ravel(), jj.ravel()])
-    world = np.column_stack([ij * tile_size_m, np.zeros(len(ij))])
-    keep = np.ones(len(ij), dtype=bool)
-    pix = []
-    for cam in cameras:
-        xy = project_points(cam, world)
-        ok = np.all(np.isfinite(xy), axis=1)
-        ok &= (xy[:, 0] >= margin_px) & (xy[:, 0] <= cam.width - 1 - margin_px)
-        ok &= (xy[:, 1] >= margin_px) & (xy[:, 1] <= cam.height - 1 - margin_px)
-        keep &= ok
-        pix.append(xy)
-    return ij[keep], [p[keep] for p in pix]
 
 
 def simulate_clicks(

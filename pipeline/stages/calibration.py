@@ -100,7 +100,12 @@ def main(args) -> None:
         "distortion_model": cfg.distortion_model,
         "image_size": list(size),
     }
-    truth_cal = io.read_json(args.truth_calibration) if args.truth_calibration else None
+    truth = {
+        "calibration": io.read_json(args.truth_calibration) if args.truth_calibration else None,
+        "floore": io.read_json(args.truth_floore) if args.truth_floore else None,
+        "masks": io.read_masks(args.masks) if args.masks else None,
+    }
+    truth_cal = truth["calibration"]
     if truth_cal:
         Kt = np.asarray(truth_cal["camera"]["K"])
         metrics.update(
@@ -113,7 +118,7 @@ def main(args) -> None:
 
     ext = None
     if args.ext:
-        ext = extrinsics_and_projection(args, cfg, obj, K, dist, metrics, truth_cal)
+        ext = extrinsics_and_projection(args, cfg, obj, K, dist, metrics, truth)
     io.write_json(args.out_metrics, metrics)
 
     with record.recording(
@@ -156,7 +161,8 @@ def main(args) -> None:
             record.log_points3d(rec, "/world/camera/calibrated/hummingbird", hb_cam[None] / 1000.0, color=(255, 0, 255))
 
 
-def extrinsics_and_projection(args, cfg: CalibrationConfig, obj, K, dist, metrics: dict, truth_cal):
+def extrinsics_and_projection(args, cfg: CalibrationConfig, obj, K, dist, metrics: dict, truth: dict):
+    truth_cal = truth["calibration"]
     ext_path = Path(args.ext)
     img, corners = detect(ext_path, cfg, fix_corner_1=True)
     if corners is None:
@@ -184,14 +190,14 @@ def extrinsics_and_projection(args, cfg: CalibrationConfig, obj, K, dist, metric
     io.write_mat(args.out_pt, {"pt": pt[0]})
     metrics["hummingbird_mm"] = hb
     metrics["hummingbird_px"] = pt[0]
-    hidden = hidden_object(pt[0], args, metrics)
+    hidden = hidden_object(pt[0], args, metrics, truth)
     log.info("the hummingbird projects to (%.1f, %.1f) px, over %s", pt[0][0], pt[0][1], hidden)
     if args.sec3:
-        metrics.update(cross_check_frames(args, K, dist, R, t, img.shape))
+        metrics.update(cross_check_frames(args, K, dist, R, t, img.shape, truth))
     return img, corners, pt, R @ hb + t
 
 
-def hidden_object(pt, args, metrics: dict) -> str:
+def hidden_object(pt, args, metrics: dict, truth_files: dict) -> str:
     """The floor6 blob the hummingbird's pixel falls on (or the nearest), named by the truth
     where it exists."""
     labels = io.read_labels(args.objects_labels)
@@ -204,16 +210,14 @@ def hidden_object(pt, args, metrics: dict) -> str:
     k = int(np.argmin(d))
     blob = int(labels[ys[k], xs[k]])
     name = f"blob_{blob}"
-    if args.masks and args.truth_floore:
-        masks = io.read_masks(args.masks)
-        truth = io.read_json(args.truth_floore)
+    masks, truth, cal_truth = truth_files["masks"], truth_files["floore"], truth_files["calibration"]
+    if masks is not None and truth is not None and cal_truth is not None:
         region = labels == blob
         overlap = {o["name"]: int(np.count_nonzero(region & masks[f"floor6/{o['name']}"])) for o in truth["objects"]}
         if max(overlap.values()) > 0:
             name = max(overlap, key=overlap.get)
         # the truth: which object is behind the hummingbird in floor6 (projected with the true camera)
         cam = PinholeCamera.from_dict(truth["views"]["floor6"])
-        cal_truth = io.read_json(args.truth_calibration)
         o = np.asarray(cal_truth["ext_board_origin_floor_m"])
         hb_world = o + np.asarray(metrics["hummingbird_mm"]) / 1000.0
         px = np.rint(project_points(cam, hb_world[None])[0]).astype(int)
@@ -224,7 +228,7 @@ def hidden_object(pt, args, metrics: dict) -> str:
     return name
 
 
-def cross_check_frames(args, K, dist, R, t, shape) -> dict:
+def cross_check_frames(args, K, dist, R, t, shape, truth_files: dict) -> dict:
     """Disagreement of the §3.3 floor homography (tile frame, m) and the calibrated camera
     (board frame) on floor points, after fitting the rigid transform between the two frames."""
     sec3 = io.read_mat(args.sec3)
@@ -241,9 +245,8 @@ def cross_check_frames(args, K, dist, R, t, shape) -> dict:
         "floor_frames_disagreement_rms_m": rms(resid),
         "floor_frames_disagreement_max_m": float(resid.max()),
     }
-    if args.truth_floore and args.truth_calibration:
-        truth = io.read_json(args.truth_floore)
-        cal_truth = io.read_json(args.truth_calibration)
+    truth, cal_truth = truth_files["floore"], truth_files["calibration"]
+    if truth is not None and cal_truth is not None:
         # both frames have their axes along the floor's x, y: board = tile + (tile origin - board origin)
         expected = np.asarray(truth["world_frame"]["origin_floor_m"]) - np.asarray(
             cal_truth["ext_board_origin_floor_m"][:2]

@@ -153,8 +153,8 @@ def main(args) -> None:
             for k, b in enumerate(blobs)
         ],
     }
-    if args.truth:
-        truth = io.read_json(args.truth)
+    truth = io.read_json(args.truth) if args.truth else None
+    if truth is not None:
         masks = io.read_masks(args.masks)
         metrics.update(score(blobs, lab, H_world, truth, masks))
         H_true = np.asarray(truth["homographies"]["floor7_from_floor6"])
@@ -198,9 +198,7 @@ def main(args) -> None:
         )
         record.log_points(rec, f"/{STAGE}/binary/image/contacts", contacts, color=record.COLORS["predicted"])
         record.log_image(rec, f"/{STAGE}/worldmap/image", worldmap)
-        record.log_world_map(
-            rec, "/world/map", contacts_world, stats[2:].T, truth=io.read_json(args.truth) if args.truth else None
-        )
+        record.log_world_map(rec, "/world/map", contacts_world, stats[2:].T, truth=truth)
 
 
 def cli(argv=None) -> None:

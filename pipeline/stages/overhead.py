@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 
 from pipeline import io, layout, record
-from pipeline.camera import PinholeCamera, project_points
+from pipeline.camera import PinholeCamera
 from pipeline.config import OverheadConfig, parse_slice
 from pipeline.geometry import apply_homography, rms
 from pipeline.metrics import tile_squareness
-from pipeline.overhead import fit_top_view
+from pipeline.overhead import fit_top_view, visible_tile_corners
 from pipeline.stages._cli import log, optional_path, parser, run
 from pipeline.warp import warp_to_canvas
 
@@ -24,18 +24,8 @@ STAGE = "overhead"
 
 def truth_corners(truth: dict, view: str, tile_size_m: float, span: int = 15):
     """True tile corners visible in ``view``: indices ``(M, 2)``, pixels ``(M, 2)``."""
-    cam = PinholeCamera.from_dict(truth["views"][view])
-    ii, jj = np.meshgrid(np.arange(-span, span + 1), np.arange(-span, span + 1), indexing="ij")
-    ij = np.column_stack([ii.ravel(), jj.ravel()])
-    xy = project_points(cam, np.column_stack([ij * tile_size_m, np.zeros(len(ij))]))
-    ok = (
-        np.all(np.isfinite(xy), axis=1)
-        & (xy[:, 0] >= 0)
-        & (xy[:, 0] <= cam.width - 1)
-        & (xy[:, 1] >= 0)
-        & (xy[:, 1] <= cam.height - 1)
-    )
-    return ij[ok], xy[ok]
+    ij, (xy,) = visible_tile_corners([PinholeCamera.from_dict(truth["views"][view])], tile_size_m, 0.0, span)
+    return ij, xy
 
 
 def main(args) -> None:

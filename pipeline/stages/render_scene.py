@@ -29,10 +29,15 @@ from pipeline.stages._cli import log, parser, run
 STAGE = "scene"
 
 
-def render_floore(args, scene: SyntheticScene, out: Path) -> None:
+def floore_camera_settings(args) -> tuple[RenderConfig, float, SensorModel]:
+    """The render slice, Floor-E's focal length at the configured width, and its sensor."""
     cfg: RenderConfig = parse_slice(RenderConfig, args.params, "render")
-    focal = cfg.focal_px * cfg.image_width / 640.0
     sensor = SensorModel(vignetting=cfg.vignetting, noise_sigma=cfg.noise_sigma, supersample=cfg.supersample)
+    return cfg, cfg.focal_px * cfg.image_width / 640.0, sensor
+
+
+def render_floore(args, scene: SyntheticScene, out: Path) -> None:
+    cfg, focal, sensor = floore_camera_settings(args)
     log.info(
         "rendering Floor-E's floor views at %d x %d, %d samples per pixel",
         cfg.image_width,
@@ -110,9 +115,7 @@ def render_sheet(args, scene: SyntheticScene, out: Path) -> None:
 
 
 def render_checks(args, scene: SyntheticScene, out: Path) -> None:
-    cfg: RenderConfig = parse_slice(RenderConfig, args.params, "render")
-    focal = cfg.focal_px * cfg.image_width / 640.0
-    sensor = SensorModel(vignetting=cfg.vignetting, noise_sigma=cfg.noise_sigma, supersample=cfg.supersample)
+    cfg, focal, sensor = floore_camera_settings(args)
     camera = floor_camera("floor6", cfg.image_width, cfg.image_height, focal, cfg.distortion)
     log.info("rendering the calibration views with floor6's camera")
     rendered = build_checks(seed=scene.seed, camera=camera, tile_size_m=scene.tile_size_m, sensor=sensor)
@@ -128,9 +131,7 @@ def render_checks(args, scene: SyntheticScene, out: Path) -> None:
 
 
 def render_pano(args, scene: SyntheticScene, out: Path) -> None:
-    cfg: RenderConfig = parse_slice(RenderConfig, args.params, "render")
-    focal = cfg.focal_px * cfg.image_width / 640.0
-    sensor = SensorModel(noise_sigma=cfg.noise_sigma, supersample=cfg.supersample)
+    cfg, focal, sensor = floore_camera_settings(args)
     log.info("rendering the skyline pair and the ideal panorama")
     rendered = build_panorama(
         seed=scene.seed,
