@@ -14,7 +14,13 @@ import numpy as np
 import pytest
 import scipy.io
 
-from tests.conftest import SMALL_CONFIG, snakemake, snakemake_command, write_config
+from tests.conftest import (
+    ROOT,
+    SMALL_CONFIG,
+    snakemake,
+    snakemake_command,
+    write_config,
+)
 
 pytestmark = pytest.mark.workflow
 
@@ -92,3 +98,35 @@ def test_a_killed_run_finishes_when_started_again(reference, tmp_path):
     snakemake(tmp_path, "--unlock", configfile=cfg)
     snakemake(tmp_path, configfile=cfg)
     assert_same_deliverables(reference, tmp_path)
+
+
+def test_the_generic_cluster_executor_gives_the_same_deliverables(reference, tmp_path):
+    """Every job goes through a submit command (here one that starts it as a local background
+    process, as a scheduler would start it on a node) and the outputs equal a local run's."""
+    ledger = tmp_path / "submitted.txt"
+    submit = f"sh {ROOT / 'tests' / 'local_submit.sh'} {ledger} {{rule}}"
+    cfg = write_config(tmp_path / "c.yaml", CONFIG)
+    proc = snakemake(
+        tmp_path / "work",
+        "--executor",
+        "cluster-generic",
+        "--cluster-generic-submit-cmd",
+        submit,
+        "--jobs",
+        "4",
+        "--seconds-between-status-checks",
+        "1",
+        configfile=cfg,
+    )
+    submitted = [line.split()[0] for line in ledger.read_text().splitlines()]
+    # every rule but the local target ran as a submitted job, each once
+    planned = [
+        line.split()[0]
+        for line in proc.stdout.splitlines() + proc.stderr.splitlines()
+        if line.startswith("Submitted job")
+    ]
+    assert len(submitted) == len(planned) > 0
+    assert "all" not in submitted
+    assert {"render_floore", "homography", "objects", "calibration", "mosaic"} <= set(submitted)
+    assert_same_deliverables(reference, tmp_path / "work")
+    assert_same_recordings(reference, tmp_path / "work")
