@@ -1,15 +1,18 @@
-"""Pipeline speed on this machine: clean build, no-op rerun, one-value change, and warp
-throughput beside OpenCV.
+"""Pipeline speed on this machine: clean build, no-op rerun, one-value change per stage, peak memory per rule, scaling with scenes, and warp throughput beside OpenCV.
 
-Run from the repository root:  python benchmarks/pipeline_speed.py
-Goals: clean build of the default pipeline < 60 s on 2 cores, no-op rerun < 3 s,
-``warp_image`` >= 0.9 x the throughput of ``cv2.warpPerspective`` on a 12-megapixel image.
+Run from the repository root:  python benchmarks/pipeline_speed.py   (about 10 minutes on 2 cores)
+Goals: clean build of the default pipeline < 60 s on 2 cores, no-op rerun < 3 s, peak memory of
+any rule < 1 GB, ``warp_image`` >= 0.9 x the throughput of ``cv2.warpPerspective`` on a
+12-megapixel image. Peak memory is each job's own ``ru_maxrss``, written on the last line of its
+log. The scaling table builds 1, 2, 4 and 8 Floor-E scenes (seeds 0..n-1) from scratch.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
@@ -26,43 +29,95 @@ sys.path.insert(0, str(ROOT))
 
 from pipeline.warp import warp_image, warped_canvas  # noqa: E402
 
+#: one value changed per stage, applied one after another to the built default config, so that
+#: each run sees exactly one changed value
+ONE_VALUE_CHANGES = [
+    ("render", "noise_sigma", 1.6),
+    ("correspondences", "collinearity_tol", 0.002),
+    ("homography", "refine", False),
+    ("warps", "h1", [[1.0, 0.0, 0.0], [0.0, 2.5, 0.0], [0.0, 0.0, 1.0]]),
+    ("overhead", "px_per_m", 350.0),
+    ("mosaic", "blending", "multiband"),
+    ("objects", "threshold", 32.0),
+    ("calibration", "winx", 4),
+    ("render_worksheet", "noise_sigma", 2.5),
+    ("worksheet", "min_area_px", 160),
+    ("arm", "rim_tol_cm", 0.002),
+    ("control", "design_settling_time_s", 0.45),
+]
 
-def smk(work: Path, *args: str) -> float:
-    cmd = [
-        sys.executable,
-        "-m",
-        "snakemake",
-        "-s",
-        str(ROOT / "Snakefile"),
-        "-d",
-        str(work),
-        "--cores",
-        "2",
-        "-q",
-        *args,
-    ]
+DONE = re.compile(r"done in ([0-9.]+) s, peak memory ([0-9.]+) MB$")
+
+
+def smk(work: Path, *args: str, configfile: Path | None = None) -> tuple[float, int]:
+    """Run the workflow in ``work``; return the wall time and the number of jobs it ran."""
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(work), "--cores", "2", *args]
+    if configfile is not None:  # last: --configfile takes every following word as a file
+        cmd += ["--configfile", str(configfile)]
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, capture_output=True, env=dict(os.environ, CI="1"))
-    return time.perf_counter() - t0
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CI="1"))
+    secs = time.perf_counter() - t0
+    if proc.returncode != 0:
+        sys.exit(f"snakemake failed in {work}:\n{proc.stderr[-3000:]}")
+    jobs = sum(1 for line in proc.stderr.splitlines() if line.startswith("Finished jobid") and "Rule: all)" not in line)
+    return secs, jobs
 
 
-def pipeline_rows() -> list[tuple[str, float, float]]:
-    work = Path(tempfile.mkdtemp(prefix="floore-bench-"))
-    try:
-        clean = smk(work)
-        noop = smk(work)
-        cfg = yaml.safe_load((ROOT / "config.yaml").read_text())
-        cfg["warps"]["h1"][1][1] = 2.5
-        changed = work / "changed.yaml"
-        changed.write_text(yaml.safe_dump(cfg))
-        one = smk(work, "--configfile", str(changed))
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-    return [
-        ("clean build (default config)", clean, 60.0),
-        ("no-op rerun", noop, 3.0),
-        ("one-value change (warps.h1)", one, float("nan")),
-    ]
+def declared_memory() -> dict[str, int]:
+    """Each rule's declared ``mem_mb`` resource, read from the rule files."""
+    declared, rule = {}, None
+    for path in sorted((ROOT / "rules").glob("*.smk")):
+        for line in path.read_text().splitlines():
+            if m := re.match(r"rule (\w+):", line):
+                rule = m.group(1)
+            elif rule and (m := re.search(r"mem_mb=(\d+)", line)):
+                declared[rule] = int(m.group(1))
+    return declared
+
+
+def peak_memory(work: Path) -> dict[str, tuple[float, float, str]]:
+    """Per rule, over all scenes: the largest peak resident memory (MB) and its run time, from the
+    last line of each job's log (``done in T s, peak memory M MB``)."""
+    peaks: dict[str, tuple[float, float, str]] = {}
+    for log_file in sorted((work / "logs").glob("*/*.log")):
+        lines = log_file.read_text().strip().splitlines()
+        m = DONE.search(lines[-1]) if lines else None
+        if not m:
+            continue
+        rule, scene = log_file.stem, log_file.parent.name
+        secs, mb = float(m.group(1)), float(m.group(2))
+        if rule not in peaks or mb > peaks[rule][0]:
+            peaks[rule] = (mb, secs, scene)
+    return peaks
+
+
+def pipeline_rows(work: Path) -> tuple[list[tuple[str, float, int, float]], Path]:
+    """Clean build, no-op and the one-value changes of the default config, in ``work``."""
+    clean = smk(work)
+    noop = smk(work)
+    rows = [("clean build (default config)", *clean, 60.0), ("no-op rerun", *noop, 3.0)]
+    cfg = yaml.safe_load((ROOT / "config.yaml").read_text())
+    changed = work.parent / "changed.yaml"
+    for section, key, value in ONE_VALUE_CHANGES:
+        cfg[section][key] = value
+        changed.write_text(yaml.safe_dump(cfg, sort_keys=False))
+        rows.append((f"one-value change: {section}.{key}", *smk(work, configfile=changed), float("nan")))
+    return rows, work
+
+
+def scaling_rows(counts: list[int], root: Path) -> list[tuple[int, float, int]]:
+    """Clean builds of 1, 2, 4, 8 Floor-E scenes (different seeds) with --cores 2."""
+    base = yaml.safe_load((ROOT / "config.yaml").read_text())
+    rows = []
+    for n in counts:
+        cfg = dict(base)
+        cfg["scenes"] = {f"floore{i}": {"source": "synthetic", "kind": "floore", "seed": i} for i in range(n)}
+        work = root / f"scaling{n}"
+        work.mkdir()
+        path = root / f"scaling{n}.yaml"
+        path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+        rows.append((n, *smk(work, configfile=path)))
+    return rows
 
 
 def numpy_warp(img: np.ndarray, M: np.ndarray, width: int, height: int, chunk: int = 256) -> np.ndarray:
@@ -117,15 +172,45 @@ def warp_rows(repeats: int = 9) -> list[tuple[str, float]]:
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scaling", default="1,2,4,8", help="scene counts for the scaling table ('' to skip)")
+    ap.add_argument("--skip-pipeline", action="store_true", help="only the warp throughput table")
+    args = ap.parse_args()
     print(
         f"# pipeline speed, {time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, OpenCV {cv2.__version__}"
     )
-    print()
-    print("| measurement | seconds | goal | met |")
-    print("|---|---:|---:|---|")
-    for name, secs, goal in pipeline_rows():
-        met = "n/a" if np.isnan(goal) else ("yes" if secs < goal else "NO")
-        print(f"| {name} | {secs:.2f} | {'' if np.isnan(goal) else f'< {goal:g}'} | {met} |")
+    if not args.skip_pipeline:
+        root = Path(tempfile.mkdtemp(prefix="floore-bench-"))
+        try:
+            work = root / "default"
+            work.mkdir()
+            print()
+            print("| measurement | seconds | jobs run | goal | met |")
+            print("|---|---:|---:|---:|---|")
+            rows, _ = pipeline_rows(work)
+            for name, secs, jobs, goal in rows:
+                met = "n/a" if np.isnan(goal) else ("yes" if secs < goal else "NO")
+                print(f"| {name} | {secs:.2f} | {jobs} | {'' if np.isnan(goal) else f'< {goal:g}'} | {met} |")
+            # peak memory of the final state's jobs: every rule of both scenes has run at least once
+            print()
+            print("| rule | peak memory (MB) | scene | job time (s) | declared mem_mb | goal < 1000 MB |")
+            print("|---|---:|---|---:|---:|---|")
+            declared = declared_memory()
+            for rule, (mb, secs, scene) in sorted(peak_memory(work).items(), key=lambda kv: -kv[1][0]):
+                met = "yes" if mb < 1000 else "NO"
+                over = " (over its declared memory)" if mb > declared.get(rule, 0) else ""
+                print(f"| {rule} | {mb:.0f} | {scene} | {secs:.2f} | {declared.get(rule, '')}{over} | {met} |")
+            counts = [int(c) for c in args.scaling.split(",") if c.strip()]
+            if counts:
+                print()
+                print("| Floor-E scenes, --cores 2 | seconds | jobs | ratio to 1 scene | seconds per scene |")
+                print("|---:|---:|---:|---:|---:|")
+                scaling = scaling_rows(counts, root)
+                one = scaling[0][1] / scaling[0][0]
+                for n, secs, jobs in scaling:
+                    print(f"| {n} | {secs:.1f} | {jobs} | {secs / one:.2f} | {secs / n:.1f} |")
+        finally:
+            shutil.rmtree(root, ignore_errors=True)
     print()
     rows = warp_rows()
     cv_rate = rows[1][1]  # the OpenCV row

@@ -67,8 +67,10 @@ def test_every_deliverable_metric_and_recording_is_built(built):
         assert (res / "metrics" / f"{stage}.json").is_file()
         assert (res / "recordings" / f"{stage}.rrd").is_file()
     assert (res / "recordings" / "scene.rrd").is_file()
-    for stage in STAGES:
-        assert (work / "logs" / "mini" / f"{stage}.log").read_text().strip().endswith("s")  # "done in ... s"
+    for stage in STAGES:  # each log ends with the stage's time and peak memory
+        last = (work / "logs" / "mini" / f"{stage}.log").read_text().strip().splitlines()[-1]
+        peak = re.search(r"done in [0-9.]+ s, peak memory ([0-9]+) MB$", last)
+        assert peak and 20 < int(peak.group(1)) < 1000, last
 
 
 def test_recordings_verify(built):

@@ -49,8 +49,12 @@ def skyline_radiance(dirs: np.ndarray, seed: int) -> np.ndarray:
     sky = sky + (np.exp(-((sun_d / 1.2) ** 2)) * 6.0 + np.exp(-((sun_d / 8.0) ** 2)) * 0.5)[:, None] * srgb_to_linear(
         (1.0, 0.8, 0.5)
     )
-    clouds = value_noise(az / 6.0, el / 1.5, 1.0, seed, 51)
-    sky = sky * (1 - 0.25 * np.clip(clouds - 0.55, 0, 1)[:, None])
+    # streaks of cloud lit from below by the sun: two octaves of noise, stretched along azimuth
+    clouds = 0.65 * value_noise(az / 6.0, el / 1.5, 1.0, seed, 51)
+    clouds = clouds + 0.35 * value_noise(az / 1.5, el / 0.4, 1.0, seed, 57)
+    cover = np.clip((clouds - 0.5) * 4.0, 0.0, 1.0)[:, None]
+    lit_cloud = srgb_to_linear((0.95, 0.45, 0.35)) * (0.5 + 0.5 * (1 - t))
+    sky = sky * (1 - 0.8 * cover) + lit_cloud * 0.8 * cover * (1 - t)
 
     # buildings: azimuth slots of varying width, each with a height and a window grid
     slot_w = 1.3
@@ -74,12 +78,22 @@ def skyline_radiance(dirs: np.ndarray, seed: int) -> np.ndarray:
     window = srgb_to_linear((1.0, 0.82, 0.45)) * 0.9
     bld = np.where(lit[:, None], window, base)
 
-    water = el <= -0.8
-    reflect = (
-        srgb_to_linear((0.35, 0.20, 0.16)) * (0.7 + 0.3 * value_noise(az / 0.4, el / 0.05, 1.0, seed, 56))[:, None]
-    )
     out = np.where(in_bld[:, None], bld, sky)
-    return np.where(water[:, None], reflect, out)
+    # the river below reflects the skyline: the mirrored direction, rippled along azimuth
+    # (a function of direction alone, so the views stay related by the rotation homography)
+    water = el <= -0.8
+    if water.any():
+        ripple = 0.25 * (value_noise(az[water] / 0.3, el[water] / 0.04, 1.0, seed, 56) - 0.5)
+        mirrored = np.maximum(-1.6 - el[water], -0.8 + 1e-6)  # about the waterline, never water again
+        az_r, el_r = np.radians(az[water] + ripple), np.radians(mirrored)
+        d_r = np.column_stack([np.sin(az_r) * np.cos(el_r), np.cos(az_r) * np.cos(el_r), np.sin(el_r)])
+        reflected = skyline_radiance(d_r, seed)
+        tint = srgb_to_linear((0.55, 0.45, 0.45))
+        out = out.copy()
+        out[water] = (
+            reflected * tint * (0.55 + 0.15 * value_noise(az[water] / 0.5, el[water] / 0.08, 1.0, seed, 58))[:, None]
+        )
+    return out
 
 
 def render_directions(

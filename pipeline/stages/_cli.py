@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import resource
 import sys
 import time
 from collections.abc import Callable
@@ -47,4 +48,10 @@ def run(stage: str, main: Callable[[argparse.Namespace], None], args: argparse.N
         msg = str(err).replace("\n", " | ")
         print(f"ERROR {stage}: {msg}", file=sys.stderr)
         sys.exit(1)
-    log.info("done in %.2f s", time.perf_counter() - t0)
+    log.info("done in %.2f s, peak memory %.0f MB", time.perf_counter() - t0, peak_memory_mb())
+
+
+def peak_memory_mb() -> float:
+    """This process's peak resident memory so far, in MB (Linux reports KiB, macOS bytes)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 1e6 if sys.platform == "darwin" else peak * 1024 / 1e6

@@ -1,0 +1,133 @@
+"""Our checkerboard calibration beside a direct ``cv2.calibrateCamera`` on the same images.
+
+Run from the repository root:  python benchmarks/calibration_vs_opencv.py
+
+Two sets of images:
+- the default world's ``check1..8.jpg`` (rendered with the default render config; the truth K
+  is known, so each row also gives its error against it);
+- OpenCV's own calibration sample ``../shared/data/opencv_chessboard/left*.jpg`` (no truth;
+  skipped when the folder is absent).
+
+Rows per set: the calibration stage's intrinsics with the default settings (sector-based
+detector, the seed's winx = winy = 5), the stage with the direct call's settings (quad detector,
+winSize 11), and the direct call itself, written here from OpenCV's calibration tutorial
+(``findChessboardCorners``, ``cornerSubPix`` with winSize (11, 11), ``calibrateCamera`` with
+default flags, 5 distortion coefficients).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pipeline import io, layout  # noqa: E402
+from pipeline.config import CalibrationConfig, RenderConfig  # noqa: E402
+from pipeline.render.checks import build_checks  # noqa: E402
+from pipeline.render.floore import floor_camera  # noqa: E402
+from pipeline.render.raycast import SensorModel  # noqa: E402
+from pipeline.stages.calibration import intrinsics  # noqa: E402
+
+OPENCV_SAMPLE = ROOT.parent / "shared" / "data" / "opencv_chessboard"
+
+
+def direct_opencv(files: list[Path], inner: tuple[int, int], square: float) -> tuple[int, float, np.ndarray]:
+    """The tutorial's calibration: quad detector, cornerSubPix (11, 11), default flags."""
+    obj = np.zeros((inner[0] * inner[1], 3), np.float32)
+    obj[:, :2] = np.mgrid[0 : inner[0], 0 : inner[1]].T.reshape(-1, 2) * square
+    objs, imgs, size = [], [], None
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
+    for f in files:
+        gray = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
+        size = gray.shape[::-1]
+        found, corners = cv2.findChessboardCorners(gray, inner)
+        if found:
+            objs.append(obj)
+            imgs.append(cv2.cornerSubPix(gray, corners, (11, 11), (-1, -1), criteria))
+    rms, K, *_ = cv2.calibrateCamera(objs, imgs, size, None, None)
+    return len(objs), float(rms), K
+
+
+def ours(folder: Path, cfg: CalibrationConfig) -> tuple[int, float, np.ndarray]:
+    _, views, _, _, cal = intrinsics(folder, cfg)
+    return len(views), cal.rms_px, cal.K
+
+
+def render_default_checks(folder: Path) -> np.ndarray:
+    """The default world's check images (as the render_checks rule makes them); returns the true K."""
+    r = RenderConfig()
+    cam = floor_camera("floor6", r.image_width, r.image_height, r.focal_px, r.distortion)
+    sensor = SensorModel(vignetting=r.vignetting, noise_sigma=r.noise_sigma, supersample=r.supersample)
+    scene = build_checks(seed=0, camera=cam, tile_size_m=0.31, sensor=sensor)
+    for name, img in scene.images.items():
+        io.write_image(folder / f"{name}.jpg", img, jpeg_quality=r.jpeg_quality)
+    io.write_json(folder / layout.TRUTH_CALIBRATION, scene.truth)
+    return np.asarray(scene.truth["camera"]["K"])
+
+
+def timed(fn, *args):
+    t0 = time.perf_counter()
+    out = fn(*args)
+    return (*out, time.perf_counter() - t0)
+
+
+def main() -> None:
+    print(
+        f"# calibration, {time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, OpenCV {cv2.__version__}"
+    )
+    print()
+    print(
+        "| images | method | views | RMS (px) | fx | fy | cx | cy | fx err (%) | fy err (%) | cx err (px) | cy err (px) | seconds |"
+    )
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    sets = []
+    with tempfile.TemporaryDirectory(prefix="floore-calib-") as tmp:
+        folder = Path(tmp)
+        K_true = render_default_checks(folder)
+        default = CalibrationConfig()
+        sets.append(("default world check1-8", folder, default, K_true))
+        if OPENCV_SAMPLE.is_dir():
+            sample = CalibrationConfig(
+                images_glob="left*.jpg", squares_x=10, squares_y=7, square_mm=1.0, corner_order="opencv"
+            )
+            sets.append(("OpenCV sample left*.jpg", OPENCV_SAMPLE, sample, None))
+        else:
+            print(f"(OpenCV sample skipped: {OPENCV_SAMPLE} is absent)")
+        for label, path, cfg, K_ref in sets:
+            files = sorted(path.glob(cfg.images_glob))
+            inner = (cfg.squares_x - 1, cfg.squares_y - 1)
+            tutorial = cfg.model_copy(update={"detector": "classic", "winx": 11, "winy": 11})
+            rows = [
+                (f"pipeline ({cfg.detector}, winx {cfg.winx})", timed(ours, path, cfg)),
+                ("pipeline (classic, winx 11)", timed(ours, path, tutorial)),
+                ("direct cv2.calibrateCamera", timed(direct_opencv, files, inner, cfg.square_mm)),
+            ]
+            for name, (n, rms, K, secs) in rows:
+                fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+                if K_ref is not None:
+                    errs = (
+                        f"{100 * abs(fx - K_ref[0, 0]) / K_ref[0, 0]:.2f} | {100 * abs(fy - K_ref[1, 1]) / K_ref[1, 1]:.2f} | "
+                        f"{abs(cx - K_ref[0, 2]):.2f} | {abs(cy - K_ref[1, 2]):.2f}"
+                    )
+                else:
+                    errs = "n/a | n/a | n/a | n/a"
+                print(
+                    f"| {label} | {name} | {n} | {rms:.3f} | {fx:.2f} | {fy:.2f} | {cx:.2f} | {cy:.2f} | {errs} | {secs:.2f} |"
+                )
+            if K_ref is not None:
+                print(
+                    f"| {label} | truth | | | {K_ref[0, 0]:.2f} | {K_ref[1, 1]:.2f} | {K_ref[0, 2]:.2f} | {K_ref[1, 2]:.2f} | | | | | |"
+                )
+
+
+if __name__ == "__main__":
+    main()
