@@ -87,6 +87,9 @@ objects:
   min_area_px: 150
   border_px: 4
   contact_band_px: 2
+  contact_method: colour   # colour: grow each blob by non-floor-coloured pixels; blob_bottom
+  contact_colour_tol: 6.0  # CIELAB chroma distance from the floor's that counts as object colour
+  contact_max_extend_px: 40
   min_overlap_fraction: 0.05
   max_output_pixels: 40000000
   jpeg_quality: 95

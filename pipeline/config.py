@@ -201,6 +201,16 @@ class ObjectsConfig(_Model):
     border_px: int = Field(4, ge=0, le=100)
     #: rows above the bottom of a blob averaged for its ground-contact point
     contact_band_px: int = Field(2, ge=0, le=50)
+    #: ``colour``: the contact point is the lowest point of the blob grown by the pixels of
+    #: floor6 whose colour is not the floor's (where an object meets the floor both views see
+    #: the object, so the difference, and the blob, stops short of the base);
+    #: ``blob_bottom``: the lowest point of the blob itself
+    contact_method: Literal["colour", "blob_bottom"] = "colour"
+    #: chroma distance (CIELAB a*b*) from the floor's median chroma that counts as object
+    #: colour; at least four robust spreads of the floor's own chroma are always required
+    contact_colour_tol: float = Field(6.0, gt=0.0, le=100.0)
+    #: how far (px) below a blob's bottom the grown region may reach
+    contact_max_extend_px: int = Field(40, ge=0, le=1000)
     #: the two views must overlap on at least this fraction of floor6 under the homography
     min_overlap_fraction: float = Field(0.05, gt=0.0, le=1.0)
     max_output_pixels: int = Field(40_000_000, ge=1000, le=2_000_000_000)

@@ -5,9 +5,14 @@ Points on the floor map exactly from one view to the other by the floor's homogr
 above it do not (seed §2.1.1). So the difference of a view and the other view warped into it is
 small on the floor and large where an object stands, both where the object is seen and where
 the other view's image of it lands (its "ghost"). Both touch the object's footprint, so the
-lowest image point of a blob (nearest the camera, for a camera looking down and forward) is a
-point where the object meets the floor: a better ground position than the blob's centroid,
-which the seed itself notes is not where the object stands.
+lowest image point of a blob (nearest the camera, for a camera looking down and forward) is
+near a point where the object meets the floor: a better ground position than the blob's
+centroid, which the seed itself notes is not where the object stands.
+
+Near its base, though, both views see the object itself, so the difference vanishes there and
+the blob stops a few rows short of the base (more for a uniformly coloured object).
+:func:`colour_contacts` grows each blob by the connected pixels of the view whose colour is not
+the floor's, and takes the lowest point of the grown region.
 
 Convention
 ----------
@@ -155,6 +160,59 @@ def find_blobs(binary: np.ndarray, *, contact_band_px: int) -> tuple[np.ndarray,
             )
         )
     return lab, blobs
+
+
+def floor_chroma(image: np.ndarray, floor: np.ndarray) -> tuple[np.ndarray, float]:
+    """The floor's median CIELAB chroma ``(a*, b*)`` over the pixels ``floor`` and the robust
+    spread (1.4826 x the median distance from it) of the floor's own chroma."""
+    ab = cv2.cvtColor(image, cv2.COLOR_RGB2LAB)[..., 1:].astype(np.float64) - 128.0
+    samples = ab[floor]
+    if len(samples) == 0:
+        raise DegenerateGeometryError("no floor pixels left to model the floor's colour")
+    centre = np.median(samples, axis=0)
+    spread = 1.4826 * float(np.median(np.linalg.norm(samples - centre, axis=1)))
+    return centre, spread
+
+
+def colour_contacts(
+    image: np.ndarray,
+    lab: np.ndarray,
+    blobs: list[Blob],
+    overlap: np.ndarray,
+    *,
+    tol: float,
+    band_px: int,
+    max_extend_px: int,
+    min_seed_px: int = 20,
+) -> list[tuple[float, float]]:
+    """Ground-contact points ``(x, y)`` of ``blobs`` grown by object-coloured pixels.
+
+    A pixel of ``image`` is object-coloured when its chroma is farther than
+    ``max(tol, 4 spread)`` from the floor's (:func:`floor_chroma` over the pixels of
+    ``overlap`` at least 7 px from every blob); chroma, not
+    brightness, so that shadows on the floor stay floor. Each blob takes the object-coloured
+    connected regions it overlaps by at least ``min_seed_px`` pixels, within its own columns
+    (widened by ``max_extend_px``) and down to ``max_extend_px`` rows below its bottom; the
+    contact is the lowest point of the blob and those regions (:func:`contact_point`). A blob
+    that overlaps no object-coloured region keeps its own lowest point.
+    """
+    near_blobs = cv2.dilate((lab > 0).astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool)
+    centre, spread = floor_chroma(image, overlap & ~near_blobs)
+    ab = cv2.cvtColor(image, cv2.COLOR_RGB2LAB)[..., 1:].astype(np.float64) - 128.0
+    coloured = (np.linalg.norm(ab - centre, axis=2) > max(tol, 4.0 * spread)).astype(np.uint8)
+    coloured = cv2.morphologyEx(coloured, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    contacts = []
+    for b in blobs:
+        r0, c0, r1, c1 = b.bbox
+        win = (slice(r0, min(lab.shape[0], r1 + max_extend_px)), slice(max(0, c0 - max_extend_px), c1 + max_extend_px))
+        region = lab[win] == b.label
+        comps = label(coloured[win], connectivity=2)
+        ids, counts = np.unique(comps[region & (comps > 0)], return_counts=True)
+        grown = region | np.isin(comps, ids[counts >= min_seed_px])
+        rows, cols = np.nonzero(grown)
+        x, y = contact_point(np.column_stack([rows + win[0].start, cols + win[1].start]), band_px)
+        contacts.append((x, y))
+    return contacts
 
 
 def stats_matrix(blobs: list[Blob], H_world_from_img: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ rule render_floore:
     wildcard_constraints:
         scene=one_of(set(SYNTHETIC) & set(FLOORE)),
     log:
-        "logs/{scene}/render_scene.log",
+        "logs/{scene}/render_floore.log",
     resources:
         mem_mb=800,
     shell:
@@ -45,7 +45,7 @@ rule render_worksheet:
     wildcard_constraints:
         scene=one_of(set(SYNTHETIC) & set(WORKSHEET)),
     log:
-        "logs/{scene}/render_scene.log",
+        "logs/{scene}/render_worksheet.log",
     resources:
         mem_mb=800,
     shell:

@@ -8,7 +8,9 @@ import pytest
 
 from pipeline.camera import PinholeCamera
 from pipeline.detection import (
+    Blob,
     clean_difference,
+    colour_contacts,
     contact_point,
     detect_non_planar_objects,
     distance_to_footprint,
@@ -119,6 +121,47 @@ def test_contact_point_is_the_bottom_of_the_region():
     assert y == 9 and x == pytest.approx(4.5)
 
 
+def _floor_with_object(rng):
+    """A beige floor with noise, a red box over rows 60-99 and columns 40-79, a darker shadow
+    of the floor below it (rows 100-109) and a green box elsewhere (rows 20-49, columns
+    150-179); the blob covers the red box's upper part and its ghost (rows 30-84)."""
+    img = np.clip(rng.normal([200, 185, 160], 3.0, (160, 220, 3)), 0, 255).astype(np.uint8)
+    img[60:100, 40:80] = (170, 30, 25)
+    img[100:110, 40:80] = (120, 111, 96)  # the floor's colour at 60 % brightness
+    img[20:50, 150:180] = (30, 150, 40)
+    lab = np.zeros(img.shape[:2], np.int32)
+    lab[30:85, 30:80] = 1
+    blob = Blob(
+        label=1, area_px=int((lab == 1).sum()), centroid=(55.0, 57.0), contact=(55.0, 84.0), bbox=(30, 30, 85, 80)
+    )
+    return img, lab, blob
+
+
+def test_colour_contact_reaches_the_base_the_difference_misses(rng):
+    """The grown region ends at the red box's last row (99, by construction), not in its
+    shadow below, and leaves the green box alone."""
+    img, lab, blob = _floor_with_object(rng)
+    overlap = np.ones(lab.shape, bool)
+    [(x, y)] = colour_contacts(img, lab, [blob], overlap, tol=6.0, band_px=2, max_extend_px=40)
+    assert y == 99.0
+    assert x == pytest.approx(59.5)  # the mean column of the box's bottom rows (40..79)
+
+
+def test_colour_contact_keeps_the_blob_bottom_without_object_colour(rng):
+    """An object of the floor's own colour gives nothing to grow: the blob's own bottom."""
+    img, lab, blob = _floor_with_object(rng)
+    img[60:100, 40:80] = (200, 185, 160)
+    [(x, y)] = colour_contacts(img, lab, [blob], np.ones(lab.shape, bool), tol=6.0, band_px=2, max_extend_px=40)
+    assert y == 84.0
+    assert (x, y) == contact_point(np.argwhere(lab == 1), 2)
+
+
+def test_colour_contact_is_bounded_below_the_blob(rng):
+    img, lab, blob = _floor_with_object(rng)
+    [(_, y)] = colour_contacts(img, lab, [blob], np.ones(lab.shape, bool), tol=6.0, band_px=2, max_extend_px=5)
+    assert y == 84.0 + 5
+
+
 def test_stats_is_four_by_n_and_empty_without_blobs():
     assert stats_matrix([], np.eye(3)).shape == (4, 0)
     binary = np.zeros((20, 20), bool)
@@ -217,6 +260,14 @@ def test_default_world_every_solid_found_and_nothing_else(default_world_metrics)
     assert m["recall"] == 1.0
     assert m["precision"] == 1.0 and m["false_blobs"] == 0
     assert m["flat_object_reported"] is False
+
+
+def test_default_world_ground_contact_within_two_centimetres(default_world_metrics):
+    """The goal: every object's ground-contact point within 2 cm of its true footprint (truth:
+    the renderer's footprints), through the world homography fitted from 12 noisy clicks."""
+    for name, o in default_world_metrics["objects"].items():
+        if o["solid"]:
+            assert o["contact_world_error_m"] < 0.02, (name, o["contact_world_error_m"])
 
 
 def test_ground_contact_beats_the_centroid(default_world_metrics):

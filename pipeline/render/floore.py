@@ -146,6 +146,24 @@ def floor_camera(name: str, width: int, height: int, focal_px: float, dist=None)
     return PinholeCamera(K=K, R=R, t=t, width=width, height=height, dist=dist)
 
 
+def spread_pick(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of ``n`` of ``points`` (N, 2) picked the way a person clicks: at random, but
+    spread over the image rather than where the points are dense (far tiles crowd towards the
+    horizon). Candidates are taken in random order and kept when they lie at least ``d`` px from
+    every kept one, with ``d`` the largest of a shrinking sequence for which ``n`` are kept."""
+    order = rng.permutation(len(points))
+    span = np.ptp(points, axis=0)
+    d = 0.5 * float(np.sqrt(max(span[0] * span[1], 1.0) / n))
+    while True:
+        kept: list[int] = []
+        for i in order:
+            if all(np.hypot(*(points[i] - points[k])) >= d for k in kept):
+                kept.append(int(i))
+                if len(kept) == n:
+                    return np.sort(np.array(kept))
+        d *= 0.8
+
+
 def simulate_clicks(
     cameras: list[PinholeCamera],
     tile_size_m: float,
@@ -170,7 +188,7 @@ def simulate_clicks(
             f"only {len(ij)} tile corners are visible in all views; cannot simulate {n_points} clicks "
             "(lower correspondences.n_points or correspondences.margin_px)"
         )
-    pick = np.sort(rng.choice(len(ij), size=n_points, replace=False))
+    pick = spread_pick(pix[0], n_points, rng)
     clicked = [p[pick] + rng.normal(0.0, noise_px, size=(n_points, 2)) for p in pix]
     return ij[pick], clicked
 
@@ -201,7 +219,7 @@ def floor_only_clicks(
         raise ValueError(
             f"only {len(ij)} bare-floor tile corners are visible in all views; cannot simulate {n_points} clicks"
         )
-    pick = np.sort(rng.choice(len(ij), size=n_points, replace=False))
+    pick = spread_pick(pix[0], n_points, rng)
     return ij[pick], [p[pick] + rng.normal(0.0, noise_px, size=(n_points, 2)) for p in pix]
 
 

@@ -8,6 +8,7 @@ their world positions) and ``sec3_3.mat`` (``imgpts``, ``worldpts``, ``H``, ``st
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from pipeline.correspondences import (
 )
 from pipeline.detection import (
     clean_difference,
+    colour_contacts,
     detect_non_planar_objects,
     distance_to_footprint,
     find_blobs,
@@ -132,6 +134,17 @@ def main(args) -> None:
     wfit = fit(imgpts, worldpts, world_src, cfg.refine)
     H_world = wfit.H
     stats = stats_matrix(blobs, H_world)
+    if cfg.contact_method == "colour" and blobs:
+        grown = colour_contacts(
+            img6,
+            lab,
+            blobs,
+            overlap,
+            tol=cfg.contact_colour_tol,
+            band_px=cfg.contact_band_px,
+            max_extend_px=cfg.contact_max_extend_px,
+        )
+        blobs = [dataclasses.replace(b, contact=c) for b, c in zip(blobs, grown)]
     contacts = np.array([b.contact for b in blobs]).reshape(-1, 2)
     contacts_world = apply_homography(H_world, contacts) if len(blobs) else np.zeros((0, 2))
 
@@ -142,6 +155,7 @@ def main(args) -> None:
         "overlap_pct": 100.0 * float(overlap.mean()),
         "world_fit_residual_rms_m": rms(wfit.residuals_px),
         "n_blobs": len(blobs),
+        "contact_method": cfg.contact_method,
         "blobs": [
             {
                 "centroid_px": b.centroid,
