@@ -35,6 +35,10 @@ class _Model(BaseModel):
 
 
 Matrix3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+#: JPEG quality of a stage's images (OpenCV's IMWRITE_JPEG_QUALITY)
+JpegQuality = Annotated[int, Field(ge=10, le=100)]
+#: the largest output raster a stage may allocate (a guard against runaway canvases)
+MaxOutputPixels = Annotated[int, Field(ge=1000, le=2_000_000_000)]
 
 
 def _check_homography(H: Matrix3) -> Matrix3:
@@ -104,7 +108,7 @@ class RenderConfig(_Model):
     #: relative brightness loss at the image corners
     vignetting: float = Field(0.10, ge=0.0, le=0.9)
     #: quality of the scene's JPEG photographs
-    jpeg_quality: int = Field(92, ge=10, le=100)
+    jpeg_quality: JpegQuality = 92
     #: Floor-E's lens distortion (OpenCV k1, k2, p1, p2, k3): a mild barrel, about 4 px at
     #: the image corners at 640 x 480
     distortion: tuple[float, float, float, float, float] = (-0.015, 0.003, 0.0004, -0.0003, 0.0)
@@ -133,8 +137,8 @@ class HomographyConfig(_Model):
     #: spacing of the floor2 pixel grid on which the fit is scored against the truth
     grid_step_px: int = Field(8, ge=1, le=256)
     collinearity_tol: float = Field(1e-3, gt=0.0, lt=1.0)
-    jpeg_quality: int = Field(95, ge=10, le=100)
-    max_output_pixels: int = Field(40_000_000, ge=1000, le=2_000_000_000)
+    jpeg_quality: JpegQuality = 95
+    max_output_pixels: MaxOutputPixels = 40_000_000
 
 
 class WarpsConfig(_Model):
@@ -148,11 +152,11 @@ class WarpsConfig(_Model):
     #: an odd projective warp with a shift
     h3: Matrix3 = ((0.9, 0.25, 40.0), (-0.1, 1.1, 30.0), (0.0006, 0.0004, 1.0))
     #: output canvases larger than this are refused instead of exhausting memory
-    max_output_pixels: int = Field(40_000_000, ge=1000, le=2_000_000_000)
+    max_output_pixels: MaxOutputPixels = 40_000_000
     #: also cover the input frame, so that a shift shows as a shift
     keep_frame: bool = True
     interpolation: Literal["nearest", "linear", "cubic"] = "linear"
-    jpeg_quality: int = Field(95, ge=10, le=100)
+    jpeg_quality: JpegQuality = 95
 
     @field_validator("h1", "h2", "h3")
     @classmethod
@@ -168,8 +172,8 @@ class OverheadConfig(_Model):
     #: floor margin shown around the clicked tile corners
     margin_m: float = Field(0.31, ge=0.0, le=20.0)
     refine: bool = True
-    max_output_pixels: int = Field(40_000_000, ge=1000, le=2_000_000_000)
-    jpeg_quality: int = Field(95, ge=10, le=100)
+    max_output_pixels: MaxOutputPixels = 40_000_000
+    jpeg_quality: JpegQuality = 95
 
 
 class ObjectsConfig(_Model):
@@ -213,8 +217,8 @@ class ObjectsConfig(_Model):
     contact_max_extend_px: int = Field(40, ge=0, le=1000)
     #: the two views must overlap on at least this fraction of floor6 under the homography
     min_overlap_fraction: float = Field(0.05, gt=0.0, le=1.0)
-    max_output_pixels: int = Field(40_000_000, ge=1000, le=2_000_000_000)
-    jpeg_quality: int = Field(95, ge=10, le=100)
+    max_output_pixels: MaxOutputPixels = 40_000_000
+    jpeg_quality: JpegQuality = 95
 
 
 class MosaicConfig(_Model):
@@ -236,8 +240,8 @@ class MosaicConfig(_Model):
     min_inliers: int = Field(12, ge=4, le=100000)
     refine: bool = True
     multiband_bands: int = Field(5, ge=1, le=10)
-    max_output_pixels: int = Field(40_000_000, ge=1000, le=2_000_000_000)
-    jpeg_quality: int = Field(95, ge=10, le=100)
+    max_output_pixels: MaxOutputPixels = 40_000_000
+    jpeg_quality: JpegQuality = 95
 
 
 class CalibrationConfig(_Model):
@@ -281,7 +285,7 @@ class RenderWorksheetConfig(_Model):
     #: a laptop webcam is noisier than the robot's camera
     noise_sigma: float = Field(2.0, ge=0.0, le=50.0)
     vignetting: float = Field(0.15, ge=0.0, le=0.9)
-    jpeg_quality: int = Field(90, ge=10, le=100)
+    jpeg_quality: JpegQuality = 90
 
 
 Color = Literal["red", "green", "blue"]
@@ -345,7 +349,7 @@ class WorksheetConfig(_Model):
     #: a target's detected shape must lie within this of its ruler position
     max_target_offset_cm: float = Field(2.0, gt=0.0, le=50.0)
     targets: tuple[TargetConfig, ...] = SEED_TARGETS
-    jpeg_quality: int = Field(95, ge=10, le=100)
+    jpeg_quality: JpegQuality = 95
 
     @field_validator("targets")
     @classmethod
