@@ -162,10 +162,14 @@ def find_blobs(binary: np.ndarray, *, contact_band_px: int) -> tuple[np.ndarray,
     return lab, blobs
 
 
-def floor_chroma(image: np.ndarray, floor: np.ndarray) -> tuple[np.ndarray, float]:
-    """The floor's median CIELAB chroma ``(a*, b*)`` over the pixels ``floor`` and the robust
-    spread (1.4826 x the median distance from it) of the floor's own chroma."""
-    ab = cv2.cvtColor(image, cv2.COLOR_RGB2LAB)[..., 1:].astype(np.float64) - 128.0
+def chroma(image: np.ndarray) -> np.ndarray:
+    """CIELAB ``(a*, b*)`` per pixel of an 8-bit RGB image (OpenCV's 8-bit Lab, re-centred)."""
+    return cv2.cvtColor(image, cv2.COLOR_RGB2LAB)[..., 1:].astype(np.float64) - 128.0
+
+
+def floor_chroma(ab: np.ndarray, floor: np.ndarray) -> tuple[np.ndarray, float]:
+    """The floor's median chroma over the pixels ``floor`` of a :func:`chroma` image ``ab``,
+    and the robust spread (1.4826 x the median distance from it) of the floor's own chroma."""
     samples = ab[floor]
     if len(samples) == 0:
         raise DegenerateGeometryError("no floor pixels left to model the floor's colour")
@@ -189,16 +193,16 @@ def colour_contacts(
 
     A pixel of ``image`` is object-coloured when its chroma is farther than
     ``max(tol, 4 spread)`` from the floor's (:func:`floor_chroma` over the pixels of
-    ``overlap`` at least 7 px from every blob); chroma, not
-    brightness, so that shadows on the floor stay floor. Each blob takes the object-coloured
+    ``overlap`` at least 7 px from every blob): chroma, not brightness, so that shadows on the
+    floor stay floor. Each blob takes the object-coloured
     connected regions it overlaps by at least ``min_seed_px`` pixels, within its own columns
     (widened by ``max_extend_px``) and down to ``max_extend_px`` rows below its bottom; the
     contact is the lowest point of the blob and those regions (:func:`contact_point`). A blob
     that overlaps no object-coloured region keeps its own lowest point.
     """
+    ab = chroma(image)
     near_blobs = cv2.dilate((lab > 0).astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool)
-    centre, spread = floor_chroma(image, overlap & ~near_blobs)
-    ab = cv2.cvtColor(image, cv2.COLOR_RGB2LAB)[..., 1:].astype(np.float64) - 128.0
+    centre, spread = floor_chroma(ab, overlap & ~near_blobs)
     coloured = (np.linalg.norm(ab - centre, axis=2) > max(tol, 4.0 * spread)).astype(np.uint8)
     coloured = cv2.morphologyEx(coloured, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     contacts = []

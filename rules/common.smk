@@ -1,4 +1,5 @@
 # Helpers shared by the rules: the validated config, the scene folders, the per-stage params.
+import shlex
 import sys
 from pathlib import Path
 
@@ -14,6 +15,11 @@ from pipeline.io import read_yaml
 
 #: the interpreter running Snakemake, so stages run with the same installed packages
 PY = sys.executable
+
+# Stages import the `pipeline` package beside this Snakefile, whatever copy of it is installed,
+# so that the code a rule depends on (its `code` inputs) is the code it runs. (Snakemake formats
+# the prefix, hence the doubled braces; the default prefix is `set -euo pipefail; `.)
+shell.prefix(f"set -euo pipefail; export PYTHONPATH={shlex.quote(str(BASE))}${{{{PYTHONPATH:+:$PYTHONPATH}}}}; ")
 
 
 def _deep_update(base, extra):

@@ -543,3 +543,18 @@ def test_one_blueprint_per_scene_for_the_viewer(built):
         rbl = work / "results" / scene / "recordings" / "blueprint.rbl"
         stores = rrc.RrdReader(rbl).blueprints()
         assert stores and stores[0].application_id == "floore_pipeline"
+
+
+def test_stages_run_the_code_beside_the_snakefile(tmp_path):
+    """Whatever copy of the package is installed, a rule runs the `pipeline` package next to its
+    Snakefile: the code its `code` inputs track is the code it runs."""
+    flow = copy_workflow(tmp_path / "flow")
+    init = flow / "pipeline" / "__init__.py"
+    init.write_text(init.read_text() + '\nimport sys as _sys\n_sys.stderr.write(f"pipeline package: {__file__}\\n")\n')
+    work = tmp_path / "work"
+    cfg = write_config(
+        tmp_path / "c.yaml", {"scenes": {"mini": SMALL_CONFIG["scenes"]["mini"]}, "render": SMALL_CONFIG["render"]}
+    )
+    run_smk(flow, work, "results/mini/deliverables/floor1_h1.jpg", configfile=cfg)
+    log = (work / "logs" / "mini" / "warps.log").read_text()
+    assert f"pipeline package: {init}" in log
