@@ -65,6 +65,7 @@ mosaic:
   right: right.jpg
   correspondences: manual     # manual: correspondences/left_right.csv; auto: SIFT (AutoStitch's way)
   blending: feather           # none, feather or multiband
+  model: homography           # or rotation: H = K R K^-1, for a camera turned on the spot
   gain_compensation: true
   ratio: 0.8                  # Lowe's ratio test (auto)
   robust_method: usac_magsac  # or ransac (auto)

@@ -44,15 +44,17 @@ sys.path.insert(0, str(ROOT))
 
 from pipeline import io, layout  # noqa: E402
 from pipeline.config import MosaicConfig  # noqa: E402
-from pipeline.geometry import estimate_homography  # noqa: E402
+from pipeline.geometry import apply_homography, estimate_homography  # noqa: E402
 from pipeline.metrics import psnr  # noqa: E402
 from pipeline.mosaic import (  # noqa: E402
     auto_homography,
     create_mosaic,
+    fit_model,
+    fit_rotation_homography,
     seam_visibility,
     sift_matches,
 )
-from pipeline.warp import Canvas, warp_to_canvas  # noqa: E402
+from pipeline.warp import Canvas, image_corners, warp_to_canvas  # noqa: E402
 
 
 def render_pair(work: Path) -> Path:
@@ -144,6 +146,34 @@ def misalignment(img: np.ndarray, ideal: np.ndarray) -> float:
     return float(np.median(np.linalg.norm(a - b, axis=1))) if len(a) else float("nan")
 
 
+def monte_carlo(H_true: np.ndarray, shape_src, shape_dst, trials: int = 200, n: int = 12, noise: float = 0.5) -> str:
+    """One draw of 12 clicks is one sample: the corner error of both models over ``trials``
+    simulated click sets (uniform in the overlap, 0.5 px noise in both images, as the renderer
+    clicks), as a table."""
+    rng = np.random.default_rng(0)
+    h, w = shape_src[:2]
+    corners = image_corners(shape_src)
+    inv = np.linalg.inv(H_true)
+    errs = {"homography": [], "rotation": []}
+    for _ in range(trials):
+        cand = rng.uniform([12, 12], [w - 13, h - 13], size=(40 * n, 2))
+        src = apply_homography(inv, cand)
+        ok = np.all((src >= 12) & (src <= [w - 13, h - 13]), axis=1)
+        dst, src = cand[ok][:n] + rng.normal(0, noise, (n, 2)), src[ok][:n] + rng.normal(0, noise, (n, 2))
+        for model in errs:
+            H, _ = fit_model(src, dst, shape_src, shape_dst, model=model, refine=True)
+            errs[model].append(
+                np.mean(np.linalg.norm(apply_homography(H, corners) - apply_homography(H_true, corners), axis=1))
+            )
+    lines = [
+        f"| H from {n} clicks ({noise} px), {trials} click sets | mean corner error (px) | median | 90th percentile |",
+        "|---|---:|---:|---:|",
+    ]
+    for model, e in errs.items():
+        lines.append(f"| {model} model | {np.mean(e):.2f} | {np.median(e):.2f} | {np.percentile(e, 90):.2f} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     print(
         f"# mosaic vs cv2.Stitcher, {time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, OpenCV {cv2.__version__}"
@@ -165,8 +195,9 @@ def main() -> None:
 
     cfg = MosaicConfig()
     H_manual = estimate_homography(clicks[:, 2:4], clicks[:, 0:2], refine=cfg.refine).H
+    H_manual_rot = fit_rotation_homography(clicks[:, 2:4], clicks[:, 0:2], right.shape, left.shape).H
 
-    def auto():
+    def auto(model="homography"):
         m = auto_homography(
             right,
             left,
@@ -176,16 +207,20 @@ def main() -> None:
             min_matches=cfg.min_matches,
             min_inliers=cfg.min_inliers,
             refine=cfg.refine,
+            model=model,
         )
         return m.H
 
     H_auto, t_auto = best_time(auto)
+    H_auto_rot, t_auto_rot = best_time(lambda: auto("rotation"))
     rows = []
     for label, H, blending, t_h in (
         ("ours, 12 clicks, feather (default)", H_manual, "feather", 0.0),
         ("ours, 12 clicks, multiband", H_manual, "multiband", 0.0),
         ("ours, auto (SIFT + MAGSAC++), feather", H_auto, "feather", t_auto),
         ("ours, auto (SIFT + MAGSAC++), multiband", H_auto, "multiband", t_auto),
+        ("ours, 12 clicks, rotation model, feather", H_manual_rot, "feather", 0.0),
+        ("ours, auto, rotation model, feather", H_auto_rot, "feather", t_auto_rot),
         ("ours, true H, feather", H_true, "feather", 0.0),
     ):
         c = cfg.model_copy(update={"blending": blending})
@@ -193,13 +228,23 @@ def main() -> None:
         rows.append((label, img, valid, secs + t_h))
     img, valid, secs, size_ok, point_err = stitcher_on_ideal(left, right, canvas)
     rows.append(("cv2.Stitcher (PANORAMA)", img, valid, secs))
+    H_of = {
+        "ours, 12 clicks, feather (default)": H_manual,
+        "ours, 12 clicks, multiband": H_manual,
+        "ours, auto (SIFT + MAGSAC++), feather": H_auto,
+        "ours, auto (SIFT + MAGSAC++), multiband": H_auto,
+        "ours, 12 clicks, rotation model, feather": H_manual_rot,
+        "ours, auto, rotation model, feather": H_auto_rot,
+        "ours, true H, feather": H_true,
+    }
 
+    corners = image_corners(right.shape)
     print()
     print(
-        "| method | PSNR overlap (dB) | PSNR both views (dB) | gain-matched PSNR overlap | gain-matched PSNR both | "
+        "| method | H corner error (px) | PSNR overlap (dB) | PSNR both views (dB) | gain-matched PSNR overlap | gain-matched PSNR both | "
         "seam measure | misalignment (px) | coverage | seconds |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     results = {}
     for label, img, valid, secs in rows:
         o, u = overlap & valid, union & valid
@@ -212,8 +257,14 @@ def main() -> None:
             "gain-matched PSNR both": psnr(g, ideal, u),
             "seam measure": -seam,  # negated: higher is better for every entry
         }
+        H = H_of.get(label)
+        cerr = (
+            f"{np.mean(np.linalg.norm(apply_homography(H, corners) - apply_homography(H_true, corners), axis=1)):.2f}"
+            if H is not None
+            else "n/a"
+        )
         print(
-            f"| {label} | {psnr(img, ideal, o):.2f} | {psnr(img, ideal, u):.2f} | {psnr(g, ideal, o):.2f} | "
+            f"| {label} | {cerr} | {psnr(img, ideal, o):.2f} | {psnr(img, ideal, u):.2f} | {psnr(g, ideal, o):.2f} | "
             f"{psnr(g, ideal, u):.2f} | {seam:.2f} | {misalignment(img, ideal):.2f} | {u.sum() / union.sum():.3f} | {secs:.3f} |"
         )
     print()
@@ -221,8 +272,16 @@ def main() -> None:
         f"Stitcher map checks: output size {'matches' if size_ok else 'DOES NOT match'} the union of warped "
         f"rectangles; spherical map vs warpPoint max difference {point_err:.2e} px."
     )
+    print()
+    print(monte_carlo(H_true, right.shape, left.shape))
+    print()
     st = results["cv2.Stitcher (PANORAMA)"]
-    for label in ("ours, 12 clicks, feather (default)", "ours, auto (SIFT + MAGSAC++), feather"):
+    for label in (
+        "ours, 12 clicks, feather (default)",
+        "ours, auto (SIFT + MAGSAC++), feather",
+        "ours, 12 clicks, rotation model, feather",
+        "ours, auto, rotation model, feather",
+    ):
         lost = [k for k, v in results[label].items() if not v > st[k]]
         verdict = "met" if not lost else "NOT met on " + ", ".join(lost)
         print(f"Goal (beat cv2.Stitcher on every column of PSNR and on the seam measure), {label}: {verdict}.")

@@ -230,6 +230,10 @@ class MosaicConfig(_Model):
     #: ``manual``: correspondences/left_right.csv; ``auto``: SIFT matches (AutoStitch's way)
     correspondences: Literal["manual", "auto"] = "manual"
     blending: Literal["none", "feather", "multiband"] = "feather"
+    #: ``homography``: a general plane-to-plane map (the seed's computeHomography);
+    #: ``rotation``: a camera turned about its centre, H = K R K^-1 (4 parameters), for a
+    #: panorama shot on the spot; not for a plane seen from two places
+    model: Literal["homography", "rotation"] = "homography"
     #: match the right shot's exposure to the left's over the overlap (a gain in linear RGB)
     gain_compensation: bool = True
     #: Lowe's ratio test

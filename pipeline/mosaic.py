@@ -14,9 +14,11 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
 
 from pipeline.errors import DegenerateGeometryError, PipelineError
-from pipeline.geometry import estimate_homography, rms
+from pipeline.geometry import apply_homography, estimate_homography, rms
 from pipeline.render.texture import linear_to_srgb, srgb_to_linear
 from pipeline.warp import (
     Canvas,
@@ -27,6 +29,10 @@ from pipeline.warp import (
 )
 
 BLENDINGS = ("none", "feather", "multiband")
+#: ``homography``: any plane-to-plane map (8 parameters); ``rotation``: a camera turning about
+#: its centre, ``H = K R K^-1`` with square pixels, the principal point at the image centre and
+#: one focal length for both shots (4 parameters: f and the rotation)
+MODELS = ("homography", "rotation")
 
 
 class MatchingError(PipelineError, ValueError):
@@ -177,6 +183,91 @@ def create_mosaic(
     )
 
 
+# --------------------------------------------------------------------------- rotation model
+
+
+def centred_intrinsics(f: float, shape) -> np.ndarray:
+    """``K`` with focal length ``f`` (px), square pixels and the principal point at the centre
+    of an image of ``shape`` (rows, cols, ...)."""
+    h, w = shape[:2]
+    return np.array([[f, 0.0, (w - 1) / 2], [0.0, f, (h - 1) / 2], [0.0, 0.0, 1.0]])
+
+
+def rotation_homography(f: float, rotvec, shape_src, shape_dst) -> np.ndarray:
+    """``H = K_dst R K_src^-1`` (H&Z §8.4.2) of a camera turning by ``rotvec`` (axis-angle)
+    about its centre, normalised so that ``H[2, 2] = 1``."""
+    R = Rotation.from_rotvec(np.asarray(rotvec, dtype=np.float64)).as_matrix()
+    H = centred_intrinsics(f, shape_dst) @ R @ np.linalg.inv(centred_intrinsics(f, shape_src))
+    return H / H[2, 2]
+
+
+@dataclass(frozen=True)
+class RotationFit:
+    H: np.ndarray
+    focal_px: float
+    angle_deg: float
+    residuals_px: np.ndarray  # transfer error src -> dst per point
+
+
+def fit_rotation_homography(src: np.ndarray, dst: np.ndarray, shape_src, shape_dst) -> RotationFit:
+    """``x_dst ~ H x_src`` for a camera turning about its centre (:func:`rotation_homography`),
+    by least squares on the symmetric transfer error over ``f`` and the rotation.
+
+    The start is the best of a sweep of focal lengths (0.3 to 3 image widths), each with the
+    rotation nearest to ``K^-1 H0 K`` for the plain DLT ``H0``. With 4 parameters instead of 8
+    the fit extrapolates far better beyond the points, where the model holds (a panorama shot
+    by turning on the spot); for a plane seen from two places it does not hold.
+
+    Raises
+    ------
+    DegenerateGeometryError
+        When the points do not determine even a general homography.
+    """
+    src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
+    est = estimate_homography(src, dst, refine=False)
+    if not est:
+        raise DegenerateGeometryError(f"rotation model: {est.reason}")
+    width = float(max(shape_src[1], shape_dst[1]))
+
+    def residuals(p):
+        H = rotation_homography(np.exp(p[0]), p[1:], shape_src, shape_dst)
+        fwd = apply_homography(H, src) - dst
+        back = apply_homography(np.linalg.inv(H), dst) - src
+        return np.concatenate([fwd.ravel(), back.ravel()])
+
+    starts = []
+    for f in np.geomspace(0.3, 3.0, 13) * width:
+        M = np.linalg.inv(centred_intrinsics(f, shape_dst)) @ est.H @ centred_intrinsics(f, shape_src)
+        U, _, Vt = np.linalg.svd(M / np.cbrt(np.linalg.det(M)))
+        R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+        p0 = np.concatenate([[np.log(f)], Rotation.from_matrix(R).as_rotvec()])
+        starts.append((float(np.sum(residuals(p0) ** 2)), p0))
+    p0 = min(starts, key=lambda c: c[0])[1]
+    sol = least_squares(residuals, p0, method="lm")
+    H = rotation_homography(np.exp(sol.x[0]), sol.x[1:], shape_src, shape_dst)
+    return RotationFit(
+        H=H,
+        focal_px=float(np.exp(sol.x[0])),
+        angle_deg=float(np.degrees(np.linalg.norm(sol.x[1:]))),
+        residuals_px=np.linalg.norm(apply_homography(H, src) - dst, axis=1),
+    )
+
+
+def fit_model(
+    src: np.ndarray, dst: np.ndarray, shape_src, shape_dst, *, model: str, refine: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(H, residuals_px)`` with ``x_dst ~ H x_src`` under ``model`` (see :data:`MODELS`)."""
+    if model == "rotation":
+        fit = fit_rotation_homography(src, dst, shape_src, shape_dst)
+        return fit.H, fit.residuals_px
+    if model != "homography":
+        raise ValueError(f"model: expected one of {MODELS}, got {model!r}")
+    est = estimate_homography(src, dst, refine=refine)
+    if not est:
+        raise DegenerateGeometryError(est.reason)
+    return est.H, est.residuals_px
+
+
 # --------------------------------------------------------------------------- automatic matches
 
 
@@ -215,10 +306,11 @@ def auto_homography(
     min_matches: int,
     min_inliers: int,
     refine: bool,
+    model: str = "homography",
 ) -> AutoMatch:
     """``H`` with ``x_dst ~ H x_src`` from SIFT matches, a robust estimator (OpenCV's USAC
-    MAGSAC++ or RANSAC) and a final least-squares (optionally maximum-likelihood) fit on the
-    inliers.
+    MAGSAC++ or RANSAC) and a final fit on the inliers under ``model`` (:func:`fit_model`:
+    least squares, optionally maximum-likelihood, for a general homography).
 
     Raises
     ------
@@ -239,10 +331,11 @@ def auto_homography(
         raise MatchingError(
             f"{int(inl.sum())} inliers of {len(src)} matches; mosaic.min_inliers = {min_inliers} are required"
         )
-    est = estimate_homography(src[inl], dst[inl], refine=refine)
-    if not est:
-        raise DegenerateGeometryError(f"inlier refit failed: {est.reason}")
-    return AutoMatch(H=est.H, pts_src=src, pts_dst=dst, inliers=inl, inlier_rms_px=rms(est.residuals_px))
+    try:
+        H, res = fit_model(src[inl], dst[inl], img_src.shape, img_dst.shape, model=model, refine=refine)
+    except DegenerateGeometryError as err:
+        raise DegenerateGeometryError(f"inlier refit failed: {err}") from None
+    return AutoMatch(H=H, pts_src=src, pts_dst=dst, inliers=inl, inlier_rms_px=rms(res))
 
 
 # ---------------------------------------------------------------------------------- scoring

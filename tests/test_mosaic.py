@@ -16,7 +16,10 @@ from pipeline.mosaic import (
     apply_gain,
     auto_homography,
     create_mosaic,
+    fit_model,
+    fit_rotation_homography,
     overlap_gain,
+    rotation_homography,
 )
 from pipeline.render.raycast import SensorModel
 from pipeline.render.skyline import build_panorama
@@ -123,3 +126,40 @@ def test_auto_on_graffiti_meets_the_published_homography():
     corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float)
     err = np.mean(np.linalg.norm(apply_homography(m.H, corners) - apply_homography(H_true, corners), axis=1))
     assert err <= 0.5
+
+
+def test_rotation_model_recovers_a_turn_exactly(rng):
+    """Noise-free points of a camera turned about its centre: the 4-parameter fit returns the
+    generating focal length, angle and H (a mathematical identity), from a start it finds itself."""
+    shape = (240, 320, 3)
+    rotvec = np.radians([2.0, 25.0, -1.5])
+    H_true = rotation_homography(270.0, rotvec, shape, shape)
+    dst = rng.uniform([10, 10], [310, 230], size=(40, 2))
+    src = apply_homography(np.linalg.inv(H_true), dst)
+    ok = np.all((src >= 0) & (src <= [319, 239]), axis=1)
+    fit = fit_rotation_homography(src[ok], dst[ok], shape, shape)
+    assert fit.focal_px == pytest.approx(270.0, rel=1e-6)
+    assert fit.angle_deg == pytest.approx(np.degrees(np.linalg.norm(rotvec)), abs=1e-6)
+    np.testing.assert_allclose(fit.H, H_true, rtol=1e-6, atol=1e-9)
+    assert fit.residuals_px.max() < 1e-6
+
+
+def test_rotation_model_on_the_rendered_pair(pano):
+    """On the renderer's pair, whose cameras only turn (truth: H = K R_L R_R^T K^-1), the fit's
+    focal length and angle match the cameras' within 2 %."""
+    clicks = pano.clicks["left_right"].rows
+    left, right = pano.images["left"], pano.images["right"]
+    fit = fit_rotation_homography(clicks[:, 2:4], clicks[:, 0:2], right.shape, left.shape)
+    K = np.asarray(pano.truth["views"]["left"]["K"])
+    R_l, R_r = (np.asarray(pano.truth["views"][n]["R"]) for n in ("left", "right"))
+    turn = np.degrees(np.arccos((np.trace(R_l @ R_r.T) - 1) / 2))
+    assert fit.focal_px == pytest.approx(K[0, 0], rel=0.02)
+    assert fit.angle_deg == pytest.approx(turn, rel=0.02)
+
+
+def test_fit_model_refuses_an_unknown_model_and_degenerate_points():
+    pts = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [3.0, 3.0]])
+    with pytest.raises(ValueError, match="model"):
+        fit_model(pts, pts, (10, 10), (10, 10), model="affine", refine=False)
+    with pytest.raises(DegenerateGeometryError):
+        fit_model(pts, pts, (10, 10), (10, 10), model="rotation", refine=False)

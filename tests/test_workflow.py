@@ -491,6 +491,36 @@ def test_mosaic_metrics_against_the_truth(built):
     assert (pano.shape[1], pano.shape[0]) == (m["canvas"]["width"], m["canvas"]["height"])
 
 
+def test_rotation_model_through_the_stage(built, tmp_path):
+    """`mosaic.model: rotation` on the rendered pair as a user's panorama folder (clicks, no
+    truth): the stage reports the model, and its H is within the clicks' reach of the truth's."""
+    _, work, _ = built
+    flow = built[0]
+    scene = work / "results" / "mini" / "scene"
+    folder = tmp_path / "pano"
+    (folder / "correspondences").mkdir(parents=True)
+    for name in ("left.jpg", "right.jpg", "correspondences/left_right.csv"):
+        shutil.copy2(scene / name, folder / name)
+    cfg = write_config(
+        tmp_path / "c.yaml",
+        {
+            "scenes": {"pano": {"source": "folder", "kind": "panorama", "path": str(folder)}},
+            "mosaic": {"model": "rotation"},
+        },
+    )
+    run_smk(flow, tmp_path, configfile=cfg)
+    m = io.read_json(tmp_path / "results" / "pano" / "metrics" / "mosaic.json")
+    assert m["model"] == "rotation" and "h_corner_error_px" not in m
+    H, H_true = (
+        np.asarray(m["H_right_to_left"]),
+        np.asarray(io.read_json(scene / "truth" / "panorama.json")["H_left_from_right"]),
+    )
+    corners = np.array([[0, 0], [319, 0], [319, 239], [0, 239]], float)
+    from pipeline.geometry import apply_homography
+
+    assert np.mean(np.linalg.norm(apply_homography(H, corners) - apply_homography(H_true, corners), axis=1)) < 20
+
+
 @pytest.mark.parametrize("pair", [("wall1.png", "wall2.png"), ("leuven1.png", "leuven2.png")], ids=["wall", "leuven"])
 def test_real_pairs_as_a_users_panorama_scene(built, tmp_path, pair):
     """A user's own pair, no clicks: a folder scene of kind panorama with automatic matches."""

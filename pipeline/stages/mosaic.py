@@ -15,7 +15,7 @@ import numpy as np
 from pipeline import io, record
 from pipeline.config import CorrespondencesConfig, MosaicConfig, parse_slice
 from pipeline.errors import DegenerateGeometryError
-from pipeline.geometry import apply_homography, estimate_homography, rms
+from pipeline.geometry import apply_homography, rms
 from pipeline.metrics import psnr
 from pipeline.mosaic import (
     BLENDINGS,
@@ -23,6 +23,7 @@ from pipeline.mosaic import (
     blend,
     create_mosaic,
     feather_weights,
+    fit_model,
     seam_band,
     seam_visibility,
 )
@@ -38,11 +39,12 @@ def homography(cfg: MosaicConfig, scene: Path, left, right) -> tuple[np.ndarray,
     if cfg.correspondences == "manual":
         src = scene / CLICKS
         pl, pr = load_pairs(src, left.shape, right.shape, CorrespondencesConfig())
-        est = estimate_homography(pr, pl, refine=cfg.refine)
-        if not est:
-            raise DegenerateGeometryError(f"{src}: {est.reason}")
-        stats = {"n_matches": len(pl), "n_inliers": len(pl), "inlier_rms_px": rms(est.residuals_px)}
-        return est.H, stats, (pr, pl, np.ones(len(pl), bool))
+        try:
+            H, res = fit_model(pr, pl, right.shape, left.shape, model=cfg.model, refine=cfg.refine)
+        except DegenerateGeometryError as err:
+            raise DegenerateGeometryError(f"{src}: {err}") from None
+        stats = {"n_matches": len(pl), "n_inliers": len(pl), "inlier_rms_px": rms(res)}
+        return H, stats, (pr, pl, np.ones(len(pl), bool))
     m = auto_homography(
         right,
         left,
@@ -52,6 +54,7 @@ def homography(cfg: MosaicConfig, scene: Path, left, right) -> tuple[np.ndarray,
         min_matches=cfg.min_matches,
         min_inliers=cfg.min_inliers,
         refine=cfg.refine,
+        model=cfg.model,
     )
     stats = {"n_matches": int(len(m.pts_src)), "n_inliers": int(m.inliers.sum()), "inlier_rms_px": m.inlier_rms_px}
     return m.H, stats, (m.pts_src, m.pts_dst, m.inliers)
@@ -93,6 +96,7 @@ def main(args) -> None:
     metrics = {
         **stats,
         "correspondences": cfg.correspondences,
+        "model": cfg.model,
         "H_right_to_left": H,
         "blending": cfg.blending,
         "gain": mos.gain,
