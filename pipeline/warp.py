@@ -97,8 +97,7 @@ def canvas_for(points: np.ndarray, *, max_pixels: int) -> Canvas:
     if width * height > max_pixels:
         raise CanvasTooLargeError(
             f"the warped image needs a {width} x {height} canvas ({width * height / 1e6:.1f} MP), "
-            f"more than the limit of {max_pixels / 1e6:.1f} MP (warp.max_output_pixels); "
-            "check the homography or raise the limit"
+            f"more than the limit of {max_pixels / 1e6:.1f} MP; check the homography or raise the limit"
         )
     return Canvas(width=int(width), height=int(height), ox=int(lo[0]), oy=int(lo[1]))
 

@@ -213,7 +213,7 @@ CASES = [
         "canvas over the limit",
         _cfg({"warps": {"max_output_pixels": 100000}}),
         [f"{D}/floor1_h1.jpg"],
-        ["max_output_pixels", "canvas"],
+        ["warps.max_output_pixels", "canvas"],
         "warps",
     ),
     (
@@ -224,6 +224,52 @@ CASES = [
         "calibration",
     ),
     ("fewer than 3 usable views", _six_checks_blank, [f"{D}/sec4_1.mat"], ["2 usable view(s) of 8"], "calibration"),
+    (
+        "mosaic clicks missing column",
+        _file("correspondences/left_right.csv", lambda p: p.write_text("x1,y1,x2\n1,2,3\n")),
+        [f"{D}/pittsburgh_panorama.jpg"],
+        ["left_right.csv", "missing column(s) y2"],
+        "mosaic",
+    ),
+    (
+        "mosaic single-channel shot",
+        _file("right.jpg", _grey),
+        [f"{D}/pittsburgh_panorama.jpg"],
+        ["right.jpg", "single-channel"],
+        "mosaic",
+    ),
+    (
+        "mosaic auto on a featureless pair",
+        lambda folder, cfg: (
+            _blank(folder / "left.jpg"),
+            _blank(folder / "right.jpg"),
+            cfg.setdefault("mosaic", {}).update(correspondences="auto"),
+        ),
+        [f"{D}/pittsburgh_panorama.jpg"],
+        ["0 SIFT matches", "mosaic.min_matches = 20"],
+        "mosaic",
+    ),
+    (
+        "mosaic canvas over the limit",
+        _cfg({"mosaic": {"max_output_pixels": 100000}}),
+        [f"{D}/pittsburgh_panorama.jpg"],
+        ["mosaic.max_output_pixels", "canvas"],
+        "mosaic",
+    ),
+    (
+        "worksheet image truncated",
+        _file("sheet.jpg", _truncate),
+        ["results/sheet/metrics/worksheet.json"],
+        ["sheet.jpg", "truncated JPEG"],
+        "worksheet",
+    ),
+    (
+        "worksheet blank page",
+        _file("sheet.jpg", _blank),
+        ["results/sheet/metrics/worksheet.json"],
+        ["sheet.jpg", "found 0 blue circles", "expected exactly 9 reference circles"],
+        "worksheet",
+    ),
     (
         "arm unreachable seed target",
         _cfg({"control": {"seed_target_cm": [45.0, 0.0]}}),
@@ -250,10 +296,12 @@ def good_scene(small_run):
 def test_bad_input_fails_cleanly(good_scene, tmp_path, name, mutate, targets, fragments, rule_log):
     scene, sheet = good_scene
     folder = tmp_path / "scene"
-    shutil.copytree(scene, folder, ignore=shutil.ignore_patterns("truth"))
     cfg = {"scenes": {"bad": {"source": "folder", "path": str(folder)}}, "render": dict(SMALL_CONFIG["render"])}
-    if targets[0].startswith("results/sheet"):
-        cfg["scenes"] = {"sheet": {"source": "folder", "kind": "worksheet", "path": str(sheet / "scene")}}
+    if targets[0].startswith("results/sheet"):  # a copy of the worksheet scene, without its truth
+        shutil.copytree(sheet / "scene", folder, ignore=shutil.ignore_patterns("truth"))
+        cfg["scenes"] = {"sheet": {"source": "folder", "kind": "worksheet", "path": str(folder)}}
+    else:
+        shutil.copytree(scene, folder, ignore=shutil.ignore_patterns("truth"))
     if name == "scene path is a file":
         (tmp_path / "a_file").write_text("x")
         cfg["scenes"]["bad"]["path"] = str(tmp_path / "a_file")

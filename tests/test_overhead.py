@@ -45,5 +45,5 @@ def test_top_view_is_not_mirrored():
 
 def test_too_fine_a_resolution_is_refused(camera):
     ij, xy = corners(camera)
-    with pytest.raises(CanvasTooLargeError, match="max_output_pixels"):
+    with pytest.raises(CanvasTooLargeError, match="more than the limit of"):
         fit_top_view(xy, ij, tile_size_m=0.31, px_per_m=5000, margin_m=0.1, max_pixels=10**7)

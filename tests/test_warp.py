@@ -72,7 +72,7 @@ def test_corner_beyond_the_horizon_is_refused(textured):
 
 def test_canvas_guard_refuses_huge_outputs(textured):
     H = np.diag([100.0, 100.0, 1.0])
-    with pytest.raises(CanvasTooLargeError, match="max_output_pixels"):
+    with pytest.raises(CanvasTooLargeError, match="more than the limit of"):
         warp_image(textured, H, max_pixels=1_000_000)
 
 

@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from pipeline.errors import PipelineError
+from pipeline.errors import CanvasTooLargeError, PipelineError
 
 log = logging.getLogger("pipeline")
 
@@ -46,6 +46,8 @@ def run(stage: str, main: Callable[[argparse.Namespace], None], args: argparse.N
         if not isinstance(err, PipelineError):
             log.exception("unexpected failure")
         msg = str(err).replace("\n", " | ")
+        if isinstance(err, CanvasTooLargeError):  # every stage's limit is <stage>.max_output_pixels
+            msg += f" ({stage}.max_output_pixels in the config)"
         print(f"ERROR {stage}: {msg}", file=sys.stderr)
         sys.exit(1)
     log.info("done in %.2f s, peak memory %.0f MB", time.perf_counter() - t0, peak_memory_mb())
