@@ -194,11 +194,11 @@ def colour_contacts(
     A pixel of ``image`` is object-coloured when its chroma is farther than
     ``max(tol, 4 spread)`` from the floor's (:func:`floor_chroma` over the pixels of
     ``overlap`` at least 7 px from every blob): chroma, not brightness, so that shadows on the
-    floor stay floor. Each blob takes the object-coloured
-    connected regions it overlaps by at least ``min_seed_px`` pixels, within its own columns
-    (widened by ``max_extend_px``) and down to ``max_extend_px`` rows below its bottom; the
-    contact is the lowest point of the blob and those regions (:func:`contact_point`). A blob
-    that overlaps no object-coloured region keeps its own lowest point.
+    floor stay floor. Each blob takes the object-coloured connected regions it overlaps by at
+    least ``min_seed_px`` pixels, within its own columns (widened by ``max_extend_px``) and down
+    to ``max_extend_px`` rows below its bottom; the contact is the lowest point of the blob and
+    those regions (:func:`contact_point`). A blob that overlaps no object-coloured region keeps
+    its own lowest point.
     """
     ab = chroma(image)
     near_blobs = cv2.dilate((lab > 0).astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool)

@@ -75,3 +75,19 @@ def test_true_plane_homography_maps_floor2_onto_floor3(scene):
     )
     bad = psnr(shifted, scene.images["floor3"], valid_s & valid)
     assert good > bad + 3
+
+
+def test_spread_pick_spreads_the_clicks():
+    """Points crowded in a strip (far tiles near the horizon) and a few spread below: the picks
+    are all distinct and reach the spread part, where uniform picks would mostly miss it."""
+    from pipeline.render.floore import spread_pick
+
+    rng = np.random.default_rng(0)
+    strip = np.column_stack([rng.uniform(0, 640, 400), rng.uniform(60, 110, 400)])
+    below = np.column_stack([rng.uniform(0, 640, 20), rng.uniform(150, 470, 20)])
+    pts = np.vstack([strip, below])
+    pick = spread_pick(pts, 12, np.random.default_rng(1))
+    assert len(set(pick.tolist())) == 12
+    assert np.sum(pick >= len(strip)) >= 4  # uniform picks: 12 * 20 / 420 = 0.6 expected
+    with pytest.raises(ValueError, match="cannot pick"):
+        spread_pick(pts[:5], 12, np.random.default_rng(1))

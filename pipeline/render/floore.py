@@ -151,10 +151,12 @@ def spread_pick(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndar
     spread over the image rather than where the points are dense (far tiles crowd towards the
     horizon). Candidates are taken in random order and kept when they lie at least ``d`` px from
     every kept one, with ``d`` the largest of a shrinking sequence for which ``n`` are kept."""
+    if len(points) < n:
+        raise ValueError(f"cannot pick {n} of {len(points)} points")
     order = rng.permutation(len(points))
     span = np.ptp(points, axis=0)
     d = 0.5 * float(np.sqrt(max(span[0] * span[1], 1.0) / n))
-    while True:
+    while d > 1e-6:
         kept: list[int] = []
         for i in order:
             if all(np.hypot(*(points[i] - points[k])) >= d for k in kept):
@@ -162,6 +164,7 @@ def spread_pick(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndar
                 if len(kept) == n:
                     return np.sort(np.array(kept))
         d *= 0.8
+    return np.sort(order[:n])  # points closer than a micro-pixel: no spacing to keep
 
 
 def simulate_clicks(
