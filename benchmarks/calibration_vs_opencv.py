@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import platform
+import subprocess
 import sys
 import tempfile
 import time
@@ -31,10 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pipeline import io, layout  # noqa: E402
-from pipeline.config import CalibrationConfig, RenderConfig  # noqa: E402
-from pipeline.render.checks import build_checks  # noqa: E402
-from pipeline.render.floore import floor_camera  # noqa: E402
-from pipeline.render.raycast import SensorModel  # noqa: E402
+from pipeline.config import CalibrationConfig  # noqa: E402
 from pipeline.stages.calibration import intrinsics  # noqa: E402
 
 OPENCV_SAMPLE = ROOT.parent / "shared" / "data" / "opencv_chessboard"
@@ -62,16 +60,16 @@ def ours(folder: Path, cfg: CalibrationConfig) -> tuple[int, float, np.ndarray]:
     return len(views), cal.rms_px, cal.K
 
 
-def render_default_checks(folder: Path) -> np.ndarray:
-    """The default world's check images (as the render_checks rule makes them); returns the true K."""
-    r = RenderConfig()
-    cam = floor_camera("floor6", r.image_width, r.image_height, r.focal_px, r.distortion)
-    sensor = SensorModel(vignetting=r.vignetting, noise_sigma=r.noise_sigma, supersample=r.supersample)
-    scene = build_checks(seed=0, camera=cam, tile_size_m=0.31, sensor=sensor)
-    for name, img in scene.images.items():
-        io.write_image(folder / f"{name}.jpg", img, jpeg_quality=r.jpeg_quality)
-    io.write_json(folder / layout.TRUTH_CALIBRATION, scene.truth)
-    return np.asarray(scene.truth["camera"]["K"])
+def render_default_checks(work: Path) -> tuple[Path, np.ndarray]:
+    """The default world's check images, made by the workflow's own ``render_checks`` rule in
+    ``work``; returns their folder and the true K."""
+    targets = [f"results/floore/scene/{name}" for name in layout.RENDERED_CHECKS]
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(work), "--cores", "2", *targets]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CI="1"))
+    if proc.returncode != 0:
+        sys.exit(f"rendering the check images failed:\n{proc.stderr[-3000:]}")
+    folder = work / "results" / "floore" / "scene"
+    return folder, np.asarray(io.read_json(folder / layout.TRUTH_CALIBRATION)["camera"]["K"])
 
 
 def timed(fn, *args):
@@ -91,8 +89,7 @@ def main() -> None:
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     sets = []
     with tempfile.TemporaryDirectory(prefix="floore-calib-") as tmp:
-        folder = Path(tmp)
-        K_true = render_default_checks(folder)
+        folder, K_true = render_default_checks(Path(tmp))
         default = CalibrationConfig()
         sets.append(("default world check1-8", folder, default, K_true))
         if OPENCV_SAMPLE.is_dir():

@@ -23,7 +23,8 @@ Columns: PSNR against the ideal over the true overlap and over the true footprin
 method settles on is not counted, only its seam and alignment), the seam measure (mean gradient
 magnitude of result minus ideal over the true overlap, as ``pipeline.mosaic.seam_visibility``
 computes it over a band; lower is better), the misalignment (median distance between SIFT
-matches of result and ideal), and the time (best of 3).
+matches of result and ideal), and the time (best of 3: for ours, the stage's own H from the
+scene folder, reading the clicks or matching, plus the mosaic).
 """
 
 from __future__ import annotations
@@ -44,16 +45,10 @@ sys.path.insert(0, str(ROOT))
 
 from pipeline import io, layout  # noqa: E402
 from pipeline.config import MosaicConfig  # noqa: E402
-from pipeline.geometry import apply_homography, estimate_homography  # noqa: E402
+from pipeline.geometry import apply_homography  # noqa: E402
 from pipeline.metrics import psnr  # noqa: E402
-from pipeline.mosaic import (  # noqa: E402
-    auto_homography,
-    create_mosaic,
-    fit_model,
-    fit_rotation_homography,
-    seam_visibility,
-    sift_matches,
-)
+from pipeline.mosaic import create_mosaic, fit_model, seam_visibility, sift_matches  # noqa: E402
+from pipeline.stages import mosaic as mosaic_stage  # noqa: E402
 from pipeline.warp import Canvas, image_corners, warp_to_canvas  # noqa: E402
 
 
@@ -178,12 +173,11 @@ def main() -> None:
     print(
         f"# mosaic vs cv2.Stitcher, {time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, OpenCV {cv2.__version__}"
     )
-    with tempfile.TemporaryDirectory(prefix="floore-mosaic-") as tmp:
-        scene = render_pair(Path(tmp))
-        left, right = io.read_image(scene / layout.LEFT), io.read_image(scene / layout.RIGHT)
-        truth = io.read_json(scene / layout.TRUTH_PANORAMA)
-        ideal = io.read_image(scene / layout.TRUTH_PANORAMA_IDEAL)
-        clicks = np.loadtxt(scene / layout.LEFT_RIGHT, delimiter=",", skiprows=1)
+    tmp = tempfile.TemporaryDirectory(prefix="floore-mosaic-")
+    scene = render_pair(Path(tmp.name))
+    left, right = io.read_image(scene / layout.LEFT), io.read_image(scene / layout.RIGHT)
+    truth = io.read_json(scene / layout.TRUTH_PANORAMA)
+    ideal = io.read_image(scene / layout.TRUTH_PANORAMA_IDEAL)
     H_true = np.asarray(truth["H_left_from_right"])
     ox, oy = truth["ideal_canvas_offset"]
     canvas = Canvas(width=ideal.shape[1], height=ideal.shape[0], ox=ox, oy=oy)
@@ -194,32 +188,24 @@ def main() -> None:
     interior = cv2.erode(overlap.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
 
     cfg = MosaicConfig()
-    H_manual = estimate_homography(clicks[:, 2:4], clicks[:, 0:2], refine=cfg.refine).H
-    H_manual_rot = fit_rotation_homography(clicks[:, 2:4], clicks[:, 0:2], right.shape, left.shape).H
 
-    def auto(model="homography"):
-        m = auto_homography(
-            right,
-            left,
-            ratio=cfg.ratio,
-            threshold_px=cfg.ransac_threshold_px,
-            method=cfg.robust_method,
-            min_matches=cfg.min_matches,
-            min_inliers=cfg.min_inliers,
-            refine=cfg.refine,
-            model=model,
-        )
-        return m.H
+    def stage_h(correspondences: str, model: str) -> np.ndarray:
+        """H as the mosaic stage computes it from this scene folder (its own function)."""
+        c = cfg.model_copy(update={"correspondences": correspondences, "model": model})
+        return mosaic_stage.homography(c, scene, left, right)[0]
 
-    H_auto, t_auto = best_time(auto)
-    H_auto_rot, t_auto_rot = best_time(lambda: auto("rotation"))
+    H_manual, t_manual = best_time(lambda: stage_h("manual", "homography"))
+    H_manual_rot, t_manual_rot = best_time(lambda: stage_h("manual", "rotation"))
+    H_auto, t_auto = best_time(lambda: stage_h("auto", "homography"))
+    H_auto_rot, t_auto_rot = best_time(lambda: stage_h("auto", "rotation"))
+    tmp.cleanup()
     rows = []
     for label, H, blending, t_h in (
-        ("ours, 12 clicks, feather (default)", H_manual, "feather", 0.0),
-        ("ours, 12 clicks, multiband", H_manual, "multiband", 0.0),
+        ("ours, 12 clicks, feather (default)", H_manual, "feather", t_manual),
+        ("ours, 12 clicks, multiband", H_manual, "multiband", t_manual),
         ("ours, auto (SIFT + MAGSAC++), feather", H_auto, "feather", t_auto),
         ("ours, auto (SIFT + MAGSAC++), multiband", H_auto, "multiband", t_auto),
-        ("ours, 12 clicks, rotation model, feather", H_manual_rot, "feather", 0.0),
+        ("ours, 12 clicks, rotation model, feather", H_manual_rot, "feather", t_manual_rot),
         ("ours, auto, rotation model, feather", H_auto_rot, "feather", t_auto_rot),
         ("ours, true H, feather", H_true, "feather", 0.0),
     ):
