@@ -215,8 +215,8 @@ def fit_rotation_homography(src: np.ndarray, dst: np.ndarray, shape_src, shape_d
 
     The start is the best of a sweep of focal lengths (0.3 to 3 image widths), each with the
     rotation nearest to ``K^-1 H0 K`` for the plain DLT ``H0``. With 4 parameters instead of 8
-    the fit extrapolates far better beyond the points, where the model holds (a panorama shot
-    by turning on the spot); for a plane seen from two places it does not hold.
+    the fit extrapolates better beyond the points on average, where the model holds (a
+    panorama shot by turning on the spot); for a plane seen from two places it does not hold.
 
     Raises
     ------
