@@ -119,7 +119,7 @@ def test_the_generic_cluster_executor_gives_the_same_deliverables(reference, tmp
         configfile=cfg,
     )
     submitted = [line.split()[0] for line in ledger.read_text().splitlines()]
-    # every rule but the local target ran as a submitted job, each once
+    # every job Snakemake submitted went through the submit command; the local target did not
     planned = [
         line.split()[0]
         for line in proc.stdout.splitlines() + proc.stderr.splitlines()

@@ -17,6 +17,7 @@ import scipy.io
 import yaml
 
 from pipeline import io
+from pipeline.geometry import apply_homography
 from tests.conftest import SMALL_CONFIG, copy_workflow, snakemake, write_config
 
 pytestmark = pytest.mark.workflow
@@ -516,8 +517,6 @@ def test_rotation_model_through_the_stage(built, tmp_path):
         np.asarray(io.read_json(scene / "truth" / "panorama.json")["H_left_from_right"]),
     )
     corners = np.array([[0, 0], [319, 0], [319, 239], [0, 239]], float)
-    from pipeline.geometry import apply_homography
-
     assert np.mean(np.linalg.norm(apply_homography(H, corners) - apply_homography(H_true, corners), axis=1)) < 20
 
 
