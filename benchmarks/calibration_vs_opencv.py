@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -30,6 +29,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from _workflow import run_workflow  # noqa: E402
 
 from pipeline import io, layout  # noqa: E402
 from pipeline.config import CalibrationConfig  # noqa: E402
@@ -64,10 +65,7 @@ def render_default_checks(work: Path) -> tuple[Path, np.ndarray]:
     """The default world's check images, made by the workflow's own ``render_checks`` rule in
     ``work``; returns their folder and the true K."""
     targets = [f"results/floore/scene/{name}" for name in layout.RENDERED_CHECKS]
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(work), "--cores", "2", *targets]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CI="1"))
-    if proc.returncode != 0:
-        sys.exit(f"rendering the check images failed:\n{proc.stderr[-3000:]}")
+    run_workflow(work, *targets, what="rendering the check images")
     folder = work / "results" / "floore" / "scene"
     return folder, np.asarray(io.read_json(folder / layout.TRUTH_CALIBRATION)["camera"]["K"])
 

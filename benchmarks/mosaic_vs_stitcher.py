@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -42,6 +41,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from _workflow import run_workflow  # noqa: E402
 
 from pipeline import io, layout  # noqa: E402
 from pipeline.config import MosaicConfig  # noqa: E402
@@ -55,10 +56,7 @@ from pipeline.warp import Canvas, image_corners, warp_to_canvas  # noqa: E402
 def render_pair(work: Path) -> Path:
     """The default Floor-E scene's panorama pair and truth, made by the workflow's own rule."""
     targets = [f"results/floore/scene/{layout.TRUTH_PANORAMA}", f"results/floore/scene/{layout.TRUTH_PANORAMA_IDEAL}"]
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(work), "--cores", "2", *targets]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CI="1"))
-    if proc.returncode != 0:
-        sys.exit(f"rendering the panorama pair failed:\n{proc.stderr[-3000:]}")
+    run_workflow(work, *targets, what="rendering the panorama pair")
     return work / "results" / "floore" / "scene"
 
 

@@ -14,7 +14,6 @@ import os
 import platform
 import re
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -26,6 +25,8 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from _workflow import run_workflow  # noqa: E402
 
 from pipeline.warp import warp_image, warped_canvas  # noqa: E402
 
@@ -51,14 +52,9 @@ DONE = re.compile(r"done in ([0-9.]+) s, peak memory ([0-9.]+) MB$")
 
 def smk(work: Path, *args: str, configfile: Path | None = None) -> tuple[float, int]:
     """Run the workflow in ``work``; return the wall time and the number of jobs it ran."""
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(work), "--cores", "2", *args]
-    if configfile is not None:  # last: --configfile takes every following word as a file
-        cmd += ["--configfile", str(configfile)]
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CI="1"))
+    proc = run_workflow(work, *args, configfile=configfile)
     secs = time.perf_counter() - t0
-    if proc.returncode != 0:
-        sys.exit(f"snakemake failed in {work}:\n{proc.stderr[-3000:]}")
     jobs = sum(1 for line in proc.stderr.splitlines() if line.startswith("Finished jobid") and "Rule: all)" not in line)
     return secs, jobs
 

@@ -1,0 +1,24 @@
+"""Running the repository's workflow from a benchmark script: one command line for all of them."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_workflow(
+    work: Path, *args: str, configfile: Path | None = None, what: str = "snakemake"
+) -> subprocess.CompletedProcess:
+    """Run the repository's Snakefile in ``work`` with ``--cores 2``; on failure exit with
+    ``what`` and the end of Snakemake's log."""
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(work), "--cores", "2", *args]
+    if configfile is not None:  # last: --configfile takes every following word as a file
+        cmd += ["--configfile", str(configfile)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CI="1"))
+    if proc.returncode != 0:
+        sys.exit(f"{what} failed in {work}:\n{proc.stderr[-3000:]}")
+    return proc
