@@ -23,7 +23,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeline.geometry import apply_homography, estimate_homography  # noqa: E402
+from pipeline.common.projective import apply_homography  # noqa: E402
+from pipeline.vision.geometry import estimate_homography  # noqa: E402
 
 
 def sampson_sq(H: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> np.ndarray:

@@ -45,12 +45,17 @@ sys.path.insert(0, str(ROOT))
 from _workflow import run_workflow  # noqa: E402
 
 from pipeline import io, layout  # noqa: E402
+from pipeline.common.projective import apply_homography  # noqa: E402
 from pipeline.config import MosaicConfig  # noqa: E402
-from pipeline.geometry import apply_homography  # noqa: E402
-from pipeline.metrics import psnr  # noqa: E402
-from pipeline.mosaic import create_mosaic, fit_model, seam_visibility, sift_matches  # noqa: E402
 from pipeline.stages import mosaic as mosaic_stage  # noqa: E402
-from pipeline.warp import Canvas, image_corners, warp_to_canvas  # noqa: E402
+from pipeline.vision.mosaic import (  # noqa: E402
+    create_mosaic,
+    fit_model,
+    seam_visibility,
+    sift_matches,
+)
+from pipeline.vision.scoring import psnr  # noqa: E402
+from pipeline.vision.warp import Canvas, image_corners, warp_to_canvas  # noqa: E402
 
 
 def render_pair(work: Path) -> Path:

@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from _workflow import run_workflow  # noqa: E402
 
-from pipeline.warp import warp_image, warped_canvas  # noqa: E402
+from pipeline.vision.warp import warp_image, warped_canvas  # noqa: E402
 
 #: one value changed per stage, applied one after another to the built default config, so that
 #: each run sees exactly one changed value

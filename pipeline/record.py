@@ -20,7 +20,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from pipeline.camera import PinholeCamera
+from pipeline.common.camera import PinholeCamera
 from pipeline.io import atomic_path
 
 APPLICATION_ID = "floore_pipeline"

@@ -7,17 +7,17 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.calibration import (
+from pipeline.common.board import board_points
+from pipeline.render.board import rotation_xyz
+from pipeline.vision.calibration import (
     CalibrationError,
     backproject_to_plane,
-    board_points,
     calibrate,
     fit_rigid_2d,
     order_by_marker,
     project,
     rotation_angle_deg,
 )
-from pipeline.render.board import rotation_xyz
 
 
 def test_board_points_are_row_major_along_x():

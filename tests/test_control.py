@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from pipeline.dynamics import coriolis, energy, gravity, mass_matrix, parameters_for
-from pipeline.kinematics import inverse_kinematics
-from pipeline.pd_control import (
+from pipeline.arm.dynamics import coriolis, energy, gravity, mass_matrix, parameters_for
+from pipeline.arm.kinematics import inverse_kinematics
+from pipeline.arm.pd_control import (
     SimulationDivergedError,
     UnstableDesignError,
     arm_system,

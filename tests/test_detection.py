@@ -6,8 +6,11 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.camera import PinholeCamera
-from pipeline.detection import (
+from pipeline.common.camera import PinholeCamera
+from pipeline.errors import DegenerateGeometryError
+from pipeline.render.floore import CLUTTER, cluttered_scene, floor_camera
+from pipeline.render.raycast import SensorModel, render_image
+from pipeline.vision.detection import (
     Blob,
     clean_difference,
     colour_contacts,
@@ -19,9 +22,6 @@ from pipeline.detection import (
     tolerant_difference,
     warp_into,
 )
-from pipeline.errors import DegenerateGeometryError
-from pipeline.render.floore import CLUTTER, cluttered_scene, floor_camera
-from pipeline.render.raycast import SensorModel, render_image
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +36,7 @@ def views():
 
 
 def _true_h(views):
-    from pipeline.camera import homography_between_views
+    from pipeline.common.camera import homography_between_views
 
     return homography_between_views(views["floor6"][0], views["floor7"][0])
 

@@ -7,14 +7,16 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.errors import DegenerateGeometryError
-from pipeline.geometry import (
+from pipeline.common.projective import (
     apply_homography,
     build_dlt_system,
-    compute_homography,
-    estimate_homography,
     normalization_transform,
     normalize_homography,
+)
+from pipeline.errors import DegenerateGeometryError
+from pipeline.vision.geometry import (
+    compute_homography,
+    estimate_homography,
     transfer_errors,
 )
 from tests.conftest import shared_data

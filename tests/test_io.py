@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pipeline import io
-from pipeline.correspondences import PAIR_COLUMNS, check_pairs
 from pipeline.errors import InputFileError
+from pipeline.vision.correspondences import PAIR_COLUMNS, check_pairs
 
 
 @pytest.fixture

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline import seed001
-from pipeline.kinematics import forward_kinematics, inverse_kinematics, wrap_angle
+from pipeline.arm.kinematics import forward_kinematics, inverse_kinematics, wrap_angle
+from pipeline.common import seed001
 
 
 @pytest.mark.parametrize("name", list(seed001.TARGETS))

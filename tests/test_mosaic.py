@@ -7,10 +7,11 @@ import cv2
 import numpy as np
 import pytest
 
+from pipeline.common.projective import apply_homography
 from pipeline.errors import CanvasTooLargeError, DegenerateGeometryError
-from pipeline.geometry import apply_homography
-from pipeline.metrics import psnr
-from pipeline.mosaic import (
+from pipeline.render.raycast import SensorModel
+from pipeline.render.skyline import build_panorama
+from pipeline.vision.mosaic import (
     BLENDINGS,
     MatchingError,
     apply_gain,
@@ -21,9 +22,8 @@ from pipeline.mosaic import (
     overlap_gain,
     rotation_homography,
 )
-from pipeline.render.raycast import SensorModel
-from pipeline.render.skyline import build_panorama
-from pipeline.warp import Canvas, warp_to_canvas
+from pipeline.vision.scoring import psnr
+from pipeline.vision.warp import Canvas, warp_to_canvas
 from tests.conftest import shared_data
 
 AUTO = dict(ratio=0.8, threshold_px=3.0, method="usac_magsac", min_matches=20, min_inliers=12, refine=True)

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.camera import PinholeCamera, intrinsics, look_at, project_points
+from pipeline.common.camera import PinholeCamera, intrinsics, look_at, project_points
+from pipeline.common.projective import apply_homography
 from pipeline.errors import CanvasTooLargeError
-from pipeline.geometry import apply_homography
-from pipeline.metrics import tile_squareness
-from pipeline.overhead import fit_top_view, top_from_world
+from pipeline.vision.overhead import fit_top_view, top_from_world
+from pipeline.vision.scoring import tile_squareness
 
 
 @pytest.fixture

@@ -6,9 +6,10 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from pipeline.common.projective import apply_homography
 from pipeline.config import PipelineConfig, load_config
 from pipeline.errors import ConfigError
-from pipeline.geometry import apply_homography, estimate_homography
+from pipeline.vision.geometry import estimate_homography
 
 finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
 

@@ -5,11 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.camera import PinholeCamera, homography_between_views, project_points
-from pipeline.metrics import psnr
+from pipeline.common.camera import (
+    PinholeCamera,
+    homography_between_views,
+    project_points,
+)
 from pipeline.render.floore import build_floore
 from pipeline.render.raycast import SensorModel
-from pipeline.warp import Canvas, warp_to_canvas
+from pipeline.vision.scoring import psnr
+from pipeline.vision.warp import Canvas, warp_to_canvas
 
 KW = dict(
     width=240, height=180, focal_px=460 * 240 / 640, tile_size_m=0.31, n_points=10, click_noise_px=0.5, margin_px=6

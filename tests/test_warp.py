@@ -8,7 +8,7 @@ from skimage.transform import ProjectiveTransform
 from skimage.transform import warp as sk_warp
 
 from pipeline.errors import CanvasTooLargeError, DegenerateGeometryError
-from pipeline.warp import (
+from pipeline.vision.warp import (
     Canvas,
     image_corners,
     warp_image,

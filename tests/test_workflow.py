@@ -17,7 +17,7 @@ import scipy.io
 import yaml
 
 from pipeline import io
-from pipeline.geometry import apply_homography
+from pipeline.common.projective import apply_homography
 from tests.conftest import SMALL_CONFIG, copy_workflow, snakemake, write_config
 
 pytestmark = pytest.mark.workflow

@@ -6,12 +6,13 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline import seed001
+from pipeline.common import seed001
+from pipeline.common.projective import apply_homography, normalize_homography
 from pipeline.errors import DegenerateGeometryError
-from pipeline.geometry import apply_homography, compute_homography, normalize_homography
 from pipeline.render.raycast import SensorModel
 from pipeline.render.worksheet import build_worksheet
-from pipeline.worksheet import (
+from pipeline.vision.geometry import compute_homography
+from pipeline.vision.worksheet import (
     color_mask,
     find_shapes,
     fit_sheet_homography,

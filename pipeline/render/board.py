@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.calibration import board_points
+from pipeline.common.board import board_points
+from pipeline.common.colour import srgb_to_linear
 from pipeline.render.raycast import TexturedPlane
-from pipeline.render.texture import srgb_to_linear
 
 
 @dataclass(frozen=True)

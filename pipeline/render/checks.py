@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.camera import PinholeCamera, project_points
-from pipeline.draw import draw_labelled_points
+from pipeline.common.camera import PinholeCamera, project_points
+from pipeline.common.draw import draw_labelled_points
 from pipeline.render.board import (
     HELD_POSES,
     BoardSpec,

@@ -14,14 +14,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.camera import (
+from pipeline.common.camera import (
     PinholeCamera,
     homography_between_views,
     homography_image_from_plane,
     intrinsics,
     look_at,
 )
-from pipeline.overhead import visible_tile_corners
+from pipeline.common.tiles import visible_tile_corners
 from pipeline.render.raycast import (
     Box,
     Cylinder,

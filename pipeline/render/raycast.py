@@ -22,8 +22,8 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from pipeline.camera import PinholeCamera, undistort_pixels
-from pipeline.render.texture import linear_to_srgb, srgb_to_linear
+from pipeline.common.camera import PinholeCamera, undistort_pixels
+from pipeline.common.colour import linear_to_srgb, srgb_to_linear
 
 _EPS = 1e-7
 

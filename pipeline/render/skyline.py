@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.camera import PinholeCamera, intrinsics
+from pipeline.common.camera import PinholeCamera, intrinsics
+from pipeline.common.colour import srgb_to_linear
 from pipeline.render.floore import ClickSet, RenderedScene
 from pipeline.render.raycast import SensorModel, expose
-from pipeline.render.texture import hash01, srgb_to_linear, value_noise
+from pipeline.render.texture import hash01, value_noise
 
 #: Yaw of the two shots (degrees east of north), their pitch, and their exposures. With a
 #: 70-degree lens a turn of 30 degrees overlaps the shots by about half; a wider turn would send

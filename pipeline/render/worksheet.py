@@ -17,11 +17,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from pipeline.geometry import compute_homography
+from pipeline.common.colour import srgb_to_linear
+from pipeline.common.projective import normalize_homography, normalized_dlt
+from pipeline.common.seed001 import REFERENCE_CM, REFERENCE_PX_MATLAB
 from pipeline.render.floore import RenderedScene
 from pipeline.render.raycast import SensorModel, expose, render_plane_by_homography
-from pipeline.render.texture import srgb_to_linear, value_noise
-from pipeline.seed001 import REFERENCE_CM, REFERENCE_PX_MATLAB
+from pipeline.render.texture import value_noise
 
 #: Print colours (sRGB).
 INK = {"red": (0.86, 0.13, 0.12), "green": (0.12, 0.60, 0.22), "blue": (0.13, 0.23, 0.84)}
@@ -56,9 +57,9 @@ def default_shapes() -> tuple[SheetShape, ...]:
 
 
 def seed_homography_px_from_sheet() -> np.ndarray:
-    """``H_px_from_sheet`` (0-based pixels from sheet cm) fitted to the seed's nine pairs."""
+    """``H_px_from_sheet`` (0-based pixels from sheet cm): the normalised DLT of the seed's nine pairs."""
     px = np.asarray(REFERENCE_PX_MATLAB) - 1.0
-    return compute_homography(np.asarray(REFERENCE_CM), px)
+    return normalize_homography(normalized_dlt(np.asarray(REFERENCE_CM), px)[0])
 
 
 def sheet_texture(shapes, seed: int):

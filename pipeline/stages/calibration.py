@@ -10,37 +10,122 @@ detected in ``floor6.jpg`` (same camera, same view), and cross-check the floor h
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
+from typing import Literal
 
-import cv2
-import numpy as np
+from pydantic import Field, model_validator
 
-from pipeline import io, record
-from pipeline.calibration import (
-    CalibrationError,
-    backproject_to_plane,
-    board_points,
-    board_pose,
-    calibrate,
-    find_corners,
-    fit_rigid_2d,
-    order_by_marker,
-    project,
-    red_marker,
-    rotation_angle_deg,
+from pipeline import layout
+from pipeline.config import Section
+from pipeline.workflow.declare import (
+    Memory,
+    Stage,
+    deliverable,
+    inputs_from,
+    metrics,
+    recording,
+    scene_files,
+    truth,
+    upstream,
 )
-from pipeline.camera import PinholeCamera, project_points
-from pipeline.config import CalibrationConfig, parse_slice
-from pipeline.geometry import apply_homography, rms
-from pipeline.stages._cli import log, optional_path, parser, run
 
-STAGE = "calibration"
+log = logging.getLogger("pipeline")
+
+class CalibrationConfig(Section):
+    """Checkerboard calibration, extrinsics and projection (seed 000 §4)."""
+
+    #: the calibration photographs in the scene folder (the seed's check1..check8)
+    images_glob: str = "check[0-9]*.jpg"
+    #: squares of the printed board (the seed's 5 x 7 squares of 30 mm)
+    squares_x: int = Field(5, ge=3, le=100)
+    squares_y: int = Field(7, ge=3, le=100)
+    square_mm: float = Field(30.0, gt=0.0, le=10000.0)
+    #: the toolbox's sub-pixel window half-size (seed: winx = winy = 5)
+    winx: int = Field(5, ge=1, le=50)
+    winy: int = Field(5, ge=1, le=50)
+    #: ``sb``: OpenCV's sector-based detector (sub-pixel from the start); ``classic``: the
+    #: quad-based one, several pixels off on small or strongly tilted boards
+    detector: Literal["sb", "classic"] = "sb"
+    distortion_model: Literal["none", "k1k2", "k1k2p1p2", "k1k2p1p2k3"] = "k1k2p1p2k3"
+    #: corner order of the extrinsics view: ``marker``: corner 1 is the grid corner beside the
+    #: board's red dot (needed when the pattern is symmetric under a half turn); ``opencv``:
+    #: OpenCV's order as it comes
+    corner_order: Literal["marker", "opencv"] = "marker"
+    min_views: int = Field(3, ge=3, le=1000)
+    #: the hummingbird (board frame, mm): hovering 0.36 m above the floor in front of the blue can
+    hummingbird_mm: tuple[float, float, float] = (288.5, 341.5, 355.0)
+    #: M must map the board origin onto the detected corner 1 within this distance
+    origin_check_tol_px: float = Field(1.0, gt=0.0, le=100.0)
+
+    @model_validator(mode="after")
+    def _board_has_corners(self):
+        if (self.squares_x - 1) * (self.squares_y - 1) < 4:
+            raise ValueError("the board needs at least 2 x 2 inner corners")
+        return self
+
+
+
+def _views(ctx) -> list[str]:
+    """The checkerboard photographs: the rendered check1..8, or the folder's glob matches (the
+    pattern itself where nothing matches, so that the missing-input message shows it)."""
+    if ctx.synthetic:
+        return list(layout.CHECKS)
+    pattern = ctx.section("calibration").images_glob
+    base = Path(ctx.scene_dir)
+    found = sorted(str(p.relative_to(base)) for p in base.glob(pattern))
+    return found or [pattern]
+
+
+def _floore(ctx) -> bool:
+    return ctx.kind == "floore"
+
+
+def _floore_only(name: str):
+    return deliverable(lambda ctx: [name] if _floore(ctx) else [], single=True)
+
+
+def _floore_file(name: str):
+    def resolve(ctx):
+        return [ctx.scene_path(name)] if _floore(ctx) else []
+
+    return resolve
+
+
+STAGE = Stage(
+    name="calibration",
+    run="pipeline.stages.calibration:run",
+    config={"calibration": CalibrationConfig},
+    kinds=("floore", "calibration"),
+    inputs={
+        "views": scene_files(_views),
+        "ext": inputs_from(_floore_file(layout.CHECK_EXT), many=False),
+        "labels": upstream("objects", "labels", when=_floore),
+        "sec3": upstream("objects", "mat", when=_floore),
+        "truth": truth(layout.TRUTH_CALIBRATION),
+        "truth_floore": truth(layout.TRUTH_FLOORE),
+        "masks": truth(layout.TRUTH_MASKS),
+    },
+    outputs={
+        "k": deliverable("sec4_1.mat"),
+        "ext": _floore_only("sec4_2.mat"),
+        "pt": _floore_only("sec4_3.mat"),
+        "metrics": metrics(),
+        "rrd": recording(),
+    },
+    memory=Memory(400, 60),
+)
 
 
 def detect(path: Path, cfg: CalibrationConfig, *, fix_corner_1: bool = False):
     """The image and its board corners (``None`` when no board is found). The corner order
     only matters where the board defines a frame (``check_ext``): a half-turned order of a
     symmetric board is just another valid pose for the intrinsics."""
+    import numpy as np
+
+    from pipeline import io
+    from pipeline.vision.calibration import find_corners, order_by_marker, red_marker
+
     gray = io.read_image(path, color=False)
     img = gray
     inner = (cfg.squares_x - 1, cfg.squares_y - 1)
@@ -54,10 +139,15 @@ def detect(path: Path, cfg: CalibrationConfig, *, fix_corner_1: bool = False):
     return img, corners
 
 
-def intrinsics(scene: Path, cfg: CalibrationConfig):
-    files = sorted(scene.glob(cfg.images_glob))
+def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the scene folder"):
+    """Board points, the views with a board ``(file, image, corners)``, the skipped views'
+    names, the image size and the calibration."""
+    from pipeline.common.board import board_points
+    from pipeline.vision.calibration import CalibrationError, calibrate
+
+    files = [f for f in files if f.is_file()]
     if not files:
-        raise CalibrationError(f"{scene}: no file matches calibration.images_glob = {cfg.images_glob!r}")
+        raise CalibrationError(f"{source}: no file matches calibration.images_glob = {cfg.images_glob!r}")
     obj = board_points((cfg.squares_x - 1, cfg.squares_y - 1), cfg.square_mm)
     views, skipped, size = [], [], None
     for f in files:
@@ -65,9 +155,7 @@ def intrinsics(scene: Path, cfg: CalibrationConfig):
         if size is None:
             size = (img.shape[1], img.shape[0])
         elif (img.shape[1], img.shape[0]) != size:
-            raise CalibrationError(
-                f"{f}: {img.shape[1]} x {img.shape[0]} differs from the first view's {size[0]} x {size[1]}"
-            )
+            raise CalibrationError(f"{f}: {img.shape[1]} x {img.shape[0]} differs from the first view's {size[0]} x {size[1]}")
         if corners is None:
             log.warning("%s: board not found; view skipped", f.name)
             skipped.append(f.name)
@@ -79,200 +167,112 @@ def intrinsics(scene: Path, cfg: CalibrationConfig):
             f"calibration.min_views = {cfg.min_views} are needed"
         )
     cal = calibrate([obj] * len(views), [v[2] for v in views], size, cfg.distortion_model)
-    log.info(
-        "calibrated from %d views: RMS %.3f px, fx %.2f, fy %.2f", len(views), cal.rms_px, cal.K[0, 0], cal.K[1, 1]
-    )
+    log.info("calibrated from %d views: RMS %.3f px, fx %.2f, fy %.2f", len(views), cal.rms_px, cal.K[0, 0], cal.K[1, 1])
     return obj, views, skipped, size, cal
 
 
-def main(args) -> None:
-    cfg: CalibrationConfig = parse_slice(CalibrationConfig, args.params, STAGE)
-    scene = Path(args.scene_dir)
-    obj, views, skipped, size, cal = intrinsics(scene, cfg)
-    K, dist = cal.K, cal.dist
+def run(job) -> None:
+    from pipeline import io
+    from pipeline.vision.calibration import score_intrinsics
+
+    cfg: CalibrationConfig = job.config["calibration"]
+    i, o = job.inputs, job.outputs
+    obj, views, skipped, size, cal = intrinsics(i.views, cfg, str(i.views[0].parent) if i.views else "the scene folder")
     metrics = {
         "n_views": len(views),
         "skipped_views": skipped,
         "rms_reprojection_px": cal.rms_px,
         "per_image_rms_px": {f.name: e for (f, _, _), e in zip(views, cal.per_view_rms_px)},
-        "k": K,
-        "distortion": dist,
+        "k": cal.K,
+        "distortion": cal.dist,
         "distortion_model": cfg.distortion_model,
         "image_size": list(size),
     }
     truth = {
-        "calibration": io.read_json(args.truth_calibration) if args.truth_calibration else None,
-        "floore": io.read_json(args.truth_floore) if args.truth_floore else None,
-        "masks": io.read_masks(args.masks) if args.masks else None,
+        "calibration": io.read_json(i.truth) if i.truth else None,
+        "floore": io.read_json(i.truth_floore) if i.truth_floore else None,
+        "masks": io.read_masks(i.masks) if i.masks else None,
     }
-    truth_cal = truth["calibration"]
-    if truth_cal:
-        Kt = np.asarray(truth_cal["camera"]["K"])
-        metrics.update(
-            fx_rel_error=abs(K[0, 0] - Kt[0, 0]) / Kt[0, 0],
-            fy_rel_error=abs(K[1, 1] - Kt[1, 1]) / Kt[1, 1],
-            cx_error_px=abs(K[0, 2] - Kt[0, 2]),
-            cy_error_px=abs(K[1, 2] - Kt[1, 2]),
-        )
-    io.write_mat(args.out_k, {"k": K})
-
-    ext = None
-    if args.ext:
-        ext = extrinsics_and_projection(args, cfg, obj, K, dist, metrics, truth)
-    io.write_json(args.out_metrics, metrics)
-
-    with record.recording(
-        args.recording,
-        scene=args.scene,
-        stage=STAGE,
-        blueprint=record.image_views(STAGE, [v[0].stem for v in views], with_world=True),
-    ) as rec:
-        cam_w = PinholeCamera(K=K, R=np.eye(3), t=np.zeros(3), width=size[0], height=size[1])
-        record.log_camera(rec, "/world/camera/calibrated", cam_w)
-        boards = []
-        for (f, img, corners), rv, tv in zip(views, cal.rvecs, cal.tvecs):
-            R, _ = cv2.Rodrigues(rv)
-            reproj = project(obj, R, tv.ravel(), K, dist)
-            record.log_image(rec, f"/{STAGE}/{f.stem}/image", img)
-            record.log_points(rec, f"/{STAGE}/{f.stem}/image/detected", corners, radius=2.0)
-            record.log_points(
-                rec, f"/{STAGE}/{f.stem}/image/reprojected", reproj, color=record.COLORS["predicted"], radius=1.5
-            )
-            boards.append((obj @ R.T + tv.ravel()) / 1000.0)  # camera frame, metres
-        record.log_board_poses(rec, "/world/camera/calibrated/boards", boards, (cfg.squares_x - 1, cfg.squares_y - 1))
-        if ext is not None:
-            img_ext, corners_ext, pt, hb_cam = ext
-            record.log_image(rec, f"/{STAGE}/check_ext/image", img_ext)
-            record.log_points(
-                rec,
-                f"/{STAGE}/check_ext/image/corners",
-                corners_ext,
-                radius=2.0,
-                labels=["1"] + [""] * (len(corners_ext) - 1),
-            )
-            record.log_points(
-                rec,
-                f"/{STAGE}/check_ext/image/hummingbird",
-                pt,
-                color=(255, 0, 255),
-                radius=6.0,
-                labels=["hummingbird"],
-            )
-            record.log_points3d(rec, "/world/camera/calibrated/hummingbird", hb_cam[None] / 1000.0, color=(255, 0, 255))
+    if truth["calibration"]:
+        metrics.update(score_intrinsics(cal.K, truth["calibration"]))
+    ext = extrinsics_and_projection(job, cfg, obj, cal.K, cal.dist, metrics, truth) if i.ext else None
+    io.write_mat(o.k, {"k": cal.K})
+    if ext is not None:
+        io.write_mat(o.ext, ext["mat_ext"])
+        io.write_mat(o.pt, ext["mat_pt"])
+    io.write_json(o.metrics, metrics)
+    _record(job, cfg, obj, views, size, cal, ext)
 
 
-def extrinsics_and_projection(args, cfg: CalibrationConfig, obj, K, dist, metrics: dict, truth: dict):
-    truth_cal = truth["calibration"]
-    ext_path = Path(args.ext)
-    img, corners = detect(ext_path, cfg, fix_corner_1=True)
+def extrinsics_and_projection(job, cfg: CalibrationConfig, obj, K, dist, metrics: dict, truth: dict) -> dict:
+    """§4.2-4.3: the board pose in check_ext, ``M``, the hummingbird's pixel and the object it
+    hides, and the cross-check of the §3.3 floor frame; refused when the origin check fails."""
+    import numpy as np
+
+    from pipeline import io
+    from pipeline.vision.calibration import (
+        CalibrationError,
+        board_pose,
+        cross_check_frames,
+        hidden_object,
+        project,
+        score_extrinsics,
+    )
+
+    img, corners = detect(job.inputs.ext, cfg, fix_corner_1=True)
     if corners is None:
-        raise CalibrationError(f"{ext_path}: board not found; the extrinsics need it")
+        raise CalibrationError(f"{job.inputs.ext}: board not found; the extrinsics need it")
     R, t = board_pose(obj, corners, K, dist)
     M = K @ np.hstack([R, t[:, None]])
     origin_px = project(np.zeros((1, 3)), R, t, K, dist)[0]
     origin_err = float(np.linalg.norm(origin_px - corners[0]))
     metrics.update(
-        R=R,
-        t_mm=t,
-        M=M,
-        origin_to_corner1_px=origin_err,
-        origin_check_tol_px=cfg.origin_check_tol_px,
+        R=R, t_mm=t, M=M, origin_to_corner1_px=origin_err, origin_check_tol_px=cfg.origin_check_tol_px,
         origin_check_passed=origin_err <= cfg.origin_check_tol_px,
-    )
-    if truth_cal:
-        pose = truth_cal["poses"]["check_ext"]
-        metrics["rotation_error_deg"] = rotation_angle_deg(R, np.asarray(pose["R_cam_from_board"]))
-        metrics["translation_error_mm"] = float(np.linalg.norm(t - 1000.0 * np.asarray(pose["t_cam_from_board_m"])))
-    io.write_mat(args.out_ext, {"R": R, "t": t.reshape(3, 1), "M": M})
-
+    )  # fmt: skip
+    if truth["calibration"]:
+        metrics.update(score_extrinsics(R, t, truth["calibration"]))
     hb = np.asarray(cfg.hummingbird_mm, dtype=np.float64)
     pt = project(hb[None], R, t, K, dist)
-    io.write_mat(args.out_pt, {"pt": pt[0]})
     metrics["hummingbird_mm"] = hb
     metrics["hummingbird_px"] = pt[0]
-    hidden = hidden_object(pt[0], args, metrics, truth)
-    log.info("the hummingbird projects to (%.1f, %.1f) px, over %s", pt[0][0], pt[0][1], hidden)
-    if args.sec3:
-        metrics.update(cross_check_frames(args, K, dist, R, t, img.shape, truth))
-    return img, corners, pt, R @ hb + t
+    hidden = hidden_object(pt[0], hb, io.read_labels(job.inputs.labels), truth["floore"], truth["calibration"], truth["masks"])
+    metrics.update(hidden)
+    name = hidden["hummingbird_object"] or "no detected object"
+    log.info("the hummingbird projects to (%.1f, %.1f) px, over %s", pt[0][0], pt[0][1], name)
+    H_world = np.asarray(io.read_mat(job.inputs.sec3)["H"])
+    metrics.update(cross_check_frames(H_world, K, dist, R, t, img.shape, truth["floore"], truth["calibration"]))
+    return {
+        "img": img, "corners": corners, "pt": pt, "hb_cam": R @ hb + t,
+        "mat_ext": {"R": R, "t": t.reshape(3, 1), "M": M}, "mat_pt": {"pt": pt[0]},
+    }  # fmt: skip
 
 
-def hidden_object(pt, args, metrics: dict, truth_files: dict) -> str:
-    """The floor6 blob the hummingbird's pixel falls on (or the nearest), named by the truth
-    where it exists."""
-    labels = io.read_labels(args.objects_labels)
-    n = int(labels.max())
-    if n == 0:
-        metrics.update(hummingbird_object=None, hummingbird_blob=None, hummingbird_blob_distance_px=None)
-        return "no detected object"
-    ys, xs = np.nonzero(labels)
-    d = np.hypot(xs - pt[0], ys - pt[1])
-    k = int(np.argmin(d))
-    blob = int(labels[ys[k], xs[k]])
-    name = f"blob_{blob}"
-    masks, truth, cal_truth = truth_files["masks"], truth_files["floore"], truth_files["calibration"]
-    if masks is not None and truth is not None and cal_truth is not None:
-        region = labels == blob
-        overlap = {o["name"]: int(np.count_nonzero(region & masks[f"floor6/{o['name']}"])) for o in truth["objects"]}
-        if max(overlap.values()) > 0:
-            name = max(overlap, key=overlap.get)
-        # the truth: which object is behind the hummingbird in floor6 (projected with the true camera)
-        cam = PinholeCamera.from_dict(truth["views"]["floor6"])
-        o = np.asarray(cal_truth["ext_board_origin_floor_m"])
-        hb_world = o + np.asarray(metrics["hummingbird_mm"]) / 1000.0
-        px = np.rint(project_points(cam, hb_world[None])[0]).astype(int)
-        behind = [ob["name"] for ob in truth["objects"] if masks[f"floor6/{ob['name']}"][px[1], px[0]]]
-        metrics["hummingbird_true_object"] = behind[0] if behind else None
-        metrics["hummingbird_correct"] = bool(behind) and behind[0] == name
-    metrics.update(hummingbird_object=name, hummingbird_blob=blob, hummingbird_blob_distance_px=float(d[k]))
-    return name
+def _record(job, cfg, obj, views, size, cal, ext) -> None:
+    import cv2
+    import numpy as np
 
+    from pipeline import record
+    from pipeline.common.camera import PinholeCamera
+    from pipeline.vision.calibration import project
 
-def cross_check_frames(args, K, dist, R, t, shape, truth_files: dict) -> dict:
-    """Disagreement of the §3.3 floor homography (tile frame, m) and the calibrated camera
-    (board frame) on floor points, after fitting the rigid transform between the two frames."""
-    sec3 = io.read_mat(args.sec3)
-    H_world = np.asarray(sec3["H"])
-    h, w = shape[:2]
-    grid = np.array([[x, y] for x in np.linspace(40, w - 40, 12) for y in np.linspace(h * 0.45, h - 20, 8)])
-    tile = apply_homography(H_world, grid)
-    board = backproject_to_plane(grid, K, dist, R, t) / 1000.0
-    Rf, tf = fit_rigid_2d(tile, board)
-    resid = np.linalg.norm(tile @ Rf.T + tf - board, axis=1)
-    out = {
-        "frames_rotation_deg": float(np.degrees(np.arctan2(Rf[1, 0], Rf[0, 0]))),
-        "frames_translation_m": tf,
-        "floor_frames_disagreement_rms_m": rms(resid),
-        "floor_frames_disagreement_max_m": float(resid.max()),
-    }
-    truth, cal_truth = truth_files["floore"], truth_files["calibration"]
-    if truth is not None and cal_truth is not None:
-        # both frames have their axes along the floor's x, y: board = tile + (tile origin - board origin)
-        expected = np.asarray(truth["world_frame"]["origin_floor_m"]) - np.asarray(
-            cal_truth["ext_board_origin_floor_m"][:2]
-        )
-        out["frames_translation_error_m"] = float(np.linalg.norm(tf - expected))
-    return out
-
-
-def cli(argv=None) -> None:
-    p = parser(STAGE, __doc__.splitlines()[0])
-    p.add_argument("--scene-dir", required=True)
-    p.add_argument("--truth-calibration", type=optional_path, default=None)
-    p.add_argument("--truth-floore", type=optional_path, default=None)
-    p.add_argument("--masks", type=optional_path, default=None)
-    p.add_argument("--ext", type=optional_path, default=None, help="check_ext.jpg (Floor-E scenes)")
-    p.add_argument("--objects-labels", type=optional_path, default=None)
-    p.add_argument("--sec3", type=optional_path, default=None)
-    p.add_argument("--out-k", required=True)
-    p.add_argument("--out-ext", default=None)
-    p.add_argument("--out-pt", default=None)
-    p.add_argument("--out-metrics", required=True)
-    p.add_argument("--recording", required=True)
-    args = p.parse_args(argv)
-    outs = [Path(a) for a in (args.out_k, args.out_ext, args.out_pt, args.out_metrics, args.recording) if a]
-    run(STAGE, main, args, outs)
-
-
-if __name__ == "__main__":
-    cli()
+    stage, K, dist = job.stage, cal.K, cal.dist
+    blueprint = record.image_views(stage, [v[0].stem for v in views], with_world=True)
+    with record.recording(job.outputs.rrd, scene=job.scene, stage=stage, blueprint=blueprint) as rec:
+        record.log_camera(rec, "/world/camera/calibrated", PinholeCamera(K=K, R=np.eye(3), t=np.zeros(3), width=size[0], height=size[1]))
+        boards = []
+        for (f, img, corners), rv, tv in zip(views, cal.rvecs, cal.tvecs):
+            R, _ = cv2.Rodrigues(rv)
+            reproj = project(obj, R, tv.ravel(), K, dist)
+            record.log_image(rec, f"/{stage}/{f.stem}/image", img)
+            record.log_points(rec, f"/{stage}/{f.stem}/image/detected", corners, radius=2.0)
+            record.log_points(rec, f"/{stage}/{f.stem}/image/reprojected", reproj, color=record.COLORS["predicted"], radius=1.5)
+            boards.append((obj @ R.T + tv.ravel()) / 1000.0)  # camera frame, metres
+        record.log_board_poses(rec, "/world/camera/calibrated/boards", boards, (cfg.squares_x - 1, cfg.squares_y - 1))
+        if ext is not None:
+            corners_ext = ext["corners"]
+            record.log_image(rec, f"/{stage}/check_ext/image", ext["img"])
+            labels = ["1"] + [""] * (len(corners_ext) - 1)
+            record.log_points(rec, f"/{stage}/check_ext/image/corners", corners_ext, radius=2.0, labels=labels)
+            record.log_points(rec, f"/{stage}/check_ext/image/hummingbird", ext["pt"], color=(255, 0, 255), radius=6.0, labels=["hummingbird"])
+            record.log_points3d(rec, "/world/camera/calibrated/hummingbird", ext["hb_cam"][None] / 1000.0, color=(255, 0, 255))

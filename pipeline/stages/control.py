@@ -9,130 +9,138 @@ time, steady-state error and peak torque per axis.
 
 from __future__ import annotations
 
-from pathlib import Path
+import logging
+from typing import Literal
 
-import numpy as np
+from pydantic import Field, field_validator
 
-from pipeline import io, plots, record
-from pipeline.config import ArmConfig, ControlConfig, parse_slice
-from pipeline.dynamics import parameters_for
-from pipeline.kinematics import elbow_position, forward_kinematics, inverse_kinematics
-from pipeline.pd_control import (
-    closed_loop_system,
-    design_joint,
-    joint_inertias,
-    pd_controller,
-    simulate,
-    step_measures,
+from pipeline.config import Section
+from pipeline.stages.worksheet import ArmConfig, Point2, WorksheetConfig
+from pipeline.workflow.declare import (
+    Memory,
+    Stage,
+    deliverable,
+    metrics,
+    recording,
+    upstream,
 )
-from pipeline.stages._cli import log, parser, run
 
-STAGE = "control"
+log = logging.getLogger("pipeline")
 TIMELINE = "sim_time"
 
+class GainsConfig(Section):
+    """PD gains per joint (current per radian, current per radian per second)."""
 
-def path_inertias(p, q0, qf, n: int = 21) -> np.ndarray:
-    """Largest effective inertia of each joint along the joint-space path q0 -> qf."""
-    s = np.linspace(0.0, 1.0, n)[:, None]
-    return np.max([joint_inertias(p, q) for q in q0 + s * (qf - q0)], axis=0)
+    Kp: tuple[float, float] = Field((80.0, 80.0))
+    Kd: tuple[float, float] = Field((5.0, 5.0))
+
+    @field_validator("Kp")
+    @classmethod
+    def _kp_positive(cls, v):
+        if any(not (k > 0) for k in v):
+            raise ValueError(
+                f"Kp must be > 0 on both joints (a zero or negative gain does not stabilise), got {list(v)}"
+            )
+        return v
+
+    @field_validator("Kd")
+    @classmethod
+    def _kd_nonnegative(cls, v):
+        if any(not (k >= 0) for k in v):
+            raise ValueError(f"Kd must be >= 0 on both joints (negative damping is unstable), got {list(v)}")
+        return v
 
 
-def scenario_list(cfg: ControlConfig, worksheet: dict, names: list[str]):
-    """(name, target_cm or None, reason, designed?) for every scenario, in order."""
-    out = [("seed_untuned", cfg.seed_target_cm, "ok", False), ("seed_designed", cfg.seed_target_cm, "ok", True)]
-    for name in names:
-        t = worksheet.get("targets", {}).get(name)
-        if t is None or "sheet_cm" not in t:
-            out.append((f"target_{name}", None, (t or {}).get("reason", "not detected on the worksheet"), True))
-        else:
-            out.append((f"target_{name}", tuple(t["sheet_cm"]), "ok", True))
-    return out
+class ControlConfig(Section):
+    """Arm dynamics and independent-joint PD control (seed 001, part 7)."""
+
+    #: ``seed``: its numbers (cm with g = 9.8), reproducing what it reports; ``si``: metres, g = 9.81
+    units: Literal["seed", "si"] = "seed"
+    M1_kg: float = Field(1.0, gt=0.0, le=1e4)
+    M2_kg: float = Field(0.5, gt=0.0, le=1e4)
+    #: motor rotor inertia, friction and torque constant, gear ratio (the seed's values)
+    Jm: float = Field(0.01, gt=0.0, le=1e4)
+    cm: float = Field(0.1, ge=0.0, le=1e4)
+    kt: float = Field(10.0, gt=0.0, le=1e4)
+    N: float = Field(1.0, gt=0.0, le=1e4)
+    #: the seed's gains before tuning
+    untuned: GainsConfig = GainsConfig()
+    #: design specs on the linear joint loop; 0 % overshoot gives critical damping, which leaves
+    #: room for the coupling between the joints in the nonlinear arm
+    design_overshoot_pct: float = Field(0.0, ge=0.0, lt=100.0)
+    design_settling_time_s: float = Field(0.5, gt=0.0, le=100.0)
+    gravity_compensation: bool = True
+    #: motor current limit of the designed loops (None: unlimited)
+    current_limit_A: float | None = Field(None, gt=0.0)
+    #: the seed's case: from q = (0, 0) to (xd, yd)
+    seed_target_cm: Point2 = (10.0, 20.0)
+    start_q_deg: Point2 = (0.0, 0.0)
+    duration_s: float = Field(4.0, gt=0.0, le=600.0)
+    dt_s: float = Field(0.002, gt=0.0, le=1.0)
+    #: a joint faster than this means the simulation diverged
+    speed_limit_rad_s: float = Field(1000.0, gt=0.0)
 
 
-def run_scenario(p, cfg: ControlConfig, arm: ArmConfig, target_cm, designed: bool):
-    unit = 1.0 / p.cm_per_unit
-    xd, yd = target_cm[0] * unit, target_cm[1] * unit
-    sol = inverse_kinematics(xd, yd, p.L1, p.L2, elbow=arm.elbow, rim_tol=arm.rim_tol_cm * unit)
-    if not sol:
-        return None, sol.reason
-    q0 = np.radians(cfg.start_q_deg)
-    if designed:
-        J = path_inertias(p, q0, sol.q)
-        designs = [
-            design_joint(Jj, p, overshoot_pct=cfg.design_overshoot_pct, settling_time_s=cfg.design_settling_time_s)
-            for Jj in J
-        ]
-        Kp, Kd = [d.Kp for d in designs], [d.Kd for d in designs]
-        ctrl = pd_controller(
-            p, Kp, Kd, gravity_compensation=cfg.gravity_compensation, current_limit=cfg.current_limit_A
-        )
-        linear = [d.as_dict() for d in designs]
-    else:
-        Kp, Kd = list(cfg.untuned.Kp), list(cfg.untuned.Kd)
-        ctrl = pd_controller(p, Kp, Kd, gravity_compensation=False)
-        linear = None
-    sim = simulate(
-        closed_loop_system(p, ctrl),
-        q0,
-        sol.q,
-        duration_s=cfg.duration_s,
-        dt_s=cfg.dt_s,
-        speed_limit=cfg.speed_limit_rad_s,
+
+def scenarios(ctx) -> list[str]:
+    """The scenario names: the seed's move untuned and designed, then each worksheet target."""
+    return ["seed_untuned", "seed_designed"] + [f"target_{t.name}" for t in ctx.section("worksheet").targets]
+
+
+STAGE = Stage(
+    name="control",
+    run="pipeline.stages.control:run",
+    config={"control": ControlConfig, "arm": ArmConfig, "worksheet": WorksheetConfig},
+    kinds=("worksheet",),
+    inputs={"worksheet": upstream("worksheet", "metrics")},
+    outputs={
+        "figures": deliverable(
+            lambda ctx: [f"control_{s}.png" for s in scenarios(ctx)], caption="control.rst", section="001 part 7 control"
+        ),
+        "metrics": metrics(),
+        "rrd": recording(),
+    },
+    memory=Memory(500),
+)
+
+
+def run(job) -> None:
+    import numpy as np
+
+    from pipeline import io
+    from pipeline.arm import plots
+    from pipeline.arm.dynamics import parameters_for
+    from pipeline.arm.kinematics import forward_kinematics, inverse_kinematics
+    from pipeline.arm.scenarios import (
+        ScenarioSettings,
+        measure,
+        run_scenario,
+        scenario_list,
     )
-    return {
-        "q_ref": sol.q,
-        "q0": q0,
-        "sim": sim,
-        "gains": {"Kp": Kp, "Kd": Kd},
-        "linear_design": linear,
-        "gravity_compensation": bool(designed and cfg.gravity_compensation),
-    }, "ok"
 
-
-def measure(p, res, target_cm) -> dict:
-    sim = res["sim"]
-    xy_cm = forward_kinematics(sim.q, p.L1, p.L2) * p.cm_per_unit
-    start_cm = forward_kinematics(res["q0"], p.L1, p.L2) * p.cm_per_unit
-    axes = {}
-    for k, axis in enumerate(("x", "y")):
-        m = step_measures(sim.t, xy_cm[:, k], start_cm[k], target_cm[k])
-        axes[axis] = {
-            "overshoot_pct": m["overshoot_pct"],
-            "settling_time_s": m["settling_time_s"],
-            "steady_state_error_cm": m["final_error"],
-            "peak_torque": float(np.max(np.abs(sim.tau[:, k]))),
-        }
-    return axes
-
-
-def main(args) -> None:
-    cfg: ControlConfig = parse_slice(ControlConfig, args.params, STAGE)
-    arm: ArmConfig = parse_slice(ArmConfig, args.arm, "arm")
-    worksheet = io.read_json(args.worksheet)
-    names = [n for n in args.targets.split(",") if n]
+    cfg: ControlConfig = job.config["control"]
+    arm: ArmConfig = job.config["arm"]
+    names = [t.name for t in job.config["worksheet"].targets]
+    worksheet = io.read_json(job.inputs.worksheet)
     p = parameters_for(
-        cfg.units,
-        L1_cm=arm.L1_cm,
-        L2_cm=arm.L2_cm,
-        M1=cfg.M1_kg,
-        M2=cfg.M2_kg,
-        Jm=cfg.Jm,
-        cm=cfg.cm,
-        kt=cfg.kt,
-        N=cfg.N,
+        cfg.units, L1_cm=arm.L1_cm, L2_cm=arm.L2_cm, M1=cfg.M1_kg, M2=cfg.M2_kg, Jm=cfg.Jm, cm=cfg.cm, kt=cfg.kt, N=cfg.N
     )
     seed_ik = inverse_kinematics(*cfg.seed_target_cm, arm.L1_cm, arm.L2_cm, elbow=arm.elbow, rim_tol=arm.rim_tol_cm)
     if not seed_ik:
         raise ValueError(f"control.seed_target_cm = {list(cfg.seed_target_cm)}: {seed_ik.reason}")
+    settings = ScenarioSettings(
+        start_q_deg=cfg.start_q_deg, elbow=arm.elbow, rim_tol_cm=arm.rim_tol_cm,
+        overshoot_pct=cfg.design_overshoot_pct, settling_time_s=cfg.design_settling_time_s,
+        gravity_compensation=cfg.gravity_compensation, current_limit_A=cfg.current_limit_A,
+        untuned_Kp=cfg.untuned.Kp, untuned_Kd=cfg.untuned.Kd,
+        duration_s=cfg.duration_s, dt_s=cfg.dt_s, speed_limit_rad_s=cfg.speed_limit_rad_s,
+    )  # fmt: skip
     unit = "cm"
     torque_unit = "N m" if cfg.units == "si" else "kg cm^2 / s^2"
     metrics = {"units": cfg.units, "torque_unit": torque_unit, "scenarios": {}}
     figures, runs = {}, {}
-    for name, target, reason, designed in scenario_list(cfg, worksheet, names):
-        if target is None:
-            res, why = None, reason
-        else:
-            res, why = run_scenario(p, cfg, arm, target, designed)
+    for name, target, reason, designed in scenario_list(cfg.seed_target_cm, worksheet, names):
+        res, why = (None, reason) if target is None else run_scenario(p, settings, target, designed)
         if res is None:
             log.info("%s: refused (%s)", name, why)
             metrics["scenarios"][name] = {"status": "refused", "reason": why}
@@ -147,67 +155,43 @@ def main(args) -> None:
             "linear_design": res["linear_design"],
             **axes,
         }
+        x, y = axes["x"], axes["y"]
         log.info(
             "%s: x settles %s s (overshoot %.2f%%), y settles %s s (overshoot %.2f%%)",
-            name,
-            axes["x"]["settling_time_s"],
-            axes["x"]["overshoot_pct"],
-            axes["y"]["settling_time_s"],
-            axes["y"]["overshoot_pct"],
-        )
+            name, x["settling_time_s"], x["overshoot_pct"], y["settling_time_s"], y["overshoot_pct"],
+        )  # fmt: skip
         sim = res["sim"]
         xy = forward_kinematics(sim.q, p.L1, p.L2) * p.cm_per_unit
+        gains = res["gains"]
         figures[name] = plots.step_response_figure(
-            f"{name}: Kp = {np.round(res['gains']['Kp'], 2).tolist()}, Kd = {np.round(res['gains']['Kd'], 2).tolist()}",
-            sim.t,
-            xy,
-            target,
-            np.degrees(sim.q),
-            np.degrees(res["q_ref"]),
-            sim.tau,
-            unit,
-            torque_unit,
-        )
+            f"{name}: Kp = {np.round(gains['Kp'], 2).tolist()}, Kd = {np.round(gains['Kd'], 2).tolist()}",
+            sim.t, xy, target, np.degrees(sim.q), np.degrees(res["q_ref"]), sim.tau, unit, torque_unit,
+        )  # fmt: skip
         runs[name] = (res, xy)
-
-    out = Path(args.out_dir)
+    files = dict(zip(["seed_untuned", "seed_designed"] + [f"target_{n}" for n in names], job.outputs.figures))
     for name, fig in figures.items():
-        io.write_image(out / f"control_{name}.png", fig)
-    io.write_json(args.out_metrics, metrics)
-    with record.recording(args.recording, scene=args.scene, stage=STAGE) as rec:
+        io.write_image(files[name], fig)
+    io.write_json(job.outputs.metrics, metrics)
+    _record(job, p, runs, cfg.dt_s)
+
+
+def _record(job, p, runs, dt_s) -> None:
+    import numpy as np
+
+    from pipeline import record
+    from pipeline.arm.kinematics import elbow_position, forward_kinematics
+
+    with record.recording(job.outputs.rrd, scene=job.scene, stage=job.stage) as rec:
         for name, (res, xy) in runs.items():
             sim = res["sim"]
-            base = f"/{STAGE}/{name}"
-            step = max(1, int(round(0.02 / cfg.dt_s)))
+            base = f"/{job.stage}/{name}"
+            step = max(1, int(round(0.02 / dt_s)))
             for j in range(2):
                 record.log_series(rec, f"{base}/q{j + 1}", TIMELINE, sim.t, sim.q[:, j], name=f"q{j + 1}")
-                record.log_series(
-                    rec, f"{base}/q{j + 1}_desired", TIMELINE, sim.t, np.full(len(sim.t), res["q_ref"][j])
-                )
+                record.log_series(rec, f"{base}/q{j + 1}_desired", TIMELINE, sim.t, np.full(len(sim.t), res["q_ref"][j]))
                 record.log_series(rec, f"{base}/tau{j + 1}", TIMELINE, sim.t, sim.tau[:, j], name=f"tau{j + 1}")
             record.log_series(rec, f"{base}/x_cm", TIMELINE, sim.t, xy[:, 0], name="x")
             record.log_series(rec, f"{base}/y_cm", TIMELINE, sim.t, xy[:, 1], name="y")
             q = sim.q[::step]
-            joints = (
-                np.stack([np.zeros_like(q), elbow_position(q, p.L1), forward_kinematics(q, p.L1, p.L2)], axis=1)
-                * p.cm_per_unit
-            )
-            record.log_arm_motion(rec, f"{base}/arm", TIMELINE, sim.t[::step], joints)
-
-
-def cli(argv=None) -> None:
-    p = parser(STAGE, __doc__.splitlines()[0])
-    p.add_argument("--arm", required=True)
-    p.add_argument("--worksheet", required=True, help="the worksheet stage's metrics (targets in sheet cm)")
-    p.add_argument("--targets", required=True)
-    p.add_argument("--out-dir", required=True)
-    p.add_argument("--out-metrics", required=True)
-    p.add_argument("--recording", required=True)
-    args = p.parse_args(argv)
-    names = ["seed_untuned", "seed_designed"] + [f"target_{t}" for t in args.targets.split(",") if t]
-    outs = [Path(args.out_dir) / f"control_{n}.png" for n in names]
-    run(STAGE, main, args, outs + [Path(args.out_metrics), Path(args.recording)])
-
-
-if __name__ == "__main__":
-    cli()
+            joints = np.stack([np.zeros_like(q), elbow_position(q, p.L1), forward_kinematics(q, p.L1, p.L2)], axis=1)
+            record.log_arm_motion(rec, f"{base}/arm", TIMELINE, sim.t[::step], joints * p.cm_per_unit)

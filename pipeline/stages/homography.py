@@ -7,51 +7,74 @@ Deliverables: ``sec2_3.mat`` (``pts1``, ``pts2``, ``H`` with ``pts2 ~ H pts1``) 
 
 from __future__ import annotations
 
-from pathlib import Path
+import logging
 
-import cv2
-import numpy as np
+from pydantic import Field
 
-from pipeline import io, layout, record
-from pipeline.camera import PinholeCamera
-from pipeline.config import HomographyConfig, parse_slice
-from pipeline.errors import DegenerateGeometryError
-from pipeline.geometry import (
-    apply_homography,
-    estimate_homography,
-    rms,
-    transfer_errors,
+from pipeline import layout
+from pipeline.config import JpegQuality, MaxOutputPixels, Section
+from pipeline.workflow.declare import (
+    Memory,
+    Stage,
+    deliverable,
+    metrics,
+    recording,
+    scene_file,
+    truth,
+    upstream,
 )
-from pipeline.metrics import grid_points, homography_transfer_rms, psnr
-from pipeline.stages._cli import log, optional_path, parser, run
-from pipeline.warp import warp_to_canvas, warped_canvas
 
-STAGE = "homography"
+log = logging.getLogger("pipeline")
 
+class HomographyConfig(Section):
+    """Fit of ``floor2 -> floor3`` (seed §2.3)."""
 
-def score_against_truth(H, H_cv, truth: dict, shape2, shape3, step: int) -> dict:
-    """Transfer errors of the fitted and OpenCV's H against the true plane homography."""
-    H_true = np.asarray(truth["homographies"]["floor3_from_floor2"])
-    grid = grid_points(shape2[1], shape2[0], step)
-    target = apply_homography(H_true, grid)
-    h3, w3 = shape3[:2]
-    inside = (target[:, 0] >= 0) & (target[:, 0] <= w3 - 1) & (target[:, 1] >= 0) & (target[:, 1] <= h3 - 1)
-    grid = grid[inside]
-    return {
-        "h_transfer_rms_px": homography_transfer_rms(H, H_true, grid),
-        "cv2_h_transfer_rms_px": homography_transfer_rms(H_cv, H_true, grid),
-        "h_transfer_grid_points": int(len(grid)),
-        "H_true": H_true,
-    }
+    #: maximum-likelihood (gold standard) refinement after the normalised DLT
+    refine: bool = True
+    #: spacing of the floor2 pixel grid on which the fit is scored against the truth
+    grid_step_px: int = Field(8, ge=1, le=256)
+    collinearity_tol: float = Field(1e-3, gt=0.0, lt=1.0)
+    jpeg_quality: JpegQuality = 95
+    max_output_pixels: MaxOutputPixels = 40_000_000
 
 
-def main(args) -> None:
-    cfg: HomographyConfig = parse_slice(HomographyConfig, args.params, STAGE)
-    scene = Path(args.scene_dir)
-    pts = io.read_json(args.points)["floor2_floor3"]
+
+STAGE = Stage(
+    name="homography",
+    run="pipeline.stages.homography:run",
+    config={"homography": HomographyConfig},
+    inputs={
+        "floor2": scene_file(layout.FLOOR2),
+        "floor3": scene_file(layout.FLOOR3),
+        "points": upstream("correspondences", "points"),
+        "truth": truth(layout.TRUTH_FLOORE),
+    },
+    outputs={
+        "mat": deliverable("sec2_3.mat"),
+        "warp": deliverable("floor_2_to_3.jpg", caption="homography.rst", section="000 §2.3 homography"),
+        "metrics": metrics(),
+        "rrd": recording(),
+    },
+    memory=Memory(400, 110),
+)
+
+
+def run(job) -> None:
+    import cv2
+    import numpy as np
+
+    from pipeline import io
+    from pipeline.common.projective import rms
+    from pipeline.errors import DegenerateGeometryError
+    from pipeline.vision.geometry import estimate_homography, transfer_errors
+    from pipeline.vision.scoring import psnr, score_plane_homography
+    from pipeline.vision.warp import warp_to_canvas, warped_canvas
+
+    cfg: HomographyConfig = job.config["homography"]
+    i, o = job.inputs, job.outputs
+    pts = io.read_json(i.points)["floor2_floor3"]
     pts1, pts2 = np.asarray(pts["pts1"], float), np.asarray(pts["pts2"], float)
-    img2 = io.read_image(scene / layout.FLOOR2)
-    img3 = io.read_image(scene / layout.FLOOR3)
+    img2, img3 = io.read_image(i.floor2), io.read_image(i.floor3)
 
     est = estimate_homography(pts1, pts2, refine=cfg.refine, collinearity_tol=cfg.collinearity_tol)
     if not est:
@@ -76,66 +99,50 @@ def main(args) -> None:
         "warp_overlap_pct": 100.0 * float(overlap.mean()),
         "warp_psnr_vs_floor3_db": psnr(warped[ys, xs], img3, overlap),
     }
-    truth = None
-    if args.truth:
-        truth = io.read_json(args.truth)
-        metrics.update(score_against_truth(H, H_cv, truth, img2.shape, img3.shape, cfg.grid_step_px))
+    truth = io.read_json(i.truth) if i.truth else None
+    if truth is not None:
+        H_true = np.asarray(truth["homographies"]["floor3_from_floor2"])
+        metrics.update(score_plane_homography({"h": H, "cv2_h": H_cv}, H_true, img2.shape, img3.shape, cfg.grid_step_px))
+        metrics["H_true"] = H_true
         log.info(
             "against the truth: H transfer RMS %.3f px (OpenCV %.3f px)",
             metrics["h_transfer_rms_px"],
             metrics["cv2_h_transfer_rms_px"],
         )
 
-    io.write_mat(args.out_mat, {"pts1": pts1, "pts2": pts2, "H": H})
-    io.write_image(args.out_warp, warped, jpeg_quality=cfg.jpeg_quality)
-    io.write_json(args.out_metrics, metrics)
+    io.write_mat(o.mat, {"pts1": pts1, "pts2": pts2, "H": H})
+    io.write_image(o.warp, warped, jpeg_quality=cfg.jpeg_quality)
+    io.write_json(o.metrics, metrics)
+    _record(job, img2, img3, pts1, pts2, est.method, H, warped, canvas, truth)
 
+
+def _record(job, img2, img3, pts1, pts2, method, H, warped, canvas, truth) -> None:
+    import numpy as np
+
+    from pipeline import record
+    from pipeline.common.camera import PinholeCamera
+    from pipeline.common.projective import apply_homography
+
+    stage = job.stage
     views = ["floor2", "floor3", "floor_2_to_3"]
     with record.recording(
-        args.recording,
-        scene=args.scene,
-        stage=STAGE,
-        blueprint=record.image_views(STAGE, views, with_world=truth is not None),
+        job.outputs.rrd, scene=job.scene, stage=stage, blueprint=record.image_views(stage, views, with_world=truth is not None)
     ) as rec:
         labels = [str(k + 1) for k in range(len(pts1))]
-        record.log_image(rec, f"/{STAGE}/floor2/image", img2)
-        record.log_points(rec, f"/{STAGE}/floor2/image/pts1", pts1, labels=labels)
-        record.log_image(rec, f"/{STAGE}/floor3/image", img3)
-        record.log_points(rec, f"/{STAGE}/floor3/image/pts2", pts2, labels=labels)
+        record.log_image(rec, f"/{stage}/floor2/image", img2)
+        record.log_points(rec, f"/{stage}/floor2/image/pts1", pts1, labels=labels)
+        record.log_image(rec, f"/{stage}/floor3/image", img3)
+        record.log_points(rec, f"/{stage}/floor3/image/pts2", pts2, labels=labels)
         pred = apply_homography(H, pts1)
-        record.log_points(rec, f"/{STAGE}/floor3/image/H_pts1", pred, color=record.COLORS["predicted"], radius=2.0)
-        record.log_segments(rec, f"/{STAGE}/floor3/image/residuals", pts2, pred)
-        record.log_image(rec, f"/{STAGE}/floor_2_to_3/image", warped)
-        off = np.array([-canvas.ox, -canvas.oy], float)
-        frame = (
-            np.array([[0, 0], [img3.shape[1], 0], [img3.shape[1], img3.shape[0]], [0, img3.shape[0]], [0, 0]], float)
-            - 0.5
-            + off
-        )
-        record.log_outline(rec, f"/{STAGE}/floor_2_to_3/image/floor3_frame", frame, label="floor3 frame")
+        record.log_points(rec, f"/{stage}/floor3/image/H_pts1", pred, color=record.COLORS["predicted"], radius=2.0)
+        record.log_segments(rec, f"/{stage}/floor3/image/residuals", pts2, pred)
+        record.log_image(rec, f"/{stage}/floor_2_to_3/image", warped)
+        h3, w3 = img3.shape[:2]
+        frame = np.array([[0, 0], [w3, 0], [w3, h3], [0, h3], [0, 0]], float) - 0.5 + [-canvas.ox, -canvas.oy]
+        record.log_outline(rec, f"/{stage}/floor_2_to_3/image/floor3_frame", frame, label="floor3 frame")
         record.log_text(
-            rec,
-            f"/{STAGE}/summary",
-            f"H (floor2 -> floor3), {est.method}:\n\n```\n{np.array2string(H, precision=6)}\n```",
+            rec, f"/{stage}/summary", f"H (floor2 -> floor3), {method}:\n\n```\n{np.array2string(H, precision=6)}\n```"
         )
         if truth is not None:
-            for name in ("floor2", "floor3"):
-                cam = PinholeCamera.from_dict(truth["views"][name])
-                record.log_camera(rec, f"/world/camera/{name}", cam, img2 if name == "floor2" else img3)
-
-
-def cli(argv=None) -> None:
-    p = parser(STAGE, __doc__.splitlines()[0])
-    p.add_argument("--scene-dir", required=True)
-    p.add_argument("--points", required=True)
-    p.add_argument("--truth", type=optional_path, default=None)
-    p.add_argument("--out-mat", required=True)
-    p.add_argument("--out-warp", required=True)
-    p.add_argument("--out-metrics", required=True)
-    p.add_argument("--recording", required=True)
-    args = p.parse_args(argv)
-    run(STAGE, main, args, [Path(args.out_mat), Path(args.out_warp), Path(args.out_metrics), Path(args.recording)])
-
-
-if __name__ == "__main__":
-    cli()
+            for name, img in (("floor2", img2), ("floor3", img3)):
+                record.log_camera(rec, f"/world/camera/{name}", PinholeCamera.from_dict(truth["views"][name]), img)

@@ -8,238 +8,215 @@ their world positions) and ``sec3_3.mat`` (``imgpts``, ``worldpts``, ``H``, ``st
 
 from __future__ import annotations
 
-import dataclasses
-from pathlib import Path
+import logging
+from typing import Literal
 
-import numpy as np
+from pydantic import Field, field_validator
 
-from pipeline import draw, io, layout, record
-from pipeline.config import CorrespondencesConfig, ObjectsConfig, parse_slice
-from pipeline.correspondences import (
-    WORLD_COLUMNS,
+from pipeline import layout
+from pipeline.config import JpegQuality, MaxOutputPixels, Section
+from pipeline.stages.correspondences import CorrespondencesConfig
+from pipeline.workflow.declare import (
+    Memory,
+    Stage,
+    deliverable,
+    metrics,
+    recording,
+    scene_file,
+    truth,
+    work,
 )
-from pipeline.detection import (
-    clean_difference,
-    colour_contacts,
-    detect_non_planar_objects,
-    distance_to_footprint,
-    find_blobs,
-    footprint_center,
-    require_overlap,
-    stats_matrix,
-    tolerant_difference,
-    warp_into,
+
+log = logging.getLogger("pipeline")
+
+class ObjectsConfig(Section):
+    """Non-planar object detection and the world map (seed 000 §3)."""
+
+    refine: bool = True
+    #: misalignment (px) the difference forgives before clean-up (0 = the plain difference);
+    #: a homography from a dozen clicks is off by a pixel or two
+    align_tolerance_px: int = Field(1, ge=0, le=10)
+    #: difference (8-bit, largest channel) above which a pixel is "not floor"
+    threshold: float = Field(30.0, gt=0.0, lt=255.0)
+    #: median filter aperture (odd; 1 = off) against sensor and JPEG noise
+    median_ksize: int = Field(3, ge=1, le=31)
+
+    @field_validator("median_ksize")
+    @classmethod
+    def _odd(cls, k: int) -> int:
+        if k % 2 == 0:
+            raise ValueError(f"must be odd (a median filter needs a centre pixel), got {k}")
+        return k
+
+    #: opening radius: removes residue thinner than about 2 r + 1 px
+    open_radius: int = Field(1, ge=0, le=50)
+    #: closing radius: joins the pieces of one object
+    close_radius: int = Field(9, ge=0, le=100)
+    #: regions smaller than this are noise
+    min_area_px: int = Field(150, ge=1, le=10**7)
+    #: cleared band along the edge of the overlap, where interpolation mixes in the outside
+    border_px: int = Field(4, ge=0, le=100)
+    #: rows above the bottom of a blob averaged for its ground-contact point
+    contact_band_px: int = Field(2, ge=0, le=50)
+    #: ``colour``: the contact point is the lowest point of the blob grown by the pixels of
+    #: floor6 whose colour is not the floor's (where an object meets the floor both views see
+    #: the object, so the difference, and the blob, stops short of the base);
+    #: ``blob_bottom``: the lowest point of the blob itself
+    contact_method: Literal["colour", "blob_bottom"] = "colour"
+    #: chroma distance (CIELAB a*b*) from the floor's median chroma that counts as object
+    #: colour; at least four robust spreads of the floor's own chroma are always required
+    contact_colour_tol: float = Field(6.0, gt=0.0, le=100.0)
+    #: how far (px) below a blob's bottom the grown region may reach
+    contact_max_extend_px: int = Field(40, ge=0, le=1000)
+    #: the two views must overlap on at least this fraction of floor6 under the homography
+    min_overlap_fraction: float = Field(0.05, gt=0.0, le=1.0)
+    max_output_pixels: MaxOutputPixels = 40_000_000
+    jpeg_quality: JpegQuality = 95
+
+
+
+def _shown(name: str):
+    return deliverable(name, caption="objects.rst", section="000 §3 objects")
+
+
+STAGE = Stage(
+    name="objects",
+    run="pipeline.stages.objects:run",
+    config={"objects": ObjectsConfig, "correspondences": CorrespondencesConfig},
+    inputs={
+        "floor6": scene_file(layout.FLOOR6),
+        "floor7": scene_file(layout.FLOOR7),
+        "pairs": scene_file(layout.FLOOR6_FLOOR7),
+        "world": scene_file(layout.FLOOR6_WORLD_CSV),
+        "truth": truth(layout.TRUTH_FLOORE),
+        "masks": truth(layout.TRUTH_MASKS),
+    },
+    outputs={
+        "warp_6_to_7": _shown("floor6_to_7.jpg"),
+        "warp_7_to_6": _shown("floor7_to_6.jpg"),
+        "diff": _shown("diffImage.jpg"),
+        "binary": _shown("binaryDiffImage.jpg"),
+        "worldmap": _shown("worldmap.jpg"),
+        "mat": deliverable("sec3_3.mat"),
+        "labels": work("floor6_blobs.png"),
+        "metrics": metrics(),
+        "rrd": recording(),
+    },
+    memory=Memory(400, 110),
 )
-from pipeline.errors import DegenerateGeometryError, InputFileError
-from pipeline.geometry import apply_homography, estimate_homography, rms
-from pipeline.stages._cli import log, optional_path, parser, run
-from pipeline.stages._inputs import load_image_to_plane, load_pairs
-
-STAGE = "objects"
 
 
-def load_inputs(scene: Path, corr: CorrespondencesConfig):
-    img6 = io.read_image(scene / layout.FLOOR6)
-    img7 = io.read_image(scene / layout.FLOOR7)
+def load_views(i, corr: CorrespondencesConfig):
+    """floor6 and floor7 (one camera, one size), the floor pairs and the world points."""
+    from pipeline import io
+    from pipeline.errors import InputFileError
+    from pipeline.stages._inputs import load_image_to_plane, load_pairs
+    from pipeline.vision.correspondences import WORLD_COLUMNS
+
+    img6, img7 = io.read_image(i.floor6), io.read_image(i.floor7)
     if img6.shape != img7.shape:
         raise InputFileError(
-            f"{scene / layout.FLOOR7}: size {img7.shape[1]} x {img7.shape[0]} differs from "
-            f"{layout.FLOOR6}'s {img6.shape[1]} x {img6.shape[0]}; the two views must come from one camera"
+            f"{i.floor7}: size {img7.shape[1]} x {img7.shape[0]} differs from "
+            f"{i.floor6.name}'s {img6.shape[1]} x {img6.shape[0]}; the two views must come from one camera"
         )
-    pair_file = scene / layout.FLOOR6_FLOOR7
-    p6, p7 = load_pairs(pair_file, img6.shape, img7.shape, corr)
-    world_file = scene / layout.FLOOR6_WORLD_CSV
-    imgpts, worldpts = load_image_to_plane(world_file, WORLD_COLUMNS, img6.shape, corr, "world")
-    return img6, img7, (p6, p7, str(pair_file)), (imgpts, worldpts, str(world_file))
+    p6, p7 = load_pairs(i.pairs, img6.shape, img7.shape, corr)
+    imgpts, worldpts = load_image_to_plane(i.world, WORLD_COLUMNS, img6.shape, corr, "world")
+    return img6, img7, (p6, p7), (imgpts, worldpts)
 
 
-def fit(p1, p2, source, refine):
+def _fit(p1, p2, source, refine: bool):
+    from pipeline.errors import DegenerateGeometryError
+    from pipeline.vision.geometry import estimate_homography
+
     est = estimate_homography(p1, p2, refine=refine)
     if not est:
         raise DegenerateGeometryError(f"{source}: {est.reason}")
     return est
 
 
-def score(blobs, lab, H_world, truth, masks) -> dict:
-    """Match blobs to the true objects by their overlap with the objects' floor6 masks."""
-    objs = truth["objects"]
-    solid = [o for o in objs if o["solid"]]
-    overlaps = np.zeros((len(blobs), len(objs)), dtype=np.int64)
-    for bi, b in enumerate(blobs):
-        region = lab == b.label
-        for oi, o in enumerate(objs):
-            overlaps[bi, oi] = int(np.count_nonzero(region & masks[f"floor6/{o['name']}"]))
-    owner = [int(np.argmax(row)) if row.max() > 0 else -1 for row in overlaps]
-    per_object = {}
-    for oi, o in enumerate(objs):
-        mine = [bi for bi, own in enumerate(owner) if own == oi]
-        entry = {"solid": o["solid"], "detected": bool(mine), "n_blobs": len(mine)}
-        if mine:
-            best = max(mine, key=lambda bi: blobs[bi].area_px)
-            region = np.isin(lab, [blobs[bi].label for bi in mine])
-            mask = masks[f"floor6/{o['name']}"]
-            entry["mask_iou"] = float(np.count_nonzero(region & mask) / np.count_nonzero(region | mask))
-            b = blobs[best]
-            cw = apply_homography(H_world, [b.centroid])[0]
-            kw = apply_homography(H_world, [b.contact])[0]
-            fp = o["footprint_world_m"]
-            entry["centroid_world_error_m"] = float(np.linalg.norm(cw - footprint_center(o["kind"], fp)))
-            entry["contact_world_error_m"] = distance_to_footprint(kw, o["kind"], fp)
-        per_object[o["name"]] = entry
-    false_blobs = sum(1 for own in owner if own == -1)
-    on_solid = sum(1 for own in owner if own >= 0 and objs[own]["solid"])
-    flat = [o["name"] for o in objs if not o["solid"]]
-    return {
-        "objects": per_object,
-        "precision": on_solid / len(blobs) if blobs else float("nan"),
-        "recall": sum(per_object[o["name"]]["detected"] for o in solid) / len(solid),
-        "false_blobs": false_blobs,
-        "flat_object_reported": any(per_object[n]["detected"] for n in flat),
-    }
+def run(job) -> None:
+    import numpy as np
 
-
-def main(args) -> None:
-    cfg: ObjectsConfig = parse_slice(ObjectsConfig, args.params, STAGE)
-    corr: CorrespondencesConfig = parse_slice(CorrespondencesConfig, args.correspondences, "correspondences")
-    img6, img7, (p6, p7, pair_src), (imgpts, worldpts, world_src) = load_inputs(Path(args.scene_dir), corr)
-
-    est = fit(p6, p7, pair_src, cfg.refine)
-    H76 = est.H
-    H67 = np.linalg.inv(H76)
-    log.info(
-        "floor homography floor6 -> floor7 from %d floor points, transfer RMS %.3f px",
-        est.n_points,
-        rms(est.residuals_px),
+    from pipeline import io
+    from pipeline.common.projective import rms
+    from pipeline.vision.detection import (
+        detect_objects,
+        score_floor_homography,
+        score_objects,
     )
-    warp_6_to_7, _ = warp_into(img6, H76, img7.shape)
-    warp_7_to_6, _ = warp_into(img7, H67, img6.shape)
-    diff, overlap = detect_non_planar_objects(img7, img6, H67)
-    require_overlap(overlap, cfg.min_overlap_fraction)
-    cleaned_input = (
-        tolerant_difference(img6, warp_7_to_6, overlap, cfg.align_tolerance_px) if cfg.align_tolerance_px else diff
-    )
-    binary = clean_difference(
-        cleaned_input,
-        overlap,
-        threshold=cfg.threshold,
-        median_ksize=cfg.median_ksize,
-        open_radius=cfg.open_radius,
-        close_radius=cfg.close_radius,
-        min_area_px=cfg.min_area_px,
-        border_px=cfg.border_px,
-    )
-    lab, blobs = find_blobs(binary, contact_band_px=cfg.contact_band_px)
-    log.info("%d blobs after clean-up", len(blobs))
 
-    wfit = fit(imgpts, worldpts, world_src, cfg.refine)
-    H_world = wfit.H
-    stats = stats_matrix(blobs, H_world)
-    if cfg.contact_method == "colour" and blobs:
-        grown = colour_contacts(
-            img6,
-            lab,
-            blobs,
-            overlap,
-            tol=cfg.contact_colour_tol,
-            band_px=cfg.contact_band_px,
-            max_extend_px=cfg.contact_max_extend_px,
-        )
-        blobs = [dataclasses.replace(b, contact=c) for b, c in zip(blobs, grown)]
-    contacts = np.array([b.contact for b in blobs]).reshape(-1, 2)
-    contacts_world = apply_homography(H_world, contacts) if len(blobs) else np.zeros((0, 2))
+    cfg: ObjectsConfig = job.config["objects"]
+    i, o = job.inputs, job.outputs
+    img6, img7, (p6, p7), (imgpts, worldpts) = load_views(i, job.config["correspondences"])
+    est = _fit(p6, p7, str(i.pairs), cfg.refine)
+    log.info("floor homography floor6 -> floor7 from %d floor points, transfer RMS %.3f px", est.n_points, rms(est.residuals_px))
+    wfit = _fit(imgpts, worldpts, str(i.world), cfg.refine)
+    det = detect_objects(img6, img7, est.H, wfit.H, **cfg.model_dump(exclude={"refine", "max_output_pixels", "jpeg_quality"}))
+    log.info("%d blobs after clean-up", len(det.blobs))
 
     metrics = {
         "n_points": est.n_points,
         "residual_rms_px": rms(est.residuals_px),
-        "H_7_from_6": H76,
-        "overlap_pct": 100.0 * float(overlap.mean()),
+        "H_7_from_6": est.H,
+        "overlap_pct": 100.0 * float(det.overlap.mean()),
         "world_fit_residual_rms_m": rms(wfit.residuals_px),
-        "n_blobs": len(blobs),
+        "n_blobs": len(det.blobs),
         "contact_method": cfg.contact_method,
         "blobs": [
             {
                 "centroid_px": b.centroid,
                 "contact_px": b.contact,
                 "area_px": b.area_px,
-                "centroid_world_m": stats[2:, k].tolist(),
-                "contact_world_m": contacts_world[k].tolist(),
+                "centroid_world_m": det.stats[2:, k].tolist(),
+                "contact_world_m": det.contacts_world[k].tolist(),
             }
-            for k, b in enumerate(blobs)
+            for k, b in enumerate(det.blobs)
         ],
     }
-    truth = io.read_json(args.truth) if args.truth else None
+    truth = io.read_json(i.truth) if i.truth else None
     if truth is not None:
-        masks = io.read_masks(args.masks)
-        metrics.update(score(blobs, lab, H_world, truth, masks))
-        H_true = np.asarray(truth["homographies"]["floor7_from_floor6"])
-        grid = np.array([[x, y] for x in range(0, img6.shape[1], 16) for y in range(0, img6.shape[0], 16)], float)
-        metrics["h_transfer_rms_px"] = rms(
-            np.linalg.norm(apply_homography(H76, grid) - apply_homography(H_true, grid), axis=1)
-        )
+        metrics.update(score_objects(det.blobs, det.labels, wfit.H, truth, io.read_masks(i.masks)))
+        metrics["h_transfer_rms_px"] = score_floor_homography(est.H, np.asarray(truth["homographies"]["floor7_from_floor6"]), img6.shape)
+    worldmap = _world_map_image(img6, det)
 
-    worldmap = draw.draw_labelled_points(
-        img6, stats[:2].T, [f"c ({x:.2f}, {y:.2f}) m" for x, y in stats[2:].T], color=(255, 255, 0)
-    )
-    worldmap = draw.draw_labelled_points(
-        worldmap, contacts, [f"g ({x:.2f}, {y:.2f}) m" for x, y in contacts_world], color=(0, 255, 255)
-    )
-    if not blobs:
-        worldmap = draw.caption(worldmap, "no objects detected")
+    q = cfg.jpeg_quality
+    io.write_image(o.warp_6_to_7, det.warp_6_to_7, jpeg_quality=q)
+    io.write_image(o.warp_7_to_6, det.warp_7_to_6, jpeg_quality=q)
+    io.write_image(o.diff, det.diff, jpeg_quality=q)
+    io.write_image(o.binary, (det.binary * 255).astype(np.uint8), jpeg_quality=q)
+    io.write_image(o.worldmap, worldmap, jpeg_quality=q)
+    io.write_mat(o.mat, {"imgpts": imgpts, "worldpts": worldpts, "H": wfit.H, "stats": det.stats})
+    io.write_labels(o.labels, det.labels)
+    io.write_json(o.metrics, metrics)
+    _record(job, img6, img7, p6, p7, det, worldmap, truth)
 
-    out = Path(args.out_dir)
-    io.write_image(out / "floor6_to_7.jpg", warp_6_to_7, jpeg_quality=cfg.jpeg_quality)
-    io.write_image(out / "floor7_to_6.jpg", warp_7_to_6, jpeg_quality=cfg.jpeg_quality)
-    io.write_image(out / "diffImage.jpg", diff, jpeg_quality=cfg.jpeg_quality)
-    io.write_image(out / "binaryDiffImage.jpg", (binary * 255).astype(np.uint8), jpeg_quality=cfg.jpeg_quality)
-    io.write_image(out / "worldmap.jpg", worldmap, jpeg_quality=cfg.jpeg_quality)
-    io.write_mat(out / "sec3_3.mat", {"imgpts": imgpts, "worldpts": worldpts, "H": H_world, "stats": stats})
-    io.write_labels(args.out_labels, lab)
-    io.write_json(args.out_metrics, metrics)
 
+def _world_map_image(img6, det):
+    """floor6 with each object's centroid ``c`` (yellow) and ground contact ``g`` (cyan) and
+    their world positions."""
+    from pipeline.common import draw
+
+    stats, contacts = det.stats, det.contacts
+    out = draw.draw_labelled_points(img6, stats[:2].T, [f"c ({x:.2f}, {y:.2f}) m" for x, y in stats[2:].T], color=(255, 255, 0))
+    out = draw.draw_labelled_points(out, contacts, [f"g ({x:.2f}, {y:.2f}) m" for x, y in det.contacts_world], color=(0, 255, 255))
+    return out if det.blobs else draw.caption(out, "no objects detected")
+
+
+def _record(job, img6, img7, p6, p7, det, worldmap, truth) -> None:
+    from pipeline import record
+
+    stage = job.stage
     views = ["floor6", "floor7", "floor7_to_6", "diff", "binary", "worldmap"]
-    with record.recording(
-        args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views(STAGE, views)
-    ) as rec:
-        record.log_image(rec, f"/{STAGE}/floor6/image", img6)
-        record.log_points(rec, f"/{STAGE}/floor6/image/floor_points", p6)
-        record.log_image(rec, f"/{STAGE}/floor7/image", img7)
-        record.log_points(rec, f"/{STAGE}/floor7/image/floor_points", p7)
-        record.log_image(rec, f"/{STAGE}/floor7_to_6/image", warp_7_to_6)
-        record.log_heatmap(rec, f"/{STAGE}/diff/image", diff.max(axis=2))
-        record.log_segmentation(rec, f"/{STAGE}/binary/image", lab)
-        record.log_points(
-            rec, f"/{STAGE}/binary/image/centroids", stats[:2].T, labels=[f"{k + 1}" for k in range(len(blobs))]
-        )
-        record.log_points(rec, f"/{STAGE}/binary/image/contacts", contacts, color=record.COLORS["predicted"])
-        record.log_image(rec, f"/{STAGE}/worldmap/image", worldmap)
-        record.log_world_map(rec, "/world/map", contacts_world, stats[2:].T, truth=truth)
-
-
-def cli(argv=None) -> None:
-    p = parser(STAGE, __doc__.splitlines()[0])
-    p.add_argument("--correspondences", required=True, help="the correspondences config slice as JSON")
-    p.add_argument("--scene-dir", required=True)
-    p.add_argument("--truth", type=optional_path, default=None)
-    p.add_argument("--masks", type=optional_path, default=None)
-    p.add_argument("--out-dir", required=True)
-    p.add_argument("--out-labels", required=True, help="the blob label image of floor6 (16-bit PNG)")
-    p.add_argument("--out-metrics", required=True)
-    p.add_argument("--recording", required=True)
-    args = p.parse_args(argv)
-    out = Path(args.out_dir)
-    files = [Path(args.out_labels)] + [
-        out / f
-        for f in (
-            "floor6_to_7.jpg",
-            "floor7_to_6.jpg",
-            "diffImage.jpg",
-            "binaryDiffImage.jpg",
-            "worldmap.jpg",
-            "sec3_3.mat",
-        )
-    ]
-    run(STAGE, main, args, files + [Path(args.out_metrics), Path(args.recording)])
-
-
-if __name__ == "__main__":
-    cli()
+    with record.recording(job.outputs.rrd, scene=job.scene, stage=stage, blueprint=record.image_views(stage, views)) as rec:
+        record.log_image(rec, f"/{stage}/floor6/image", img6)
+        record.log_points(rec, f"/{stage}/floor6/image/floor_points", p6)
+        record.log_image(rec, f"/{stage}/floor7/image", img7)
+        record.log_points(rec, f"/{stage}/floor7/image/floor_points", p7)
+        record.log_image(rec, f"/{stage}/floor7_to_6/image", det.warp_7_to_6)
+        record.log_heatmap(rec, f"/{stage}/diff/image", det.diff.max(axis=2))
+        record.log_segmentation(rec, f"/{stage}/binary/image", det.labels)
+        labels = [f"{k + 1}" for k in range(len(det.blobs))]
+        record.log_points(rec, f"/{stage}/binary/image/centroids", det.stats[:2].T, labels=labels)
+        record.log_points(rec, f"/{stage}/binary/image/contacts", det.contacts, color=record.COLORS["predicted"])
+        record.log_image(rec, f"/{stage}/worldmap/image", worldmap)
+        record.log_world_map(rec, "/world/map", det.contacts_world, det.stats[2:].T, truth=truth)

@@ -6,52 +6,76 @@ at ``overhead.px_per_m``, world ``X`` right and ``Y`` up.
 
 from __future__ import annotations
 
-from pathlib import Path
+import logging
 
-import numpy as np
+from pydantic import Field
 
-from pipeline import io, layout, record
-from pipeline.camera import PinholeCamera
-from pipeline.config import OverheadConfig, parse_slice
-from pipeline.geometry import apply_homography, rms
-from pipeline.metrics import tile_squareness
-from pipeline.overhead import fit_top_view, visible_tile_corners
-from pipeline.stages._cli import log, optional_path, parser, run
-from pipeline.warp import warp_to_canvas
+from pipeline import layout
+from pipeline.config import JpegQuality, MaxOutputPixels, Section
+from pipeline.workflow.declare import (
+    Memory,
+    Stage,
+    deliverable,
+    metrics,
+    recording,
+    scene_file,
+    truth,
+    upstream,
+)
 
-STAGE = "overhead"
+log = logging.getLogger("pipeline")
+
+class OverheadConfig(Section):
+    """Top-down view of ``floor2.jpg`` from its square tiles (seed §2.3.1)."""
+
+    #: resolution of the top view
+    px_per_m: float = Field(400.0, gt=1.0, le=10000.0)
+    #: floor margin shown around the clicked tile corners
+    margin_m: float = Field(0.31, ge=0.0, le=20.0)
+    refine: bool = True
+    max_output_pixels: MaxOutputPixels = 40_000_000
+    jpeg_quality: JpegQuality = 95
 
 
-def truth_corners(truth: dict, view: str, tile_size_m: float, span: int = 15):
-    """True tile corners visible in ``view``: indices ``(M, 2)``, pixels ``(M, 2)``."""
-    ij, (xy,) = visible_tile_corners([PinholeCamera.from_dict(truth["views"][view])], tile_size_m, 0.0, span)
-    return ij, xy
+
+STAGE = Stage(
+    name="overhead",
+    run="pipeline.stages.overhead:run",
+    config={"overhead": OverheadConfig},
+    scene_fields=("tile_size_m",),
+    inputs={
+        "floor2": scene_file(layout.FLOOR2),
+        "points": upstream("correspondences", "points"),
+        "truth": truth(layout.TRUTH_FLOORE),
+    },
+    outputs={
+        "top": deliverable("floor2_to_top.jpg", caption="overhead.rst", section="000 §2.3.1 overhead"),
+        "metrics": metrics(),
+        "rrd": recording(),
+    },
+    memory=Memory(400, 110),
+)
 
 
-def main(args) -> None:
-    cfg: OverheadConfig = parse_slice(OverheadConfig, args.params, STAGE)
-    tile = float(args.tile_size_m)
-    img = io.read_image(Path(args.scene_dir) / layout.FLOOR2)
-    clicks = io.read_json(args.points)["floor2_tiles"]
+def run(job) -> None:
+    import numpy as np
+
+    from pipeline import io
+    from pipeline.common.projective import rms
+    from pipeline.vision.overhead import fit_top_view, score_top_view
+    from pipeline.vision.warp import warp_to_canvas
+
+    cfg: OverheadConfig = job.config["overhead"]
+    tile = float(job.scene_fields["tile_size_m"])
+    img = io.read_image(job.inputs.floor2)
+    clicks = io.read_json(job.inputs.points)["floor2_tiles"]
     xy, ij = np.asarray(clicks["xy"], float), np.asarray(clicks["ij"], int)
     view = fit_top_view(
-        xy,
-        ij,
-        tile_size_m=tile,
-        px_per_m=cfg.px_per_m,
-        margin_m=cfg.margin_m,
-        max_pixels=cfg.max_output_pixels,
-        refine=cfg.refine,
+        xy, ij, tile_size_m=tile, px_per_m=cfg.px_per_m, margin_m=cfg.margin_m, max_pixels=cfg.max_output_pixels, refine=cfg.refine
     )
     H = view.H_top_from_img
     top, valid = warp_to_canvas(img, H, view.canvas, reference_point=xy.mean(axis=0))
-    log.info(
-        "top view %d x %d px at %.0f px/m from %d tile corners",
-        view.canvas.width,
-        view.canvas.height,
-        cfg.px_per_m,
-        len(xy),
-    )
+    log.info("top view %d x %d px at %.0f px/m from %d tile corners", view.canvas.width, view.canvas.height, cfg.px_per_m, len(xy))
 
     metrics = {
         "n_points": len(xy),
@@ -62,51 +86,35 @@ def main(args) -> None:
         "canvas": {"width": view.canvas.width, "height": view.canvas.height},
         "covered_pct": 100.0 * float(valid.mean()),
     }
-    if args.truth:
-        truth = io.read_json(args.truth)
-        t_ij, t_xy = truth_corners(truth, "floor2", tile)
-        src = "truth"
-    else:
-        t_ij, t_xy = ij, xy
-        src = "clicked"
-    rect = apply_homography(H, t_xy)
-    sq, n_tiles = tile_squareness({(int(i), int(j)): p for (i, j), p in zip(t_ij, rect)})
-    metrics.update({"tile_squareness_error": sq, "tile_squareness_tiles": n_tiles, "tile_squareness_source": src})
-    if args.truth:
-        ideal = apply_homography(view.A_top_from_world, t_ij * tile)
-        metrics["top_view_corner_error_m"] = rms(np.linalg.norm(rect - ideal, axis=1)) / cfg.px_per_m
-    log.info("tile squareness error %.4f over %d tiles (%s corners)", sq, n_tiles, src)
+    truth = io.read_json(job.inputs.truth) if job.inputs.truth else None
+    metrics.update(score_top_view(view, xy, ij, tile, cfg.px_per_m, truth, "floor2"))
+    log.info(
+        "tile squareness error %.4f over %d tiles (%s corners)",
+        metrics["tile_squareness_error"],
+        metrics["tile_squareness_tiles"],
+        metrics["tile_squareness_source"],
+    )
+    io.write_image(job.outputs.top, top, jpeg_quality=cfg.jpeg_quality)
+    io.write_json(job.outputs.metrics, metrics)
+    _record(job, img, top, xy, ij, view, tile)
 
-    io.write_image(args.out_top, top, jpeg_quality=cfg.jpeg_quality)
-    io.write_json(args.out_metrics, metrics)
+
+def _record(job, img, top, xy, ij, view, tile) -> None:
+    from pipeline import record
+    from pipeline.common.projective import apply_homography
+
+    stage, H = job.stage, view.H_top_from_img
     with record.recording(
-        args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views(STAGE, ["floor2", "floor2_to_top"])
+        job.outputs.rrd, scene=job.scene, stage=stage, blueprint=record.image_views(stage, ["floor2", "floor2_to_top"])
     ) as rec:
-        record.log_image(rec, f"/{STAGE}/floor2/image", img)
-        record.log_points(rec, f"/{STAGE}/floor2/image/tile_corners", xy, labels=[f"({i},{j})" for i, j in ij])
-        record.log_image(rec, f"/{STAGE}/floor2_to_top/image", top)
-        record.log_points(rec, f"/{STAGE}/floor2_to_top/image/tile_corners", apply_homography(H, xy))
+        record.log_image(rec, f"/{stage}/floor2/image", img)
+        record.log_points(rec, f"/{stage}/floor2/image/tile_corners", xy, labels=[f"({i},{j})" for i, j in ij])
+        record.log_image(rec, f"/{stage}/floor2_to_top/image", top)
+        record.log_points(rec, f"/{stage}/floor2_to_top/image/tile_corners", apply_homography(H, xy))
         record.log_points(
             rec,
-            f"/{STAGE}/floor2_to_top/image/ideal_corners",
+            f"/{stage}/floor2_to_top/image/ideal_corners",
             apply_homography(view.A_top_from_world, ij * tile),
             color=record.COLORS["truth"],
             radius=2.0,
         )
-
-
-def cli(argv=None) -> None:
-    p = parser(STAGE, __doc__.splitlines()[0])
-    p.add_argument("--scene-dir", required=True)
-    p.add_argument("--points", required=True)
-    p.add_argument("--tile-size-m", required=True, type=float)
-    p.add_argument("--truth", type=optional_path, default=None)
-    p.add_argument("--out-top", required=True)
-    p.add_argument("--out-metrics", required=True)
-    p.add_argument("--recording", required=True)
-    args = p.parse_args(argv)
-    run(STAGE, main, args, [Path(args.out_top), Path(args.out_metrics), Path(args.recording)])
-
-
-if __name__ == "__main__":
-    cli()

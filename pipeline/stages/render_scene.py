@@ -1,90 +1,172 @@
-"""Stage: render a synthetic scene into the scene-folder layout, with its truth.
+"""Stages: render a synthetic scene into the scene-folder layout, with its truth.
 
-Writes the photographs (JPEG), the simulated clicks (CSV) and ``truth/*.json`` into
-``--out-dir``, and a recording of the cameras above the floor.
+``render_floore`` writes Floor-E's floor views (JPEG), the simulated clicks (CSV) and
+``truth/floore.json`` with the object masks; ``render_checks`` the calibration views;
+``render_panorama`` the skyline pair and its ideal panorama; ``render_worksheet`` the seed-001
+webcam photograph. Each also writes a recording of what it rendered.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
+import logging
 
-import numpy as np
+from pydantic import Field
 
-from pipeline import draw, io, layout, record
-from pipeline.camera import PinholeCamera, project_points
-from pipeline.config import (
-    RenderConfig,
-    RenderWorksheetConfig,
-    SyntheticScene,
-    parse_slice,
+from pipeline import layout
+from pipeline.config import JpegQuality, Section
+from pipeline.workflow.declare import Memory, Stage, recording, scene_output
+
+log = logging.getLogger("pipeline")
+
+class RenderConfig(Section):
+    """The embedded world's camera and sensor (synthetic scenes only)."""
+
+    image_width: int = Field(640, ge=64, le=8192)
+    image_height: int = Field(480, ge=48, le=8192)
+    #: focal length for a 640-pixel-wide image (70 degrees horizontal field of view);
+    #: scaled with ``image_width``
+    focal_px: float = Field(460.0, gt=10.0, le=20000.0)
+    #: samples per pixel per axis; 2 x 2 removes visible aliasing of the grout lines
+    supersample: int = Field(2, ge=1, le=8)
+    #: additive sensor noise, 8-bit digital numbers (a webcam in room light: 1 to 3)
+    noise_sigma: float = Field(1.5, ge=0.0, le=50.0)
+    #: relative brightness loss at the image corners
+    vignetting: float = Field(0.10, ge=0.0, le=0.9)
+    #: quality of the scene's JPEG photographs
+    jpeg_quality: JpegQuality = 92
+    #: Floor-E's lens distortion (OpenCV k1, k2, p1, p2, k3): a mild barrel, about 4 px at
+    #: the image corners at 640 x 480
+    distortion: tuple[float, float, float, float, float] = (-0.015, 0.003, 0.0004, -0.0003, 0.0)
+    #: simulated manual clicks per correspondence file (more than the 4 of a minimal fit)
+    n_clicks: int = Field(12, ge=4, le=200)
+    #: click noise per coordinate, pixels (a careful person with cpselect: about 0.5 px)
+    click_noise_px: float = Field(0.5, ge=0.0, le=20.0)
+    #: clicked points keep at least this distance from the image border
+    click_margin_px: float = Field(12.0, ge=0.0, le=200.0)
+
+
+class RenderWorksheetConfig(Section):
+    """The webcam photograph of the worksheet (synthetic worksheet scenes only). Its geometry is
+    fixed by the seed's nine printed pixel / ruler pairs (a 1280 x 720 image)."""
+
+    supersample: int = Field(2, ge=1, le=8)
+    #: a laptop webcam is noisier than the robot's camera
+    noise_sigma: float = Field(2.0, ge=0.0, le=50.0)
+    vignetting: float = Field(0.15, ge=0.0, le=0.9)
+    jpeg_quality: JpegQuality = 90
+
+
+
+#: the renderer traces every sample: its memory grows with the supersampled pixel count
+RENDER_MEMORY = Memory(600, 250)
+SYNTHETIC = ("synthetic",)
+
+
+def _outputs(names) -> dict:
+    return {name.replace("/", "_").replace(".", "_"): scene_output(name) for name in names}
+
+
+STAGES = (
+    Stage(
+        name="render_floore",
+        run="pipeline.stages.render_scene:run_floore",
+        config={"render": RenderConfig},
+        sources=SYNTHETIC,
+        scene_fields=("seed", "tile_size_m"),
+        outputs={**_outputs(layout.RENDERED_FLOORE), "rrd": recording("scene.rrd")},
+        memory=RENDER_MEMORY,
+    ),
+    Stage(
+        name="render_checks",
+        run="pipeline.stages.render_scene:run_checks",
+        config={"render": RenderConfig},
+        sources=SYNTHETIC,
+        scene_fields=("seed", "tile_size_m"),
+        outputs={**_outputs(layout.RENDERED_CHECKS), "rrd": recording("scene_checks.rrd")},
+        memory=RENDER_MEMORY,
+    ),
+    Stage(
+        name="render_panorama",
+        run="pipeline.stages.render_scene:run_panorama",
+        config={"render": RenderConfig},
+        sources=SYNTHETIC,
+        scene_fields=("seed",),
+        outputs={**_outputs(layout.RENDERED_PANORAMA), "rrd": recording("scene_panorama.rrd")},
+        memory=RENDER_MEMORY,
+    ),
+    Stage(
+        name="render_worksheet",
+        run="pipeline.stages.render_scene:run_worksheet",
+        config={"render_worksheet": RenderWorksheetConfig},
+        kinds=("worksheet",),
+        sources=SYNTHETIC,
+        scene_fields=("seed",),
+        outputs={**_outputs(layout.RENDERED_WORKSHEET), "rrd": recording("scene.rrd")},
+        memory=RENDER_MEMORY,
+    ),
 )
-from pipeline.geometry import apply_homography
-from pipeline.render.checks import build_checks
-from pipeline.render.floore import build_floore, floor_camera
-from pipeline.render.raycast import SensorModel
-from pipeline.render.skyline import build_panorama
-from pipeline.render.worksheet import build_worksheet
-from pipeline.stages._cli import log, parser, run
-
-STAGE = "scene"
 
 
-def floore_camera_settings(args) -> tuple[RenderConfig, float, SensorModel]:
-    """The render slice, Floor-E's focal length at the configured width, and its sensor."""
-    cfg: RenderConfig = parse_slice(RenderConfig, args.params, "render")
+def _scene_dir(job):
+    """The scene folder the renderer writes (the folder of its truth file)."""
+    return job.outputs.rrd.parent.parent / "scene"
+
+
+def _camera_settings(cfg: RenderConfig):
+    """Floor-E's focal length at the configured width, and its sensor."""
+    from pipeline.render.raycast import SensorModel
+
     sensor = SensorModel(vignetting=cfg.vignetting, noise_sigma=cfg.noise_sigma, supersample=cfg.supersample)
-    return cfg, cfg.focal_px * cfg.image_width / 640.0, sensor
+    return cfg.focal_px * cfg.image_width / 640.0, sensor
 
 
-def render_floore(args, scene: SyntheticScene, out: Path) -> None:
-    cfg, focal, sensor = floore_camera_settings(args)
-    log.info(
-        "rendering Floor-E's floor views at %d x %d, %d samples per pixel",
-        cfg.image_width,
-        cfg.image_height,
-        cfg.supersample**2,
-    )
+def run_floore(job) -> None:
+    from pipeline import io
+    from pipeline.render.floore import build_floore
+
+    cfg: RenderConfig = job.config["render"]
+    seed, tile = job.scene_fields["seed"], job.scene_fields["tile_size_m"]
+    out = _scene_dir(job)
+    focal, sensor = _camera_settings(cfg)
+    log.info("rendering Floor-E's floor views at %d x %d, %d samples per pixel", cfg.image_width, cfg.image_height, cfg.supersample**2)
     rendered = build_floore(
-        seed=scene.seed,
-        width=cfg.image_width,
-        height=cfg.image_height,
-        focal_px=focal,
-        tile_size_m=scene.tile_size_m,
-        sensor=sensor,
-        n_points=cfg.n_clicks,
-        click_noise_px=cfg.click_noise_px,
-        margin_px=cfg.click_margin_px,
-        dist=cfg.distortion,
-    )
+        seed=seed, width=cfg.image_width, height=cfg.image_height, focal_px=focal, tile_size_m=tile, sensor=sensor,
+        n_points=cfg.n_clicks, click_noise_px=cfg.click_noise_px, margin_px=cfg.click_margin_px, dist=cfg.distortion,
+    )  # fmt: skip
     for name, image in rendered.images.items():
         io.write_image(out / f"{name}.jpg", image, jpeg_quality=cfg.jpeg_quality)
         log.info("wrote %s.jpg", name)
     for name, clicks in rendered.clicks.items():
         io.write_csv(out / "correspondences" / f"{name}.csv", clicks.columns, clicks.rows)
-    io.write_image(
-        out / layout.FLOOR6_WORLD, world_frame_image(rendered, scene.tile_size_m), jpeg_quality=cfg.jpeg_quality
-    )
+    io.write_image(out / layout.FLOOR6_WORLD, world_frame_image(rendered, tile), jpeg_quality=cfg.jpeg_quality)
     io.write_json(out / layout.TRUTH_FLOORE, rendered.truth)
     io.write_masks(out / layout.TRUTH_MASKS, {f"{v}/{o}": m for v, ms in rendered.masks.items() for o, m in ms.items()})
+    _record_floore(job, rendered, seed, tile)
 
-    with record.recording(
-        args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views("world", [], with_world=True)
-    ) as rec:
-        record.log_floor_grid(rec, "/world/floor", scene.tile_size_m, (-1, 10), (-2, 10))
+
+def _record_floore(job, rendered, seed, tile) -> None:
+    from pipeline import record
+    from pipeline.common.camera import PinholeCamera
+
+    blueprint = record.image_views("world", [], with_world=True)
+    with record.recording(job.outputs.rrd, scene=job.scene, stage="scene", blueprint=blueprint) as rec:
+        record.log_floor_grid(rec, "/world/floor", tile, (-1, 10), (-2, 10))
         for name, cam in rendered.truth["views"].items():
             record.log_camera(rec, f"/world/camera/{name}", PinholeCamera.from_dict(cam), rendered.images[name])
         clicks = rendered.clicks["floor2_floor3"].rows
         record.log_points(rec, "/world/camera/floor2/image/clicks", clicks[:, :2])
         record.log_points(rec, "/world/camera/floor3/image/clicks", clicks[:, 2:])
-        record.log_text(
-            rec,
-            "/scene/summary",
-            f"Seed {scene.seed}; views: {', '.join(rendered.images)}; {len(clicks)} clicks per pair.",
-        )
+        text = f"Seed {seed}; views: {', '.join(rendered.images)}; {len(clicks)} clicks per pair."
+        record.log_text(rec, "/scene/summary", text)
 
 
-def world_frame_image(rendered, tile_size_m: float) -> np.ndarray:
+def world_frame_image(rendered, tile_size_m: float):
     """floor6.jpg with the world origin and axes (two tiles long) drawn on the floor."""
+    import numpy as np
+
+    from pipeline.common import draw
+    from pipeline.common.camera import PinholeCamera, project_points
+
     cam = PinholeCamera.from_dict(rendered.truth["views"]["floor6"])
     o = np.asarray(rendered.truth["world_frame"]["origin_floor_m"])
     pts = np.array([[o[0], o[1], 0], [o[0] + 2 * tile_size_m, o[1], 0], [o[0], o[1] + 2 * tile_size_m, 0]])
@@ -92,104 +174,71 @@ def world_frame_image(rendered, tile_size_m: float) -> np.ndarray:
     return draw.draw_axes(rendered.images["floor6"], px[0], px[1], px[2])
 
 
-def render_sheet(args, scene: SyntheticScene, out: Path) -> None:
-    cfg: RenderWorksheetConfig = parse_slice(RenderWorksheetConfig, args.params, "render_worksheet")
+def run_worksheet(job) -> None:
+    import numpy as np
+
+    from pipeline import io, record
+    from pipeline.common.projective import apply_homography
+    from pipeline.render.raycast import SensorModel
+    from pipeline.render.worksheet import build_worksheet
+
+    cfg: RenderWorksheetConfig = job.config["render_worksheet"]
     sensor = SensorModel(vignetting=cfg.vignetting, noise_sigma=cfg.noise_sigma, supersample=cfg.supersample)
     log.info("rendering the worksheet photograph, %d samples per pixel", cfg.supersample**2)
-    rendered = build_worksheet(seed=scene.seed, sensor=sensor)
+    rendered = build_worksheet(seed=job.scene_fields["seed"], sensor=sensor)
+    out = _scene_dir(job)
     io.write_image(out / layout.SHEET, rendered.images["sheet"], jpeg_quality=cfg.jpeg_quality)
     io.write_json(out / layout.TRUTH_WORKSHEET, rendered.truth)
-    with record.recording(
-        args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views(STAGE, ["sheet"])
-    ) as rec:
-        record.log_image(rec, f"/{STAGE}/sheet/image", rendered.images["sheet"])
+    with record.recording(job.outputs.rrd, scene=job.scene, stage="scene", blueprint=record.image_views("scene", ["sheet"])) as rec:
+        record.log_image(rec, "/scene/sheet/image", rendered.images["sheet"])
         H_px = np.asarray(rendered.truth["H_px_from_sheet"])
         centres = np.array([s["center_cm"] for s in rendered.truth["shapes"]])
-        record.log_points(
-            rec,
-            f"/{STAGE}/sheet/image/truth",
-            apply_homography(H_px, centres),
-            color=record.COLORS["truth"],
-            labels=[s["name"] for s in rendered.truth["shapes"]],
-        )
+        names = [s["name"] for s in rendered.truth["shapes"]]
+        record.log_points(rec, "/scene/sheet/image/truth", apply_homography(H_px, centres), color=record.COLORS["truth"], labels=names)
 
 
-def render_checks(args, scene: SyntheticScene, out: Path) -> None:
-    cfg, focal, sensor = floore_camera_settings(args)
+def run_checks(job) -> None:
+    from pipeline import io, record
+    from pipeline.render.checks import build_checks
+    from pipeline.render.floore import floor_camera
+
+    cfg: RenderConfig = job.config["render"]
+    focal, sensor = _camera_settings(cfg)
+    tile = job.scene_fields["tile_size_m"]
     camera = floor_camera("floor6", cfg.image_width, cfg.image_height, focal, cfg.distortion)
     log.info("rendering the calibration views with floor6's camera")
-    rendered = build_checks(seed=scene.seed, camera=camera, tile_size_m=scene.tile_size_m, sensor=sensor)
+    rendered = build_checks(seed=job.scene_fields["seed"], camera=camera, tile_size_m=tile, sensor=sensor)
+    out = _scene_dir(job)
     for name, image in rendered.images.items():
         io.write_image(out / f"{name}.jpg", image, jpeg_quality=cfg.jpeg_quality)
         log.info("wrote %s.jpg", name)
     io.write_json(out / layout.TRUTH_CALIBRATION, rendered.truth)
-    with record.recording(
-        args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views("world", [], with_world=True)
-    ) as rec:
+    blueprint = record.image_views("world", [], with_world=True)
+    with record.recording(job.outputs.rrd, scene=job.scene, stage="scene", blueprint=blueprint) as rec:
         record.log_camera(rec, "/world/camera/floore", camera, rendered.images["check_ext"])
-        record.log_floor_grid(rec, "/world/floor", scene.tile_size_m, (-1, 10), (-2, 10))
+        record.log_floor_grid(rec, "/world/floor", tile, (-1, 10), (-2, 10))
 
 
-def render_pano(args, scene: SyntheticScene, out: Path) -> None:
-    cfg, focal, sensor = floore_camera_settings(args)
+def run_panorama(job) -> None:
+    from pipeline import io, record
+    from pipeline.render.skyline import build_panorama
+
+    cfg: RenderConfig = job.config["render"]
+    focal, sensor = _camera_settings(cfg)
     log.info("rendering the skyline pair and the ideal panorama")
     rendered = build_panorama(
-        seed=scene.seed,
-        width=cfg.image_width,
-        height=cfg.image_height,
-        focal_px=focal,
-        sensor=sensor,
-        n_points=cfg.n_clicks,
-        click_noise_px=cfg.click_noise_px,
-        margin_px=cfg.click_margin_px,
-    )
+        seed=job.scene_fields["seed"], width=cfg.image_width, height=cfg.image_height, focal_px=focal, sensor=sensor,
+        n_points=cfg.n_clicks, click_noise_px=cfg.click_noise_px, margin_px=cfg.click_margin_px,
+    )  # fmt: skip
+    out = _scene_dir(job)
     io.write_image(out / layout.LEFT, rendered.images["left"], jpeg_quality=cfg.jpeg_quality)
     io.write_image(out / layout.RIGHT, rendered.images["right"], jpeg_quality=cfg.jpeg_quality)
     io.write_image(out / layout.TRUTH_PANORAMA_IDEAL, rendered.images["panorama_ideal"])
     clicks = rendered.clicks["left_right"]
     io.write_csv(out / layout.LEFT_RIGHT, clicks.columns, clicks.rows)
     io.write_json(out / layout.TRUTH_PANORAMA, rendered.truth)
-    with record.recording(
-        args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views(STAGE, ["left", "right", "ideal"])
-    ) as rec:
-        record.log_image(rec, f"/{STAGE}/left/image", rendered.images["left"])
-        record.log_image(rec, f"/{STAGE}/right/image", rendered.images["right"])
-        record.log_image(rec, f"/{STAGE}/ideal/image", rendered.images["panorama_ideal"])
-
-
-def main(args) -> None:
-    scene: SyntheticScene = parse_slice(SyntheticScene, args.scene_params, f"scenes.{args.scene}")
-    out = Path(args.out_dir)
-    if scene.kind == "worksheet":
-        render_sheet(args, scene, out)
-    elif args.part == "checks":
-        render_checks(args, scene, out)
-    elif args.part == "panorama":
-        render_pano(args, scene, out)
-    else:
-        render_floore(args, scene, out)
-
-
-def cli(argv=None) -> None:
-    p = parser(STAGE, __doc__.splitlines()[0])
-    p.add_argument("--scene-params", required=True)
-    p.add_argument(
-        "--part",
-        choices=("views", "checks", "panorama"),
-        default="views",
-        help="floore scenes: the floor views, the calibration views or the panorama pair",
-    )
-    p.add_argument("--out-dir", required=True)
-    p.add_argument("--recording", required=True)
-    args = p.parse_args(argv)
-    files = {
-        "views": layout.RENDERED_FLOORE + layout.RENDERED_WORKSHEET,
-        "checks": layout.RENDERED_CHECKS,
-        "panorama": layout.RENDERED_PANORAMA,
-    }[args.part]
-    outs = [Path(args.out_dir) / f for f in files] + [Path(args.recording)]
-    run(STAGE, main, args, outs)
-
-
-if __name__ == "__main__":
-    cli()
+    views = ["left", "right", "ideal"]
+    with record.recording(job.outputs.rrd, scene=job.scene, stage="scene", blueprint=record.image_views("scene", views)) as rec:
+        record.log_image(rec, "/scene/left/image", rendered.images["left"])
+        record.log_image(rec, "/scene/right/image", rendered.images["right"])
+        record.log_image(rec, "/scene/ideal/image", rendered.images["panorama_ideal"])

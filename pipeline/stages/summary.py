@@ -1,15 +1,39 @@
-"""Stage: the run's summary of a scene: every metric as one table row (for Snakemake's report),
-or the scene's default Rerun blueprint (one tab per stage)."""
+"""Stages: the run's summary of a scene: every metric as one table row (for Snakemake's
+report), and the scene's default Rerun blueprint (one tab per stage)."""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
-from pipeline import io, record
-from pipeline.stages._cli import parser, run
+from pipeline.workflow.declare import Memory, Stage, inputs_from, metrics, recording
 
-STAGE = "summary"
+ALL_KINDS = ("floore", "worksheet", "calibration", "panorama")
+
+
+def _metrics_files(ctx) -> list[str]:
+    return ctx.plan.scene_targets(ctx.name, folder="metrics", suffix=".json")
+
+
+STAGES = (
+    Stage(
+        name="metrics_table",
+        run="pipeline.stages.summary:run_table",
+        kinds=ALL_KINDS,
+        summary=True,
+        inputs={"metrics": inputs_from(_metrics_files)},
+        outputs={"table": metrics("summary.tsv", caption="metrics.rst", section="metrics")},
+        memory=Memory(300),
+    ),
+    Stage(
+        name="blueprint",
+        run="pipeline.stages.summary:run_blueprint",
+        kinds=ALL_KINDS,
+        summary=True,
+        outputs={"rbl": recording("blueprint.rbl")},
+        params=lambda ctx: {"stages": ctx.plan.recorded_stages(ctx.name)},
+        memory=Memory(300),
+    ),
+)
 
 
 def flatten(prefix: str, value, rows: list) -> None:
@@ -24,27 +48,18 @@ def flatten(prefix: str, value, rows: list) -> None:
         rows.append((prefix, json.dumps(value) if isinstance(value, list) else value))
 
 
-def main(args) -> None:
-    if args.blueprint:
-        record.save_run_blueprint(args.blueprint, [s for s in args.stages.split(",") if s])
-        return
+def run_table(job) -> None:
+    from pipeline import io
+
     lines = ["stage\tmetric\tvalue"]
-    for path in args.metrics:
+    for path in job.inputs.metrics:
         rows: list = []
         flatten("", io.read_json(path), rows)
-        lines += [f"{Path(path).stem}\t{k}\t{v}" for k, v in rows]
-    io.write_text(args.out, "\n".join(lines) + "\n")
+        lines += [f"{path.stem}\t{k}\t{v}" for k, v in rows]
+    io.write_text(job.outputs.table, "\n".join(lines) + "\n")
 
 
-def cli(argv=None) -> None:
-    p = parser(STAGE, __doc__.splitlines()[0])
-    p.add_argument("--out", default=None, help="the metrics table (TSV)")
-    p.add_argument("--blueprint", default=None, help="write the scene's blueprint (.rbl) instead")
-    p.add_argument("--stages", default="", help="comma-separated stage names (blueprint tabs)")
-    p.add_argument("metrics", nargs="*", help="the stages' metrics JSON files")
-    args = p.parse_args(argv)
-    run(STAGE, main, args, [Path(a) for a in (args.out, args.blueprint) if a])
+def run_blueprint(job) -> None:
+    from pipeline import record
 
-
-if __name__ == "__main__":
-    cli()
+    record.save_run_blueprint(job.outputs.rbl, job.params["stages"])

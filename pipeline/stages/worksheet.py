@@ -9,239 +9,241 @@ seed's figures 7, 9 and 11) and ``paper_comparison.md`` (the seed's printed valu
 
 from __future__ import annotations
 
-from pathlib import Path
+import logging
+from typing import Literal
 
-import numpy as np
+from pydantic import Field, field_validator
 
-from pipeline import draw, io, layout, record, seed001
-from pipeline.config import ArmConfig, WorksheetConfig, parse_slice
-from pipeline.errors import InputFileError
-from pipeline.geometry import compute_homography, normalize_homography, rms
-from pipeline.kinematics import inverse_kinematics, reach_annulus
-from pipeline.stages._cli import log, optional_path, parser, run
-from pipeline.worksheet import (
-    CHANNEL,
-    color_mask,
-    find_shapes,
-    fit_sheet_homography,
-    order_reference_circles,
-    select_target,
-    sheet_positions,
+from pipeline import layout
+from pipeline.config import JpegQuality, Section
+from pipeline.workflow.declare import (
+    Memory,
+    Stage,
+    deliverable,
+    metrics,
+    recording,
+    scene_file,
+    truth,
 )
 
-STAGE = "worksheet"
+log = logging.getLogger("pipeline")
+
+Color = Literal["red", "green", "blue"]
 
 
-def detect(img, cfg: WorksheetConfig):
-    shapes = []
+Point2 = tuple[float, float]
+
+
+class TargetConfig(Section):
+    """A shape the arm is sent to: the detected shape of this colour and kind nearest to
+    ``ruler_cm`` (the position measured on the printed sheet)."""
+
+    name: str = Field(pattern=r"^[A-Za-z0-9_]+$")
+    color: Color
+    kind: Literal["circle", "rectangle"]
+    ruler_cm: Point2
+
+
+class ColorThresholds(Section):
+    """Chromaticity thresholds of the seed's ``getColor`` (it uses 0.45 for every colour)."""
+
+    red: float = Field(0.45, gt=1 / 3, lt=1.0)
+    green: float = Field(0.45, gt=1 / 3, lt=1.0)
+    blue: float = Field(0.45, gt=1 / 3, lt=1.0)
+
+
+SEED_TARGETS = (
+    TargetConfig(name="red_rectangle", color="red", kind="rectangle", ruler_cm=(20.1, 15.6)),
+    TargetConfig(name="green_rectangle", color="green", kind="rectangle", ruler_cm=(6.8, 14.6)),
+    TargetConfig(name="red_circle", color="red", kind="circle", ruler_cm=(7.4, 19.0)),
+)
+
+
+class WorksheetConfig(Section):
+    """Worksheet mapping (seed 001): colour segmentation, the nine reference circles, targets."""
+
+    #: ruler positions of the nine blue reference circles, in order (the seed's values)
+    reference_circles_cm: tuple[Point2, ...] = Field(
+        default=(
+            (25.2, 1.3),
+            (13.2, 1.3),
+            (1.0, 1.3),
+            (25.2, 12.0),
+            (12.8, 12.4),
+            (1.3, 12.0),
+            (25.2, 20.5),
+            (12.0, 20.7),
+            (1.4, 20.5),
+        ),
+        min_length=9,
+        max_length=9,
+    )
+    thresholds: ColorThresholds = ColorThresholds()
+    #: regions smaller than this are noise, not shapes (a 1.6 cm circle covers ~1800 px)
+    min_area_px: int = Field(150, ge=1, le=10**7)
+    #: ``4 pi A / P^2`` at or above this is a circle (disc 1.0, square 0.785, 3 x 2 rectangle 0.75)
+    circularity_min: float = Field(0.86, gt=0.0, le=1.0)
+    #: image directions of the sheet's +x and +y axes (the seed's webcam: right and up)
+    x_dir_px: Point2 = (1.0, 0.0)
+    y_dir_px: Point2 = (0.0, -1.0)
+    #: a reference circle further than this from the fitted homography stops the stage
+    max_reference_residual_cm: float = Field(0.6, gt=0.0, le=10.0)
+    #: a target's detected shape must lie within this of its ruler position
+    max_target_offset_cm: float = Field(2.0, gt=0.0, le=50.0)
+    targets: tuple[TargetConfig, ...] = SEED_TARGETS
+    jpeg_quality: JpegQuality = 95
+
+    @field_validator("targets")
+    @classmethod
+    def _unique_names(cls, targets):
+        names = [t.name for t in targets]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"target names must be unique; repeated: {sorted(dup)}")
+        return targets
+
+
+class ArmConfig(Section):
+    """The two-link arm of seed 001 (lengths in cm, its unit)."""
+
+    L1_cm: float = Field(15.0, gt=0.0, le=1000.0)
+    L2_cm: float = Field(15.0, gt=0.0, le=1000.0)
+    #: ``plus``: sin(theta2) >= 0, the seed's formula; ``minus``: the other elbow
+    elbow: Literal["plus", "minus"] = "plus"
+    #: targets this close to the rim of the reachable annulus are refused (elbow singularity)
+    rim_tol_cm: float = Field(1e-3, ge=0.0, le=10.0)
+
+
+
+def _arm_figures(ctx) -> list[str]:
+    return [f"arm_{t.name}.png" for t in ctx.section("worksheet").targets]
+
+
+STAGE = Stage(
+    name="worksheet",
+    run="pipeline.stages.worksheet:run",
+    config={"worksheet": WorksheetConfig, "arm": ArmConfig},
+    kinds=("worksheet",),
+    inputs={"sheet": scene_file(layout.SHEET), "truth": truth(layout.TRUTH_WORKSHEET)},
+    outputs={
+        "homography": deliverable("sheet_homography.txt"),
+        "shapes": deliverable("shapes.csv"),
+        "angles": deliverable("joint_angles.csv"),
+        "comparison": deliverable("paper_comparison.md"),
+        "arms": deliverable(_arm_figures, caption="worksheet.rst", section="001 worksheet and IK"),
+        "metrics": metrics(),
+        "rrd": recording(),
+    },
+    memory=Memory(450, 150),
+)
+
+
+def run(job) -> None:
+    import numpy as np
+
+    from pipeline import io
+    from pipeline.arm.kinematics import reach_annulus
+    from pipeline.arm.targets import (
+        angles_csv,
+        paper_comparison,
+        shapes_csv,
+        solve_targets,
+    )
+    from pipeline.common.projective import rms
+    from pipeline.vision.scoring import score_targets
+    from pipeline.vision.worksheet import (
+        CHANNEL,
+        detect_shapes,
+        fit_reference_circles,
+        sheet_positions,
+    )
+
+    cfg: WorksheetConfig = job.config["worksheet"]
+    arm: ArmConfig = job.config["arm"]
+    img = io.read_image(job.inputs.sheet)
+    shapes = detect_shapes(
+        img, cfg.thresholds.model_dump(), min_area_px=cfg.min_area_px, circularity_min=cfg.circularity_min
+    )
     for color in CHANNEL:
-        mask = color_mask(img, color, getattr(cfg.thresholds, color))
-        found = find_shapes(mask, color, min_area_px=cfg.min_area_px, circularity_min=cfg.circularity_min)
-        log.info("%s: %d shapes (%d circles)", color, len(found), sum(s.kind == "circle" for s in found))
-        shapes += found
-    return shapes
-
-
-def reference_fit(shapes, cfg: WorksheetConfig, source: str):
+        mine = [s for s in shapes if s.color == color]
+        log.info("%s: %d shapes (%d circles)", color, len(mine), sum(s.kind == "circle" for s in mine))
+    hint = (
+        f" (tune worksheet.thresholds.blue = {cfg.thresholds.blue:g}, worksheet.min_area_px, worksheet.circularity_min)"
+    )
     refs = np.asarray(cfg.reference_circles_cm, float)
-    blue = np.array([s.uv for s in shapes if s.color == "blue" and s.kind == "circle"]).reshape(-1, 2)
-    if len(blue) != len(refs):
-        raise InputFileError(
-            f"{source}: found {len(blue)} blue circles; expected exactly {len(refs)} reference circles "
-            f"(tune worksheet.thresholds.blue = {cfg.thresholds.blue:g}, worksheet.min_area_px, worksheet.circularity_min)"
-        )
-    ordered = order_reference_circles(blue, refs, x_dir_px=cfg.x_dir_px, y_dir_px=cfg.y_dir_px)
-    return ordered, refs, fit_sheet_homography(ordered, refs, max_residual_cm=cfg.max_reference_residual_cm)
-
-
-def solve_targets(shapes, sheet_cm, cfg: WorksheetConfig, arm: ArmConfig):
-    rows = []
-    for t in cfg.targets:
-        match = select_target(
-            shapes, sheet_cm, color=t.color, kind=t.kind, ruler_cm=t.ruler_cm, max_offset_cm=cfg.max_target_offset_cm
-        )
-        row = {"target": t.name, "color": t.color, "kind": t.kind, "ruler_cm": list(t.ruler_cm)}
-        if not match:
-            row.update(status="refused", reason=match.reason)
-            rows.append(row)
-            continue
-        x, y = match.sheet_cm
-        sol = inverse_kinematics(x, y, arm.L1_cm, arm.L2_cm, elbow=arm.elbow, rim_tol=arm.rim_tol_cm)
-        row.update(uv=list(match.shape.uv), sheet_cm=[float(x), float(y)])
-        if not sol:
-            row.update(status="refused", reason=sol.reason)
-        else:
-            row.update(
-                status="ok",
-                reason="ok",
-                q_deg=np.degrees(sol.q).tolist(),
-                q_other_deg=np.degrees(sol.q_other).tolist(),
-                fk_error_cm=sol.fk_error,
-                q=sol.q.tolist(),
-            )
-        rows.append(row)
-        log.info("target %s: %s", t.name, row["reason"] if row["status"] != "ok" else f"({x:.3f}, {y:.3f}) cm")
-    return rows
-
-
-def shapes_csv(shapes, sheet_cm) -> str:
-    lines = ["color,kind,u_px,v_px,x_cm,y_cm,area_px,circularity"]
-    for s, (x, y) in zip(shapes, sheet_cm):
-        lines.append(f"{s.color},{s.kind},{s.uv[0]:.3f},{s.uv[1]:.3f},{x:.4f},{y:.4f},{s.area_px},{s.circularity:.3f}")
-    return "\n".join(lines) + "\n"
-
-
-def angles_csv(rows) -> str:
-    lines = ["target,status,x_cm,y_cm,theta1_deg,theta2_deg,other_theta1_deg,other_theta2_deg,fk_error_cm,reason"]
-    for r in rows:
-        if r["status"] == "ok":
-            (x, y), (a, b), (c, d) = r["sheet_cm"], r["q_deg"], r["q_other_deg"]
-            lines.append(f"{r['target']},ok,{x:.4f},{y:.4f},{a:.4f},{b:.4f},{c:.4f},{d:.4f},{r['fk_error_cm']:.2e},ok")
-        else:
-            xy = r.get("sheet_cm", ["", ""])
-            xs = ",".join(f"{v:.4f}" if v != "" else "" for v in xy)
-            lines.append(f'{r["target"]},refused,{xs},,,,,,"{r["reason"]}"')
-    return "\n".join(lines) + "\n"
-
-
-def paper_comparison(H_sheet_from_px: np.ndarray, rows, arm: ArmConfig) -> str:
-    """Markdown: the seed's printed homography, coordinates and angles beside ours."""
-    # the seed's pixels are 1-based: x_sheet = H0 (p1 - 1) = H0 T p1 with T a shift by -1
-    T = np.array([[1.0, 0, -1.0], [0, 1.0, -1.0], [0, 0, 1.0]])
-    H1 = normalize_homography(H_sheet_from_px @ T)
-    printed = np.asarray(seed001.H_PRINTED)
-    H1 = H1 * printed[2, 2]
-    refit = compute_homography(np.asarray(seed001.REFERENCE_PX_MATLAB), np.asarray(seed001.REFERENCE_CM))
-    refit = refit * printed[2, 2]
-    out = ["# Seed 001's printed values beside this pipeline's", ""]
-    out += ["## Homography (pixel -> sheet cm, 1-based pixels, scaled to the printed H[2,2] = 1.0053)", ""]
-    out += ["| entry | seed (printed) | refit of the seed's nine pairs | this photograph |", "|---|---:|---:|---:|"]
-    for i in range(3):
-        for j in range(3):
-            out.append(f"| H[{i + 1},{j + 1}] | {printed[i, j]:.4f} | {refit[i, j]:.4f} | {H1[i, j]:.4f} |")
-    out += ["", "## Targets (cm)", ""]
-    out += ["| target | seed computed | seed ruler | ours | ours - ruler |", "|---|---|---|---|---:|"]
-    by_name = {r["target"]: r for r in rows}
-    for name, ref in seed001.TARGETS.items():
-        r = by_name.get(name)
-        ours = "refused" if r is None or "sheet_cm" not in r else f"({r['sheet_cm'][0]:.4f}, {r['sheet_cm'][1]:.4f})"
-        diff = (
-            ""
-            if r is None or "sheet_cm" not in r
-            else f"{np.linalg.norm(np.subtract(r['sheet_cm'], ref['ruler_cm'])):.4f}"
-        )
-        out.append(f"| {name} | {ref['computed_cm']} | {ref['ruler_cm']} | {ours} | {diff} |")
-    out += ["", f"## Joint angles (degrees, L1 = {arm.L1_cm:g} cm, L2 = {arm.L2_cm:g} cm, elbow {arm.elbow})", ""]
-    out += [
-        "| target | seed printed | ours, from the seed's computed coordinates | ours, from this photograph |",
-        "|---|---|---|---|",
-    ]
-    for name, ref in seed001.TARGETS.items():
-        sol = inverse_kinematics(*ref["computed_cm"], seed001.L1_CM, seed001.L2_CM, elbow="plus")
-        repro = "refused" if not sol else f"({np.degrees(sol.q[0]):.4f}, {np.degrees(sol.q[1]):.4f})"
-        r = by_name.get(name)
-        ours = "refused" if r is None or r["status"] != "ok" else f"({r['q_deg'][0]:.4f}, {r['q_deg'][1]:.4f})"
-        out.append(f"| {name} | {ref['angles_deg']} | {repro} | {ours} |")
-    return "\n".join(out) + "\n"
-
-
-def main(args) -> None:
-    cfg: WorksheetConfig = parse_slice(WorksheetConfig, args.params, STAGE)
-    arm: ArmConfig = parse_slice(ArmConfig, args.arm, "arm")
-    sheet_file = Path(args.scene_dir) / layout.SHEET
-    img = io.read_image(sheet_file)
-    shapes = detect(img, cfg)
-    ordered, refs, fit = reference_fit(shapes, cfg, str(sheet_file))
+    ordered, fit = fit_reference_circles(
+        shapes, refs, x_dir_px=cfg.x_dir_px, y_dir_px=cfg.y_dir_px, max_residual_cm=cfg.max_reference_residual_cm,
+        source=str(job.inputs.sheet), hint=hint,
+    )  # fmt: skip
     H = fit.H
     H_px = np.linalg.inv(H)
     sheet_cm = sheet_positions(H, np.array([s.uv for s in shapes]).reshape(-1, 2))
-    rows = solve_targets(shapes, sheet_cm, cfg, arm)
+    rows = solve_targets(
+        shapes, sheet_cm, cfg.targets, max_offset_cm=cfg.max_target_offset_cm,
+        L1=arm.L1_cm, L2=arm.L2_cm, elbow=arm.elbow, rim_tol=arm.rim_tol_cm,
+    )  # fmt: skip
 
     r_in, r_out = reach_annulus(arm.L1_cm, arm.L2_cm)
+    truth = io.read_json(job.inputs.truth) if job.inputs.truth else None
     metrics = {
         "H_sheet_from_px": H,
         "reference_residual_rms_cm": rms(fit.residuals_px),
         "reference_residual_max_cm": float(np.max(fit.residuals_px)),
         "n_shapes": {c: sum(s.color == c for s in shapes) for c in CHANNEL},
         "reach_annulus_cm": [r_in, r_out],
-        "targets": {},
+        "targets": score_targets(rows, truth),
     }
-    truth = io.read_json(args.truth) if args.truth else None
-    truth_pos = {s["name"]: np.asarray(s["center_cm"]) for s in truth["shapes"]} if truth else {}
-    for r in rows:
-        entry = {k: r[k] for k in ("status", "reason") if k in r}
-        if "sheet_cm" in r:
-            entry["sheet_cm"] = r["sheet_cm"]
-            entry["ruler_offset_cm"] = float(np.linalg.norm(np.subtract(r["sheet_cm"], r["ruler_cm"])))
-            if r["target"] in truth_pos:
-                entry["world_error_cm"] = float(np.linalg.norm(np.subtract(r["sheet_cm"], truth_pos[r["target"]])))
-        if r["status"] == "ok":
-            entry.update(q_deg=r["q_deg"], fk_error_cm=r["fk_error_cm"])
-        metrics["targets"][r["target"]] = entry
+    images = _figures(img, rows, H_px, arm)
+    o = job.outputs
+    io.write_text(o.homography, "\n".join(" ".join(f"{v:.10g}" for v in row) for row in H) + "\n")
+    io.write_text(o.shapes, shapes_csv(shapes, sheet_cm))
+    io.write_text(o.angles, angles_csv(rows))
+    io.write_text(o.comparison, paper_comparison(H, rows, arm.L1_cm, arm.L2_cm, arm.elbow))
+    figure_files = dict(zip((t.name for t in cfg.targets), o.arms))
+    for name, image in images.items():
+        io.write_image(figure_files[name], image)
+    io.write_json(o.metrics, metrics)
+    _record(job, img, ordered, shapes, sheet_cm, H_px, images)
 
-    out = Path(args.out_dir)
+
+def _figures(img, rows, H_px, arm) -> dict:
+    """The arm over the photograph for each reached target; a refused target's figure says so."""
+    import numpy as np
+
+    from pipeline.arm.figures import draw_arm
+    from pipeline.common import draw
+
     images = {}
     for r in rows:
         if r["status"] == "ok":
-            images[r["target"]] = draw.draw_arm(img, H_px, np.asarray(r["q"]), arm.L1_cm, arm.L2_cm, label=r["target"])
+            images[r["target"]] = draw_arm(img, H_px, np.asarray(r["q"]), arm.L1_cm, arm.L2_cm, label=r["target"])
     for r in rows:
-        if r["status"] != "ok":  # a refused target's figure says so, and shows no arm
+        if r["status"] != "ok":
             images[r["target"]] = draw.caption(img, f"{r['target']}: refused, {r['reason']}")
-    io.write_text(out / "sheet_homography.txt", "\n".join(" ".join(f"{v:.10g}" for v in row) for row in H) + "\n")
-    io.write_text(out / "shapes.csv", shapes_csv(shapes, sheet_cm))
-    io.write_text(out / "joint_angles.csv", angles_csv(rows))
-    io.write_text(out / "paper_comparison.md", paper_comparison(H, rows, arm))
-    for name, image in images.items():
-        io.write_image(out / f"arm_{name}.png", image)
-    io.write_json(args.out_metrics, metrics)
+    return images
 
+
+def _record(job, img, ordered, shapes, sheet_cm, H_px, images) -> None:
+    import numpy as np
+
+    from pipeline import record
+    from pipeline.vision.worksheet import sheet_positions
+
+    stage = job.stage
     views = ["sheet"] + [f"arm_{n}" for n in images]
-    with record.recording(
-        args.recording, scene=args.scene, stage=STAGE, blueprint=record.image_views(STAGE, views)
-    ) as rec:
-        record.log_image(rec, f"/{STAGE}/sheet/image", img)
+    with record.recording(job.outputs.rrd, scene=job.scene, stage=stage, blueprint=record.image_views(stage, views)) as rec:
+        record.log_image(rec, f"/{stage}/sheet/image", img)
         record.log_points(
-            rec,
-            f"/{STAGE}/sheet/image/references",
-            ordered,
-            labels=[str(k + 1) for k in range(len(ordered))],
-            color=record.COLORS["predicted"],
-            radius=6.0,
-        )
+            rec, f"/{stage}/sheet/image/references", ordered, labels=[str(k + 1) for k in range(len(ordered))],
+            color=record.COLORS["predicted"], radius=6.0,
+        )  # fmt: skip
         uv = np.array([s.uv for s in shapes]).reshape(-1, 2)
-        record.log_points(
-            rec,
-            f"/{STAGE}/sheet/image/shapes",
-            uv,
-            labels=[f"{s.color} {s.kind} ({x:.1f}, {y:.1f})" for s, (x, y) in zip(shapes, sheet_cm)],
-        )
+        labels = [f"{s.color} {s.kind} ({x:.1f}, {y:.1f})" for s, (x, y) in zip(shapes, sheet_cm)]
+        record.log_points(rec, f"/{stage}/sheet/image/shapes", uv, labels=labels)
         axes = np.array([[0, 0], [5, 0], [0, 0], [0, 5]], float)
         record.log_segments(
-            rec,
-            f"/{STAGE}/sheet/image/sheet_axes",
-            sheet_positions(H_px, axes[[0, 2]]),
-            sheet_positions(H_px, axes[[1, 3]]),
-            color=record.COLORS["truth"],
-        )
+            rec, f"/{stage}/sheet/image/sheet_axes", sheet_positions(H_px, axes[[0, 2]]),
+            sheet_positions(H_px, axes[[1, 3]]), color=record.COLORS["truth"],
+        )  # fmt: skip
         for name, image in images.items():
-            record.log_image(rec, f"/{STAGE}/arm_{name}/image", image)
-
-
-def cli(argv=None) -> None:
-    p = parser(STAGE, __doc__.splitlines()[0])
-    p.add_argument("--arm", required=True, help="the arm's config slice as JSON")
-    p.add_argument("--scene-dir", required=True)
-    p.add_argument("--truth", type=optional_path, default=None)
-    p.add_argument("--out-dir", required=True)
-    p.add_argument("--targets", required=True, help="comma-separated target names (the arm_<target>.png outputs)")
-    p.add_argument("--out-metrics", required=True)
-    p.add_argument("--recording", required=True)
-    args = p.parse_args(argv)
-    out = Path(args.out_dir)
-    files = [out / f for f in ("sheet_homography.txt", "shapes.csv", "joint_angles.csv", "paper_comparison.md")]
-    files += [out / f"arm_{t}.png" for t in args.targets.split(",") if t]
-    run(STAGE, main, args, files + [Path(args.out_metrics), Path(args.recording)])
-
-
-if __name__ == "__main__":
-    cli()
+            record.log_image(rec, f"/{stage}/arm_{name}/image", image)

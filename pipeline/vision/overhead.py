@@ -18,10 +18,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.camera import PinholeCamera, project_points
+from pipeline.common.camera import PinholeCamera
+from pipeline.common.projective import apply_homography, rms
+from pipeline.common.tiles import visible_tile_corners
 from pipeline.errors import DegenerateGeometryError
-from pipeline.geometry import HomographyEstimate, estimate_homography
-from pipeline.warp import Canvas, canvas_for
+from pipeline.vision.geometry import HomographyEstimate, estimate_homography
+from pipeline.vision.scoring import tile_squareness
+from pipeline.vision.warp import Canvas, canvas_for
 
 
 @dataclass(frozen=True)
@@ -86,19 +89,20 @@ def fit_top_view(
     return TopView(H_world_from_img=fit.H, A_top_from_world=A, canvas=canvas, fit=fit)
 
 
-def visible_tile_corners(cameras: list[PinholeCamera], tile_size_m: float, margin_px: float, span: int = 12):
-    """Tile corner indices ``(M, 2)`` and their pixels in every camera, for corners that all
-    ``cameras`` see at least ``margin_px`` inside the image border."""
-    ii, jj = np.meshgrid(np.arange(-span, span + 1), np.arange(-span, span + 1), indexing="ij")
-    ij = np.column_stack([ii.ravel(), jj.ravel()])
-    world = np.column_stack([ij * tile_size_m, np.zeros(len(ij))])
-    keep = np.ones(len(ij), dtype=bool)
-    pix = []
-    for cam in cameras:
-        xy = project_points(cam, world)
-        ok = np.all(np.isfinite(xy), axis=1)
-        ok &= (xy[:, 0] >= margin_px) & (xy[:, 0] <= cam.width - 1 - margin_px)
-        ok &= (xy[:, 1] >= margin_px) & (xy[:, 1] <= cam.height - 1 - margin_px)
-        keep &= ok
-        pix.append(xy)
-    return ij[keep], [p[keep] for p in pix]
+def score_top_view(view, xy: np.ndarray, ij: np.ndarray, tile_size_m: float, px_per_m: float, truth: dict | None, view_name: str) -> dict:
+    """Tile squareness of a top view, over the true tile corners visible in ``view_name``
+    where the scene's truth exists, else over the clicked corners ``xy`` (indices ``ij``); and,
+    with truth, the RMS distance (m) of the rectified true corners from their ideal places."""
+    if truth is not None:
+        cam = PinholeCamera.from_dict(truth["views"][view_name])
+        t_ij, (t_xy,) = visible_tile_corners([cam], tile_size_m, 0.0, 15)
+        source = "truth"
+    else:
+        t_ij, t_xy, source = ij, xy, "clicked"
+    rect = apply_homography(view.H_top_from_img, t_xy)
+    sq, n_tiles = tile_squareness({(int(i), int(j)): p for (i, j), p in zip(t_ij, rect)})
+    out = {"tile_squareness_error": sq, "tile_squareness_tiles": n_tiles, "tile_squareness_source": source}
+    if truth is not None:
+        ideal = apply_homography(view.A_top_from_world, t_ij * tile_size_m)
+        out["top_view_corner_error_m"] = rms(np.linalg.norm(rect - ideal, axis=1)) / px_per_m
+    return out

@@ -23,9 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 from skimage.measure import label, regionprops
 
+from pipeline.common.colour import srgb_to_linear
+from pipeline.common.projective import apply_homography
 from pipeline.errors import DegenerateGeometryError
-from pipeline.geometry import HomographyEstimate, apply_homography, estimate_homography
-from pipeline.render.texture import srgb_to_linear
+from pipeline.vision.geometry import HomographyEstimate, estimate_homography
 
 CHANNEL = {"red": 0, "green": 1, "blue": 2}
 
@@ -185,3 +186,30 @@ def select_target(
         )
     k = idx[best]
     return TargetMatch(shapes[k], sheet_cm[k], "ok")
+
+
+def detect_shapes(image: np.ndarray, thresholds: dict[str, float], *, min_area_px: int, circularity_min: float) -> list[Shape]:
+    """Every red, green and blue shape of the photograph (the seed's ``getColor`` per colour,
+    then :func:`find_shapes`), in the order red, green, blue."""
+    shapes = []
+    for color in CHANNEL:
+        mask = color_mask(image, color, thresholds[color])
+        shapes += find_shapes(mask, color, min_area_px=min_area_px, circularity_min=circularity_min)
+    return shapes
+
+
+def fit_reference_circles(
+    shapes: list[Shape], refs_cm: np.ndarray, *, x_dir_px, y_dir_px, max_residual_cm: float, source: str, hint: str = ""
+) -> tuple[np.ndarray, HomographyEstimate]:
+    """The blue reference circles in the order of ``refs_cm`` and ``H_sheet_from_px`` fitted to
+    them. Raises naming ``source`` when the count is not that of ``refs_cm`` (``hint``: the
+    settings to tune)."""
+    from pipeline.errors import InputFileError
+
+    blue = np.array([s.uv for s in shapes if s.color == "blue" and s.kind == "circle"]).reshape(-1, 2)
+    if len(blue) != len(refs_cm):
+        raise InputFileError(
+            f"{source}: found {len(blue)} blue circles; expected exactly {len(refs_cm)} reference circles{hint}"
+        )
+    ordered = order_reference_circles(blue, refs_cm, x_dir_px=x_dir_px, y_dir_px=y_dir_px)
+    return ordered, fit_sheet_homography(ordered, refs_cm, max_residual_cm=max_residual_cm)

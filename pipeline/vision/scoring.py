@@ -1,10 +1,11 @@
-"""Scores shared by several stages (pure functions on arrays)."""
+"""Scores of the stages' results against a rendered scene's truth, and measures shared by
+several stages (pure functions on arrays and the truth's plain dictionaries)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from pipeline.geometry import apply_homography, rms
+from pipeline.common.projective import apply_homography, rms
 
 
 def grid_points(width: int, height: int, step: int) -> np.ndarray:
@@ -57,3 +58,38 @@ def tile_squareness(corners: dict[tuple[int, int], np.ndarray]) -> tuple[float, 
         diag_err = abs(d1 - d2) / ((d1 + d2) / 2)
         errors.append(max(side_err, diag_err))
     return (float(np.mean(errors)) if errors else float("nan")), len(errors)
+
+
+def score_plane_homography(estimates: dict[str, np.ndarray], H_true: np.ndarray, shape_src, shape_dst, step: int) -> dict:
+    """Transfer errors of each named estimate of a plane homography against the true one.
+
+    Scored over a ``step``-pixel grid of the source image, restricted to the points the true
+    ``H`` maps inside the destination image. Returns ``<name>_transfer_rms_px`` per estimate
+    and the number of grid points, ``h_transfer_grid_points``.
+    """
+    grid = grid_points(shape_src[1], shape_src[0], step)
+    target = apply_homography(H_true, grid)
+    h, w = shape_dst[:2]
+    inside = (target[:, 0] >= 0) & (target[:, 0] <= w - 1) & (target[:, 1] >= 0) & (target[:, 1] <= h - 1)
+    grid = grid[inside]
+    out = {f"{name}_transfer_rms_px": homography_transfer_rms(H, H_true, grid) for name, H in estimates.items()}
+    out["h_transfer_grid_points"] = int(len(grid))
+    return out
+
+
+def score_targets(rows: list[dict], truth: dict | None) -> dict:
+    """Per target of the worksheet: its status, sheet position, distance from its ruler
+    position and, with the truth, from the true shape centre (cm); its angles where reached."""
+    truth_pos = {s["name"]: np.asarray(s["center_cm"]) for s in truth["shapes"]} if truth else {}
+    out = {}
+    for r in rows:
+        entry = {k: r[k] for k in ("status", "reason") if k in r}
+        if "sheet_cm" in r:
+            entry["sheet_cm"] = r["sheet_cm"]
+            entry["ruler_offset_cm"] = float(np.linalg.norm(np.subtract(r["sheet_cm"], r["ruler_cm"])))
+            if r["target"] in truth_pos:
+                entry["world_error_cm"] = float(np.linalg.norm(np.subtract(r["sheet_cm"], truth_pos[r["target"]])))
+        if r["status"] == "ok":
+            entry.update(q_deg=r["q_deg"], fk_error_cm=r["fk_error_cm"])
+        out[r["target"]] = entry
+    return out

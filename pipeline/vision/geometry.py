@@ -21,72 +21,28 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
+from pipeline.common.projective import (
+    apply_homography,
+    as_points,
+    normalization_transform,
+    normalize_homography,
+    normalized_dlt,
+    to_homogeneous,
+)
 from pipeline.errors import DegenerateGeometryError
 
 #: Smallest number of correspondences that determines a homography (8 degrees of freedom).
 MIN_POINTS = 4
 
 
-def as_points(pts, name: str = "points") -> np.ndarray:
-    """Return ``pts`` as a float64 ``(N, 2)`` array, or raise naming ``name``.
-
-    Raises
-    ------
-    ValueError
-        If the shape is not ``(N, 2)`` or a value is NaN or infinite.
-    """
-    arr = np.asarray(pts, dtype=np.float64)
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise ValueError(f"{name}: expected an (N, 2) array of (x, y) rows, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        bad = np.argwhere(~np.isfinite(arr))[0]
-        raise ValueError(f"{name}: row {bad[0]} holds a NaN or infinite value")
-    return arr
 
 
-def to_homogeneous(pts: np.ndarray) -> np.ndarray:
-    """``(N, 2)`` points to ``(N, 3)`` homogeneous rows ``(x, y, 1)``."""
-    return np.column_stack([pts, np.ones(len(pts))])
 
 
-def apply_homography(H: np.ndarray, pts) -> np.ndarray:
-    """Map ``(N, 2)`` points by ``H``: ``x_dst ~ H @ x_src``.
-
-    Points that ``H`` sends to the line at infinity come back as ``inf``.
-    """
-    pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
-    ph = to_homogeneous(pts) @ np.asarray(H, dtype=np.float64).T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = ph[:, :2] / ph[:, 2:3]
-    out[~np.isfinite(out)] = np.inf
-    return out
 
 
-def normalize_homography(H: np.ndarray) -> np.ndarray:
-    """Scale ``H`` so that ``H[2, 2] = 1``, or to unit norm where ``H[2, 2]`` is about zero."""
-    H = np.asarray(H, dtype=np.float64)
-    scale = np.linalg.norm(H)
-    if scale == 0 or not np.isfinite(scale):
-        raise DegenerateGeometryError(f"homography has norm {scale}; expected a finite non-zero matrix")
-    if abs(H[2, 2]) > 1e-12 * scale:
-        return H / H[2, 2]
-    return H / scale
 
 
-def normalization_transform(pts: np.ndarray) -> np.ndarray:
-    """Similarity ``T`` that moves the centroid to the origin and the mean distance to sqrt(2).
-
-    Notes
-    -----
-    Hartley's normalisation (H&Z §4.4.4): the DLT is not invariant to the image coordinate
-    frame; conditioning the points this way makes its result stable and frame independent.
-    """
-    centroid = pts.mean(axis=0)
-    mean_dist = np.mean(np.linalg.norm(pts - centroid, axis=1))
-    if mean_dist <= 0:
-        raise DegenerateGeometryError("all points coincide; cannot normalise them")
-    s = np.sqrt(2.0) / mean_dist
-    return np.array([[s, 0.0, -s * centroid[0]], [0.0, s, -s * centroid[1]], [0.0, 0.0, 1.0]])
 
 
 def collinearity(pts: np.ndarray) -> float:
@@ -96,43 +52,8 @@ def collinearity(pts: np.ndarray) -> float:
     return float(sv[1] / sv[0]) if sv[0] > 0 else 0.0
 
 
-def build_dlt_system(pts1: np.ndarray, pts2: np.ndarray) -> np.ndarray:
-    """The ``(2N, 9)`` DLT matrix ``A`` with ``A @ h = 0`` for ``h = H.ravel()``.
-
-    Notes
-    -----
-    From ``x2 × (H x1) = 0`` (H&Z eq. 4.3), keeping the two independent rows per point::
-
-        [ 0ᵀ      -w2 x1ᵀ    y2 x1ᵀ ]
-        [ w2 x1ᵀ    0ᵀ      -x2 x1ᵀ ]   with w2 = 1.
-    """
-    n = len(pts1)
-    X1 = to_homogeneous(pts1)
-    x2, y2 = pts2[:, 0:1], pts2[:, 1:2]
-    zeros = np.zeros((n, 3))
-    rows_a = np.hstack([zeros, -X1, y2 * X1])
-    rows_b = np.hstack([X1, zeros, -x2 * X1])
-    A = np.empty((2 * n, 9))
-    A[0::2] = rows_a
-    A[1::2] = rows_b
-    return A
 
 
-def solve_dlt(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares null vector of ``A`` under ``||h|| = 1``: the last right singular vector.
-
-    Returns
-    -------
-    H : (3, 3) array
-        The solution reshaped row-major (not yet normalised).
-    singular_values : (9,) array
-        Singular values of ``A`` in decreasing order, padded with zeros when ``A`` has fewer
-        than 9 rows, for the degeneracy test.
-    """
-    _, s, vt = np.linalg.svd(A, full_matrices=True)
-    sv = np.zeros(9)
-    sv[: len(s)] = s
-    return vt[-1].reshape(3, 3), sv
 
 
 def transfer_errors(H: np.ndarray, pts1: np.ndarray, pts2: np.ndarray) -> np.ndarray:
@@ -140,10 +61,6 @@ def transfer_errors(H: np.ndarray, pts1: np.ndarray, pts2: np.ndarray) -> np.nda
     return np.linalg.norm(apply_homography(H, pts1) - pts2, axis=1)
 
 
-def rms(values: np.ndarray) -> float:
-    """Root mean square of ``values`` (all their elements)."""
-    values = np.asarray(values, dtype=np.float64)
-    return float(np.sqrt(np.mean(values**2))) if values.size else float("nan")
 
 
 @dataclass(frozen=True)
@@ -227,18 +144,13 @@ def estimate_homography(
         c = collinearity(p)
         if c < collinearity_tol:
             return _fail(f"{name} points are (nearly) collinear (spread ratio {c:.2e} < {collinearity_tol:g})", n)
-    T1 = normalization_transform(p1)
-    T2 = normalization_transform(p2)
-    n1 = apply_homography(T1, p1)
-    n2 = apply_homography(T2, p2)
-    Hn, sv = solve_dlt(build_dlt_system(n1, n2))
+    H, sv = normalized_dlt(p1, p2)
     if sv[7] < rank_tol * sv[0]:
         return _fail(
             "the correspondences do not determine a unique homography (rank-deficient DLT system; "
             "three or more points on one line?)",
             n,
         )
-    H = np.linalg.inv(T2) @ Hn @ T1
     if abs(np.linalg.det(H)) < 1e-12 * np.linalg.norm(H) ** 3:
         return _fail("the estimated homography is singular", n)
     H = normalize_homography(H)

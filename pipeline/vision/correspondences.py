@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.errors import InputFileError
-from pipeline.geometry import MIN_POINTS, collinearity
+from pipeline.vision.geometry import MIN_POINTS, collinearity
 
 PAIR_COLUMNS = ("x1", "y1", "x2", "y2")
 TILE_COLUMNS = ("x", "y", "i", "j")

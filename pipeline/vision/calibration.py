@@ -35,11 +35,6 @@ class CalibrationError(PipelineError, ValueError):
     """Too few usable views, or a board whose corner order cannot be fixed."""
 
 
-def board_points(inner: tuple[int, int], square: float) -> np.ndarray:
-    """Inner corners ``(nx * ny, 3)`` in the board frame, row-major along ``X``."""
-    nx, ny = inner
-    j, i = np.mgrid[0:ny, 0:nx]
-    return np.column_stack([i.ravel() * square, j.ravel() * square, np.zeros(nx * ny)]).astype(np.float64)
 
 
 def find_corners(
@@ -200,3 +195,79 @@ def fit_rigid_2d(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     D = np.diag([1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
     R = Vt.T @ D @ U.T
     return R, cb - R @ ca
+
+
+def score_intrinsics(K: np.ndarray, truth_cal: dict) -> dict:
+    """Relative focal-length errors and principal-point errors (px) against the true ``K``."""
+    Kt = np.asarray(truth_cal["camera"]["K"])
+    return {
+        "fx_rel_error": abs(K[0, 0] - Kt[0, 0]) / Kt[0, 0],
+        "fy_rel_error": abs(K[1, 1] - Kt[1, 1]) / Kt[1, 1],
+        "cx_error_px": abs(K[0, 2] - Kt[0, 2]),
+        "cy_error_px": abs(K[1, 2] - Kt[1, 2]),
+    }
+
+
+def score_extrinsics(R: np.ndarray, t_mm: np.ndarray, truth_cal: dict) -> dict:
+    """Rotation (deg) and translation (mm) error of the check_ext pose against the truth."""
+    pose = truth_cal["poses"]["check_ext"]
+    return {
+        "rotation_error_deg": rotation_angle_deg(R, np.asarray(pose["R_cam_from_board"])),
+        "translation_error_mm": float(np.linalg.norm(t_mm - 1000.0 * np.asarray(pose["t_cam_from_board_m"]))),
+    }
+
+
+def hidden_object(pt, hummingbird_mm, labels: np.ndarray, truth: dict | None, cal_truth: dict | None, masks: dict | None) -> dict:
+    """Seed 000 §4.3: the floor6 blob (``labels``) the hummingbird's pixel ``pt`` falls on, or
+    the nearest, named by the truth's object masks where they exist; with the truth also the
+    object really behind the hummingbird (projected with the true camera) and whether the
+    answer is right."""
+    from pipeline.common.camera import PinholeCamera, project_points
+
+    n = int(labels.max())
+    if n == 0:
+        return {"hummingbird_object": None, "hummingbird_blob": None, "hummingbird_blob_distance_px": None}
+    ys, xs = np.nonzero(labels)
+    d = np.hypot(xs - pt[0], ys - pt[1])
+    k = int(np.argmin(d))
+    blob = int(labels[ys[k], xs[k]])
+    name = f"blob_{blob}"
+    out = {}
+    if masks is not None and truth is not None and cal_truth is not None:
+        region = labels == blob
+        overlap = {o["name"]: int(np.count_nonzero(region & masks[f"floor6/{o['name']}"])) for o in truth["objects"]}
+        if max(overlap.values()) > 0:
+            name = max(overlap, key=overlap.get)
+        cam = PinholeCamera.from_dict(truth["views"]["floor6"])
+        o = np.asarray(cal_truth["ext_board_origin_floor_m"])
+        hb_world = o + np.asarray(hummingbird_mm) / 1000.0
+        px = np.rint(project_points(cam, hb_world[None])[0]).astype(int)
+        behind = [ob["name"] for ob in truth["objects"] if masks[f"floor6/{ob['name']}"][px[1], px[0]]]
+        out["hummingbird_true_object"] = behind[0] if behind else None
+        out["hummingbird_correct"] = bool(behind) and behind[0] == name
+    out.update(hummingbird_object=name, hummingbird_blob=blob, hummingbird_blob_distance_px=float(d[k]))
+    return out
+
+
+def cross_check_frames(H_world: np.ndarray, K, dist, R, t, shape, truth: dict | None, cal_truth: dict | None) -> dict:
+    """Disagreement of the §3.3 floor homography (tile frame, m) and the calibrated camera
+    (board frame) on floor points, after fitting the rigid transform between the two frames."""
+    from pipeline.common.projective import apply_homography, rms
+
+    h, w = shape[:2]
+    grid = np.array([[x, y] for x in np.linspace(40, w - 40, 12) for y in np.linspace(h * 0.45, h - 20, 8)])
+    tile = apply_homography(H_world, grid)
+    board = backproject_to_plane(grid, K, dist, R, t) / 1000.0
+    Rf, tf = fit_rigid_2d(tile, board)
+    resid = np.linalg.norm(tile @ Rf.T + tf - board, axis=1)
+    out = {
+        "frames_rotation_deg": float(np.degrees(np.arctan2(Rf[1, 0], Rf[0, 0]))),
+        "frames_translation_m": tf,
+        "floor_frames_disagreement_rms_m": rms(resid),
+        "floor_frames_disagreement_max_m": float(resid.max()),
+    }
+    if truth is not None and cal_truth is not None:
+        # both frames have their axes along the floor's x, y: board = tile + (tile origin - board origin)
+        expected = np.asarray(truth["world_frame"]["origin_floor_m"]) - np.asarray(cal_truth["ext_board_origin_floor_m"][:2])
+        out["frames_translation_error_m"] = float(np.linalg.norm(tf - expected))
+    return out

@@ -22,6 +22,7 @@ Images ``(rows, cols, 3)`` uint8 RGB; ``H`` maps ``img1`` pixels to ``img2`` pix
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -30,9 +31,9 @@ from scipy import ndimage
 from skimage.measure import label, regionprops
 from skimage.morphology import disk, remove_small_objects
 
+from pipeline.common.projective import apply_homography, rms
 from pipeline.errors import DegenerateGeometryError
-from pipeline.geometry import apply_homography
-from pipeline.warp import Canvas, warp_to_canvas
+from pipeline.vision.warp import Canvas, warp_to_canvas
 
 
 def warp_into(image: np.ndarray, H: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray]:
@@ -254,3 +255,114 @@ def require_overlap(overlap: np.ndarray, min_fraction: float) -> None:
             f"the views overlap on {100 * frac:.2f}% of the image under the floor homography; at least "
             f"{100 * min_fraction:g}% is needed (objects.min_overlap_fraction)"
         )
+
+
+@dataclass(frozen=True)
+class ObjectDetection:
+    """What :func:`detect_objects` finds in floor6 (the reference view)."""
+
+    warp_6_to_7: np.ndarray
+    warp_7_to_6: np.ndarray
+    diff: np.ndarray
+    overlap: np.ndarray
+    binary: np.ndarray
+    labels: np.ndarray
+    blobs: list
+    #: the seed's 4 x N ``stats``: centroid pixel ``(x, y)`` over its world position (m)
+    stats: np.ndarray
+    contacts: np.ndarray
+    contacts_world: np.ndarray
+
+
+def detect_objects(
+    img6: np.ndarray,
+    img7: np.ndarray,
+    H_7_from_6: np.ndarray,
+    H_world_from_6: np.ndarray,
+    *,
+    align_tolerance_px: int,
+    threshold: float,
+    median_ksize: int,
+    open_radius: int,
+    close_radius: int,
+    min_area_px: int,
+    border_px: int,
+    contact_band_px: int,
+    contact_method: str,
+    contact_colour_tol: float,
+    contact_max_extend_px: int,
+    min_overlap_fraction: float,
+) -> ObjectDetection:
+    """Seed 000 §3 end to end: warp each view into the other by the floor homography, the
+    difference in floor6's frame, its clean-up, the blobs, their centroids and ground-contact
+    points, and both in the world frame (``H_world_from_6``, metres).
+
+    The parameters are those of :func:`tolerant_difference`, :func:`clean_difference`,
+    :func:`find_blobs` and :func:`colour_contacts`; ``contact_method`` is ``colour`` (grow each
+    blob by floor6's non-floor-coloured pixels) or ``blob_bottom``.
+    """
+    H67 = np.linalg.inv(H_7_from_6)
+    warp_6_to_7, _ = warp_into(img6, H_7_from_6, img7.shape)
+    warp_7_to_6, _ = warp_into(img7, H67, img6.shape)
+    diff, overlap = detect_non_planar_objects(img7, img6, H67)
+    require_overlap(overlap, min_overlap_fraction)
+    cleaned_input = tolerant_difference(img6, warp_7_to_6, overlap, align_tolerance_px) if align_tolerance_px else diff
+    binary = clean_difference(
+        cleaned_input, overlap, threshold=threshold, median_ksize=median_ksize, open_radius=open_radius,
+        close_radius=close_radius, min_area_px=min_area_px, border_px=border_px,
+    )  # fmt: skip
+    lab, blobs = find_blobs(binary, contact_band_px=contact_band_px)
+    stats = stats_matrix(blobs, H_world_from_6)
+    if contact_method == "colour" and blobs:
+        grown = colour_contacts(
+            img6, lab, blobs, overlap, tol=contact_colour_tol, band_px=contact_band_px, max_extend_px=contact_max_extend_px
+        )
+        blobs = [dataclasses.replace(b, contact=c) for b, c in zip(blobs, grown)]
+    contacts = np.array([b.contact for b in blobs]).reshape(-1, 2)
+    contacts_world = apply_homography(H_world_from_6, contacts) if len(blobs) else np.zeros((0, 2))
+    return ObjectDetection(warp_6_to_7, warp_7_to_6, diff, overlap, binary, lab, blobs, stats, contacts, contacts_world)
+
+
+def score_objects(blobs, lab, H_world, truth: dict, masks: dict) -> dict:
+    """Match blobs to the true objects by their overlap with the objects' floor6 masks."""
+    objs = truth["objects"]
+    solid = [o for o in objs if o["solid"]]
+    overlaps = np.zeros((len(blobs), len(objs)), dtype=np.int64)
+    for bi, b in enumerate(blobs):
+        region = lab == b.label
+        for oi, o in enumerate(objs):
+            overlaps[bi, oi] = int(np.count_nonzero(region & masks[f"floor6/{o['name']}"]))
+    owner = [int(np.argmax(row)) if row.max() > 0 else -1 for row in overlaps]
+    per_object = {}
+    for oi, o in enumerate(objs):
+        mine = [bi for bi, own in enumerate(owner) if own == oi]
+        entry = {"solid": o["solid"], "detected": bool(mine), "n_blobs": len(mine)}
+        if mine:
+            best = max(mine, key=lambda bi: blobs[bi].area_px)
+            region = np.isin(lab, [blobs[bi].label for bi in mine])
+            mask = masks[f"floor6/{o['name']}"]
+            entry["mask_iou"] = float(np.count_nonzero(region & mask) / np.count_nonzero(region | mask))
+            b = blobs[best]
+            cw = apply_homography(H_world, [b.centroid])[0]
+            kw = apply_homography(H_world, [b.contact])[0]
+            fp = o["footprint_world_m"]
+            entry["centroid_world_error_m"] = float(np.linalg.norm(cw - footprint_center(o["kind"], fp)))
+            entry["contact_world_error_m"] = distance_to_footprint(kw, o["kind"], fp)
+        per_object[o["name"]] = entry
+    false_blobs = sum(1 for own in owner if own == -1)
+    on_solid = sum(1 for own in owner if own >= 0 and objs[own]["solid"])
+    flat = [o["name"] for o in objs if not o["solid"]]
+    return {
+        "objects": per_object,
+        "precision": on_solid / len(blobs) if blobs else float("nan"),
+        "recall": sum(per_object[o["name"]]["detected"] for o in solid) / len(solid),
+        "false_blobs": false_blobs,
+        "flat_object_reported": any(per_object[n]["detected"] for n in flat),
+    }
+
+
+def score_floor_homography(H: np.ndarray, H_true: np.ndarray, shape, step: int = 16) -> float:
+    """RMS transfer distance (px) of ``H`` from the true floor homography over a ``step``-pixel
+    grid of the source image."""
+    grid = np.array([[x, y] for x in range(0, shape[1], step) for y in range(0, shape[0], step)], float)
+    return rms(np.linalg.norm(apply_homography(H, grid) - apply_homography(H_true, grid), axis=1))

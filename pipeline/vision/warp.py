@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from pipeline.common.projective import apply_homography, to_homogeneous
 from pipeline.errors import CanvasTooLargeError, DegenerateGeometryError
-from pipeline.geometry import apply_homography, to_homogeneous
 
 _INTERPOLATION = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC}
 

@@ -17,10 +17,12 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from pipeline.common.colour import linear_to_srgb, srgb_to_linear
+from pipeline.common.projective import apply_homography, rms
 from pipeline.errors import DegenerateGeometryError, PipelineError
-from pipeline.geometry import apply_homography, estimate_homography, rms
-from pipeline.render.texture import linear_to_srgb, srgb_to_linear
-from pipeline.warp import (
+from pipeline.vision.geometry import estimate_homography
+from pipeline.vision.scoring import psnr
+from pipeline.vision.warp import (
     Canvas,
     canvas_for,
     image_corners,
@@ -365,3 +367,37 @@ def seam_visibility(mosaic: np.ndarray, ideal: np.ndarray, band: np.ndarray) -> 
     gx = cv2.Sobel(diff, cv2.CV_64F, 1, 0, ksize=3)
     gy = cv2.Sobel(diff, cv2.CV_64F, 0, 1, ksize=3)
     return float(np.mean(np.hypot(gx, gy)[band])) if band.any() else float("nan")
+
+
+def common_crop(shape_a, ox: int, oy: int, shape_b, oxt: int, oyt: int):
+    """Slices of two rasters placed at offsets ``(ox, oy)`` and ``(oxt, oyt)`` of one frame
+    (the left image's) that cover their common part: ``(slices_a, slices_b)``."""
+    x0, y0 = max(ox, oxt), max(oy, oyt)
+    x1 = min(ox + shape_a[1], oxt + shape_b[1])
+    y1 = min(oy + shape_a[0], oyt + shape_b[0])
+    a = (slice(y0 - oy, y1 - oy), slice(x0 - ox, x1 - ox))
+    b = (slice(y0 - oyt, y1 - oyt), slice(x0 - oxt, x1 - oxt))
+    return a, b
+
+
+def score_mosaic(mos, H: np.ndarray, right_shape, truth: dict, ideal: np.ndarray, blending: str, bands: int) -> dict:
+    """A mosaic against the rendered pair's truth: the mean corner error of ``H`` (right ->
+    left, px), the PSNR against the ideal panorama over the overlap and the whole canvas, and
+    the seam visibility of every blending mode."""
+    H_true = np.asarray(truth["H_left_from_right"])
+    corners = image_corners(right_shape)
+    out = {
+        "h_corner_error_px": float(
+            np.mean(np.linalg.norm(apply_homography(H, corners) - apply_homography(H_true, corners), axis=1))
+        )
+    }
+    c = mos.canvas
+    oxt, oyt = truth["ideal_canvas_offset"]
+    a, b = common_crop(mos.image.shape, c.ox, c.oy, ideal.shape, oxt, oyt)
+    both, either = (mos.mask1 & mos.mask2)[a], (mos.mask1 | mos.mask2)[a]
+    out["psnr_vs_truth_db"] = {"overlap": psnr(mos.image[a], ideal[b], both), "canvas": psnr(mos.image[a], ideal[b], either)}
+    out["seam_visibility"] = {}
+    for mode in BLENDINGS:
+        img = mos.image if mode == blending else blend(mos.warped1, mos.mask1, mos.warped2, mos.mask2, mode, bands)
+        out["seam_visibility"][mode] = seam_visibility(img[a], ideal[b], seam_band(mos.mask1, mos.mask2, mode)[a])
+    return out

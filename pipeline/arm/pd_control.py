@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from pipeline.dynamics import (
+from pipeline.arm.dynamics import (
     ArmParameters,
     acceleration,
     gravity,

@@ -1,0 +1,220 @@
+"""The plan of a run: which stage applies to which scene, with which files, settings and memory.
+
+The Snakefile builds one :class:`Plan` from the validated config and derives every rule from it
+(``rules/stages.smk``); tests and benchmarks use the same plan to find a scene's targets or to
+start one job by hand (:meth:`Plan.job`).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+from pipeline.config import canonical_json
+from pipeline.headers import image_pixels
+from pipeline.workflow import registry
+from pipeline.workflow.closure import import_closure
+from pipeline.workflow.declare import Stage
+
+__all__ = ["Plan", "RuleGroup", "SceneContext"]
+
+#: the seed-001 webcam photograph's size (fixed by its printed pixel coordinates)
+WORKSHEET_PIXELS = 1280 * 720
+#: the entry point every rule runs
+RUNNER = "pipeline.workflow.run"
+
+
+class SceneContext:
+    """What a stage's declaration may ask about one scene: its entry, its settings, its folder."""
+
+    def __init__(self, plan: Plan, name: str):
+        self.plan, self.name = plan, name
+        self.scene = plan.cfg.scenes[name]
+
+    @property
+    def synthetic(self) -> bool:
+        return self.scene.source == "synthetic"
+
+    @property
+    def kind(self) -> str:
+        return self.scene.kind
+
+    def section(self, name: str):
+        """Config section ``name`` as it applies to this scene."""
+        return self.plan.cfg.section(self.name, name)
+
+    @cached_property
+    def scene_dir(self) -> str:
+        """The scene folder, relative to the working directory where it can be."""
+        if self.synthetic:
+            return f"results/{self.name}/scene"
+        return self.plan.relative(Path(self.scene.path))
+
+    def scene_path(self, name: str) -> str:
+        return f"{self.scene_dir}/{name}"
+
+    def output_of(self, stage: str, output: str) -> list[str]:
+        """The paths of another stage's named output for this scene."""
+        return [p.format(scene=self.name) for p in self.plan.stages[stage].outputs[output].patterns(self, stage)]
+
+    def megapixels(self, files: list[str]) -> float:
+        """The largest image among ``files``: the rendered size for a rendered scene (its files
+        do not exist yet when the run is planned), the file header's for a user's photograph."""
+        if self.synthetic:
+            if self.kind == "worksheet":
+                return WORKSHEET_PIXELS / 1e6
+            render = self.section("render")
+            return render.image_width * render.image_height / 1e6
+        sizes = [image_pixels(Path(f)) for f in files]
+        return max([s for s in sizes if s] or [0]) / 1e6
+
+    def render_megapixels(self) -> float:
+        """Samples the renderer traces: the rendered size times the supersampling."""
+        section = "render_worksheet" if self.kind == "worksheet" else "render"
+        return self.megapixels([]) * self.section(section).supersample ** 2
+
+
+@dataclass(frozen=True)
+class RuleGroup:
+    """The scenes of one stage whose outputs have the same names: one Snakemake rule."""
+
+    rule: str
+    scenes: tuple[str, ...]
+    outputs: dict[str, list[str]]  # name -> path patterns with {scene}
+
+
+class Plan:
+    """The run a validated config asks for.
+
+    Parameters
+    ----------
+    cfg : the validated whole config
+    basedir : the folder holding the Snakefile and the ``pipeline`` package
+    workdir : Snakemake's working directory (every path of a rule is relative to it)
+    """
+
+    def __init__(self, cfg, basedir: Path, workdir: Path | None = None):
+        self.cfg = cfg
+        self.basedir = Path(basedir).resolve()
+        self.workdir = Path(workdir or os.getcwd()).resolve()
+        self.stages: dict[str, Stage] = registry.stages()
+        self.contexts = {name: SceneContext(self, name) for name in cfg.scenes}
+
+    def relative(self, path: Path) -> str:
+        """``path`` relative to the working directory (so that a moved project still matches
+        its recorded inputs), or absolute where it lies on another drive."""
+        try:
+            return os.path.relpath(Path(path).resolve(), self.workdir)
+        except ValueError:  # pragma: no cover - Windows, another drive
+            return str(Path(path).resolve())
+
+    # ---------------------------------------------------------------------------- per stage
+
+    def scenes_of(self, stage: Stage) -> list[str]:
+        return [n for n, c in self.contexts.items() if stage.applies_to(c.scene)]
+
+    def outputs(self, stage: Stage, scene: str) -> dict[str, list[str]]:
+        """Named output patterns (with ``{scene}``) of ``stage`` for ``scene``; outputs that
+        a scene does not have (the extrinsics of a calibration-only folder) are left out."""
+        ctx = self.contexts[scene]
+        out = {name: o.patterns(ctx, stage.name) for name, o in stage.outputs.items()}
+        return {k: v for k, v in out.items() if v}
+
+    def rule_groups(self, stage: Stage) -> list[RuleGroup]:
+        """One group per distinct set of output names among the stage's scenes, in scene
+        order; the first keeps the stage's name, the others add their first scene's."""
+        groups: dict[str, list[str]] = {}
+        outs: dict[str, dict] = {}
+        for scene in self.scenes_of(stage):
+            o = self.outputs(stage, scene)
+            key = canonical_json(o)
+            groups.setdefault(key, []).append(scene)
+            outs[key] = o
+        result = []
+        for k, (key, scenes) in enumerate(groups.items()):
+            rule = stage.name if k == 0 else f"{stage.name}_{scenes[0].replace('-', '_')}"
+            result.append(RuleGroup(rule, tuple(scenes), outs[key]))
+        return result
+
+    def inputs(self, stage: Stage, scene: str) -> dict[str, list[str]]:
+        """Named input files of ``stage`` for ``scene``."""
+        ctx = self.contexts[scene]
+        files = {name: i.paths(ctx) for name, i in stage.inputs.items()}
+        if stage.summary:
+            files = {name: [f for f in fs if f not in self.summary_outputs(scene)] for name, fs in files.items()}
+        return files
+
+    def code(self, stage: Stage) -> list[str]:
+        """The job's code inputs: the import closure, within ``pipeline``, of the runner and of
+        the stage's module, relative to the working directory."""
+        files = sorted(set(self._closure(RUNNER)) | set(self._closure(stage.module)))
+        return [self.relative(self.basedir / f) for f in files]
+
+    def _closure(self, module: str) -> list[str]:
+        return import_closure(module, self.basedir)
+
+    def mem_mb(self, stage: Stage, scene: str) -> int:
+        ctx = self.contexts[scene]
+        if stage.name.startswith("render"):
+            return stage.memory.mb(ctx.render_megapixels())
+        images = [f for name, i in stage.inputs.items() if i.image for f in i.paths(ctx)]
+        return stage.memory.mb(ctx.megapixels(images) if images else 0.0)
+
+    def job(self, stage: Stage, scene: str) -> str:
+        """The canonical JSON a rule hands to :mod:`pipeline.workflow.run`: the stage, the scene,
+        its sections for this scene, the scene fields it reads, and its named files."""
+        ctx = self.contexts[scene]
+        job = {
+            "stage": stage.name,
+            "module": stage.module,
+            "scene": scene,
+            "config": {name: ctx.section(name).model_dump(mode="json") for name in stage.config},
+            "scene_fields": {f: getattr(ctx.scene, f) for f in stage.scene_fields},
+            "params": stage.params(ctx) if stage.params else {},
+            "inputs": {
+                name: (fs if stage.inputs[name].many else (fs[0] if fs else None))
+                for name, fs in self.inputs(stage, scene).items()
+            },
+            "outputs": {
+                name: ([p.format(scene=scene) for p in ps] if stage.outputs[name].many else ps[0].format(scene=scene))
+                if ps
+                else None
+                for name, ps in ((n, self.outputs(stage, scene).get(n, [])) for n in stage.outputs)
+            },
+        }
+        return canonical_json(job)
+
+    # ---------------------------------------------------------------------------- per scene
+
+    def summary_outputs(self, scene: str) -> set[str]:
+        return {
+            p.format(scene=scene)
+            for s in self.stages.values()
+            if s.summary and s.applies_to(self.contexts[scene].scene)
+            for ps in self.outputs(s, scene).values()
+            for p in ps
+        }
+
+    def scene_targets(self, scene: str, *, folder: str | None = None, suffix: str = "") -> list[str]:
+        """Every output of every stage that applies to ``scene`` (optionally only those in
+        ``results/<scene>/<folder>/`` ending in ``suffix``)."""
+        ctx = self.contexts[scene]
+        out = []
+        for stage in self.stages.values():
+            if not stage.applies_to(ctx.scene):
+                continue
+            for patterns in self.outputs(stage, scene).values():
+                out += [p.format(scene=scene) for p in patterns]
+        if folder is not None:
+            out = [p for p in out if p.startswith(f"results/{scene}/{folder}/")]
+        return [p for p in out if p.endswith(suffix)]
+
+    def targets(self) -> list[str]:
+        return [t for scene in self.contexts for t in self.scene_targets(scene)]
+
+    def recorded_stages(self, scene: str) -> list[str]:
+        """Stage names with a recording for ``scene``, in target order (the blueprint's tabs)."""
+        return [Path(p).stem for p in self.scene_targets(scene, folder="recordings", suffix=".rrd")]
+
