@@ -33,8 +33,7 @@ sys.path.insert(0, str(ROOT))
 from _workflow import run_workflow  # noqa: E402
 
 from pipeline import io, layout  # noqa: E402
-from pipeline.config import CalibrationConfig  # noqa: E402
-from pipeline.stages.calibration import intrinsics  # noqa: E402
+from pipeline.stages.calibration import CalibrationConfig, intrinsics  # noqa: E402
 
 OPENCV_SAMPLE = ROOT.parent / "shared" / "data" / "opencv_chessboard"
 
@@ -57,7 +56,7 @@ def direct_opencv(files: list[Path], inner: tuple[int, int], square: float) -> t
 
 
 def ours(folder: Path, cfg: CalibrationConfig) -> tuple[int, float, np.ndarray]:
-    _, views, _, _, cal = intrinsics(folder, cfg)
+    _, views, _, _, cal = intrinsics(sorted(folder.glob(cfg.images_glob)), cfg, str(folder))
     return len(views), cal.rms_px, cal.K
 
 

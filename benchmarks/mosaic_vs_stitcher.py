@@ -46,8 +46,8 @@ from _workflow import run_workflow  # noqa: E402
 
 from pipeline import io, layout  # noqa: E402
 from pipeline.common.projective import apply_homography  # noqa: E402
-from pipeline.config import MosaicConfig  # noqa: E402
-from pipeline.stages import mosaic as mosaic_stage  # noqa: E402
+from pipeline.stages.correspondences import CorrespondencesConfig  # noqa: E402
+from pipeline.stages.mosaic import MosaicConfig, pair_homography  # noqa: E402
 from pipeline.vision.mosaic import (  # noqa: E402
     create_mosaic,
     fit_model,
@@ -195,7 +195,7 @@ def main() -> None:
     def stage_h(correspondences: str, model: str) -> np.ndarray:
         """H as the mosaic stage computes it from this scene folder (its own function)."""
         c = cfg.model_copy(update={"correspondences": correspondences, "model": model})
-        return mosaic_stage.homography(c, scene, left, right)[0]
+        return pair_homography(c, CorrespondencesConfig(), scene / layout.LEFT_RIGHT, left, right)[0]
 
     H_manual, t_manual = best_time(lambda: stage_h("manual", "homography"))
     H_manual_rot, t_manual_rot = best_time(lambda: stage_h("manual", "rotation"))

@@ -59,16 +59,16 @@ def smk(work: Path, *args: str, configfile: Path | None = None) -> tuple[float, 
     return secs, jobs
 
 
-def declared_memory() -> dict[str, int]:
-    """Each rule's declared ``mem_mb`` resource, read from the rule files."""
-    declared, rule = {}, None
-    for path in sorted((ROOT / "rules").glob("*.smk")):
-        for line in path.read_text().splitlines():
-            if m := re.match(r"rule (\w+):", line):
-                rule = m.group(1)
-            elif rule and (m := re.search(r"mem_mb=(\d+)", line)):
-                declared[rule] = int(m.group(1))
-    return declared
+def declared_memory(configfile: Path | None = None) -> dict[str, int]:
+    """Each stage's declared ``mem_mb`` (the largest over the config's scenes), from the plan the
+    Snakefile derives its rules from."""
+    from pipeline.io import read_yaml
+    from pipeline.workflow.plan import Plan
+    from pipeline.workflow.registry import load_config
+
+    cfg = load_config(read_yaml(configfile or ROOT / "config.yaml"))
+    plan = Plan(cfg, ROOT, ROOT)
+    return {s.name: max(plan.mem_mb(s, n) for n in plan.scenes_of(s)) for s in plan.stages.values() if plan.scenes_of(s)}
 
 
 def peak_memory(work: Path) -> dict[str, tuple[float, float, str]]:

@@ -120,6 +120,16 @@ class ConfigBase(Section):
         own = getattr(self.scenes[scene], name, None)
         return own if own is not None else getattr(self, name)
 
+    @field_validator("scenes", check_fields=False)
+    @classmethod
+    def _scene_names(cls, scenes):
+        for name in scenes:
+            if not SCENE_NAME.match(name):
+                raise ValueError(
+                    f"scene name {name!r} must start with a letter or digit and hold only letters, digits, '_' and '-'"
+                )
+        return scenes
+
     @model_validator(mode="before")
     @classmethod
     def _merge_scene_sections(cls, data):

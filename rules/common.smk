@@ -13,13 +13,15 @@ from pipeline.io import read_yaml
 from pipeline.workflow.plan import Plan
 from pipeline.workflow.registry import load_config
 
-#: the interpreter running Snakemake, so stages run with the same installed packages
-PY = sys.executable
-
-# Stages import the `pipeline` package beside this Snakefile, whatever copy of it is installed,
-# so that the code a rule depends on (its `code` inputs) is the code it runs. (Snakemake formats
-# the prefix, hence the doubled braces; the default prefix is `set -euo pipefail; `.)
-shell.prefix(f"set -euo pipefail; export PYTHONPATH={shlex.quote(str(BASE))}${{{{PYTHONPATH:+:$PYTHONPATH}}}}; ")
+# Stages run with the interpreter running Snakemake (so with the same installed packages, as
+# $FLOORE_PYTHON) and import the `pipeline` package beside this Snakefile, whatever copy of it is
+# installed, so that the code a rule depends on (its `code` inputs) is the code it runs. Neither
+# path is part of a rule's tracked inputs or params, so a moved project reruns nothing.
+# (Snakemake formats the prefix, hence the doubled braces; its default is `set -euo pipefail; `.)
+shell.prefix(
+    f"set -euo pipefail; export FLOORE_PYTHON={shlex.quote(sys.executable)}; "
+    f"export PYTHONPATH={shlex.quote(str(BASE))}${{{{PYTHONPATH:+:$PYTHONPATH}}}}; "
+)
 
 
 def _deep_update(base, extra):
@@ -57,5 +59,35 @@ def one_of(names):
     return "|".join(sorted(names)) or NONE_MATCHES
 
 
-wildcard_constraints:
-    scene=one_of(CFG.scenes),
+
+# The pieces of the derived rules of rules/stages.smk. Report entries, and input, job and memory
+# functions of the scene wildcard, all answered by the plan.
+
+
+def _report(patterns, out):
+    if out.caption is None:
+        return patterns if out.many else patterns[0]
+    caption = f"../report/{out.caption}"
+    wrapped = [report(p, caption=caption, category="{scene}", subcategory=out.section) for p in patterns]
+    return wrapped if out.many else wrapped[0]
+
+
+def _inputs(stage, name):
+    def files(wildcards):
+        return PLAN.inputs(stage, wildcards.scene)[name]
+
+    return files
+
+
+def _job(stage):
+    def job(wildcards):
+        return PLAN.job(stage, wildcards.scene)
+
+    return job
+
+
+def _mem_mb(stage):
+    def mem_mb(wildcards):
+        return PLAN.mem_mb(stage, wildcards.scene)
+
+    return mem_mb

@@ -71,6 +71,20 @@ def snakemake(
     return proc
 
 
+def run_stage(stage: str, inputs: dict, outputs: dict, *, config: dict | None = None, scene: str = "t", **kw):
+    """Run one declared stage by hand through the rules' own entry point (its job built from
+    the declaration); returns the finished process (check=True: a failure raises with its log)."""
+    from pipeline.workflow.registry import stages
+    from pipeline.workflow.run import make_job
+
+    job = make_job(stages()[stage], scene, inputs, outputs, config=config, **kw)
+    cmd = [sys.executable, "-m", "pipeline.workflow.run", job]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CI="1"))
+    if proc.returncode != 0:
+        raise AssertionError(f"stage {stage} failed ({proc.returncode}):\n{proc.stderr[-4000:]}")
+    return proc
+
+
 def write_config(path: Path, data: dict) -> Path:
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
@@ -95,6 +109,6 @@ def copy_workflow(dst: Path) -> Path:
     dst.mkdir(parents=True, exist_ok=True)
     for name in ("Snakefile", "config.yaml"):
         shutil.copy2(ROOT / name, dst / name)
-    for folder in ("rules", "pipeline", "report", "profiles"):
+    for folder in ("rules", "pipeline", "report", "profiles", "envs"):
         shutil.copytree(ROOT / folder, dst / folder, ignore=shutil.ignore_patterns("__pycache__"))
     return dst

@@ -82,14 +82,13 @@ def test_rotation_angle():
 def default_calibration(tmp_path_factory):
     """The calibration stage on the default world's check images (default render config)."""
     import json
-    import subprocess
-    import sys
 
     from pipeline import io, layout
-    from pipeline.config import CalibrationConfig, RenderConfig
     from pipeline.render.checks import build_checks
     from pipeline.render.floore import floor_camera
     from pipeline.render.raycast import SensorModel
+    from pipeline.stages.render_scene import RenderConfig
+    from tests.conftest import run_stage
 
     r = RenderConfig()
     folder = tmp_path_factory.mktemp("checks")
@@ -100,26 +99,11 @@ def default_calibration(tmp_path_factory):
         io.write_image(folder / f"{name}.jpg", img, jpeg_quality=r.jpeg_quality)
     io.write_json(folder / layout.TRUTH_CALIBRATION, scene.truth)
     out = tmp_path_factory.mktemp("calibration_out")
-    cmd = [
-        sys.executable,
-        "-m",
-        "pipeline.stages.calibration",
-        "--scene",
-        "t",
-        "--params",
-        CalibrationConfig().model_dump_json(),
-        "--scene-dir",
-        str(folder),
-        "--truth-calibration",
-        str(folder / layout.TRUTH_CALIBRATION),
-        "--out-k",
-        str(out / "sec4_1.mat"),
-        "--out-metrics",
-        str(out / "calibration.json"),
-        "--recording",
-        str(out / "c.rrd"),
-    ]
-    subprocess.run(cmd, check=True, capture_output=True)
+    run_stage(
+        "calibration",
+        {"views": sorted(folder.glob("check[0-9]*.jpg")), "truth": folder / layout.TRUTH_CALIBRATION},
+        {"k": out / "sec4_1.mat", "metrics": out / "calibration.json", "rrd": out / "c.rrd"},
+    )
     return json.loads((out / "calibration.json").read_text())
 
 

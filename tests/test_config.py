@@ -5,10 +5,20 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from pipeline.config import ConfigError, load_config, scene_params, stage_params
+from pipeline.config import ConfigError, canonical_json
+from pipeline.workflow.registry import load_config
 from tests.conftest import ROOT
 
 MINIMAL = {"scenes": {"s": {"source": "synthetic"}}}
+
+
+def stage_params(cfg, section: str, scene: str = "s") -> str:
+    """What a job of ``scene`` receives of ``section``: its canonical JSON."""
+    return canonical_json(cfg.section(scene, section).model_dump(mode="json"))
+
+
+def scene_params(cfg, scene: str) -> str:
+    return canonical_json(cfg.scenes[scene].model_dump(mode="json"))
 
 
 def test_shipped_config_validates():
@@ -72,3 +82,38 @@ def test_models_are_frozen():
     cfg = load_config(MINIMAL)
     with pytest.raises(Exception):
         cfg.homography.refine = False
+
+
+def test_a_scene_section_is_merged_over_the_global_one(tmp_path):
+    cfg = load_config(
+        {
+            "scenes": {
+                "a": {"source": "synthetic", "mosaic": {"left": "l.jpg"}},
+                "b": {"source": "synthetic"},
+            },
+            "mosaic": {"left": "x.jpg", "blending": "none"},
+        }
+    )
+    assert cfg.section("a", "mosaic").left == "l.jpg"
+    assert cfg.section("a", "mosaic").blending == "none"  # from the global section
+    assert cfg.section("b", "mosaic").left == "x.jpg"
+    assert stage_params(cfg, "warps", "a") == stage_params(cfg, "warps", "b")
+
+
+@pytest.mark.parametrize(
+    "scene, key",
+    [
+        ({"source": "synthetic", "mosaic": {"blending": "smear"}}, "scenes.pair2.mosaic.blending"),
+        ({"source": "synthetic", "mosaic": {"lefft": "a.jpg"}}, "scenes.pair2.mosaic.lefft"),
+        ({"source": "synthetic", "calibration": {"squares_x": 1}}, "scenes.pair2.calibration.squares_x"),
+    ],
+)
+def test_a_bad_scene_section_names_its_full_key_path(scene, key):
+    with pytest.raises(ConfigError) as err:
+        load_config({"scenes": {"pair2": scene}}, "test.yaml")
+    assert f"  {key}" in str(err.value)
+
+
+def test_a_folder_scene_cannot_set_the_renderer(tmp_path):
+    with pytest.raises(ConfigError, match=r"scenes\.f\.render: .*unknown key"):
+        load_config({"scenes": {"f": {"source": "folder", "path": str(tmp_path), "render": {"supersample": 1}}}})

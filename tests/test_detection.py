@@ -198,12 +198,11 @@ def default_world_metrics(tmp_path_factory):
     """The objects stage on the default world (default render and objects config), run through
     its entry point on a scene folder holding only what the stage reads."""
     import json
-    import subprocess
-    import sys
 
     from pipeline import io, layout
-    from pipeline.config import CorrespondencesConfig, ObjectsConfig, RenderConfig
     from pipeline.render.floore import build_floore
+    from pipeline.stages.render_scene import RenderConfig
+    from tests.conftest import run_stage
 
     r = RenderConfig()
     folder = tmp_path_factory.mktemp("default_world")
@@ -226,32 +225,19 @@ def default_world_metrics(tmp_path_factory):
     io.write_json(folder / layout.TRUTH_FLOORE, scene.truth)
     io.write_masks(folder / layout.TRUTH_MASKS, {f"{v}/{o}": m for v, ms in scene.masks.items() for o, m in ms.items()})
     out = tmp_path_factory.mktemp("default_world_out")
-    cmd = [
-        sys.executable,
-        "-m",
-        "pipeline.stages.objects",
-        "--scene",
-        "t",
-        "--params",
-        ObjectsConfig().model_dump_json(),
-        "--correspondences",
-        CorrespondencesConfig().model_dump_json(),
-        "--scene-dir",
-        str(folder),
-        "--truth",
-        str(folder / layout.TRUTH_FLOORE),
-        "--masks",
-        str(folder / layout.TRUTH_MASKS),
-        "--out-dir",
-        str(out),
-        "--out-labels",
-        str(out / "labels.png"),
-        "--out-metrics",
-        str(out / "objects.json"),
-        "--recording",
-        str(out / "objects.rrd"),
-    ]
-    subprocess.run(cmd, check=True, capture_output=True)
+    names = ("warp_6_to_7", "warp_7_to_6", "diff", "binary", "worldmap", "mat")
+    files = ("floor6_to_7.jpg", "floor7_to_6.jpg", "diffImage.jpg", "binaryDiffImage.jpg", "worldmap.jpg", "sec3_3.mat")
+    inputs = {
+        "floor6": folder / "floor6.jpg",
+        "floor7": folder / "floor7.jpg",
+        "pairs": folder / "correspondences" / "floor6_floor7.csv",
+        "world": folder / "correspondences" / "floor6_world.csv",
+        "truth": folder / layout.TRUTH_FLOORE,
+        "masks": folder / layout.TRUTH_MASKS,
+    }
+    outputs = {n: out / f for n, f in zip(names, files)}
+    outputs.update(labels=out / "labels.png", metrics=out / "objects.json", rrd=out / "objects.rrd")
+    run_stage("objects", inputs, outputs)
     return json.loads((out / "objects.json").read_text())
 
 

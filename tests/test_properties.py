@@ -7,9 +7,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pipeline.common.projective import apply_homography
-from pipeline.config import PipelineConfig, load_config
 from pipeline.errors import ConfigError
 from pipeline.vision.geometry import estimate_homography
+from pipeline.workflow.registry import config_model, load_config
 
 finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
 
@@ -58,7 +58,7 @@ def _keys(model) -> list[tuple[str, ...]]:
     return out
 
 
-KEYS = _keys(PipelineConfig)
+KEYS = _keys(config_model())
 values = st.one_of(
     st.none(),
     st.booleans(),

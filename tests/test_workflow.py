@@ -207,31 +207,61 @@ def test_one_value_change_reruns_exactly_its_stages(built, tmp_path, patch, expe
     assert "metrics_table" in jobs
 
 
-@pytest.mark.parametrize(
-    "module, expected",
-    [
-        ("stages/warps.py", {"warps"}),
-        ("overhead.py", {"overhead"}),
-        ("warp.py", {"homography", "warps", "overhead", "objects", "calibration", "mosaic"}),
-        ("mosaic.py", {"mosaic"}),
-        ("detection.py", {"objects", "calibration"}),
-        ("calibration.py", {"calibration"}),
-    ],
-)
-def test_editing_a_stage_module_reruns_its_stages(built, module, expected):
+def _imported_modules(flow: Path, module: str) -> set[str]:
+    """Files of ``pipeline`` that ``module`` imports, at any depth, by the standard library's
+    ``modulefinder`` (an independent reading of the imports from the compiled code)."""
+    import modulefinder
+
+    finder = modulefinder.ModuleFinder(path=[str(flow)])
+    finder.run_script(str(flow / (module.replace(".", "/") + ".py")))
+    return {
+        Path(m.__file__).resolve().relative_to(flow.resolve()).as_posix()
+        for name, m in finder.modules.items()
+        if m.__file__ and (name == "pipeline" or name.startswith("pipeline.") or name == "__main__")
+    }
+
+
+def test_editing_any_module_reruns_exactly_the_jobs_that_import_it(built):
+    """Every module of ``pipeline/`` edited in turn: ``snakemake -n`` plans exactly the jobs whose
+    stage (with the entry point) imports that module, and the jobs downstream of them (Snakemake's
+    own ``--forcerun`` of those rules gives that set)."""
+    from pipeline.workflow.registry import stages
+
     flow, work, cfg = built
-    path = flow / "pipeline" / module
-    original = path.read_bytes()
-    before = path.stat()
-    try:
-        path.write_bytes(original + b"\n# an edit\n")
-        jobs = planned_jobs(run_smk(flow, work, "-n", configfile=cfg))
-    finally:
-        path.write_bytes(original)
-        os.utime(path, ns=(before.st_atime_ns, before.st_mtime_ns))
-    # the summary table gathers every metric, so it follows any stage that reran
-    assert set(jobs) - {"all", "metrics_table"} == expected
-    assert "metrics_table" in jobs
+    runner = _imported_modules(flow, "pipeline.workflow.run")
+    closures = {s.name: runner | _imported_modules(flow, s.module) for s in stages().values()}
+    expected_by_rules: dict[tuple, dict] = {}
+    failures = []
+    for path in sorted((flow / "pipeline").rglob("*.py")):
+        rel = path.relative_to(flow).as_posix()
+        direct = tuple(sorted(n for n, files in closures.items() if rel in files))
+        if direct not in expected_by_rules:
+            forced = run_smk(flow, work, "-n", "--forcerun", *direct, configfile=cfg) if direct else None
+            expected_by_rules[direct] = planned_jobs(forced) if forced else {}
+        original, before = path.read_bytes(), path.stat()
+        try:
+            path.write_bytes(original + b"\n# an edit\n")
+            jobs = planned_jobs(run_smk(flow, work, "-n", configfile=cfg))
+        finally:
+            path.write_bytes(original)
+            os.utime(path, ns=(before.st_atime_ns, before.st_mtime_ns))
+        if jobs != expected_by_rules[direct]:
+            failures.append(f"{rel}: planned {jobs}, expected {expected_by_rules[direct]} (imported by {direct})")
+    assert not failures, "\n".join(failures)
+    # the layers show in the closures: the renderer never runs an estimator's code
+    assert not any(f.startswith(("pipeline/vision/", "pipeline/arm/")) for f in closures["render_floore"])
+    assert "pipeline/common/tiles.py" in closures["render_floore"] and "pipeline/common/tiles.py" in closures["overhead"]
+
+
+def test_a_moved_project_has_nothing_to_be_done(built, tmp_path):
+    """The built folders copied elsewhere with their modification times (``cp -a``)."""
+    flow, work, cfg = built
+    moved = tmp_path / "elsewhere"
+    moved.mkdir()
+    for d in (flow, work):
+        subprocess.run(["cp", "-a", str(d), str(moved / d.name)], check=True)
+    proc = run_smk(moved / flow.name, moved / work.name, "-n", configfile=moved / work.name / cfg.name)
+    assert planned_jobs(proc) == {}, proc.stdout[-3000:]
 
 
 def test_configfile_builds_exactly_its_scenes(built, tmp_path):
@@ -587,3 +617,65 @@ def test_stages_run_the_code_beside_the_snakefile(tmp_path):
     run_smk(flow, work, "results/mini/deliverables/floor1_h1.jpg", configfile=cfg)
     log = (work / "logs" / "mini" / "warps.log").read_text()
     assert f"pipeline package: {init}" in log
+
+
+def _planned_scenes(proc) -> set[tuple[str, str]]:
+    """(rule, scene) of every job a dry run plans."""
+    text = proc.stdout + proc.stderr
+    found = set()
+    for block in re.split(r"\n(?=(?:local)?rule )", text):
+        m = re.match(r"(?:local)?rule (\w+):", block)
+        w = re.search(r"wildcards: scene=([\w-]+)", block)
+        if m and w:
+            found.add((m.group(1), w.group(1)))
+    return found
+
+
+def test_per_scene_settings_in_one_config(built, tmp_path):
+    """One config with two panorama scenes whose pairs have other file names, and two
+    calibration-only scenes with other boards (OpenCV's sample photographs, 10 x 7 squares, and
+    the rendered world's, 5 x 7): each scene's own settings are used, and changing one of them
+    reruns only that scene's jobs."""
+    from tests.conftest import shared_data
+
+    flow, work, _ = built
+    scene = work / "results" / "mini" / "scene"
+    pano = {}
+    for name, (left, right) in {"pano_a": ("a1.jpg", "a2.jpg"), "pano_b": ("west.jpg", "east.jpg")}.items():
+        folder = tmp_path / name
+        folder.mkdir()
+        shutil.copy2(scene / "left.jpg", folder / left)
+        shutil.copy2(scene / "right.jpg", folder / right)
+        pano[name] = {"source": "folder", "kind": "panorama", "path": str(folder),
+                      "mosaic": {"left": left, "right": right}}  # fmt: skip
+    checks = tmp_path / "checks"
+    checks.mkdir()
+    for k in range(1, 9):
+        shutil.copy2(scene / f"check{k}.jpg", checks / f"view_{k}.jpg")
+    opencv_board = {"images_glob": "left*.jpg", "squares_x": 10, "squares_y": 7, "square_mm": 1.0,
+                    "corner_order": "opencv", "detector": "classic", "winx": 11, "winy": 11}  # fmt: skip
+    data = {
+        "scenes": {
+            **pano,
+            "cal_opencv": {"source": "folder", "kind": "calibration", "path": str(shared_data("opencv_chessboard")),
+                           "calibration": opencv_board},
+            "cal_floore": {"source": "folder", "kind": "calibration", "path": str(checks),
+                           "calibration": {"images_glob": "view_*.jpg"}},
+        },  # fmt: skip
+        "mosaic": {"correspondences": "auto", "blending": "feather"},
+    }
+    cfg = write_config(tmp_path / "c.yaml", data)
+    run_smk(flow, tmp_path, configfile=cfg)
+    res = tmp_path / "results"
+    for name in pano:
+        assert (res / name / "deliverables" / "pittsburgh_panorama.jpg").is_file()
+    m_cv = io.read_json(res / "cal_opencv" / "metrics" / "calibration.json")
+    m_fe = io.read_json(res / "cal_floore" / "metrics" / "calibration.json")
+    assert m_cv["n_views"] == 12 and m_fe["n_views"] == 8
+    assert 500 < m_cv["k"][0][0] < 570  # the data's README: fx ~ 536
+    assert m_fe["image_size"] == [320, 240]
+
+    data["scenes"]["pano_b"]["mosaic"]["blending"] = "multiband"
+    changed = write_config(tmp_path / "c2.yaml", data)
+    proc = run_smk(flow, tmp_path, "-n", configfile=changed)
+    assert _planned_scenes(proc) == {("mosaic", "pano_b"), ("metrics_table", "pano_b")}

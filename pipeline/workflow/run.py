@@ -28,7 +28,7 @@ from typing import Any
 from pipeline.config import parse_section
 from pipeline.errors import CanvasTooLargeError, PipelineError
 
-__all__ = ["Job", "main", "peak_memory_mb"]
+__all__ = ["Job", "main", "make_job", "peak_memory_mb"]
 
 log = logging.getLogger("pipeline")
 
@@ -94,6 +94,35 @@ def load_job(text: str) -> tuple[Any, Job]:
         stage, data["scene"], config, data["scene_fields"], data["params"], _paths(data["inputs"]), _paths(data["outputs"])
     )
     return decl, job
+
+
+def make_job(decl, scene: str, inputs: dict, outputs: dict, *, config: dict | None = None, scene_fields: dict | None = None, params: dict | None = None) -> str:
+    """The job JSON for running ``decl`` by hand (tests, a user's one-off run): named files as
+    paths (lists where the input or output has many), each section's settings (its defaults
+    where ``config`` leaves it out). Names the declaration has and ``inputs``/``outputs`` lack
+    are passed as ``None``; unknown names are refused."""
+    for what, given, declared in (("input", inputs, decl.inputs), ("output", outputs, decl.outputs)):
+        unknown = set(given) - set(declared)
+        if unknown:
+            raise KeyError(f"stage {decl.name!r} has no {what} {sorted(unknown)}; it has {sorted(declared)}")
+
+    def norm(v):
+        if v is None:
+            return None
+        return [str(x) for x in v] if isinstance(v, (list, tuple)) else str(v)
+
+    config = config or {}
+    job = {
+        "stage": decl.name,
+        "module": decl.module,
+        "scene": scene,
+        "config": {name: model.model_validate(config.get(name, {})).model_dump(mode="json") for name, model in decl.config.items()},
+        "scene_fields": scene_fields or {},
+        "params": params or {},
+        "inputs": {name: norm(inputs.get(name)) for name in decl.inputs},
+        "outputs": {name: norm(outputs.get(name)) for name in decl.outputs},
+    }
+    return json.dumps(job, sort_keys=True)
 
 
 def peak_memory_mb() -> float:

@@ -1,0 +1,111 @@
+"""The stage declarations and the package's layers: every stage is declared once and complete,
+and the layers import only what they may (meta-tests over the whole package, as
+python-control's ``kwargs_test`` does for its keyword arguments)."""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import tomllib
+
+import pytest
+import yaml
+
+from pipeline.workflow.closure import import_closure
+from pipeline.workflow.registry import config_model, load_config, sections, stages
+from tests.conftest import ROOT
+
+PACKAGES = ("common", "vision", "arm", "render", "stages", "workflow")
+#: what each layer may import within the package (besides itself)
+ALLOWED = {
+    "common": {"errors"},
+    "vision": {"common", "errors"},
+    "arm": {"common", "vision", "errors"},
+    "render": {"common", "errors"},
+}
+
+
+def _imports(path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            out.add(node.module)
+    return {m for m in out if m.startswith("pipeline")}
+
+
+@pytest.mark.parametrize("layer", sorted(ALLOWED))
+def test_layers_import_only_what_they_may(layer):
+    bad = []
+    for path in sorted((ROOT / "pipeline" / layer).glob("*.py")):
+        for module in _imports(path):
+            parts = module.split(".")
+            top = parts[1] if len(parts) > 1 else ""
+            if top != layer and top not in ALLOWED[layer]:
+                bad.append(f"{path.relative_to(ROOT)} imports {module}")
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_every_subpackage_lists_its_modules(package):
+    pkg = importlib.import_module(f"pipeline.{package}")
+    modules = {p.stem for p in (ROOT / "pipeline" / package).glob("*.py") if not p.stem.startswith("_")}
+    if package == "stages":  # the registry lists the stages; the package exports nothing
+        return
+    assert set(pkg.__all__) == modules
+
+
+def test_every_stage_declaration_is_complete():
+    for name, stage in stages().items():
+        module = importlib.import_module(stage.module)
+        func = stage.run.split(":")[1]
+        assert callable(getattr(module, func)), name
+        assert "metrics" in stage.outputs or "rrd" in stage.outputs or stage.summary, name
+        for section in stage.config:
+            assert section in config_model().model_fields, (name, section)
+
+
+def test_the_shipped_config_has_a_section_for_every_declared_one():
+    shipped = yaml.safe_load((ROOT / "config.yaml").read_text())
+    assert set(sections()) == set(shipped) - {"scenes"}
+    load_config(shipped, "config.yaml")
+
+
+def test_a_stage_module_imports_nothing_heavy_at_its_top():
+    """The registry imports every stage module when a run is planned: their top levels import
+    only what the declaration needs (the computing imports sit inside ``run``)."""
+    heavy = ("cv2", "rerun", "scipy", "matplotlib", "skimage", "control", "pipeline.vision", "pipeline.arm", "pipeline.render", "pipeline.io", "pipeline.record")
+    bad = []
+    for path in sorted((ROOT / "pipeline" / "stages").glob("[!_]*.py")):
+        tree = ast.parse(path.read_text())
+        for node in tree.body:
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            bad += [f"{path.name}: {n}" for n in names if n.startswith(heavy)]
+    assert not bad, bad
+
+
+def test_closure_follows_nested_and_package_imports(tmp_path):
+    pkg = tmp_path / "pipeline"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("def f():\n    from pipeline.sub import b\n")
+    (pkg / "sub" / "b.py").write_text("from . import c\nimport numpy\n")
+    (pkg / "sub" / "c.py").write_text("")
+    (pkg / "unused.py").write_text("")
+    assert import_closure("pipeline.a", tmp_path) == [
+        "pipeline/__init__.py",
+        "pipeline/a.py",
+        "pipeline/sub/__init__.py",
+        "pipeline/sub/b.py",
+        "pipeline/sub/c.py",
+    ]
+
+
+def test_the_conda_environment_pins_the_projects_dependencies():
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    env = yaml.safe_load((ROOT / "envs" / "pipeline.yaml").read_text())
+    pip = next(d["pip"] for d in env["dependencies"] if isinstance(d, dict))
+    assert sorted(pip) == sorted(deps)
