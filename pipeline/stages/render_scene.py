@@ -58,7 +58,7 @@ class RenderWorksheetConfig(Section):
 
 
 #: the renderer traces every sample: its memory grows with the supersampled pixel count
-RENDER_MEMORY = Memory(600, 250)
+RENDER_MEMORY = Memory(600, 250, of_render=True)
 SYNTHETIC = ("synthetic",)
 
 

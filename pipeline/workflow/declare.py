@@ -173,10 +173,11 @@ def scene_output(name: str | Callable[[SceneContext], list[str]]) -> Output:
 @dataclass(frozen=True)
 class Memory:
     """A job's declared memory: ``base_mb`` plus ``per_mpx_mb`` for every megapixel of the
-    largest image among its inputs (or the rendered size, for the renderer)."""
+    largest image among its inputs, or (``of_render``) of the samples the renderer traces."""
 
     base_mb: int
     per_mpx_mb: float = 0.0
+    of_render: bool = False
 
     def mb(self, megapixels: float) -> int:
         return int(round(self.base_mb + self.per_mpx_mb * max(megapixels, 0.0)))

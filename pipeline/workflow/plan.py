@@ -101,6 +101,7 @@ class Plan:
         self.workdir = Path(workdir or os.getcwd()).resolve()
         self.stages: dict[str, Stage] = registry.stages()
         self.contexts = {name: SceneContext(self, name) for name in cfg.scenes}
+        self._inputs: dict[tuple[str, str], dict[str, list[str]]] = {}
 
     def relative(self, path: Path) -> str:
         """``path`` relative to the working directory (so that a moved project still matches
@@ -140,11 +141,11 @@ class Plan:
 
     def inputs(self, stage: Stage, scene: str) -> dict[str, list[str]]:
         """Named input files of ``stage`` for ``scene``."""
-        ctx = self.contexts[scene]
-        files = {name: i.paths(ctx) for name, i in stage.inputs.items()}
-        if stage.summary:
-            files = {name: [f for f in fs if f not in self.summary_outputs(scene)] for name, fs in files.items()}
-        return files
+        key = (stage.name, scene)
+        if key not in self._inputs:  # asked once per input name when the DAG is built
+            ctx = self.contexts[scene]
+            self._inputs[key] = {name: i.paths(ctx) for name, i in stage.inputs.items()}
+        return self._inputs[key]
 
     def code(self, stage: Stage) -> list[str]:
         """The job's code inputs: the import closure, within ``pipeline``, of the runner and of
@@ -157,7 +158,7 @@ class Plan:
 
     def mem_mb(self, stage: Stage, scene: str) -> int:
         ctx = self.contexts[scene]
-        if stage.name.startswith("render"):
+        if stage.memory.of_render:
             return stage.memory.mb(ctx.render_megapixels())
         images = [f for name, i in stage.inputs.items() if i.image for f in i.paths(ctx)]
         return stage.memory.mb(ctx.megapixels(images) if images else 0.0)
@@ -187,15 +188,6 @@ class Plan:
         return canonical_json(job)
 
     # ---------------------------------------------------------------------------- per scene
-
-    def summary_outputs(self, scene: str) -> set[str]:
-        return {
-            p.format(scene=scene)
-            for s in self.stages.values()
-            if s.summary and s.applies_to(self.contexts[scene].scene)
-            for ps in self.outputs(s, scene).values()
-            for p in ps
-        }
 
     def scene_targets(self, scene: str, *, folder: str | None = None, suffix: str = "") -> list[str]:
         """Every output of every stage that applies to ``scene`` (optionally only those in
