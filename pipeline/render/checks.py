@@ -12,18 +12,11 @@ import numpy as np
 
 from pipeline.common.camera import PinholeCamera, project_points
 from pipeline.common.draw import draw_labelled_points
-from pipeline.render.board import (
-    HELD_POSES,
-    BoardSpec,
-    board_plane,
-    held_pose_in_camera,
-    pose_to_world,
-)
+from pipeline.render.board import BoardSpec, board_plane, held_pose_in_camera, pose_to_world
 from pipeline.render.floore import RenderedScene, cluttered_scene, floor_scene
 from pipeline.render.raycast import Scene, SensorModel, render_image
+from pipeline.render.world import REFERENCE, FloorWorld
 
-#: Where corner 1 of the board lies on the floor in check_ext (floor metres), axes along +x, +y.
-EXT_ORIGIN_FLOOR = (0.70, -0.05)
 #: The board's face sits this far above the floor (paper on card).
 EXT_LIFT_M = 0.001
 #: The seed's board (5 x 7 squares of 30 mm).
@@ -35,13 +28,14 @@ def _with_board(base: Scene, board) -> Scene:
 
 
 def render_held_views(
-    *, seed: int, camera: PinholeCamera, tile_size_m: float, sensor: SensorModel, spec: BoardSpec = SEED_BOARD
+    *, seed: int, camera: PinholeCamera, tile_size_m: float, sensor: SensorModel, spec: BoardSpec = SEED_BOARD,
+    world: FloorWorld = REFERENCE,
 ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
-    """``check1..8``: the board held at :data:`HELD_POSES` in front of the camera, the floor
+    """``check1..8``: the board held at the world's poses in front of the camera, the floor
     behind it; the images and each board's true pose (camera from board, metres)."""
-    floor = floor_scene(tile_size_m, seed)
+    floor = floor_scene(tile_size_m, seed, world)
     images, poses = {}, {}
-    for k, pose in enumerate(HELD_POSES, start=1):
+    for k, pose in enumerate(world.held_poses, start=1):
         Rcb, tcb = held_pose_in_camera(spec, pose)
         Rwb, owb = pose_to_world(Rcb, tcb, camera.R, camera.t)
         img, _ = render_image(
@@ -53,17 +47,20 @@ def render_held_views(
 
 
 def build_checks(
-    *, seed: int, camera: PinholeCamera, tile_size_m: float, sensor: SensorModel, spec: BoardSpec = SEED_BOARD
+    *, seed: int, camera: PinholeCamera, tile_size_m: float, sensor: SensorModel, spec: BoardSpec = SEED_BOARD,
+    world: FloorWorld = REFERENCE,
 ) -> RenderedScene:
     out = RenderedScene()
-    floor = floor_scene(tile_size_m, seed)
-    held, poses = render_held_views(seed=seed, camera=camera, tile_size_m=tile_size_m, sensor=sensor, spec=spec)
+    floor = floor_scene(tile_size_m, seed, world)
+    held, poses = render_held_views(
+        seed=seed, camera=camera, tile_size_m=tile_size_m, sensor=sensor, spec=spec, world=world
+    )
     out.images.update(held)
 
-    origin = np.array([EXT_ORIGIN_FLOOR[0], EXT_ORIGIN_FLOOR[1], EXT_LIFT_M])
-    Rwb = np.eye(3)
+    origin = np.array([world.ext_origin_floor[0], world.ext_origin_floor[1], EXT_LIFT_M])
+    Rwb = world.ext_rotation()
     img, _ = render_image(
-        _with_board(cluttered_scene(tile_size_m, seed), board_plane(spec, Rwb, origin)),
+        _with_board(cluttered_scene(tile_size_m, seed, world), board_plane(spec, Rwb, origin)),
         camera,
         sensor,
         np.random.default_rng([seed, 3100]),
@@ -73,7 +70,7 @@ def build_checks(
     t_cb = camera.R @ origin + camera.t
     poses["check_ext"] = {"R_cam_from_board": R_cb.tolist(), "t_cam_from_board_m": t_cb.tolist()}
 
-    Rcb, tcb = held_pose_in_camera(spec, HELD_POSES[0])
+    Rcb, tcb = held_pose_in_camera(spec, world.held_poses[0])
     Rwb1, owb1 = pose_to_world(Rcb, tcb, camera.R, camera.t)
     img, _ = render_image(
         _with_board(floor, board_plane(spec, Rwb1, owb1)), camera, sensor, np.random.default_rng([seed, 3200])
@@ -94,6 +91,7 @@ def build_checks(
         "camera": camera.to_dict(),
         "poses": poses,
         "ext_board_origin_floor_m": origin.tolist(),
-        "ext_board_axes": "board X = floor +x, board Y = floor +y, board Z up",
+        "ext_board_R_floor_from_board": Rwb.tolist(),
+        "ext_board_axes": f"board X, Y = floor +x, +y turned by {world.ext_yaw_deg} deg about z; board Z up",
     }
     return out

@@ -14,13 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.common.camera import (
-    PinholeCamera,
-    homography_between_views,
-    homography_image_from_plane,
-    intrinsics,
-    look_at,
-)
+from pipeline.common.camera import PinholeCamera, homography_between_views, homography_image_from_plane
 from pipeline.common.tiles import visible_tile_corners
 from pipeline.render.raycast import (
     Box,
@@ -33,46 +27,10 @@ from pipeline.render.raycast import (
     solid_color,
 )
 from pipeline.render.texture import TileFloor
+from pipeline.render.world import REFERENCE, FloorWorld, ObjectSpec
 
-#: Camera centres and look-at targets (metres) of the floor views. The robot's camera sits
-#: 0.35 to 0.5 m above the floor, looking down and forward.
-FLOOR_VIEWS = {
-    "floor1": ((1.15, -0.30, 0.55), (1.22, 0.35, 0.0)),
-    "floor2": ((0.80, -0.40, 0.58), (0.95, 0.30, 0.0)),
-    "floor3": ((1.30, -0.30, 0.50), (1.02, 0.36, 0.0)),
-}
-
-#: The cluttered floor of seed 000 §3, seen from two positions.
-CLUTTER_VIEWS = {
-    "floor6": ((0.95, -0.55, 0.62), (1.00, 0.55, 0.0)),
-    "floor7": ((1.30, -0.50, 0.60), (1.02, 0.58, 0.0)),
-}
-
-#: The world frame of floor6_world.jpg: origin at tile corner (i, j), axes along +i and +j.
-WORLD_ORIGIN_TILE = (2, 1)
-
-
-@dataclass(frozen=True)
-class ObjectSpec:
-    """An object on the floor; ``footprint`` is (x0, x1, y0, y1) for boxes and sheets or
-    (cx, cy, r) for cylinders, floor metres."""
-
-    name: str
-    kind: str  # box, cylinder, flat
-    footprint: tuple[float, ...]
-    height_m: float
-    color_srgb: tuple[float, float, float]
-
-
-#: Five solids of different shapes, colours and heights, and one flat sheet of paper.
-CLUTTER = (
-    ObjectSpec("red_box", "box", (0.52, 0.72, 0.58, 0.72), 0.12, (0.75, 0.12, 0.10)),
-    ObjectSpec("blue_can", "cylinder", (1.02, 0.98, 0.05), 0.28, (0.12, 0.25, 0.70)),
-    ObjectSpec("green_crate", "box", (1.30, 1.50, 0.50, 0.64), 0.20, (0.15, 0.55, 0.20)),
-    ObjectSpec("yellow_tin", "cylinder", (0.70, 1.22, 0.07), 0.08, (0.90, 0.75, 0.10)),
-    ObjectSpec("purple_pillar", "box", (0.30, 0.42, 1.10, 1.22), 0.38, (0.45, 0.18, 0.55)),
-    ObjectSpec("paper", "flat", (0.86, 1.16, 0.28, 0.49), 0.0005, (0.96, 0.96, 0.94)),
-)
+#: The reference room's objects (:data:`pipeline.render.world.REFERENCE`).
+CLUTTER = REFERENCE.clutter
 
 
 @dataclass(frozen=True)
@@ -94,9 +52,12 @@ class RenderedScene:
     masks: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
 
-def floor_scene(tile_size_m: float, seed: int) -> Scene:
+def floor_scene(tile_size_m: float, seed: int, world: FloorWorld = REFERENCE) -> Scene:
     """The floor plane with its tiles, a ceiling light and ambient light."""
-    floor = TileFloor(tile_size_m=tile_size_m, seed=seed)
+    floor = TileFloor(
+        tile_size_m=tile_size_m, grout_m=world.grout_m, base_srgb=world.floor_base_srgb,
+        grout_srgb=world.floor_grout_srgb, seed=seed,
+    )  # fmt: skip
     plane = TexturedPlane(
         name="floor",
         origin=(0.0, 0.0, 0.0),
@@ -104,7 +65,8 @@ def floor_scene(tile_size_m: float, seed: int) -> Scene:
         v_axis=(0.0, 1.0, 0.0),
         texture=floor.albedo,
     )
-    return Scene(primitives=(plane,), light=PointLight(position=(1.2, 1.0, 2.4), intensity=4.0), ambient=0.30)
+    light = PointLight(position=world.light_position, intensity=world.light_intensity)
+    return Scene(primitives=(plane,), light=light, ambient=world.ambient)
 
 
 def object_primitive(spec: ObjectSpec, seed: int, k: int):
@@ -128,22 +90,17 @@ def object_primitive(spec: ObjectSpec, seed: int, k: int):
     )
 
 
-def cluttered_scene(tile_size_m: float, seed: int) -> Scene:
-    """The floor with the objects of :data:`CLUTTER` on it."""
-    base = floor_scene(tile_size_m, seed)
-    prims = base.primitives + tuple(object_primitive(o, seed, k) for k, o in enumerate(CLUTTER))
+def cluttered_scene(tile_size_m: float, seed: int, world: FloorWorld = REFERENCE) -> Scene:
+    """The floor with the world's objects on it."""
+    base = floor_scene(tile_size_m, seed, world)
+    prims = base.primitives + tuple(object_primitive(o, seed, k) for k, o in enumerate(world.clutter))
     return Scene(primitives=prims, light=base.light, ambient=base.ambient)
 
 
-def floor_camera(name: str, width: int, height: int, focal_px: float, dist=None) -> PinholeCamera:
-    """Floor-E's camera at view ``name`` (a key of :data:`FLOOR_VIEWS` or :data:`CLUTTER_VIEWS`),
+def floor_camera(name: str, width: int, height: int, focal_px: float, dist=None, world: FloorWorld = REFERENCE) -> PinholeCamera:
+    """Floor-E's camera at view ``name`` of ``world`` (``floor1..3``, ``floor6``, ``floor7``),
     with lens distortion ``dist`` (OpenCV's ``k1, k2, p1, p2, k3``; ``None`` = ideal)."""
-    eye, target = {**FLOOR_VIEWS, **CLUTTER_VIEWS}[name]
-    scale = width / 640.0
-    eye = np.asarray(eye)
-    R, t = look_at(eye, target)
-    K = intrinsics(focal_px, focal_px, (width - 1) / 2 + 3.0 * scale, (height - 1) / 2 - 2.0 * scale)
-    return PinholeCamera(K=K, R=R, t=t, width=width, height=height, dist=dist)
+    return world.camera(name, width, height, focal_px, dist)
 
 
 def spread_pick(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -238,17 +195,18 @@ def build_floore(
     click_noise_px: float,
     margin_px: float,
     dist=None,
+    world: FloorWorld = REFERENCE,
 ) -> RenderedScene:
-    """Render Floor-E's views (``floor1..3``, the cluttered ``floor6``, ``floor7``) with the
-    clicks and the truth (cameras, plane homographies, objects and their masks)."""
-    scene = floor_scene(tile_size_m, seed)
-    clutter = cluttered_scene(tile_size_m, seed)
+    """Render Floor-E's views (``floor1..3``, the cluttered ``floor6``, ``floor7``) of ``world``
+    with the clicks and the truth (cameras, plane homographies, objects and their masks)."""
+    scene = floor_scene(tile_size_m, seed, world)
+    clutter = cluttered_scene(tile_size_m, seed, world)
     out = RenderedScene()
-    cams = {name: floor_camera(name, width, height, focal_px, dist) for name in (*FLOOR_VIEWS, *CLUTTER_VIEWS)}
+    cams = {name: world.camera(name, width, height, focal_px, dist) for name in world.views}
     labels = {}
     for k, (name, cam) in enumerate(cams.items()):
         rng = np.random.default_rng([seed, 1000 + k])
-        image, lab = render_image(clutter if name in CLUTTER_VIEWS else scene, cam, sensor, rng)
+        image, lab = render_image(clutter if name in world.clutter_views else scene, cam, sensor, rng)
         out.images[name] = image
         labels[name] = lab
 
@@ -272,12 +230,12 @@ def build_floore(
     ij6, (pw,) = floor_only_clicks(
         [cams["floor6"]], [labels["floor6"]], tile_size_m, n_points, click_noise_px, margin_px, rng
     )
-    world = (ij6 - np.asarray(WORLD_ORIGIN_TILE)) * tile_size_m
-    out.clicks["floor6_world"] = ClickSet(("x", "y", "X", "Y"), np.hstack([pw, world]))
+    xy_world = (ij6 - np.asarray(world.world_origin_tile)) * tile_size_m
+    out.clicks["floor6_world"] = ClickSet(("x", "y", "X", "Y"), np.hstack([pw, xy_world]))
 
     names = [p.name for p in clutter.primitives]
-    out.masks = {view: {o.name: labels[view] == names.index(o.name) for o in CLUTTER} for view in CLUTTER_VIEWS}
-    origin = np.asarray(WORLD_ORIGIN_TILE, float) * tile_size_m
+    out.masks = {view: {o.name: labels[view] == names.index(o.name) for o in world.clutter} for view in world.clutter_views}
+    origin = np.asarray(world.world_origin_tile, float) * tile_size_m
     out.truth = {
         "kind": "floore",
         "seed": seed,
@@ -290,7 +248,7 @@ def build_floore(
             "note": "exact for the ideal projection; the views also carry the lens distortion of views.*.dist",
         },
         "world_frame": {
-            "origin_tile": list(WORLD_ORIGIN_TILE),
+            "origin_tile": list(world.world_origin_tile),
             "origin_floor_m": origin.tolist(),
             "note": "world X = floor x - origin x, world Y = floor y - origin y (floor6_world.jpg)",
         },
@@ -304,8 +262,9 @@ def build_floore(
                 "footprint_floor_m": list(o.footprint),
                 "footprint_world_m": list(_shift_footprint(o, origin)),
             }
-            for o in CLUTTER
+            for o in world.clutter
         ],
+        "world": world.to_dict(),
         "clicks": {"noise_px": click_noise_px, "n_points": n_points},
     }
     return out

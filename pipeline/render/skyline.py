@@ -18,13 +18,10 @@ from pipeline.common.colour import srgb_to_linear
 from pipeline.render.floore import ClickSet, RenderedScene
 from pipeline.render.raycast import SensorModel, expose
 from pipeline.render.texture import hash01, value_noise
+from pipeline.render.world import REFERENCE, FloorWorld
 
-#: Yaw of the two shots (degrees east of north), their pitch, and their exposures. With a
-#: 70-degree lens a turn of 30 degrees overlaps the shots by about half; a wider turn would send
-#: the far edge of the right shot towards infinity on a planar mosaic.
-YAW_DEG = {"left": -15.0, "right": 15.0}
-PITCH_DEG = 0.0
-EXPOSURE = {"left": 1.0, "right": 0.78}
+#: Vignetting of the phone that took the pair (the turn and exposures are the room's:
+#: :class:`pipeline.render.world.FloorWorld`).
 VIGNETTING = 0.28
 
 
@@ -124,9 +121,10 @@ def render_directions(
     return out
 
 
-def pano_camera(name: str, width: int, height: int, focal_px: float) -> PinholeCamera:
+def pano_camera(name: str, width: int, height: int, focal_px: float, world: FloorWorld = REFERENCE) -> PinholeCamera:
     K = intrinsics(focal_px, focal_px, (width - 1) / 2, (height - 1) / 2)
-    return PinholeCamera(K=K, R=camera_rotation(YAW_DEG[name], PITCH_DEG), t=np.zeros(3), width=width, height=height)
+    R = camera_rotation(world.pano_yaw_deg[name], world.pano_pitch_deg)
+    return PinholeCamera(K=K, R=R, t=np.zeros(3), width=width, height=height)
 
 
 def homography_left_from_right(left: PinholeCamera, right: PinholeCamera) -> np.ndarray:
@@ -144,16 +142,18 @@ def build_panorama(
     n_points: int,
     click_noise_px: float,
     margin_px: float,
+    world: FloorWorld = REFERENCE,
 ) -> RenderedScene:
     """``left.jpg``, ``right.jpg``, their simulated clicks, and the truth with the ideal panorama
     (the scene rendered on the mosaic's canvas in the left view's frame, at the left exposure,
     without vignetting or noise)."""
     out = RenderedScene()
-    cams = {n: pano_camera(n, width, height, focal_px) for n in ("left", "right")}
+    cams = {n: pano_camera(n, width, height, focal_px, world) for n in ("left", "right")}
+    exposure = world.pano_exposure
     for k, (name, cam) in enumerate(cams.items()):
         rad = render_directions(cam, seed, sensor.supersample)
         s = SensorModel(
-            exposure=EXPOSURE[name],
+            exposure=exposure[name],
             vignetting=VIGNETTING,
             noise_sigma=sensor.noise_sigma,
             supersample=sensor.supersample,
@@ -169,7 +169,7 @@ def build_panorama(
     shape = (int(hi[1] - lo[1] + 1), int(hi[0] - lo[0] + 1))
     ideal = render_directions(cams["left"], seed, sensor.supersample, shape=shape, offset=(lo[0], lo[1]))
     out.images["panorama_ideal"] = expose(
-        ideal, SensorModel(exposure=EXPOSURE["left"], vignetting=0.0, noise_sigma=0.0), np.random.default_rng(0)
+        ideal, SensorModel(exposure=exposure["left"], vignetting=0.0, noise_sigma=0.0), np.random.default_rng(0)
     )
 
     rng = np.random.default_rng([seed, 4100])
@@ -187,7 +187,9 @@ def build_panorama(
         "kind": "panorama",
         "seed": seed,
         "views": {n: c.to_dict() for n, c in cams.items()},
-        "exposure": EXPOSURE,
+        "exposure": exposure,
+        "yaw_deg": world.pano_yaw_deg,
+        "pitch_deg": world.pano_pitch_deg,
         "vignetting": VIGNETTING,
         "H_left_from_right": H.tolist(),
         "ideal_canvas_offset": [int(lo[0]), int(lo[1])],

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import logging
 
+from typing import Literal
+
 from pydantic import Field
 
 from pipeline import layout
@@ -19,8 +21,12 @@ from pipeline.workflow.declare import Memory, Stage, recording, scene_output
 log = logging.getLogger("pipeline")
 
 class RenderConfig(Section):
-    """The embedded world's camera and sensor (synthetic scenes only)."""
+    """The embedded world's room, camera and sensor (synthetic scenes only)."""
 
+    #: reference: the seed 000 room of the default deliverables; generated: a room drawn from
+    #: the scene's seed (objects, floor colours, camera poses, boards, the panorama's turn;
+    #: pipeline/render/world.py)
+    world: Literal["reference", "generated"] = "reference"
     image_width: int = Field(640, ge=64, le=8192)
     image_height: int = Field(480, ge=48, le=8192)
     #: focal length for a 640-pixel-wide image (70 degrees horizontal field of view);
@@ -122,6 +128,20 @@ def _camera_settings(cfg: RenderConfig):
     return cfg.focal_px * cfg.image_width / 640.0, sensor
 
 
+def _world(job, cfg: RenderConfig):
+    """The room the scene's render jobs draw (each job draws the same one from the seed)."""
+    from pipeline.render.world import make_world
+
+    seed = job.scene_fields["seed"]
+    world = make_world(
+        cfg.world, seed, cfg.image_width, cfg.image_height, cfg.focal_px * cfg.image_width / 640.0, cfg.distortion,
+        tile_size_m=job.scene_fields.get("tile_size_m", 0.31),
+    )  # fmt: skip
+    if world.kind == "generated":
+        log.info("generated room of seed %d: %d objects", seed, len(world.clutter))
+    return world
+
+
 def run_floore(job) -> None:
     from pipeline import io
     from pipeline.render.floore import build_floore
@@ -134,6 +154,7 @@ def run_floore(job) -> None:
     rendered = build_floore(
         seed=seed, width=cfg.image_width, height=cfg.image_height, focal_px=focal, tile_size_m=tile, sensor=sensor,
         n_points=cfg.n_clicks, click_noise_px=cfg.click_noise_px, margin_px=cfg.click_margin_px, dist=cfg.distortion,
+        world=_world(job, cfg),
     )  # fmt: skip
     for name, image in rendered.images.items():
         io.write_image(out / f"{name}.jpg", image, jpeg_quality=cfg.jpeg_quality)
@@ -207,9 +228,10 @@ def run_checks(job) -> None:
     cfg: RenderConfig = job.config["render"]
     focal, sensor = _camera_settings(cfg)
     tile = job.scene_fields["tile_size_m"]
-    camera = floor_camera("floor6", cfg.image_width, cfg.image_height, focal, cfg.distortion)
+    world = _world(job, cfg)
+    camera = floor_camera("floor6", cfg.image_width, cfg.image_height, focal, cfg.distortion, world)
     log.info("rendering the calibration views with floor6's camera")
-    rendered = build_checks(seed=job.scene_fields["seed"], camera=camera, tile_size_m=tile, sensor=sensor)
+    rendered = build_checks(seed=job.scene_fields["seed"], camera=camera, tile_size_m=tile, sensor=sensor, world=world)
     out = _scene_dir(job)
     for name, image in rendered.images.items():
         io.write_image(out / f"{name}.jpg", image, jpeg_quality=cfg.jpeg_quality)
@@ -231,6 +253,7 @@ def run_panorama(job) -> None:
     rendered = build_panorama(
         seed=job.scene_fields["seed"], width=cfg.image_width, height=cfg.image_height, focal_px=focal, sensor=sensor,
         n_points=cfg.n_clicks, click_noise_px=cfg.click_noise_px, margin_px=cfg.click_margin_px,
+        world=_world(job, cfg),
     )  # fmt: skip
     out = _scene_dir(job)
     io.write_image(out / layout.LEFT, rendered.images["left"], jpeg_quality=cfg.jpeg_quality)

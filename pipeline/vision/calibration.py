@@ -455,7 +455,7 @@ def hidden_object(pt, hummingbird_mm, labels: np.ndarray, truth: dict | None, ca
             name = max(overlap, key=overlap.get)
         cam = PinholeCamera.from_dict(truth["views"]["floor6"])
         o = np.asarray(cal_truth["ext_board_origin_floor_m"])
-        hb_world = o + np.asarray(hummingbird_mm) / 1000.0
+        hb_world = o + _floor_from_board(cal_truth) @ (np.asarray(hummingbird_mm) / 1000.0)
         px = np.rint(project_points(cam, hb_world[None])[0]).astype(int)
         behind = [ob["name"] for ob in truth["objects"] if masks[f"floor6/{ob['name']}"][px[1], px[0]]]
         out["hummingbird_true_object"] = behind[0] if behind else None
@@ -482,7 +482,16 @@ def cross_check_frames(H_world: np.ndarray, K, dist, R, t, shape, truth: dict | 
         "floor_frames_disagreement_max_m": float(resid.max()),
     }
     if truth is not None and cal_truth is not None:
-        # both frames have their axes along the floor's x, y: board = tile + (tile origin - board origin)
-        expected = np.asarray(truth["world_frame"]["origin_floor_m"]) - np.asarray(cal_truth["ext_board_origin_floor_m"][:2])
-        out["frames_translation_error_m"] = float(np.linalg.norm(tf - expected))
+        # the tile frame has its axes along the floor's x, y; the board's are turned about z by R:
+        # board = R^T (tile + tile origin - board origin)
+        R2 = _floor_from_board(cal_truth)[:2, :2]
+        shift = np.asarray(truth["world_frame"]["origin_floor_m"]) - np.asarray(cal_truth["ext_board_origin_floor_m"][:2])
+        out["frames_translation_error_m"] = float(np.linalg.norm(tf - R2.T @ shift))
+        true_deg = float(np.degrees(np.arctan2(R2[0, 1], R2[0, 0])))  # the rotation R^T's angle
+        out["frames_rotation_error_deg"] = float(abs((out["frames_rotation_deg"] - true_deg + 180.0) % 360.0 - 180.0))
     return out
+
+
+def _floor_from_board(cal_truth: dict) -> np.ndarray:
+    """``R_floor_from_board`` of check_ext's board, from the calibration truth."""
+    return np.asarray(cal_truth["ext_board_R_floor_from_board"], dtype=np.float64)
