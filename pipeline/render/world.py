@@ -314,14 +314,23 @@ def generate_world(
         eye6, eye7 = np.array(clutter_views["floor6"][0]), np.array(clutter_views["floor7"][0])
         if 0.15 <= np.linalg.norm((eye6 - eye7)[:2]) <= 0.6:  # a baseline for parallax, like the seed's 0.36 m
             break
+    else:
+        raise RuntimeError(f"generated world {seed}: no baseline of 0.15 to 0.6 m between floor6 and floor7")
     cam6, cam7 = camera(clutter_views, "floor6"), camera(clutter_views, "floor7")
 
-    # the board lying on the floor in check_ext: fully in floor6's view, in its nearer half
+    # the board lying on the floor in check_ext: fully in floor6's view, its centre 0.4-0.7 m
+    # ahead of the camera on the floor (as near as the seed's), where its squares are large
+    # enough to be found
     spec = BoardSpec()
     bx0, bx1, by0, by1 = spec.extent()
+    centre_board = np.array([(bx0 + bx1) / 2, (by0 + by1) / 2, 0.0])
     for _ in range(_TRIES):
-        origin = (rng.uniform(-0.5, 2.5), rng.uniform(-0.5, 2.5))
         yaw = rng.uniform(-25, 25)
+        reach, bearing = rng.uniform(0.4, 0.7), np.radians(h6 + rng.uniform(-20, 20))
+        a = np.radians(yaw)
+        Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        centre = eye6[:2] + reach * np.array([np.cos(bearing), np.sin(bearing)])
+        origin = centre - (Rz @ centre_board)[:2]
         a = np.radians(yaw)
         Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
         ext = np.array([[x, y, 0.0] for x in (bx0, bx1) for y in (by0, by1)]) @ Rz.T + [origin[0], origin[1], 0.001]
@@ -338,25 +347,28 @@ def generate_world(
     floor_corners = np.column_stack([ij * tile_size_m, np.zeros(len(ij))])
     n_solids, n_sheets = int(rng.integers(3, 9)), int(rng.integers(0, 3))
     placed: list[ObjectSpec] = []
-    hues: list[float] = []
     for k in range(n_solids + n_sheets):
         flat = k >= n_solids
+        solids = [o for o in placed if o.kind != "flat"]
+        # now and then a solid stands against another (touching objects, one blob in a difference)
+        against_one = not flat and solids and rng.uniform() < 0.12
         for _ in range(_TRIES):
-            obj = _draw_object(rng, k, flat, base, hues, t6)
+            against = solids[int(rng.integers(len(solids)))] if against_one else None
+            obj = _draw_object(rng, k, flat, base, t6, against)
             if not (_inside(cam6, obj.corners_3d(), margin) and _inside(cam7, obj.corners_3d(), margin)):
                 continue
             if _overlap(obj, board_box) or _gap(obj, board_box) < 0.03:
                 continue
-            touching = not flat and rng.uniform() < 0.15  # now and then against another solid
-            gaps = [_gap(obj, o) for o in placed]
             if any(_overlap(obj, o) for o in placed):
                 continue
-            if gaps and not (touching and min(gaps) < 0.01) and min(gaps) < 0.04:
+            if any(_gap(obj, o) < 0.04 for o in placed if o is not against):
                 continue
             if not flat and not _keeps_clear(obj, placed, cam6, cam7, board_pts, floor_corners, scale):
                 continue
             placed.append(obj)
             break
+        else:
+            raise RuntimeError(f"generated world {seed}: no free place in both cluttered views for object {k + 1}")
     clutter = tuple(placed)
     world_origin = _origin_tile(cam6, tile_size_m, width, height)
 
@@ -389,8 +401,9 @@ def generate_world(
     return world
 
 
-def _draw_object(rng, k: int, flat: bool, floor_srgb, hues: list[float], centre_xy) -> ObjectSpec:
-    """One object near ``centre_xy``: a box, a cylinder or (``flat``) a sheet of paper."""
+def _draw_object(rng, k: int, flat: bool, floor_srgb, centre_xy, against: ObjectSpec | None = None) -> ObjectSpec:
+    """One object near ``centre_xy``: a box, a cylinder or (``flat``) a sheet of paper; with
+    ``against`` a solid standing flush against one side of that one."""
     cx, cy = centre_xy[0] + rng.uniform(-0.6, 0.6), centre_xy[1] + rng.uniform(-0.45, 0.6)
     if flat:
         w, d = (0.21, 0.297) if rng.uniform() < 0.5 else (rng.uniform(0.1, 0.25), rng.uniform(0.1, 0.3))
@@ -399,19 +412,26 @@ def _draw_object(rng, k: int, flat: bool, floor_srgb, hues: list[float], centre_
         white = rng.uniform() < 0.6
         color = _hsv(rng.uniform(0, 1), 0.03, 0.95) if white else _hsv(rng.uniform(0, 1), rng.uniform(0.3, 0.6), rng.uniform(0.7, 0.95))
         return ObjectSpec(f"sheet_{k}", "flat", _box(cx, cy, w, d), 0.0005, color)
-    if rng.uniform() < 0.12:  # the floor's own colour: only its shape and shading tell it apart
+    if rng.uniform() < 0.06:  # the floor's own colour: only its shape and shading tell it apart
         color, name = tuple(float(c) for c in floor_srgb), "floor_coloured"
     else:
         h = rng.uniform(0, 1)
-        hues.append(h)
         color = _hsv(h, rng.uniform(0.5, 0.9), rng.uniform(0.45, 0.9))
         name = _PALETTE_NAMES[int(h * len(_PALETTE_NAMES)) % len(_PALETTE_NAMES)]
     height = round(float(np.exp(rng.uniform(np.log(0.05), np.log(0.40)))), 3)
-    if rng.uniform() < 0.5:
-        w, d = rng.uniform(0.06, 0.22), rng.uniform(0.06, 0.22)
+    box = rng.uniform() < 0.5
+    w, d = (rng.uniform(0.06, 0.22), rng.uniform(0.06, 0.22)) if box else (2 * rng.uniform(0.03, 0.08),) * 2
+    if against is not None:  # flush against a random side, 0-3 mm apart, overlapping along it
+        ax0, ax1, ay0, ay1 = against.bounds()
+        side, gap = int(rng.integers(4)), rng.uniform(0.0, 0.003)
+        along_x, along_y = rng.uniform(ax0, ax1), rng.uniform(ay0, ay1)
+        cx, cy = {
+            0: (ax0 - gap - w / 2, along_y), 1: (ax1 + gap + w / 2, along_y),
+            2: (along_x, ay0 - gap - d / 2), 3: (along_x, ay1 + gap + d / 2),
+        }[side]  # fmt: skip
+    if box:
         return ObjectSpec(f"{name}_box_{k}", "box", _box(cx, cy, w, d), height, color)
-    r = round(float(rng.uniform(0.03, 0.08)), 4)
-    return ObjectSpec(f"{name}_can_{k}", "cylinder", (round(cx, 4), round(cy, 4), r), height, color)
+    return ObjectSpec(f"{name}_can_{k}", "cylinder", (round(cx, 4), round(cy, 4), round(w / 2, 4)), height, color)
 
 
 def _box(cx, cy, w, d) -> tuple[float, float, float, float]:

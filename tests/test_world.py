@@ -1,0 +1,157 @@
+"""Generated rooms: drawn from the seed within their stated ranges, their truth consistent with
+the images (checked with OpenCV), and the pipeline end to end on one of them."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline import io
+from pipeline.common.camera import PinholeCamera, project_points
+from pipeline.render.board import BoardSpec
+from pipeline.render.checks import build_checks
+from pipeline.render.floore import build_floore
+from pipeline.render.raycast import SensorModel
+from pipeline.render.skyline import build_panorama
+from pipeline.render.world import REFERENCE, _gap, generate_world, make_world
+from tests.conftest import SMALL_CONFIG, snakemake, write_config
+
+W, H = 320, 240
+F = 460.0 * W / 640
+DIST = (-0.015, 0.003, 0.0004, -0.0003, 0.0)
+SENSOR = SensorModel(noise_sigma=1.0, supersample=1, vignetting=0.0)
+
+
+def test_the_same_seed_draws_the_same_room_and_other_seeds_other_rooms():
+    a, b = generate_world(11), generate_world(11)
+    assert a == b
+    rooms = {tuple((o.kind, o.footprint) for o in generate_world(s).clutter) for s in range(10)}
+    assert len(rooms) == 10
+    assert make_world("reference", 5, 640, 480, 460.0) is REFERENCE
+    with pytest.raises(ValueError, match="render.world: expected one of reference, generated, got 'random'"):
+        make_world("random", 0, 640, 480, 460.0)
+
+
+def test_generated_rooms_stay_within_the_stated_ranges():
+    """What the module promises: 3-8 solids, 0-2 sheets, camera heights 0.40-0.65 m looking
+    down, objects that never overlap, and now and then a floor-coloured or touching solid."""
+    worlds = [generate_world(s) for s in range(40)]
+    floor_coloured = touching = 0
+    for w in worlds:
+        solids = [o for o in w.clutter if o.kind != "flat"]
+        sheets = [o for o in w.clutter if o.kind == "flat"]
+        assert 3 <= len(solids) <= 8 and 0 <= len(sheets) <= 2
+        assert len({o.name for o in w.clutter}) == len(w.clutter)
+        for eye, target in w.views.values():
+            assert 0.40 <= eye[2] <= 0.65 and target[2] == 0.0
+        for i, a in enumerate(w.clutter):
+            for b in w.clutter[i + 1 :]:
+                ax0, ax1, ay0, ay1 = a.bounds()
+                bx0, bx1, by0, by1 = b.bounds()
+                assert not (ax0 < bx1 and bx0 < ax1 and ay0 < by1 and by0 < ay1), (a.name, b.name)
+        floor_coloured += any(o.color_srgb == w.floor_base_srgb for o in solids)
+        touching += any(_gap(a, b) < 0.01 for i, a in enumerate(solids) for b in solids[i + 1 :])
+        turn = w.pano_yaw_deg["right"] - w.pano_yaw_deg["left"]
+        assert 20 <= turn <= 36
+    assert floor_coloured >= 3 and touching >= 3
+    assert len({w.floor_base_srgb for w in worlds}) == len(worlds)
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    world = generate_world(7, width=W, height=H, focal_px=F, dist=DIST)
+    floor = build_floore(
+        seed=7, width=W, height=H, focal_px=F, tile_size_m=0.27, sensor=SENSOR, n_points=10, click_noise_px=0.5,
+        margin_px=6, dist=DIST, world=world,
+    )  # fmt: skip
+    cam6 = world.camera("floor6", W, H, F, DIST)
+    checks = build_checks(seed=7, camera=cam6, tile_size_m=0.27, sensor=SENSOR, world=world)
+    return world, floor, checks
+
+
+def test_plane_homographies_agree_with_opencv_on_the_true_cameras(rendered):
+    """The truth's floor7_from_floor6 against cv2.getPerspectiveTransform of four floor points
+    projected by the ideal cameras (provenance: OpenCV)."""
+    _, floor, _ = rendered
+    views = floor.truth["views"]
+    for a, b, key in (("floor6", "floor7", "floor7_from_floor6"), ("floor2", "floor3", "floor3_from_floor2")):
+        ca, cb = (PinholeCamera.from_dict({**views[v], "dist": [0.0] * 5}) for v in (a, b))
+        floor_pts = np.array([[0.9, 0.4, 0], [1.3, 0.45, 0], [1.25, 0.9, 0], [0.85, 0.8, 0]], float)
+        H_cv = cv2.getPerspectiveTransform(
+            project_points(ca, floor_pts).astype(np.float32), project_points(cb, floor_pts).astype(np.float32)
+        )
+        np.testing.assert_allclose(np.asarray(floor.truth["homographies"][key]), H_cv / H_cv[2, 2], rtol=1e-4, atol=1e-6)
+
+
+def test_every_object_is_in_both_cluttered_views(rendered):
+    """Footprints inside the views, and every solid visible in both (its truth mask)."""
+    world, floor, _ = rendered
+    for view in ("floor6", "floor7"):
+        cam = PinholeCamera.from_dict(floor.truth["views"][view])
+        for o in world.clutter:
+            xy = project_points(cam, o.corners_3d())
+            assert np.all((xy >= 0) & (xy <= [W - 1, H - 1])), (view, o.name)
+            if o.kind != "flat":
+                assert floor.masks[view][o.name].sum() >= 20, (view, o.name)
+    assert {o["name"] for o in floor.truth["objects"]} == {o.name for o in world.clutter}
+    assert floor.truth["world"]["kind"] == "generated"
+
+
+def test_every_board_is_found_whole_by_opencv_where_the_truth_puts_it(rendered):
+    """cv2.findChessboardCornersSB finds all inner corners in check1..8 and check_ext, each
+    within 1.5 px of the truth pose projected with cv2.projectPoints (provenance: OpenCV)."""
+    world, _, checks = rendered
+    spec = BoardSpec()
+    cam = world.camera("floor6", W, H, F, DIST)
+    for name, pose in checks.truth["poses"].items():
+        gray = cv2.cvtColor(checks.images[name], cv2.COLOR_RGB2GRAY)
+        ok, found = cv2.findChessboardCornersSB(gray, spec.inner)
+        assert ok, name
+        rvec, _ = cv2.Rodrigues(np.asarray(pose["R_cam_from_board"]))
+        true, _ = cv2.projectPoints(spec.object_points(), rvec, np.asarray(pose["t_cam_from_board_m"]), cam.K, cam.dist)
+        true = true.reshape(-1, 2)
+        found = found.reshape(-1, 2)
+        # OpenCV's corner order is the board's up to its symmetries (the pipeline reads the red
+        # dot for that): match each found corner to its nearest true one, one to one
+        d = np.linalg.norm(found[:, None] - true[None], axis=2)
+        assert len(set(d.argmin(axis=1))) == len(true), name
+        assert d.min(axis=1).max() < 1.5, (name, d.min(axis=1).max())
+
+
+def test_the_panorama_turns_by_the_rooms_yaw():
+    """The truth's H_left_from_right is K R_L R_R^T K^-1 for the room's headings: a pure turn
+    about the vertical maps the horizon's centre by f tan(yaw difference) (pitch 0 here)."""
+    from dataclasses import replace
+
+    world = replace(generate_world(4), pano_pitch_deg=0.0)
+    rendered = build_panorama(
+        seed=4, width=W, height=H, focal_px=F, sensor=SENSOR, n_points=8, click_noise_px=0.0, margin_px=6, world=world
+    )
+    Hm = np.asarray(rendered.truth["H_left_from_right"])
+    cx, cy = (W - 1) / 2, (H - 1) / 2
+    p = Hm @ [cx, cy, 1.0]
+    turn = np.radians(world.pano_yaw_deg["right"] - world.pano_yaw_deg["left"])
+    assert p[0] / p[2] - cx == pytest.approx(F * np.tan(turn), rel=1e-9)
+    assert p[1] / p[2] == pytest.approx(cy, abs=1e-9)
+
+
+@pytest.mark.workflow
+def test_the_pipeline_builds_a_generated_room_and_scores_it(tmp_path):
+    """A generated room at 320 x 240 through the Snakefile: every Floor-E deliverable, and the
+    stages scored against that room's truth (not the reference room's)."""
+    cfg = {
+        "scenes": {"room": {"source": "synthetic", "kind": "floore", "seed": 12, "tile_size_m": 0.36}},
+        "render": {**SMALL_CONFIG["render"], "world": "generated"},
+    }
+    snakemake(tmp_path, configfile=write_config(tmp_path / "config.yaml", cfg))
+    res = tmp_path / "results" / "room"
+    truth = io.read_json(res / "scene" / "truth" / "floore.json")
+    world = generate_world(12, width=320, height=240, focal_px=230.0, dist=DIST, tile_size_m=0.36)
+    assert [o["name"] for o in truth["objects"]] == [o.name for o in world.clutter]
+    for name in ("sec2_3.mat", "floor2_to_top.jpg", "pittsburgh_panorama.jpg", "worldmap.jpg", "sec4_2.mat", "sec2_1.pdf"):
+        assert (res / "deliverables" / name).stat().st_size > 0, name
+    objects = io.read_json(res / "metrics" / "objects.json")
+    assert set(objects["objects"]) == {o.name for o in world.clutter}
+    calibration = io.read_json(res / "metrics" / "calibration.json")
+    assert calibration["fx_rel_error"] < 0.05 and calibration["frames_rotation_error_deg"] < 2.0
