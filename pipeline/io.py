@@ -21,7 +21,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import scipy.io
 import yaml
 
 from pipeline.errors import InputFileError
@@ -104,6 +103,8 @@ def write_image(path, image: np.ndarray, jpeg_quality: int = 95) -> None:
 def write_mat(path, variables: dict) -> None:
     """Write a MATLAB ``.mat`` file (version 5) holding ``variables``."""
     with atomic_path(path) as tmp:
+        import scipy.io  # here, not at the top: most stages write no .mat and need not load it
+
         scipy.io.savemat(tmp, {k: np.asarray(v, dtype=np.float64) for k, v in variables.items()})
 
 
@@ -408,6 +409,8 @@ def read_mat(path) -> dict:
     """Read a ``.mat`` file's variables (no MATLAB objects, nothing executed)."""
     path = Path(path)
     _require_file(path)
+    import scipy.io
+
     d = scipy.io.loadmat(path)
     return {k: v for k, v in d.items() if not k.startswith("__")}
 

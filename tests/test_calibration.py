@@ -425,8 +425,9 @@ def _sample_config(**kw):
 
 def test_opencv_samples_with_inner_corners_for_squares_are_refused_with_the_hint():
     """OpenCV's sample board (10 x 7 squares, the data's README) given as its inner corners,
-    9 x 6: the fit is refused, the RMS named is that of a direct cv2.calibrateCamera of the
-    same detections, and the hint names the printed size."""
+    9 x 6: OpenCV's sector-based detector does return 8 x 5 grids in some views, but each of
+    them lies more than 5 px off the true corners (OpenCV's own 9 x 6 detection), so none is
+    used; the refusal says so and the hint names the printed size."""
     from pipeline.stages.calibration import intrinsics
     from tests.conftest import shared_data
 
@@ -436,17 +437,16 @@ def test_opencv_samples_with_inner_corners_for_squares_are_refused_with_the_hint
         intrinsics(files, cfg)
     msg = str(err.value)
     assert "\n" not in msg
-    objs, imgs = [], []
+    wrong = 0
     for f in files:
         g = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
         ok, c = cv2.findChessboardCornersSB(g, (8, 5))
-        if ok:
-            crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
-            imgs.append(cv2.cornerSubPix(g, c.reshape(-1, 1, 2).astype(np.float32), (5, 5), (-1, -1), crit))
-            objs.append(board_points((8, 5), 1.0).astype(np.float32))
-    rms, *_ = cv2.calibrateCamera(objs, imgs, (640, 480), None, None)
-    assert f"implausible calibration from {len(imgs)} of {len(files)} views" in msg
-    assert f"RMS reprojection error {rms:.2f} px > calibration.max_rms_px = 2" in msg
+        ok9, c9 = cv2.findChessboardCornersSB(g, (9, 6))
+        if ok and ok9:
+            d = np.linalg.norm(c.reshape(-1, 2)[:, None] - c9.reshape(-1, 2)[None], axis=2).min(axis=1)
+            wrong += d.max() > 5.0
+    assert wrong >= 1  # the detections the grid check turns away
+    assert msg.startswith(f"0 usable view(s) of {len(files)}"), msg
     assert msg.endswith("these count squares, not inner corners: did you mean 10 x 7?"), msg
 
 

@@ -70,7 +70,9 @@ def test_rendered_scene_refused(small_run, tmp_path, name, mutate, fragments):
 
 def test_opencv_samples_with_the_board_given_in_inner_corners(tmp_path):
     """OpenCV's sample photographs (10 x 7 squares, the data's README) with 9 x 6 given: before,
-    a fit from 3 views to fx = 22177 px at 7.29 px RMS, exit 0; now refused with the hint."""
+    a fit from 3 views to fx = 22177 px at 7.29 px RMS, exit 0; now refused with the hint. The
+    3 views' 8 x 5 grids are mis-detections (off the true corners) that the grid check turns
+    away, so the refusal is that no view is usable."""
     folder = shared_data("opencv_chessboard")
     cfg = write_config(
         tmp_path / "c.yaml",
@@ -88,8 +90,8 @@ def test_opencv_samples_with_the_board_given_in_inner_corners(tmp_path):
     proc = snakemake(tmp_path, configfile=cfg, check=False)
     assert proc.returncode != 0
     last = _last_line(tmp_path, "opencv")
-    assert last.startswith("ERROR calibration: implausible calibration"), last
-    for fragment in ("calibration.max_rms_px", "calibration.focal_range_widths", "did you mean 10 x 7?"):
+    assert last.startswith("ERROR calibration: 0 usable view(s) of 12"), last
+    for fragment in ("calibration.min_views = 3", "9 x 6 finds the board in 0 of 12 views", "did you mean 10 x 7?"):
         assert fragment in last, (fragment, last)
     assert not (tmp_path / "results" / "opencv" / "deliverables" / "sec4_1.mat").exists()
     assert not (tmp_path / "results" / "opencv" / "metrics" / "calibration.json").exists()

@@ -155,3 +155,50 @@ def test_the_pipeline_builds_a_generated_room_and_scores_it(tmp_path):
     assert set(objects["objects"]) == {o.name for o in world.clutter}
     calibration = io.read_json(res / "metrics" / "calibration.json")
     assert calibration["fx_rel_error"] < 0.05 and calibration["frames_rotation_error_deg"] < 2.0
+
+
+def test_a_grid_shifted_onto_the_margin_is_not_a_checkerboard_and_find_board_recovers():
+    """Generated room 1011's check4, a board tilted 45 degrees: OpenCV's sector-based detector
+    with its default flags returned the grid shifted by a row onto the margin (40 px off the
+    true corners). The grid check rejects that shift of the true grid, and find_board returns
+    corners within 2 px of the truth (provenance: the renderer's pose, cv2.projectPoints)."""
+    from pipeline.render.board import board_plane, held_pose_in_camera, pose_to_world
+    from pipeline.render.checks import _with_board
+    from pipeline.render.floore import floor_scene
+    from pipeline.render.raycast import render_image
+    from pipeline.vision.calibration import find_board, is_checkerboard_grid
+
+    w, h, f = 640, 480, 460.0
+    world = generate_world(1011, width=w, height=h, focal_px=f, dist=DIST)
+    cam = world.camera("floor6", w, h, f, DIST)
+    spec = BoardSpec()
+    R, t = held_pose_in_camera(spec, world.held_poses[3])
+    Rw, ow = pose_to_world(R, t, cam.R, cam.t)
+    scene = _with_board(floor_scene(0.3, 1011, world), board_plane(spec, Rw, ow))
+    img, _ = render_image(scene, cam, SensorModel(noise_sigma=1.5, supersample=2), np.random.default_rng(0))
+    gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+    true, _ = cv2.projectPoints(spec.object_points(), cv2.Rodrigues(R)[0], t, cam.K, cam.dist)
+    true = true.reshape(-1, 2)
+    assert is_checkerboard_grid(gray, true.astype(np.float32), spec.inner)
+    grid = true.reshape(spec.inner[1], spec.inner[0], 2)
+    shifted = np.concatenate([grid[1:], 2 * grid[-1:] - grid[-2:-1]])  # one row towards the margin
+    assert not is_checkerboard_grid(gray, shifted.reshape(-1, 2).astype(np.float32), spec.inner)
+    found = find_board(gray, spec.inner, "sb")
+    d = np.linalg.norm(found[:, None] - true[None], axis=2)
+    assert len(set(d.argmin(axis=1))) == len(true) and d.min(axis=1).max() < 2.0
+
+
+def test_a_hummingbird_outside_floor6_hides_nothing():
+    """The true object behind the hummingbird, where its point projects outside floor6, is none
+    (it crashed with an index error)."""
+    from pipeline.vision.calibration import hidden_object
+
+    cam = REFERENCE.camera("floor6", 64, 48, 46.0)
+    labels = np.zeros((48, 64), np.uint8)
+    labels[20:30, 20:30] = 1
+    masks = {"floor6/box": labels == 1}
+    truth = {"objects": [{"name": "box"}], "views": {"floor6": cam.to_dict()}}
+    cal_truth = {"ext_board_origin_floor_m": [0.0, 0.0, 0.0], "ext_board_R_floor_from_board": np.eye(3).tolist()}
+    out = hidden_object((25.0, 25.0), (50_000.0, 0.0, 0.0), labels, truth, cal_truth, masks)
+    assert out["hummingbird_true_object"] is None and out["hummingbird_correct"] is False
+    assert out["hummingbird_object"] == "box"

@@ -108,7 +108,9 @@ def distort_normalized(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
 
 def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 30) -> np.ndarray:
     """Invert :func:`distort_normalized` by fixed-point iteration (as OpenCV's
-    ``undistortPoints`` does): ``x <- (x_d - tangential(x)) / radial(x)``."""
+    ``undistortPoints`` does): ``x <- (x_d - tangential(x)) / radial(x)``, at most
+    ``iterations`` times; it stops early once no point moves by more than 1e-15 (a mild lens
+    converges in under ten steps, and further steps change nothing)."""
     k1, k2, p1, p2, k3 = dist
     xd, yd = xy_d[:, 0], xy_d[:, 1]
     x, y = xd.copy(), yd.copy()
@@ -117,8 +119,13 @@ def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 3
         radial = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
         dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
         dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        x = (xd - dx) / radial
-        y = (yd - dy) / radial
+        x_new = (xd - dx) / radial
+        y_new = (yd - dy) / radial
+        # fmax ignores NaN (points behind the camera): they do not keep the others iterating
+        moved = max(np.fmax.reduce(np.abs(x_new - x), initial=0.0), np.fmax.reduce(np.abs(y_new - y), initial=0.0))
+        x, y = x_new, y_new
+        if moved <= 1e-15:
+            break
     return np.column_stack([x, y])
 
 

@@ -85,6 +85,14 @@ class TexturedPlane:
         pu, pv = self.plane_coords(points)
         return self.texture(pu, pv)
 
+    def corners(self) -> np.ndarray | None:
+        """The four corners of a bounded plane ``(4, 3)``; ``None`` for an infinite one."""
+        if self.extent is None:
+            return None
+        o, u, v, _ = self._frame()
+        u0, u1, v0, v1 = self.extent
+        return np.array([o + a * u + b * v for a in (u0, u1) for b in (v0, v1)])
+
 
 @dataclass(frozen=True)
 class PointLight:
@@ -119,22 +127,96 @@ class SensorModel:
     edge_threshold: float = 0.02
 
 
-def _nearest_hit(primitives, origins, dirs):
+def _nearest_hit(primitives, origins, dirs, candidates=None):
+    """Nearest hit per ray: distance, primitive index (-1: none) and normal. ``candidates[k]``,
+    where given, is a boolean mask of the rays that may hit primitive ``k`` (the others
+    certainly miss it); only those are intersected with it, which gives the same hits."""
     best_t = np.full(len(origins), np.inf)
     best_k = np.full(len(origins), -1, dtype=np.int64)
     best_n = np.zeros_like(dirs)
     for k, prim in enumerate(primitives):
-        t, n = prim.intersect(origins, dirs)
-        closer = t < best_t
-        best_t = np.where(closer, t, best_t)
-        best_k = np.where(closer, k, best_k)
-        best_n = np.where(closer[:, None], n, best_n)
+        mask = None if candidates is None else candidates[k]
+        if mask is None:
+            t, n = prim.intersect(origins, dirs)
+            closer = t < best_t
+            best_t = np.where(closer, t, best_t)
+            best_k = np.where(closer, k, best_k)
+            best_n = np.where(closer[:, None], n, best_n)
+            continue
+        idx = np.flatnonzero(mask)
+        if len(idx) == 0:
+            continue
+        t, n = prim.intersect(origins[idx], dirs[idx])
+        closer = t < best_t[idx]
+        hit = idx[closer]
+        best_t[hit] = t[closer]
+        best_k[hit] = k
+        best_n[hit] = n[closer]
     return best_t, best_k, best_n
 
 
-def shade(scene: Scene, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Linear radiance ``(N, 3)`` along each ray, and the index of the primitive hit (-1 = none)."""
-    t, k, n = _nearest_hit(scene.primitives, origins, dirs)
+def _corners(prim) -> np.ndarray | None:
+    """A bounded primitive's bounding corners, ``None`` for an unbounded one (the floor)."""
+    corners = getattr(prim, "corners", None)
+    return None if corners is None else corners()
+
+
+def _inside_rect(xy: np.ndarray, pts: np.ndarray, pad: float) -> np.ndarray:
+    lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
+    return (xy[:, 0] >= lo[0]) & (xy[:, 0] <= hi[0]) & (xy[:, 1] >= lo[1]) & (xy[:, 1] <= hi[1])
+
+
+def primary_candidates(primitives, camera: PinholeCamera, ideal: np.ndarray) -> list:
+    """Per primitive, the samples (ideal pixel positions ``(N, 2)``) whose rays may hit it:
+    inside the image rectangle bounding its projected corners (a convex solid projects inside
+    the hull of its corners' projections), with a pixel's margin. ``None``: test every ray
+    (an unbounded primitive, or one reaching behind the camera)."""
+    out = []
+    for prim in primitives:
+        c = _corners(prim)
+        if c is None:
+            out.append(None)
+            continue
+        cam = c @ camera.R.T + camera.t
+        if np.any(cam[:, 2] <= 1e-6):
+            out.append(None)
+            continue
+        px = (cam / cam[:, 2:3]) @ camera.K.T
+        out.append(_inside_rect(ideal, px[:, :2], 1.0))
+    return out
+
+
+def shadow_candidates(primitives, light_position, points: np.ndarray) -> list:
+    """Per primitive, the surface ``points`` whose shadow rays may hit it. Seen from the light,
+    everything on the segment from a point to the light projects (centrally, onto the floor
+    plane ``z = 0``) to where the point does; so a primitive can shadow only the points whose
+    projection falls in the rectangle bounding its corners' projections. ``None``: test every
+    ray (a primitive reaching the light's height)."""
+    L = np.asarray(light_position, dtype=np.float64)
+
+    def to_floor(P):
+        s = L[2] / (L[2] - P[:, 2])
+        return L[:2] + (P[:, :2] - L[:2]) * s[:, None]
+
+    below = points[:, 2] < L[2] - 1e-6
+    q = np.zeros((len(points), 2))
+    q[below] = to_floor(points[below])
+    out = []
+    for prim in primitives:
+        c = _corners(prim)
+        if c is None or np.any(c[:, 2] >= L[2] - 1e-3):
+            out.append(None)
+            continue
+        qc = to_floor(c)
+        pad = 1e-6 * (1.0 + np.abs(qc).max())
+        out.append(~below | _inside_rect(q, qc, pad))
+    return out
+
+
+def shade(scene: Scene, origins: np.ndarray, dirs: np.ndarray, candidates=None) -> tuple[np.ndarray, np.ndarray]:
+    """Linear radiance ``(N, 3)`` along each ray, and the index of the primitive hit (-1 = none);
+    ``candidates`` as in :func:`_nearest_hit`."""
+    t, k, n = _nearest_hit(scene.primitives, origins, dirs, candidates)
     out = np.empty((len(origins), 3))
     out[:] = srgb_to_linear(scene.background_srgb)
     hit = k >= 0
@@ -154,7 +236,8 @@ def shade(scene: Scene, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarr
     lambert = np.clip(np.einsum("ij,ij->i", nrm, ldir), 0.0, None)
     direct = scene.light.intensity * lambert / dist**2
     if scene.shadows:
-        st, _, _ = _nearest_hit(scene.primitives, p + 1e-6 * nrm, ldir)
+        origin = p + 1e-6 * nrm
+        st, _, _ = _nearest_hit(scene.primitives, origin, ldir, shadow_candidates(scene.primitives, scene.light.position, origin))
         direct = np.where(st < dist, 0.0, direct)
     out[hit] = albedo * (scene.ambient + direct)[:, None]
     return out, k
@@ -188,7 +271,8 @@ def _cast(scene: Scene, camera: PinholeCamera, ideal: np.ndarray):
     d_cam = np.column_stack([ideal, np.ones(len(ideal))]) @ np.linalg.inv(camera.K).T
     dirs = d_cam @ camera.R
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    return shade(scene, np.broadcast_to(camera.center, dirs.shape), dirs)
+    candidates = primary_candidates(scene.primitives, camera, ideal)
+    return shade(scene, np.broadcast_to(camera.center, dirs.shape), dirs, candidates)
 
 
 def render_radiance(
@@ -351,6 +435,10 @@ class Box:
     def albedo(self, points):
         return self.color_fn(points)
 
+    def corners(self) -> np.ndarray:
+        """The corners of the box ``(8, 3)``."""
+        return np.array([[x, y, z] for x in (self.x0, self.x1) for y in (self.y0, self.y1) for z in (0.0, self.height)])
+
 
 @dataclass(frozen=True)
 class Cylinder:
@@ -394,3 +482,10 @@ class Cylinder:
 
     def albedo(self, points):
         return self.color_fn(points)
+
+    def corners(self) -> np.ndarray:
+        """The corners of the cylinder's bounding box ``(8, 3)``."""
+        r = self.radius
+        return np.array(
+            [[self.cx + a * r, self.cy + b * r, z] for a in (-1, 1) for b in (-1, 1) for z in (0.0, self.height)]
+        )

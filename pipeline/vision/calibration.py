@@ -42,14 +42,62 @@ def find_board(gray: np.ndarray, inner: tuple[int, int], detector: str = "sb") -
     ``detector="sb"``: ``findChessboardCornersSB`` (sector-based); ``"classic"``: the
     quad-based ``findChessboardCorners``. Both find a board of ``nx x ny`` inner corners in
     either orientation (``ny x nx`` finds the same boards, in another corner order).
+
+    Either detector now and then returns a grid shifted by a row or column onto the edge
+    between the outer squares and the white margin (measured on generated rooms: 2 of 180
+    views, on strongly tilted boards or one lying on the floor). Every grid is therefore checked by
+    :func:`is_checkerboard_grid`; the sector-based detector is tried with its default, then
+    exhaustive, then accuracy flags, and the first grid that passes is returned.
     """
     if detector == "sb":
-        found, corners = cv2.findChessboardCornersSB(gray, inner)
+        attempts = [
+            lambda f=flags: cv2.findChessboardCornersSB(gray, inner, flags=f)
+            for flags in (0, cv2.CALIB_CB_EXHAUSTIVE, cv2.CALIB_CB_ACCURACY)
+        ]
     elif detector == "classic":
-        found, corners = cv2.findChessboardCorners(gray, inner)
+        attempts = [lambda: cv2.findChessboardCorners(gray, inner)]
     else:
         raise ValueError(f"detector: expected 'sb' or 'classic', got {detector!r}")
-    return np.asarray(corners, dtype=np.float32).reshape(-1, 2) if found else None
+    for attempt in attempts:
+        found, corners = attempt()
+        if not found:
+            continue
+        corners = np.asarray(corners, dtype=np.float32).reshape(-1, 2)
+        if is_checkerboard_grid(gray, corners, inner):
+            return corners
+    return None
+
+
+def is_checkerboard_grid(gray: np.ndarray, corners: np.ndarray, inner: tuple[int, int], reach: float = 0.3) -> bool:
+    """Whether ``corners`` (OpenCV's row-major ``(nx * ny, 2)``) are the inner corners of a
+    checkerboard. Around a true corner the four squares alternate: sampled ``reach`` of a grid
+    step along both diagonals, the two diagonal pairs are alike within a pair and unlike across,
+    and which pair is dark flips from corner to corner. ``reach`` stays inside outer squares cut
+    to half width (as on OpenCV's sample board). A grid shifted onto the board's margin fails on
+    its whole outer row: there two of each corner's squares are margin. The grid passes when no
+    grid row or column has more than half of its corners failing (glare on one corner is not a
+    shifted grid)."""
+    nx, ny = inner
+    grid = corners.reshape(ny, nx, 2).astype(np.float64)
+    # grid steps along rows (u) and columns (v) at every corner, one-sided at the ends
+    u = np.gradient(grid, axis=1) if nx > 1 else np.zeros_like(grid)
+    v = np.gradient(grid, axis=0) if ny > 1 else np.zeros_like(grid)
+    blur = cv2.GaussianBlur(gray, (0, 0), 0.7).astype(np.float32)
+
+    def at(p):
+        q = p.reshape(-1, 1, 2).astype(np.float32)
+        return cv2.remap(blur, q[..., 0], q[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(ny, nx)
+
+    pp, mm = at(grid + reach * (u + v)), at(grid - reach * (u + v))
+    pm, mp = at(grid + reach * (u - v)), at(grid - reach * (u - v))
+    across = 0.5 * (pp + mm) - 0.5 * (pm + mp)
+    within = np.maximum(np.abs(pp - mm), np.abs(pm - mp))
+    parity = (-1.0) ** np.add.outer(np.arange(ny), np.arange(nx))
+    sign = np.sign(np.median(across * parity))
+    if sign == 0:
+        return False
+    bad = ~(across * parity * sign > np.maximum(2.0 * within, 8.0))
+    return bool(bad.mean(axis=1).max() <= 0.5 and bad.mean(axis=0).max() <= 0.5)
 
 
 def find_corners(
@@ -456,8 +504,12 @@ def hidden_object(pt, hummingbird_mm, labels: np.ndarray, truth: dict | None, ca
         cam = PinholeCamera.from_dict(truth["views"]["floor6"])
         o = np.asarray(cal_truth["ext_board_origin_floor_m"])
         hb_world = o + _floor_from_board(cal_truth) @ (np.asarray(hummingbird_mm) / 1000.0)
-        px = np.rint(project_points(cam, hb_world[None])[0]).astype(int)
-        behind = [ob["name"] for ob in truth["objects"] if masks[f"floor6/{ob['name']}"][px[1], px[0]]]
+        xy = project_points(cam, hb_world[None])[0]
+        h, w = labels.shape
+        in_view = bool(np.all(np.isfinite(xy))) and 0 <= round(xy[0]) < w and 0 <= round(xy[1]) < h
+        px = np.rint(xy).astype(int) if in_view else None
+        # outside floor6's view the hummingbird hides nothing there
+        behind = [ob["name"] for ob in truth["objects"] if in_view and masks[f"floor6/{ob['name']}"][px[1], px[0]]]
         out["hummingbird_true_object"] = behind[0] if behind else None
         out["hummingbird_correct"] = bool(behind) and behind[0] == name
     out.update(hummingbird_object=name, hummingbird_blob=blob, hummingbird_blob_distance_px=float(d[k]))
