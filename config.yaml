@@ -14,8 +14,9 @@ scenes:
     kind: worksheet
     seed: 0
 
-# The embedded world's camera and sensor (synthetic scenes only).
+# The embedded world's room, camera and sensor (synthetic scenes only).
 render:
+  world: reference       # or generated: the scene's seed draws the room (README, "Many rooms")
   image_width: 640
   image_height: 480
   focal_px: 460.0        # for a 640-px-wide image; scaled with image_width
@@ -110,6 +111,7 @@ objects:
   merge_gap_px: 3          # "touch": regions within this many pixels
   parallax_step_m: 0.005   # spacing of the samples on a solid's true surface (parallax.png, truth only)
   min_overlap_fraction: 0.05
+  world: clicks            # or board: the world frame from check_ext.jpg's board (no floor6_world.csv needed)
   max_output_pixels: 40000000
   jpeg_quality: 95
 

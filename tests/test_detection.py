@@ -322,7 +322,7 @@ def seeds_0_to_9():
     from pipeline.vision.detection import detect_objects, score_objects
     from pipeline.vision.geometry import estimate_homography
 
-    cfg = ObjectsConfig().model_dump(exclude={"refine", "max_output_pixels", "jpeg_quality", "parallax_step_m"})
+    cfg = ObjectsConfig().detection_settings()
     out = {}
     for seed in range(10):
         scene, imgs = _render_floore(seed)

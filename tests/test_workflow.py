@@ -314,6 +314,39 @@ def test_folder_scene_builds_without_truth(built, tmp_path):
     assert not (res / "scene").exists()
 
 
+def test_the_world_frame_from_the_board_needs_no_clicked_world_points(built, tmp_path):
+    """objects.world: board on a folder scene without floor6_world.csv: the §3.3 fit is from the
+    24 corners of check_ext's board, its world points the board's own (square_mm apart), and
+    the objects' contact points, moved into the tile frame by the rendered board's pose
+    (provenance: the renderer's truth), agree with the clicked frame's: within 3 cm up to 0.8 m
+    from the board's centre."""
+    from pipeline.common.board import board_points
+    from pipeline.stages.objects import world_from_board_truth
+
+    flow, work, _ = built
+    scene = work / "results" / "mini" / "scene"
+    folder = tmp_path / "no_world_clicks"
+    shutil.copytree(scene, folder, ignore=shutil.ignore_patterns("truth", "floor6_world.csv"))
+    cfg = write_config(
+        tmp_path / "board.yaml",
+        {"scenes": {"mine": {"source": "folder", "path": str(folder)}}, "objects": {"world": "board"}},
+    )
+    run_smk(flow, tmp_path, "results/mine/metrics/objects.json", configfile=cfg)
+    m = io.read_json(tmp_path / "results" / "mine" / "metrics" / "objects.json")
+    assert m["world_frame"] == "board"
+    mat = scipy.io.loadmat(tmp_path / "results" / "mine" / "deliverables" / "sec3_3.mat")
+    np.testing.assert_allclose(mat["worldpts"], board_points((4, 6), 0.030)[:, :2])
+    clicked = io.read_json(work / "results" / "mini" / "metrics" / "objects.json")["objects_found"]
+    assert len(m["objects_found"]) == len(clicked) > 0  # the same images: the same objects
+    T = world_from_board_truth(io.read_json(scene / "truth" / "calibration.json"), io.read_json(scene / "truth" / "floore.json"))
+    in_board = np.array([o["contact_world_m"] for o in m["objects_found"]])
+    gap = np.linalg.norm(apply_homography(T, in_board) - np.array([o["contact_world_m"] for o in clicked]), axis=1)
+    # a board 30 px wide extrapolated across the floor: near it the frames agree to 3 cm; at
+    # 320 x 240 the farthest objects (0.9 m sideways) drift by up to 15 cm (at 640 x 480: 3 cm)
+    near = np.linalg.norm(in_board - [0.045, 0.075], axis=1) < 0.8
+    assert near.any() and gap[near].max() < 0.03 and gap.max() < 0.15, (gap, near)
+
+
 def test_folder_scene_missing_files_are_listed(built, tmp_path):
     flow = built[0]
     folder = tmp_path / "empty_scene"

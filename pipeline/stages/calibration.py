@@ -192,6 +192,8 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 60),
+    # the frame sec3_3.mat's H maps to (objects.world), for the truth's cross-check of the frames
+    params=lambda ctx: {"world_frame": ctx.section("objects").world} if _floore(ctx) else {},
 )
 
 
@@ -463,7 +465,8 @@ def extrinsics_and_projection(job, cfg: CalibrationConfig, fit: Fit, metrics: di
     name = hidden["hummingbird_object"] or "no detected object"
     log.info("the hummingbird projects to (%.1f, %.1f) px, over %s", pt[0][0], pt[0][1], name)
     H_world = np.asarray(io.read_mat(job.inputs.sec3)["H"])
-    metrics.update(cross_check_frames(H_world, K, dist, R, t, img.shape, truth["floore"], truth["calibration"]))
+    frame = job.params.get("world_frame", "clicks")
+    metrics.update(cross_check_frames(H_world, K, dist, R, t, img.shape, truth["floore"], truth["calibration"], frame))
     return {
         "img": img, "corners": corners, "pt": pt, "hb_cam": R @ hb + t,
         "mat_ext": {"R": R, "t": t.reshape(3, 1), "M": M}, "mat_pt": {"pt": pt[0]},

@@ -20,9 +20,11 @@ from pipeline import layout
 from pipeline.config import JpegQuality, MaxOutputPixels, Section
 from pipeline.stages.correspondences import CorrespondencesConfig, manual_pairs
 from pipeline.workflow.declare import (
+    Input,
     Memory,
     Stage,
     deliverable,
+    inputs_from,
     metrics,
     recording,
     scene_file,
@@ -92,9 +94,40 @@ class ObjectsConfig(Section):
     parallax_step_m: float = Field(0.005, gt=0.0, le=0.1)
     #: the two views must overlap on at least this fraction of floor6 under the homography
     min_overlap_fraction: float = Field(0.05, gt=0.0, le=1.0)
+    #: the world frame of §3.3. ``clicks``: the tile frame of correspondences/floor6_world.csv
+    #: (clicked floor points and their world coordinates); ``board``: the frame of the board
+    #: lying on the floor in check_ext.jpg, taken from floor6's camera position, found by its
+    #: corners (the board of the calibration section: metres along its X and Y from corner 1),
+    #: so no file is clicked
+    world: Literal["clicks", "board"] = "clicks"
+
+    def detection_settings(self) -> dict:
+        """The keyword arguments of :func:`pipeline.vision.detection.detect_objects`."""
+        return self.model_dump(exclude={"refine", "max_output_pixels", "jpeg_quality", "parallax_step_m", "world"})
     max_output_pixels: MaxOutputPixels = 40_000_000
     jpeg_quality: JpegQuality = 95
 
+
+
+#: the calibration settings that describe the board (objects.world: board finds it with them)
+BOARD_KEYS = ("squares_x", "squares_y", "square_mm", "winx", "winy", "detector", "corner_order")
+
+
+def _world_is(kind: str):
+    return lambda ctx: ctx.section("objects").world == kind
+
+
+def _when(cond, name: str):
+    return lambda ctx: [ctx.scene_path(name)] if cond(ctx) else []
+
+
+def _board_params(ctx) -> dict:
+    """The board's description from the calibration section, for objects.world: board only (so
+    that other calibration settings do not rerun this stage)."""
+    if not _world_is("board")(ctx):
+        return {}
+    cal = ctx.section("calibration").model_dump(mode="json")
+    return {"board": {k: cal[k] for k in BOARD_KEYS}}
 
 
 def _shown(name: str):
@@ -111,8 +144,13 @@ STAGE = Stage(
         "floor6": scene_file(layout.FLOOR6),
         "floor7": scene_file(layout.FLOOR7),
         "pairs": manual_pairs("floor6_floor7", layout.FLOOR6_FLOOR7),
-        "world": scene_file(layout.FLOOR6_WORLD_CSV),
+        "world": inputs_from(
+            _when(_world_is("clicks"), layout.FLOOR6_WORLD_CSV), many=False, scene=True, instead="objects.world: board"
+        ),
+        "board": inputs_from(_when(_world_is("board"), layout.CHECK_EXT), many=False, scene=True),
         "truth": truth(layout.TRUTH_FLOORE),
+        # where the board gives the frame, the rendered board's pose scores it against the truth
+        "truth_board": Input(_when(lambda ctx: ctx.synthetic and _world_is("board")(ctx), layout.TRUTH_CALIBRATION), optional=True),
         "masks": truth(layout.TRUTH_MASKS),
     },
     outputs={
@@ -129,12 +167,14 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 110),
+    params=_board_params,
 )
 
 
 def load_views(i, corr: CorrespondencesConfig):
     """floor6 and floor7 (one camera, one size), the clicked floor pairs (``None`` with
-    ``correspondences.floor6_floor7: auto``) and the world points."""
+    ``correspondences.floor6_floor7: auto``) and the clicked world points (``None`` with
+    ``objects.world: board``)."""
     from pipeline import io
     from pipeline.errors import InputFileError
     from pipeline.stages._inputs import load_image_to_plane, load_pairs
@@ -147,8 +187,41 @@ def load_views(i, corr: CorrespondencesConfig):
             f"{i.floor6.name}'s {img6.shape[1]} x {img6.shape[0]}; the two views must come from one camera"
         )
     p6, p7 = load_pairs(i.pairs, img6.shape, img7.shape, corr) if i.pairs is not None else (None, None)
-    imgpts, worldpts = load_image_to_plane(i.world, WORLD_COLUMNS, img6.shape, corr, "world")
-    return img6, img7, (p6, p7), (imgpts, worldpts)
+    world = load_image_to_plane(i.world, WORLD_COLUMNS, img6.shape, corr, "world") if i.world is not None else None
+    return img6, img7, (p6, p7), world
+
+
+def board_world_points(path, board: dict, shape):
+    """objects.world: board. The inner corners of the board lying on the floor in ``path``
+    (check_ext.jpg, from floor6's camera position, so of floor6's size), corner 1 first by the
+    red marker, and their board coordinates in metres: the world points of the §3.3 fit."""
+    import numpy as np
+
+    from pipeline.common.board import board_points
+    from pipeline.errors import InputFileError
+    from pipeline.stages.calibration import CalibrationConfig, detect
+
+    cal = CalibrationConfig.model_validate(board)
+    _, corners = detect(path, cal, fix_corner_1=True, size=(shape[1], shape[0]))
+    if corners is None:
+        raise InputFileError(
+            f"{path}: no board of {cal.squares_x} x {cal.squares_y} squares found (calibration.squares_x, squares_y); "
+            "objects.world: board takes the world frame from it"
+        )
+    inner = (cal.squares_x - 1, cal.squares_y - 1)
+    return corners, np.ascontiguousarray(board_points(inner, cal.square_mm / 1000.0)[:, :2])
+
+
+def world_from_board_truth(cal_truth: dict, truth: dict):
+    """``T`` (3 x 3) taking board metres to the truth's world (tile) frame: where a rendered
+    scene's board lies on its floor."""
+    import numpy as np
+
+    R = np.asarray(cal_truth["ext_board_R_floor_from_board"], dtype=np.float64)[:2, :2]
+    shift = np.asarray(cal_truth["ext_board_origin_floor_m"][:2]) - np.asarray(truth["world_frame"]["origin_floor_m"])
+    T = np.eye(3)
+    T[:2, :2], T[:2, 2] = R, shift
+    return T
 
 
 def _fit(p1, p2, source, refine: bool):
@@ -203,14 +276,15 @@ def run(job) -> None:
 
     cfg: ObjectsConfig = job.config["objects"]
     i, o = job.inputs, job.outputs
-    img6, img7, (p6, p7), (imgpts, worldpts) = load_views(i, job.config["correspondences"])
+    img6, img7, (p6, p7), world = load_views(i, job.config["correspondences"])
+    imgpts, worldpts = world if world is not None else board_world_points(i.board, job.params["board"], img6.shape)
+    world_source = str(i.world) if world is not None else f"the board's corners in {i.board}"
     est, pairs_stats = _floor_homography(i, img6, img7, p6, p7, job.config["correspondences"], cfg.refine)
     p6, p7 = pairs_stats.pop("points")
     log.info("floor homography floor6 -> floor7 from %d floor points, transfer RMS %.3f px", est.n_points, rms(est.residuals_px))
-    wfit = _fit(imgpts, worldpts, str(i.world), cfg.refine)
-    det = detect_objects(
-        img6, img7, est.H, wfit.H, **cfg.model_dump(exclude={"refine", "max_output_pixels", "jpeg_quality", "parallax_step_m"})
-    )
+    wfit = _fit(imgpts, worldpts, world_source, cfg.refine)
+    log.info("world frame from %s: %d points, residual RMS %.4f m", world_source, wfit.n_points, rms(wfit.residuals_px))
+    det = detect_objects(img6, img7, est.H, wfit.H, **cfg.detection_settings())
     log.info("%d blobs after clean-up, %d ghosts dropped, %d objects", len(det.raw_blobs), len(det.ghosts), len(det.blobs))
 
     truth = io.read_json(i.truth) if i.truth else None
@@ -238,8 +312,11 @@ def run(job) -> None:
             for k, b in enumerate(det.blobs)
         ],
     }
+    metrics["world_frame"] = cfg.world
+    # the truth's world is the tile frame: a board-frame fit is scored through the board's true pose
+    T_truth = world_from_board_truth(io.read_json(i.truth_board), truth) if truth is not None and i.truth_board else np.eye(3)
     if truth is not None:
-        metrics.update(score_objects(det.blobs, det.labels, wfit.H, truth, masks))
+        metrics.update(score_objects(det.blobs, det.labels, T_truth @ wfit.H, truth, masks))
         metrics["h_transfer_rms_px"] = score_floor_homography(est.H, np.asarray(truth["homographies"]["floor7_from_floor6"]), img6.shape)
         metrics["floor_pairs"]["on_objects"] = _points_on_objects(p6, truth, masks)
     samples, overlay, source = _parallax(img6, det, truth, masks, cfg)
@@ -251,7 +328,7 @@ def run(job) -> None:
     worldmap = draw_world_map(img6, det.stats[:2].T, det.contacts, det.stats[2:].T, det.contacts_world, det.labels)
     if not det.blobs:
         worldmap = draw.caption(worldmap, "no objects detected")
-    topdown = _topdown(img6, det, est.H, wfit.H, truth, float(job.scene_fields.get("tile_size_m", 0.31)))
+    topdown = _topdown(img6, det, est.H, wfit.H, truth, float(job.scene_fields.get("tile_size_m", 0.31)), T_truth, cfg.world)
 
     q = cfg.jpeg_quality
     io.write_image(o.warp_6_to_7, det.warp_6_to_7, jpeg_quality=q)
@@ -295,11 +372,14 @@ def _parallax(img6, det, truth, masks, cfg):
     return samples, overlay, "measured"
 
 
-def _topdown(img6, det, H_7_from_6, H_world_from_6, truth, tile_size_m):
+def _topdown(img6, det, H_7_from_6, H_world_from_6, truth, tile_size_m, T_truth, world_kind):
     """The top-down map: the floor each view sees, the objects' base edges and contact points,
-    and (rendered scenes) the true footprints and camera positions."""
+    and (rendered scenes) the true footprints and camera positions, moved from the truth's
+    tile frame into the map's frame by ``T_truth^-1`` (the identity for the clicked frame). In
+    the board's frame the tiles are not drawn: its axes need not follow them."""
     import numpy as np
 
+    from pipeline.common.projective import apply_homography
     from pipeline.vision.object_figures import topdown_map
     from pipeline.vision.world_map import front_edge, image_footprint
 
@@ -312,17 +392,38 @@ def _topdown(img6, det, H_7_from_6, H_world_from_6, truth, tile_size_m):
     ]  # fmt: skip
     cameras = footprints = None
     if truth is not None:
+        to_map = np.linalg.inv(T_truth)
         origin = np.asarray(truth["world_frame"]["origin_floor_m"])
         cameras = {}
         for v in ("floor6", "floor7"):
             R, t = np.asarray(truth["views"][v]["R"]), np.asarray(truth["views"][v]["t"])
-            cameras[f"{v} (truth)"] = (-R.T @ t)[:2] - origin
-        footprints = [(o["name"], o["kind"], tuple(o["footprint_world_m"])) for o in truth["objects"]]
+            cameras[f"{v} (truth)"] = apply_homography(to_map, [(-R.T @ t)[:2] - origin])[0]
+        footprints = [(o["name"], *_footprint_in(o["kind"], o["footprint_world_m"], to_map)) for o in truth["objects"]]
         note = "Camera positions and dashed footprints: the rendered scene's truth."
     else:
         note = ("Camera positions are not known to this stage (the calibration runs after it); the shaded "
                 "areas are the floor each view sees, from the floor homographies.")  # fmt: skip
-    return topdown_map(objects, views, tile_size_m, cameras=cameras, truth_footprints=footprints, note=note)
+    board = world_kind == "board"
+    return topdown_map(
+        objects, views, None if board else tile_size_m, cameras=cameras, truth_footprints=footprints, note=note,
+        frame="board frame of check_ext.jpg" if board else "world frame of floor6_world.jpg",
+    )  # fmt: skip
+
+
+def _footprint_in(kind: str, fp, T):
+    """A truth footprint (tile frame) in the frame ``T`` maps to: a circle stays a circle; a
+    rectangle stays one where ``T`` keeps the axes, and is a polygon otherwise."""
+    import numpy as np
+
+    from pipeline.common.projective import apply_homography
+
+    if kind == "cylinder":
+        return kind, (*apply_homography(T, [fp[:2]])[0], fp[2])
+    x0, x1, y0, y1 = fp
+    corners = apply_homography(T, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+    if np.allclose(T[:2, :2], np.eye(2)):
+        return kind, (corners[:, 0].min(), corners[:, 0].max(), corners[:, 1].min(), corners[:, 1].max())
+    return ("flat_polygon" if kind == "flat" else "polygon"), tuple(corners.ravel())
 
 
 def _record(job, img6, img7, p6, p7, det, worldmap, truth) -> None:

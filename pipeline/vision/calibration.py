@@ -114,10 +114,26 @@ def find_corners(
     corners = find_board(gray, inner, detector)
     if corners is None:
         return None
+    win = subpixel_window(corners, inner, win)
     corners = corners.reshape(-1, 1, 2)
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
     refined = cv2.cornerSubPix(gray, corners, win, (-1, -1), criteria)
     return np.asarray(refined, dtype=np.float64).reshape(-1, 2)
+
+
+def subpixel_window(corners: np.ndarray, inner: tuple[int, int], win: tuple[int, int]) -> tuple[int, int]:
+    """The refinement window ``win`` (half sizes), shrunk where the board's corners are closer
+    together than twice it: a window that reaches a neighbouring corner pulls the estimate
+    towards it (a board lying on the floor at 320 x 240 has corners 5.7 px apart, where the
+    toolbox's 5 px window moved them by 4 px). The closeness is the smallest Chebyshev distance
+    between grid neighbours, the window being a square of pixels."""
+    nx, ny = inner
+    grid = np.asarray(corners, dtype=np.float64).reshape(ny, nx, 2)
+    steps = [np.abs(np.diff(grid, axis=a)).reshape(-1, 2) for a in (0, 1) if grid.shape[a] > 1]
+    if not steps:
+        return win
+    reach = max(1, int(np.max(np.vstack(steps), axis=1).min() // 2))
+    return (min(win[0], reach), min(win[1], reach))
 
 
 def red_marker(
@@ -516,9 +532,13 @@ def hidden_object(pt, hummingbird_mm, labels: np.ndarray, truth: dict | None, ca
     return out
 
 
-def cross_check_frames(H_world: np.ndarray, K, dist, R, t, shape, truth: dict | None, cal_truth: dict | None) -> dict:
-    """Disagreement of the §3.3 floor homography (tile frame, m) and the calibrated camera
-    (board frame) on floor points, after fitting the rigid transform between the two frames."""
+def cross_check_frames(
+    H_world: np.ndarray, K, dist, R, t, shape, truth: dict | None, cal_truth: dict | None, world_frame: str = "clicks"
+) -> dict:
+    """Disagreement of the §3.3 floor homography (m) and the calibrated camera (board frame) on
+    floor points, after fitting the rigid transform between the two frames. ``world_frame``
+    is the §3.3 frame: ``clicks``, the tile frame (the truth gives the transform expected
+    between the two), or ``board`` (objects.world: board: the same board, so the identity)."""
     from pipeline.common.projective import apply_homography, rms
 
     h, w = shape[:2]
@@ -538,8 +558,10 @@ def cross_check_frames(H_world: np.ndarray, K, dist, R, t, shape, truth: dict | 
         # board = R^T (tile + tile origin - board origin)
         R2 = _floor_from_board(cal_truth)[:2, :2]
         shift = np.asarray(truth["world_frame"]["origin_floor_m"]) - np.asarray(cal_truth["ext_board_origin_floor_m"][:2])
-        out["frames_translation_error_m"] = float(np.linalg.norm(tf - R2.T @ shift))
-        true_deg = float(np.degrees(np.arctan2(R2[0, 1], R2[0, 0])))  # the rotation R^T's angle
+        expected_t, true_deg = R2.T @ shift, float(np.degrees(np.arctan2(R2[0, 1], R2[0, 0])))  # R^T's angle
+        if world_frame == "board":
+            expected_t, true_deg = np.zeros(2), 0.0
+        out["frames_translation_error_m"] = float(np.linalg.norm(tf - expected_t))
         out["frames_rotation_error_deg"] = float(abs((out["frames_rotation_deg"] - true_deg + 180.0) % 360.0 - 180.0))
     return out
 

@@ -24,14 +24,22 @@ def _rgb(fig: Figure) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(canvas.buffer_rgba())[..., :3])
 
 
+def _anchor(kind: str, fp) -> tuple[float, float]:
+    """A point of a truth footprint (for the map's extent)."""
+    if kind == "cylinder" or kind.endswith("polygon"):
+        return (fp[0], fp[1])
+    return (fp[0], fp[2])
+
+
 def topdown_map(
     objects: list[dict],
     views: dict[str, np.ndarray],
-    tile_size_m: float,
+    tile_size_m: float | None,
     *,
     cameras: dict[str, np.ndarray] | None = None,
     truth_footprints: list[tuple[str, str, tuple]] | None = None,
     note: str = "",
+    frame: str = "world frame of floor6_world.jpg",
 ) -> np.ndarray:
     """The floor seen from above in world metres.
 
@@ -42,14 +50,18 @@ def topdown_map(
         visible front edge of its base, and optionally ``rgb`` (its colour in the image, 0-255).
     views : dict
         View name -> the floor it sees, a polygon ``(M, 2)``.
-    tile_size_m : float
-        The tile grid (the world origin sits on a tile corner).
+    tile_size_m : float or None
+        The tile grid (the world origin sits on a tile corner); ``None``: no grid (a frame
+        whose axes need not follow the tiles).
     cameras : dict, optional
         View name -> camera centre ``(X, Y)`` on the floor (where known).
     truth_footprints : list, optional
-        ``(name, kind, footprint)`` of a rendered scene's objects, drawn dashed.
+        ``(name, kind, footprint)`` of a rendered scene's objects, drawn dashed; ``kind``
+        ``polygon`` or ``flat_polygon`` has the footprint's corners ``(x0, y0, x1, y1, ...)``.
     note : str
         A line under the map.
+    frame : str
+        The world frame's name, for the title.
     """
     fig = Figure(figsize=(9.0, 7.4), dpi=100)
     ax = fig.add_axes([0.08, 0.1, 0.6, 0.84])
@@ -57,7 +69,7 @@ def topdown_map(
     pts = [np.asarray([o["contact"], o["centroid"]]) for o in objects]
     pts += [np.asarray(o["front_edge"]).reshape(-1, 2) for o in objects]
     pts += [np.asarray(c).reshape(1, 2) for c in (cameras or {}).values()]
-    pts += [np.asarray(fp[:2] if kind == "cylinder" else (fp[0], fp[2])).reshape(1, 2) for _, kind, fp in truth_footprints or []]
+    pts += [np.asarray(_anchor(kind, fp)).reshape(1, 2) for _, kind, fp in truth_footprints or []]
     if pts:  # and the floor in front of the objects, up to 1 m from them
         near = np.vstack(pts)
         near = near[np.all(np.isfinite(near), axis=1)]
@@ -71,21 +83,25 @@ def topdown_map(
     allp = allp[np.all(np.isfinite(allp), axis=1)]
     lo, hi = allp.min(axis=0) - 0.4, allp.max(axis=0) + 0.4
     s = tile_size_m
-    for x in np.arange(np.floor(lo[0] / s), np.ceil(hi[0] / s) + 1) * s:
-        ax.axvline(x, color="0.8", lw=0.8, zorder=0)
-    for y in np.arange(np.floor(lo[1] / s), np.ceil(hi[1] / s) + 1) * s:
-        ax.axhline(y, color="0.8", lw=0.8, zorder=0)
+    if s is not None:
+        for x in np.arange(np.floor(lo[0] / s), np.ceil(hi[0] / s) + 1) * s:
+            ax.axvline(x, color="0.8", lw=0.8, zorder=0)
+        for y in np.arange(np.floor(lo[1] / s), np.ceil(hi[1] / s) + 1) * s:
+            ax.axhline(y, color="0.8", lw=0.8, zorder=0)
     for k, (name, poly) in enumerate(views.items()):
         ax.add_patch(Polygon(poly, closed=True, fill=True, alpha=0.08, color=f"C{k}", zorder=1))
         ax.add_patch(Polygon(poly, closed=True, fill=False, lw=1.2, ls="-", ec=f"C{k}", zorder=1, label=f"floor seen by {name}"))
     for name, kind, fp in truth_footprints or []:
         if kind == "cylinder":
             patch = Circle(fp[:2], fp[2], fill=False, ls="--", lw=1.0, ec="0.3", zorder=2)
+        elif kind.endswith("polygon"):
+            patch = Polygon(np.reshape(fp, (-1, 2)), closed=True, fill=False, ls="--", lw=1.0, ec="0.3", zorder=2)
         else:
             patch = Rectangle((fp[0], fp[2]), fp[1] - fp[0], fp[3] - fp[2], fill=False, ls="--", lw=1.0, ec="0.3", zorder=2)
         ax.add_patch(patch)
-        if kind == "flat":
-            ax.annotate(f"{name} (flat)", ((fp[0] + fp[1]) / 2, fp[2]), xytext=(0, -10), textcoords="offset points",
+        if kind.startswith("flat"):
+            xy = np.reshape(fp, (-1, 2)) if kind.endswith("polygon") else np.array([[fp[0], fp[2]], [fp[1], fp[2]]])
+            ax.annotate(f"{name} (flat)", (xy[:, 0].mean(), xy[:, 1].min()), xytext=(0, -10), textcoords="offset points",
                         ha="center", fontsize=7, color="0.35")  # fmt: skip
     for k, o in enumerate(objects):
         c = tuple(np.asarray(o["rgb"]) / 255.0) if "rgb" in o else OBJECT_COLOURS[k % len(OBJECT_COLOURS)]
@@ -111,7 +127,8 @@ def topdown_map(
     ax.set_aspect("equal")
     ax.set_xlabel("world X (m)")
     ax.set_ylabel("world Y (m)")
-    ax.set_title(f"Top-down map of the floor (tiles of {tile_size_m:g} m; world frame of floor6_world.jpg)", fontsize=10, loc="left")
+    tiles = f"tiles of {tile_size_m:g} m; " if tile_size_m is not None else ""
+    ax.set_title(f"Top-down map of the floor ({tiles}{frame})", fontsize=10, loc="left")
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
     if note:
         fig.text(0.08, 0.015, note, fontsize=8, wrap=True)
