@@ -100,12 +100,20 @@ def write_image(path, image: np.ndarray, jpeg_quality: int = 95) -> None:
         tmp.write_bytes(buf.tobytes())
 
 
+#: the text of every ``.mat`` header (116 bytes): SciPy writes the time of writing there, which
+#: would make the same result differ from run to run
+MAT_HEADER = b"MATLAB 5.0 MAT-file, written by the Floor-E pipeline".ljust(116)
+
+
 def write_mat(path, variables: dict) -> None:
-    """Write a MATLAB ``.mat`` file (version 5) holding ``variables``."""
+    """Write a MATLAB ``.mat`` file (version 5) holding ``variables``; the same variables give
+    the same bytes (the header's text is fixed, not the time of writing)."""
     with atomic_path(path) as tmp:
         import scipy.io  # here, not at the top: most stages write no .mat and need not load it
 
         scipy.io.savemat(tmp, {k: np.asarray(v, dtype=np.float64) for k, v in variables.items()})
+        with open(tmp, "r+b") as f:
+            f.write(MAT_HEADER)
 
 
 def write_csv(path, columns, rows: np.ndarray, fmt: str = "%.4f") -> None:

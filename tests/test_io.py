@@ -130,3 +130,22 @@ def test_yaml_is_read_safely(tmp_path):
     p.write_text("a: !!python/object/apply:os.system ['echo hi']\n")
     with pytest.raises(InputFileError, match="not valid YAML"):
         io.read_yaml(p)
+
+
+def test_a_mat_file_has_the_same_bytes_whenever_it_is_written(tmp_path, monkeypatch):
+    """SciPy stamps the time of writing into a .mat header; two writes a day apart give the same
+    bytes, and SciPy reads the file back (provenance: scipy.io.loadmat)."""
+    import time
+
+    import scipy.io
+
+    data = {"H": np.arange(9.0).reshape(3, 3), "pts": np.ones((4, 2))}
+    io.write_mat(tmp_path / "a.mat", data)
+    real = time.time
+    monkeypatch.setattr(time, "time", lambda: real() + 86_400.0)
+    monkeypatch.setattr(time, "asctime", lambda *a: "Tue Dec 15 12:00:00 2026")
+    io.write_mat(tmp_path / "b.mat", data)
+    assert (tmp_path / "a.mat").read_bytes() == (tmp_path / "b.mat").read_bytes()
+    back = scipy.io.loadmat(tmp_path / "b.mat")
+    np.testing.assert_array_equal(back["H"], data["H"])
+    assert (tmp_path / "b.mat").read_bytes()[:19] == b"MATLAB 5.0 MAT-file"

@@ -202,29 +202,17 @@ def detect(path: Path, cfg: CalibrationConfig, *, fix_corner_1: bool = False, si
     only matters where the board defines a frame (``check_ext``): a half-turned order of a
     symmetric board is just another valid pose for the intrinsics. With ``size``, an image of
     another ``(width, height)`` is refused before its board is looked for."""
-    import numpy as np
-
     from pipeline import io
-    from pipeline.vision.calibration import (
-        check_image_size,
-        find_corners,
-        order_by_marker,
-        red_marker,
-    )
+    from pipeline.vision.calibration import board_corners, check_image_size
 
     gray = io.read_image(path, color=False)
     if size is not None:
         check_image_size((gray.shape[1], gray.shape[0]), size, str(path))
-    img = gray
     inner = (cfg.squares_x - 1, cfg.squares_y - 1)
-    corners = find_corners(gray, inner, (cfg.winx, cfg.winy), cfg.detector)
-    if corners is None:
-        return img, None
-    if fix_corner_1 and cfg.corner_order == "marker":
-        img = io.read_image(path)  # the red marker needs colour
-        spacing = float(np.median(np.linalg.norm(np.diff(corners[: inner[0]], axis=0), axis=1)))
-        corners = order_by_marker(corners, inner, red_marker(img, corners, 3 * spacing), str(path))
-    return img, corners
+    if not (fix_corner_1 and cfg.corner_order == "marker"):
+        return gray, board_corners(gray, inner, (cfg.winx, cfg.winy), cfg.detector)
+    img = io.read_image(path)  # the red marker needs colour
+    return img, board_corners(img, inner, (cfg.winx, cfg.winy), cfg.detector, marker_order=True, source=str(path))
 
 
 class Fit(NamedTuple):

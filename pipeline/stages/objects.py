@@ -194,22 +194,32 @@ def load_views(i, corr: CorrespondencesConfig):
 def board_world_points(path, board: dict, shape):
     """objects.world: board. The inner corners of the board lying on the floor in ``path``
     (check_ext.jpg, from floor6's camera position, so of floor6's size), corner 1 first by the
-    red marker, and their board coordinates in metres: the world points of the §3.3 fit."""
+    red marker, and their board coordinates in metres: the world points of the §3.3 fit.
+    ``board`` holds the calibration section's :data:`BOARD_KEYS`."""
     import numpy as np
 
+    from pipeline import io
     from pipeline.common.board import board_points
     from pipeline.errors import InputFileError
-    from pipeline.stages.calibration import CalibrationConfig, detect
+    from pipeline.vision.calibration import board_corners
 
-    cal = CalibrationConfig.model_validate(board)
-    _, corners = detect(path, cal, fix_corner_1=True, size=(shape[1], shape[0]))
+    img = io.read_image(path)
+    if img.shape[:2] != tuple(shape[:2]):
+        raise InputFileError(
+            f"{path}: {img.shape[1]} x {img.shape[0]} px, but floor6 is {shape[1]} x {shape[0]} px; objects.world: board "
+            "needs check_ext taken by floor6's camera from floor6's position"
+        )
+    inner = (board["squares_x"] - 1, board["squares_y"] - 1)
+    corners = board_corners(
+        img, inner, (board["winx"], board["winy"]), board["detector"],
+        marker_order=board["corner_order"] == "marker", source=str(path),
+    )  # fmt: skip
     if corners is None:
         raise InputFileError(
-            f"{path}: no board of {cal.squares_x} x {cal.squares_y} squares found (calibration.squares_x, squares_y); "
-            "objects.world: board takes the world frame from it"
+            f"{path}: no board of {board['squares_x']} x {board['squares_y']} squares found (calibration.squares_x, "
+            "squares_y); objects.world: board takes the world frame from it"
         )
-    inner = (cal.squares_x - 1, cal.squares_y - 1)
-    return corners, np.ascontiguousarray(board_points(inner, cal.square_mm / 1000.0)[:, :2])
+    return corners, np.ascontiguousarray(board_points(inner, board["square_mm"] / 1000.0)[:, :2])
 
 
 def world_from_board_truth(cal_truth: dict, truth: dict):

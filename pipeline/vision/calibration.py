@@ -136,6 +136,21 @@ def subpixel_window(corners: np.ndarray, inner: tuple[int, int], win: tuple[int,
     return (min(win[0], reach), min(win[1], reach))
 
 
+def board_corners(image: np.ndarray, inner: tuple[int, int], win: tuple[int, int], detector: str = "sb",
+                  *, marker_order: bool = False, source: str = "") -> np.ndarray | None:
+    """A board's inner corners in ``image`` (grey or RGB), refined (:func:`find_corners`);
+    with ``marker_order``, re-ordered so that corner 1 is beside the red dot (which needs the
+    RGB image). ``None`` when no board is found."""
+    gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    corners = find_corners(gray, inner, win, detector)
+    if corners is None or not marker_order:
+        return corners
+    if image.ndim == 2:
+        raise ValueError("board_corners: the red marker needs the RGB image")
+    spacing = float(np.median(np.linalg.norm(np.diff(corners[: inner[0]], axis=0), axis=1)))
+    return order_by_marker(corners, inner, red_marker(image, corners, 3 * spacing), source)
+
+
 def red_marker(
     image: np.ndarray, near: np.ndarray | None = None, reach_px: float = 0.0, min_area_px: int = 8
 ) -> np.ndarray | None:
