@@ -153,14 +153,22 @@ def collect(work: Path, seeds) -> dict:
     return table
 
 
+def at_least_as_good(values: np.ndarray, share: float, lower_is_better: bool) -> float:
+    """The value that ``share`` of the worlds do at least as well as: the ceil(share n)-th best
+    (so a goal "holds at the 90th percentile" when 90 % of the worlds meet it)."""
+    ranked = np.sort(values) if lower_is_better else np.sort(values)[::-1]
+    return float(ranked[int(np.ceil(share * len(ranked))) - 1])
+
+
 def meets(metric: Metric, v: float) -> bool:
     return v <= metric.goal if metric.lower_is_better else v >= metric.goal
 
 
-def report(table: dict, seeds, elapsed_s: float, small: bool) -> str:
+def report(table: dict, seeds, elapsed_s: float | None, small: bool) -> str:
     size = "320 x 240, 1 sample per pixel" if small else "640 x 480, 2 x 2 samples (the default render)"
     lines = [
-        f"{len(seeds)} generated worlds (seeds {seeds[0]}-{seeds[-1]}), {size}; built in {elapsed_s:.0f} s on 2 cores.",
+        f"{len(seeds)} generated worlds (seeds {seeds[0]}-{seeds[-1]}), {size}"
+        + (f"; built in {elapsed_s:.0f} s on 2 cores." if elapsed_s is not None else "."),
         "",
         "| stage | metric | median | 90th pct | worst (seed) | goal | failed | missed goal (seeds) |",
         "|---|---|---|---|---|---|---|---|",
@@ -173,7 +181,7 @@ def report(table: dict, seeds, elapsed_s: float, small: bool) -> str:
         if vals:
             arr = np.array(list(vals.values()), float)
             worst_seed = (max if metric.lower_is_better else min)(vals, key=vals.get)
-            p90 = np.percentile(arr, 90 if metric.lower_is_better else 10)
+            p90 = at_least_as_good(arr, 0.9, metric.lower_is_better)
             stats = f"{np.median(arr):.4g} | {p90:.4g} | {vals[worst_seed]:.4g} ({worst_seed})"
         else:
             stats, p90 = "- | - | -", None
@@ -210,10 +218,19 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, help="also write the table to this file")
     ap.add_argument("--small", action="store_true", help="320 x 240, one sample per pixel (a quick try)")
     ap.add_argument("--cores", type=int, default=2)
+    ap.add_argument("--report-only", action="store_true", help="tabulate an earlier sweep in --work without building")
     args = ap.parse_args(argv)
     if args.worlds < 1:
         ap.error("--worlds: expected at least 1")
     seeds = list(range(args.first_seed, args.first_seed + args.worlds))
+    if args.report_only:
+        if args.work is None or not (args.work / "results").is_dir():
+            ap.error("--report-only needs --work: the folder of an earlier sweep")
+        text = report(collect(args.work, seeds), seeds, None, args.small)
+        print(text)
+        if args.out:
+            args.out.write_text(text + "\n")
+        return 0
     work = args.work or Path(tempfile.mkdtemp(prefix="world_sweep_"))
     work.mkdir(parents=True, exist_ok=True)
     cfg = work / "sweep.yaml"
