@@ -6,9 +6,11 @@ Run from the repository root:  python benchmarks/speed_goals.py --baseline REV  
 Goals (2 cores): the default config's clean build in at most 15 s; the default world's
 photographs as a folder scene in at most 4 s; the same photographs upscaled to 12 MP
 (3840 x 2880) in at most 12 s; a no-op rerun in at most 1 s; the dry run of 800 folder scenes no
-slower than the baseline's. Both sides run each measurement in turn, so drift of the machine hits
-both. The folder scene is also built on 1 core, and its deliverables must be byte-identical to
-the 2-core build's.
+slower than the baseline's (3 % allowed for timing noise). Both sides' sources are compiled to
+bytecode first, so neither pays for it in its first run; then each measurement runs on one side
+and then the other, once (wall times on this machine vary by about 15 % from run to run: repeat
+the script before trusting a small difference). The folder scene is also built on 1 core, and
+its deliverables must be byte-identical to the 2-core build's.
 """
 
 from __future__ import annotations
@@ -72,6 +74,8 @@ def main() -> None:
     tree = root / "baseline"
     subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), args.baseline], check=True, capture_output=True)
     sides = {args.baseline: tree, "working tree": ROOT}
+    for src in sides.values():
+        subprocess.run([sys.executable, "-m", "compileall", "-q", str(src / "pipeline")], check=True, capture_output=True)
     rows: list[tuple[str, float, dict[str, float]]] = []
     try:
         clean = {name: timed(src, fresh(root / f"clean-{i}")) for i, (name, src) in enumerate(sides.items())}

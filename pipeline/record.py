@@ -200,14 +200,17 @@ def log_world_map(
     *,
     truth: dict | None,
     tile_size_m: float = 0.31,
+    tiles: bool = True,
 ) -> None:
-    """Top-down world map (§3.3): the tile grid, each object's estimated ground-contact point
-    (cyan) and centroid position (yellow), and, where known, the true footprints (green)."""
+    """Top-down world map (§3.3): the tile grid (unless ``tiles`` is false), each object's
+    estimated ground-contact point (cyan) and centroid position (yellow), and, where known, the
+    true footprints (green)."""
     s = truth["tile_size_m"] if truth else tile_size_m
     o = np.asarray(truth["world_frame"]["origin_floor_m"]) if truth else np.zeros(2)
-    strips = [[(i * s - o[0], -s - o[1], 0.0), (i * s - o[0], 6 * s - o[1], 0.0)] for i in range(-1, 7)]
-    strips += [[(-s - o[0], j * s - o[1], 0.0), (6 * s - o[0], j * s - o[1], 0.0)] for j in range(-1, 7)]
-    rec.log(f"{entity}/tiles", rr.LineStrips3D(strips, colors=COLORS["grid"], radii=0.002), static=True)
+    if tiles:
+        strips = [[(i * s - o[0], -s - o[1], 0.0), (i * s - o[0], 6 * s - o[1], 0.0)] for i in range(-1, 7)]
+        strips += [[(-s - o[0], j * s - o[1], 0.0), (6 * s - o[0], j * s - o[1], 0.0)] for j in range(-1, 7)]
+        rec.log(f"{entity}/tiles", rr.LineStrips3D(strips, colors=COLORS["grid"], radii=0.002), static=True)
     rec.log(
         f"{entity}/contacts",
         rr.Points3D(np.column_stack([contacts_world, np.zeros(len(contacts_world))]), colors=(0, 255, 255), radii=0.01),

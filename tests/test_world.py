@@ -188,17 +188,60 @@ def test_a_grid_shifted_onto_the_margin_is_not_a_checkerboard_and_find_board_rec
     assert len(set(d.argmin(axis=1))) == len(true) and d.min(axis=1).max() < 2.0
 
 
-def test_a_hummingbird_outside_floor6_hides_nothing():
-    """The true object behind the hummingbird, where its point projects outside floor6, is none
-    (it crashed with an index error)."""
+@pytest.mark.parametrize(
+    "hummingbird_mm",
+    [(50_000.0, 0.0, 0.0), (-50_000.0, 0.0, 0.0), (0.0, -5_000.0, 0.0)],
+    ids=["beyond the right edge", "left of the image (a negative column)", "behind the camera"],
+)
+def test_a_hummingbird_outside_floor6_hides_nothing(hummingbird_mm):
+    """The true object behind the hummingbird, where its point projects outside floor6 or lies
+    behind the camera, is none (it crashed with an index error, or wrapped round to the other
+    side of the mask)."""
     from pipeline.vision.calibration import hidden_object
 
     cam = REFERENCE.camera("floor6", 64, 48, 46.0)
     labels = np.zeros((48, 64), np.uint8)
     labels[20:30, 20:30] = 1
-    masks = {"floor6/box": labels == 1}
+    masks = {"floor6/box": np.ones((48, 64), bool)}  # the object covers the whole view
     truth = {"objects": [{"name": "box"}], "views": {"floor6": cam.to_dict()}}
-    cal_truth = {"ext_board_origin_floor_m": [0.0, 0.0, 0.0], "ext_board_R_floor_from_board": np.eye(3).tolist()}
-    out = hidden_object((25.0, 25.0), (50_000.0, 0.0, 0.0), labels, truth, cal_truth, masks)
+    cal_truth = {"ext_board_origin_floor_m": [0.95, -0.55, 0.0], "ext_board_R_floor_from_board": np.eye(3).tolist()}
+    out = hidden_object((25.0, 25.0), hummingbird_mm, labels, truth, cal_truth, masks)
     assert out["hummingbird_true_object"] is None and out["hummingbird_correct"] is False
     assert out["hummingbird_object"] == "box"
+
+
+def test_culling_gives_the_same_image_as_testing_every_ray(monkeypatch):
+    """The ray caster intersects a bounded primitive only with the rays that can reach it; with
+    every ray tested instead (the candidates forced to None), a generated room's cluttered view
+    and a held board's view come out identical, labels included."""
+    from pipeline.render import raycast
+    from pipeline.render.board import board_plane, held_pose_in_camera, pose_to_world
+    from pipeline.render.checks import _with_board
+    from pipeline.render.floore import cluttered_scene, floor_scene
+
+    w, h, f = 120, 90, 460.0 * 120 / 640
+    world = generate_world(5, width=w, height=h, focal_px=f, dist=DIST)
+    cam = world.camera("floor6", w, h, f, DIST)
+    R, t = held_pose_in_camera(BoardSpec(), world.held_poses[1])
+    board = board_plane(BoardSpec(), *pose_to_world(R, t, cam.R, cam.t))
+    scenes = [cluttered_scene(0.31, 5, world), _with_board(floor_scene(0.31, 5, world), board)]
+    sensor = SensorModel(noise_sigma=0.0, supersample=1, vignetting=0.0)
+    culled = [raycast.render_radiance(sc, cam, 1, edge_supersample=3) for sc in scenes]
+    monkeypatch.setattr(raycast, "primary_candidates", lambda prims, *a: [None] * len(prims))
+    monkeypatch.setattr(raycast, "shadow_candidates", lambda prims, *a: [None] * len(prims))
+    for sc, (rad, lab) in zip(scenes, culled):
+        rad_all, lab_all = raycast.render_radiance(sc, cam, sensor.supersample, edge_supersample=3)
+        np.testing.assert_array_equal(rad, rad_all)
+        np.testing.assert_array_equal(lab, lab_all)
+    assert (culled[0][1] > 0).any() and (culled[1][1] > 0).any()  # objects and the board are in view
+
+
+def test_a_board_frame_needs_the_marker_order():
+    """objects.world: board with calibration.corner_order: opencv is refused, naming both keys:
+    without the red dot the board's frame may be half-turned."""
+    from pipeline.errors import InputFileError
+    from pipeline.stages.objects import board_world_points
+
+    board = {"squares_x": 5, "squares_y": 7, "square_mm": 30.0, "winx": 5, "winy": 5, "detector": "sb", "corner_order": "opencv"}
+    with pytest.raises(InputFileError, match=r"objects.world: board needs calibration.corner_order: marker \(got 'opencv'\)"):
+        board_world_points("check_ext.jpg", board, (480, 640, 3))

@@ -109,8 +109,9 @@ def distort_normalized(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
 def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 30) -> np.ndarray:
     """Invert :func:`distort_normalized` by fixed-point iteration (as OpenCV's
     ``undistortPoints`` does): ``x <- (x_d - tangential(x)) / radial(x)``, at most
-    ``iterations`` times; it stops early once no point moves by more than 1e-15 (a mild lens
-    converges in under ten steps, and further steps change nothing)."""
+    ``iterations`` times; it stops early once no point moves by more than 1e-15 (normalised
+    units), so the result equals the full iteration's to about that (a few points differ by
+    one unit in the last place on Floor-E's lens; the rendered images are the same bytes)."""
     k1, k2, p1, p2, k3 = dist
     xd, yd = xy_d[:, 0], xy_d[:, 1]
     x, y = xd.copy(), yd.copy()

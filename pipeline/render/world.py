@@ -331,8 +331,6 @@ def generate_world(
         Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
         centre = eye6[:2] + reach * np.array([np.cos(bearing), np.sin(bearing)])
         origin = centre - (Rz @ centre_board)[:2]
-        a = np.radians(yaw)
-        Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
         ext = np.array([[x, y, 0.0] for x in (bx0, bx1) for y in (by0, by1)]) @ Rz.T + [origin[0], origin[1], 0.001]
         xy = project_points(cam6, ext)
         if _inside(cam6, ext, 2 * margin) and np.all(xy[:, 1] > 0.45 * height):
@@ -375,10 +373,8 @@ def generate_world(
     # the held boards and the panorama draw from streams of their own: they depend on the seed
     # and the camera, not on the tile size or the room
     rng_boards = np.random.default_rng([seed, 9002])
-    held = tuple(_held_pose(rng_boards, k, spec, width, height, focal_px, dist, margin) for k in range(8))
-    rng_pano = np.random.default_rng([seed, 9001])
-    turn = rng_pano.uniform(20, 36)
-    centre = rng_pano.uniform(-8, 8)
+    held = tuple(_held_pose(rng_boards, seed, k, spec, width, height, focal_px, dist, margin) for k in range(8))
+
     world = FloorWorld(
         kind="generated",
         floor_views=floor_views,
@@ -394,9 +390,7 @@ def generate_world(
         held_poses=held,
         ext_origin_floor=(round(float(origin[0]), 4), round(float(origin[1]), 4)),
         ext_yaw_deg=round(float(yaw), 3),
-        pano_yaw_deg={"left": round(centre - turn / 2, 3), "right": round(centre + turn / 2, 3)},
-        pano_pitch_deg=round(float(rng_pano.uniform(-3, 3)), 3),
-        pano_exposure={"left": 1.0, "right": round(float(rng_pano.uniform(0.7, 0.95)), 3)},
+        **generated_panorama(seed),
     )
     return world
 
@@ -438,6 +432,21 @@ def _box(cx, cy, w, d) -> tuple[float, float, float, float]:
     return (round(cx - w / 2, 4), round(cx + w / 2, 4), round(cy - d / 2, 4), round(cy + d / 2, 4))
 
 
+def generated_panorama(seed: int) -> dict:
+    """The panorama of generated world ``seed`` (the :class:`FloorWorld` fields ``pano_*``):
+    a turn of 20 to 36 degrees about a heading within 8 degrees of north, a pitch within 3
+    degrees, the right shot 0.7 to 0.95 times as bright. It has a stream of its own, so it
+    depends on the seed alone (the panorama's render job knows no tile size or camera)."""
+    rng = np.random.default_rng([seed, 9001])
+    turn = rng.uniform(20, 36)
+    centre = rng.uniform(-8, 8)
+    return {
+        "pano_yaw_deg": {"left": round(centre - turn / 2, 3), "right": round(centre + turn / 2, 3)},
+        "pano_pitch_deg": round(float(rng.uniform(-3, 3)), 3),
+        "pano_exposure": {"left": 1.0, "right": round(float(rng.uniform(0.7, 0.95)), 3)},
+    }
+
+
 def _origin_tile(cam6: PinholeCamera, tile_size_m: float, width: int, height: int) -> tuple[int, int]:
     """The tile corner nearest the floor point seen at (0.5 w, 0.8 h) of floor6: the world
     origin lies on the near floor, as in floor6_world.jpg."""
@@ -449,7 +458,7 @@ def _origin_tile(cam6: PinholeCamera, tile_size_m: float, width: int, height: in
     return (int(np.rint(p[0] / tile_size_m)), int(np.rint(p[1] / tile_size_m)))
 
 
-def _held_pose(rng, k, spec, width, height, focal_px, dist, margin):
+def _held_pose(rng, seed, k, spec, width, height, focal_px, dist, margin):
     """Board pose ``k`` of check1..8 in :data:`HELD_POSES`'s form: the first frontal, the others
     tilted 25-45 degrees about alternating axes, off-centre towards the image's corners, every
     corner of the board (margin included) in the image."""
@@ -472,4 +481,4 @@ def _held_pose(rng, k, spec, width, height, focal_px, dist, margin):
         R, t = held_pose_in_camera(spec, pose)
         if _inside(cam, outline @ R.T + t, margin):
             return pose
-    raise RuntimeError(f"board pose {k + 1}: no pose keeps the whole board in view")
+    raise RuntimeError(f"generated world {seed}: no pose of board {k + 1} keeps the whole board in view")

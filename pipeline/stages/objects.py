@@ -203,6 +203,11 @@ def board_world_points(path, board: dict, shape):
     from pipeline.errors import InputFileError
     from pipeline.vision.calibration import board_corners
 
+    if board["corner_order"] != "marker":
+        raise InputFileError(
+            f"{path}: objects.world: board needs calibration.corner_order: marker (got {board['corner_order']!r}): "
+            "without the red dot beside corner 1 the board's frame may be half-turned"
+        )
     img = io.read_image(path)
     if img.shape[:2] != tuple(shape[:2]):
         raise InputFileError(
@@ -210,10 +215,7 @@ def board_world_points(path, board: dict, shape):
             "needs check_ext taken by floor6's camera from floor6's position"
         )
     inner = (board["squares_x"] - 1, board["squares_y"] - 1)
-    corners = board_corners(
-        img, inner, (board["winx"], board["winy"]), board["detector"],
-        marker_order=board["corner_order"] == "marker", source=str(path),
-    )  # fmt: skip
+    corners = board_corners(img, inner, (board["winx"], board["winy"]), board["detector"], marker_order=True, source=str(path))
     if corners is None:
         raise InputFileError(
             f"{path}: no board of {board['squares_x']} x {board['squares_y']} squares found (calibration.squares_x, "
@@ -351,7 +353,7 @@ def run(job) -> None:
     io.write_mat(o.mat, {"imgpts": imgpts, "worldpts": worldpts, "H": wfit.H, "stats": det.stats})
     io.write_labels(o.labels, det.labels)
     io.write_json(o.metrics, metrics)
-    _record(job, img6, img7, p6, p7, det, worldmap, truth)
+    _record(job, img6, img7, p6, p7, det, worldmap, truth, T_truth, cfg.world)
 
 
 def _parallax(img6, det, truth, masks, cfg):
@@ -436,8 +438,12 @@ def _footprint_in(kind: str, fp, T):
     return ("flat_polygon" if kind == "flat" else "polygon"), tuple(corners.ravel())
 
 
-def _record(job, img6, img7, p6, p7, det, worldmap, truth) -> None:
+def _record(job, img6, img7, p6, p7, det, worldmap, truth, T_truth, world_kind) -> None:
+    """The stage's recording. Its 3-D world map is in the truth's tile frame where the scene
+    has truth (board-frame positions moved by ``T_truth``); a board frame without truth is
+    drawn without the tile grid, whose lines it need not follow."""
     from pipeline import record
+    from pipeline.common.projective import apply_homography
 
     stage = job.stage
     views = ["floor6", "floor7", "floor7_to_6", "diff", "binary", "worldmap"]
@@ -453,4 +459,6 @@ def _record(job, img6, img7, p6, p7, det, worldmap, truth) -> None:
         record.log_points(rec, f"/{stage}/binary/image/centroids", det.stats[:2].T, labels=labels)
         record.log_points(rec, f"/{stage}/binary/image/contacts", det.contacts, color=record.COLORS["predicted"])
         record.log_image(rec, f"/{stage}/worldmap/image", worldmap)
-        record.log_world_map(rec, "/world/map", det.contacts_world, det.stats[2:].T, truth=truth)
+        contacts, centroids = (apply_homography(T_truth, p) if len(p) else p for p in (det.contacts_world, det.stats[2:].T))
+        tiles = truth is not None or world_kind != "board"
+        record.log_world_map(rec, "/world/map", contacts, centroids, truth=truth, tiles=tiles)

@@ -129,7 +129,8 @@ def _camera_settings(cfg: RenderConfig):
 
 
 def _world(job, cfg: RenderConfig):
-    """The room the scene's render jobs draw (each job draws the same one from the seed)."""
+    """The room render_floore and render_checks draw (both draw the same one from the seed,
+    the tile size and the camera)."""
     from pipeline.render.world import make_world
 
     seed = job.scene_fields["seed"]
@@ -197,6 +198,16 @@ def world_frame_image(rendered, tile_size_m: float):
     return draw.draw_axes(rendered.images["floor6"], px[0], px[1], px[2])
 
 
+def _panorama_world(job, cfg: RenderConfig):
+    """The room of the panorama pair: only its turn, pitch and exposures matter, and for a
+    generated room they depend on the seed alone."""
+    from dataclasses import replace
+
+    from pipeline.render.world import REFERENCE, generated_panorama
+
+    return REFERENCE if cfg.world == "reference" else replace(REFERENCE, **generated_panorama(job.scene_fields["seed"]))
+
+
 def run_worksheet(job) -> None:
     import numpy as np
 
@@ -253,7 +264,7 @@ def run_panorama(job) -> None:
     rendered = build_panorama(
         seed=job.scene_fields["seed"], width=cfg.image_width, height=cfg.image_height, focal_px=focal, sensor=sensor,
         n_points=cfg.n_clicks, click_noise_px=cfg.click_noise_px, margin_px=cfg.click_margin_px,
-        world=_world(job, cfg),
+        world=_panorama_world(job, cfg),
     )  # fmt: skip
     out = _scene_dir(job)
     io.write_image(out / layout.LEFT, rendered.images["left"], jpeg_quality=cfg.jpeg_quality)

@@ -47,7 +47,8 @@ def find_board(gray: np.ndarray, inner: tuple[int, int], detector: str = "sb") -
     between the outer squares and the white margin (measured on generated rooms: 2 of 180
     views, on strongly tilted boards or one lying on the floor). Every grid is therefore checked by
     :func:`is_checkerboard_grid`; the sector-based detector is tried with its default, then
-    exhaustive, then accuracy flags, and the first grid that passes is returned.
+    exhaustive, then accuracy flags (also where a flag finds no board at all), and the first
+    grid that passes is returned.
     """
     if detector == "sb":
         attempts = [
@@ -146,7 +147,7 @@ def board_corners(image: np.ndarray, inner: tuple[int, int], win: tuple[int, int
     if corners is None or not marker_order:
         return corners
     if image.ndim == 2:
-        raise ValueError("board_corners: the red marker needs the RGB image")
+        raise ValueError(f"{source}: board_corners needs the RGB image to find the red marker")
     spacing = float(np.median(np.linalg.norm(np.diff(corners[: inner[0]], axis=0), axis=1)))
     return order_by_marker(corners, inner, red_marker(image, corners, 3 * spacing), source)
 
