@@ -22,3 +22,21 @@ def run_workflow(
     if proc.returncode != 0:
         sys.exit(f"{what} failed in {work}:\n{proc.stderr[-3000:]}")
     return proc
+
+
+def timed_run(
+    snakefile_root: Path, work: Path, *args: str, configfile: Path | None = None, cores: int = 2
+) -> float:
+    """Wall time (s) of one Snakemake run of ``snakefile_root``'s Snakefile in ``work``; on
+    failure exit with the end of Snakemake's log."""
+    import time
+
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(snakefile_root / "Snakefile"), "-d", str(work), "--cores", str(cores), *args]
+    if configfile is not None:  # last: --configfile takes every following word as a file
+        cmd += ["--configfile", str(configfile)]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CI="1"))
+    secs = time.perf_counter() - t0
+    if proc.returncode != 0:
+        sys.exit(f"run of {snakefile_root / 'Snakefile'} in {work} failed:\n{proc.stderr[-3000:]}")
+    return secs

@@ -31,7 +31,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _workflow import run_workflow  # noqa: E402
+from _workflow import run_workflow, timed_run  # noqa: E402
 from pipeline_speed import declared_memory, peak_memory  # noqa: E402
 
 SCALE = 6  # 640 x 480 -> 3840 x 2880
@@ -76,13 +76,7 @@ def clean_build(snakefile_root: Path, work: Path) -> float:
     """Wall time of a clean build of ``snakefile_root``'s default config in ``work``."""
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(snakefile_root / "Snakefile"), "-d", str(work), "--cores", "2"]
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CI="1"))
-    secs = time.perf_counter() - t0
-    if proc.returncode != 0:
-        sys.exit(f"clean build of {snakefile_root} failed:\n{proc.stderr[-3000:]}")
-    return secs
+    return timed_run(snakefile_root, work)
 
 
 def main() -> None:

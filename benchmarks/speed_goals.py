@@ -31,22 +31,10 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _workflow import timed_run as timed  # noqa: E402
 from rule_memory import upscale_scene  # noqa: E402
 
 BIG_LIMITS = {s: {"max_output_pixels": 400_000_000} for s in ("homography", "warps", "overhead", "mosaic")}
-
-
-def timed(snakefile_root: Path, work: Path, *args: str, configfile: Path | None = None, cores: int = 2) -> float:
-    """Wall time of one Snakemake run of ``snakefile_root``'s Snakefile in ``work``."""
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(snakefile_root / "Snakefile"), "-d", str(work), "--cores", str(cores), *args]
-    if configfile is not None:
-        cmd += ["--configfile", str(configfile)]
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, CI="1"))
-    secs = time.perf_counter() - t0
-    if proc.returncode != 0:
-        sys.exit(f"run in {work} failed:\n{proc.stderr[-3000:]}")
-    return secs
 
 
 def fresh(path: Path) -> Path:
