@@ -35,6 +35,7 @@ correspondences:
   outside_tolerance_px: 0.5
   floor2_floor3: manual        # or auto: match floor2 and floor3 (no floor2_floor3.csv needed)
   floor6_floor7: manual        # or auto: match floor6 and floor7; features on the objects are outliers
+  floor2_tiles: manual         # or auto: floor2's tile lattice from its grout lines (no floor2_tiles.csv needed)
   auto:
     detector: asift            # sift, or asift: SIFT on simulated affine views (a floor seen from two places)
     contrast_threshold: 0.01   # SIFT's; a plain floor's faint texture needs less than Lowe's 0.04
@@ -45,6 +46,13 @@ correspondences:
     photometric_refine: false  # refine by direct alignment (ECC) after the feature fit
     min_matches: 30
     min_inliers: 20
+  lattice:                     # floor2_tiles: auto
+    min_segment_frac: 0.02     # shorter line segments (fraction of the image diagonal) are texture
+    vp_tol_deg: 1.0            # a segment points at its family's vanishing point within this angle ...
+    vp_tol_px: 1.0             # ... or its endpoints within this (px at 640 wide) of the line to it
+    min_lines: 3               # grout lines each family needs
+    min_grout_contrast: 5.0    # grey levels between the grout's centre and the tiles beside it
+    max_rms_px: 2.0            # the grid must fit the grout's centres within this RMS (px at 640 wide)
 
 # floor2 -> floor3 homography and floor_2_to_3.jpg (seed 000 §2.3).
 homography:
@@ -120,6 +128,22 @@ theory:
   grid_step_px: 8          # pixel grid on which homographies are compared (the homography stage's)
   exact_tol_px: 1.0e-9     # "machine precision" for two constructions of one H (double precision: ~1e-13 px)
   agreement_factor: 3.0    # a fitted H agrees within 3 x the transfer error its residuals predict
+
+# Each object's height from floor6 and floor7 (beyond seed 000 §3; needs the calibration).
+# Pixel sizes are at 640 wide and grow with larger images.
+heights:
+  step_m: 0.002                # spacing of the swept planes
+  max_width_px: 1280           # larger views are undistorted to this width for the sweep
+  window_px: 7                 # normalised cross-correlation window
+  min_score: 0.9               # a pixel votes when its best correlation reaches this ...
+  min_texture: 20.0            # ... and floor6 has this grey-level variance in its window
+  bin_m: 0.01                  # histogram bin of the pixels' heights
+  mode_fraction: 0.3           # the top: the highest mode with at least 30 % of the fullest one's pixels
+  min_height_m: 0.02           # below this a pixel is floor
+  min_support_px: 30           # pixels the height needs
+  margin_px: 20                # the region searched around each object's blob
+  min_parallax_px_per_cm: 0.5  # below this the views cannot tell heights apart
+  max_pose_rms_px: 3.0         # floor7's pose must reproject the floor points within this RMS
 
 # Checkerboard calibration, extrinsics and the hummingbird (seed 000 §4).
 calibration:

@@ -108,6 +108,15 @@ GOALS = (
         goal=0, goal_source="seed 000 §4.3 (worlds where the point hides an object)",
     ),
     Metric(
+        "heights", "worst height error (cm)", lambda m: m.get("height_error_max_cm"),
+        goal=2.0, goal_source="#18: within 2 cm on the default world",
+    ),
+    Metric(
+        "heights", "objects without a height",
+        lambda m: sum(e.get("true_object") is not None and e.get("height_m") is None for e in m["height_truth"].values()),
+        goal=0, goal_source="#18: a height for every object the views resolve",
+    ),
+    Metric(
         "theory", "true-camera H not exact", lambda m: sum(not v["exact"] for v in m["views"].values()),
         goal=0, goal_source="#18: to machine precision",
     ),

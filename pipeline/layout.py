@@ -48,15 +48,6 @@ TRUTH_FLOORE = "truth/floore.json"
 #: Per-view object masks of the cluttered views (``<view>/<object>`` boolean arrays).
 TRUTH_MASKS = "truth/object_masks.npz"
 
-#: Scene files each stage reads, for the rule inputs and the "missing files" message.
-STAGE_INPUTS = {
-    "correspondences": (FLOOR2, FLOOR3, FLOOR2_FLOOR3, FLOOR2_TILES),
-    "homography": (FLOOR2, FLOOR3),
-    "warps": (FLOOR1,),
-    "overhead": (FLOOR2,),
-    "objects": (FLOOR6, FLOOR7, FLOOR6_FLOOR7, FLOOR6_WORLD_CSV),
-}
-
 #: Everything the synthetic Floor-E render writes into the scene folder.
 RENDERED_FLOORE = (
     FLOOR1, FLOOR2, FLOOR3, FLOOR6, FLOOR7, FLOOR6_WORLD,

@@ -31,6 +31,7 @@ from pipeline.workflow.declare import (
     scene_files,
     truth,
     upstream,
+    work,
 )
 
 log = logging.getLogger("pipeline")
@@ -188,6 +189,8 @@ STAGE = Stage(
         ),
         "ext": _floore_only("sec4_2.mat"),
         "pt": _floore_only("sec4_3.mat"),
+        # the calibrated camera, and where floor6's camera stands on the floor (Floor-E scenes)
+        "camera": work("camera.json"),
         "metrics": metrics(),
         "rrd": recording(),
     },
@@ -361,8 +364,19 @@ def run(job) -> None:
     if ext is not None:
         io.write_mat(o.ext, ext["mat_ext"])
         io.write_mat(o.pt, ext["mat_pt"])
+    io.write_json(o.camera, camera_file(cal, fit.size, ext))
     io.write_json(o.metrics, metrics)
     _record(job, cfg, fit.obj, fit.views, fit.size, cal, ext, quality, figures)
+
+
+def camera_file(cal, size, ext: dict | None) -> dict:
+    """The calibrated camera for later stages: ``K``, OpenCV's distortion coefficients, the
+    image size, and (with check_ext) ``floor6_pose``: ``R``, ``t_m`` of floor6's camera from the
+    frame of the board lying on the floor (metres; the board plane is the floor)."""
+    out = {"K": cal.K, "dist": cal.dist, "image_size": list(size), "floor6_pose": None}
+    if ext is not None:
+        out["floor6_pose"] = {"R": ext["mat_ext"]["R"], "t_m": ext["mat_ext"]["t"].ravel() / 1000.0, "frame": "check_ext board"}
+    return out
 
 
 def assess_quality(cfg: CalibrationConfig, fit: Fit, metrics: dict, truth_cal: dict | None):

@@ -2,7 +2,8 @@
 
 Reads ``correspondences/floor2_floor3.csv`` (``x1,y1,x2,y2``) or, with
 ``floor2_floor3: auto``, matches floor2 and floor3 itself (:mod:`pipeline.vision.matching`),
-and ``correspondences/floor2_tiles.csv`` (``x,y,i,j``); checks the points against the images,
+and ``correspondences/floor2_tiles.csv`` (``x,y,i,j``) or, with ``floor2_tiles: auto``, finds
+floor2's tile lattice (:mod:`pipeline.vision.lattice`); checks the points against the images,
 and writes them as JSON for the homography stages.
 """
 
@@ -56,6 +57,31 @@ class AutoMatchConfig(Section):
     min_inliers: int = Field(20, ge=4, le=100000)
 
 
+class TileLatticeConfig(Section):
+    """The tile lattice found in floor2 (``correspondences.floor2_tiles: auto``): its grout
+    lines, their two vanishing points and the square grid fitted to them."""
+
+    #: segments shorter than this fraction of the image diagonal are texture, not grout
+    min_segment_frac: float = Field(0.02, gt=0.0, le=0.5)
+    #: a segment belongs to a family of grout lines when it points at its vanishing point
+    #: within this angle, or its endpoints lie within ``vp_tol_px`` (px at 640 wide) of the
+    #: line from its midpoint to the point (short segments' angles are noisy)
+    vp_tol_deg: float = Field(1.0, gt=0.0, le=10.0)
+    vp_tol_px: float = Field(1.0, gt=0.0, le=20.0)
+    #: lines each family needs (3 lines: 2 tiles across)
+    min_lines: int = Field(3, ge=2, le=100)
+    #: the grout's centre must differ from the tiles beside it by this many grey levels
+    min_grout_contrast: float = Field(5.0, gt=0.0, le=255.0)
+    #: the fitted grid must pass within this RMS of the grout's centres (px at 640 wide; the
+    #: rendered rooms: 0.45-0.8 px, the lens's distortion that a homography cannot follow)
+    max_rms_px: float = Field(2.0, gt=0.0, le=100.0)
+
+    def settings(self):
+        from pipeline.vision.lattice import LatticeSettings
+
+        return LatticeSettings(**self.model_dump())
+
+
 class CorrespondencesConfig(Section):
     """The floor correspondences: clicked CSV files or automatic matches, and their checks."""
 
@@ -68,11 +94,16 @@ class CorrespondencesConfig(Section):
     #: floor6 -> floor7 (§3, the objects stage): ``manual``, correspondences/floor6_floor7.csv;
     #: ``auto``, matched (features on the objects are outliers of the floor's homography)
     floor6_floor7: Literal["manual", "auto"] = "manual"
+    #: floor2's tile corners (§2.3.1, the overhead view): ``manual``,
+    #: correspondences/floor2_tiles.csv; ``auto``, the tile lattice found in floor2's grout lines
+    floor2_tiles: Literal["manual", "auto"] = "manual"
     auto: AutoMatchConfig = AutoMatchConfig()
+    lattice: TileLatticeConfig = TileLatticeConfig()
 
 
-def manual_pairs(setting: str, name: str):
-    """The clicked pairs file ``name`` where ``correspondences.<setting>`` is ``manual``."""
+def clicked_file(setting: str, name: str):
+    """The clicked file ``name`` (pairs, or tile corners) where ``correspondences.<setting>``
+    is ``manual``; with ``auto`` the stage finds the points itself."""
 
     def resolve(ctx) -> list[str]:
         return [ctx.scene_path(name)] if getattr(ctx.section("correspondences"), setting) == "manual" else []
@@ -119,8 +150,8 @@ STAGE = Stage(
     inputs={
         "floor2": scene_file(layout.FLOOR2),
         "floor3": scene_file(layout.FLOOR3),
-        "pairs": manual_pairs("floor2_floor3", layout.FLOOR2_FLOOR3),
-        "tiles": scene_file(layout.FLOOR2_TILES),
+        "pairs": clicked_file("floor2_floor3", layout.FLOOR2_FLOOR3),
+        "tiles": clicked_file("floor2_tiles", layout.FLOOR2_TILES),
     },
     outputs={"points": work("correspondences.json"), "metrics": metrics(), "rrd": recording()},
     memory=Memory(350, 30),
@@ -142,8 +173,13 @@ def run(job) -> None:
         pts2, pts3 = load_pairs(i.pairs, img2.shape, img3.shape, cfg)
         stats, source = {"source": "manual"}, str(i.pairs)
         log.info("%s: %d valid correspondences", i.pairs.name, len(pts2))
-    xy, ij = load_tile_corners(i.tiles, img2.shape, cfg)
-    log.info("%s: %d valid tile corners", i.tiles.name, len(xy))
+    if i.tiles is None:
+        xy, ij, tiles_stats = tile_lattice(i.floor2, img2, cfg)
+        tiles_source = f"the tile lattice of {i.floor2.name}"
+    else:
+        xy, ij = load_tile_corners(i.tiles, img2.shape, cfg)
+        tiles_stats, tiles_source = {"source": "manual"}, str(i.tiles)
+        log.info("%s: %d valid tile corners", i.tiles.name, len(xy))
 
     io.write_json(
         o.points,
@@ -153,7 +189,7 @@ def run(job) -> None:
                 # a homography refined by direct alignment is not a fit of these points alone
                 **({"H": H_auto} if stats.get("photometric_refined") else {}),
             },  # fmt: skip
-            "floor2_tiles": {"xy": xy, "ij": ij, "source": str(i.tiles)},
+            "floor2_tiles": {"xy": xy, "ij": ij, "source": tiles_source, "method": tiles_stats["source"]},
         },
     )
     io.write_json(
@@ -165,10 +201,36 @@ def run(job) -> None:
                 "spread_ratio_1": collinearity(pts2),
                 "spread_ratio_2": collinearity(pts3),
             },
-            "floor2_tiles": {"n_points": len(xy), "spread_ratio": collinearity(xy)},
+            "floor2_tiles": {**tiles_stats, "n_points": len(xy), "spread_ratio": collinearity(xy)},
         },
     )
     _record(job, img2, img3, pts2, pts3, xy, ij)
+
+
+def tile_lattice(path, img, cfg: CorrespondencesConfig):
+    """``(xy, ij, stats)``: floor2's tile corners from its tile lattice, refused with the file's
+    name when none is found."""
+    from pipeline.errors import DegenerateGeometryError
+    from pipeline.vision.lattice import LatticeNotFoundError, find_tile_lattice
+
+    try:
+        lat = find_tile_lattice(img, cfg.lattice.settings())
+    except LatticeNotFoundError as e:
+        raise DegenerateGeometryError(
+            f"{path}: no tile lattice found: {e} (correspondences.floor2_tiles: auto needs a floor of square tiles with "
+            f"visible grout; click the corners into {layout.FLOOR2_TILES} instead)"
+        ) from None
+    if len(lat.xy) < 4:
+        raise DegenerateGeometryError(
+            f"{path}: the tile lattice shows {len(lat.xy)} tile corner(s) with both grout lines seen, at least 4 needed"
+        )
+    log.info(
+        "%s: tile lattice of %d and %d grout lines (%s grout, %d and %d segments), %d corners; fit RMS %.2f px over %d grout points",
+        path.name, *lat.n_lines, lat.grout, *lat.n_segments, len(lat.xy), lat.rms_px, lat.n_points,
+    )  # fmt: skip
+    stats = {"source": "auto", "n_lines": list(lat.n_lines), "n_segments": list(lat.n_segments), "grout": lat.grout,
+             "lattice_rms_px": lat.rms_px, "n_grout_points": lat.n_points}  # fmt: skip
+    return lat.xy, lat.ij, stats
 
 
 def _record(job, img2, img3, pts2, pts3, xy, ij) -> None:

@@ -18,7 +18,7 @@ from pydantic import Field, field_validator
 
 from pipeline import layout
 from pipeline.config import JpegQuality, MaxOutputPixels, Section
-from pipeline.stages.correspondences import CorrespondencesConfig, manual_pairs
+from pipeline.stages.correspondences import CorrespondencesConfig, clicked_file
 from pipeline.workflow.declare import (
     Input,
     Memory,
@@ -143,7 +143,7 @@ STAGE = Stage(
     inputs={
         "floor6": scene_file(layout.FLOOR6),
         "floor7": scene_file(layout.FLOOR7),
-        "pairs": manual_pairs("floor6_floor7", layout.FLOOR6_FLOOR7),
+        "pairs": clicked_file("floor6_floor7", layout.FLOOR6_FLOOR7),
         "world": inputs_from(
             _when(_world_is("clicks"), layout.FLOOR6_WORLD_CSV), many=False, scene=True, instead="objects.world: board"
         ),
@@ -163,6 +163,8 @@ STAGE = Stage(
         "parallax": deliverable("parallax.png", caption="objects_parallax.rst", section="000 §2.1"),
         "mat": deliverable("sec3_3.mat"),
         "labels": work("floor6_blobs.png"),
+        # the floor points the floor homography was fitted from (clicked, or the automatic inliers)
+        "floor_pairs": work("floor6_floor7_pairs.csv"),
         "metrics": metrics(),
         "rrd": recording(),
     },
@@ -352,6 +354,7 @@ def run(job) -> None:
     io.write_image(o.parallax, parallax_figure(img6, samples, source=source, overlay=overlay))
     io.write_mat(o.mat, {"imgpts": imgpts, "worldpts": worldpts, "H": wfit.H, "stats": det.stats})
     io.write_labels(o.labels, det.labels)
+    io.write_csv(o.floor_pairs, ("x1", "y1", "x2", "y2"), np.hstack([p6, p7]))
     io.write_json(o.metrics, metrics)
     _record(job, img6, img7, p6, p7, det, worldmap, truth, T_truth, cfg.world)
 

@@ -1,5 +1,6 @@
 """The estimators of seed 000 and the worksheet of seed 001: homographies, warps, the overhead
-view, the mosaic, non-planar object detection, calibration, the worksheet's segmentation, and
+view and the floor's tile lattice, the mosaic, non-planar object detection and the objects'
+heights from two views, calibration, the worksheet's segmentation, and
 the scores against a rendered scene's truth, and the material of sec2_1 (the plane-induced
 homography and the pages of its proof). Pure functions on arrays: no files, no recordings,
 no config objects."""
@@ -11,6 +12,8 @@ __all__ = [
     "correspondences",
     "detection",
     "geometry",
+    "heights",
+    "lattice",
     "matching",
     "mosaic",
     "object_figures",

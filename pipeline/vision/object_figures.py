@@ -195,3 +195,61 @@ def parallax_figure(
         ax2.legend(fontsize=7, markerscale=3)
         ax2.set_title("parallax grows with height (truth)", fontsize=9)
     return _rgb(fig)
+
+
+def heights_figure(heights, rows: list[dict], truth_m: dict[int, float] | None = None) -> np.ndarray:
+    """Each object's height from the two views.
+
+    Parameters
+    ----------
+    heights : pipeline.vision.heights.Heights
+        The sweep's result: the undistorted working image of floor6, its labels and the height
+        each confident pixel matched at.
+    rows : list of dict
+        Per object: ``object`` (its label), ``height_m`` (``None`` when not estimated) and ``note``.
+    truth_m : dict, optional
+        Object label -> true height (m), drawn beside the estimate.
+    """
+    n = len(rows)
+    fig = Figure(figsize=(12.0, 5.2), dpi=100)
+    ax = fig.add_axes([0.01, 0.08, 0.52, 0.84])
+    ax.imshow((0.45 * heights.image + 0.55 * 128).astype(np.uint8))
+    vmax = max([r["height_m"] for r in rows if r["height_m"] is not None] + [0.05]) * 1.25
+    shown = np.ma.masked_invalid(heights.height_map)
+    art = ax.imshow(shown, cmap="viridis", vmin=0.0, vmax=vmax, interpolation="nearest")
+    for k, r in enumerate(rows):
+        ys, xs = np.nonzero(heights.labels == r["object"])
+        if not len(xs):
+            continue
+        text = f"{r['object']}: {r['height_m'] * 100:.1f} cm" if r["height_m"] is not None else f"{r['object']}: no height"
+        if truth_m and r["object"] in truth_m:
+            text += f"\n(true {truth_m[r['object']] * 100:.1f})"
+        top = (float(np.median(xs)), float(ys.min()))
+        ax.annotate(text, top, xytext=(0, 6), textcoords="offset points", ha="center", va="bottom", fontsize=8, color="w",
+                    weight="bold", bbox={"boxstyle": "round,pad=0.2", "fc": "0.15", "lw": 2,
+                    "ec": OBJECT_COLOURS[k % len(OBJECT_COLOURS)], "alpha": 0.8})  # fmt: skip
+    ax.set_axis_off()
+    ax.set_title("floor6 (undistorted): the height each textured pixel matched at", fontsize=9)
+    cax = fig.add_axes([0.535, 0.1, 0.012, 0.8])
+    fig.colorbar(art, cax=cax, label="height above the floor (m)")
+    ax2 = fig.add_axes([0.655, 0.12, 0.33, 0.76])
+    for k, r in enumerate(rows):
+        vals = heights.height_map[heights.labels == r["object"]]
+        vals = vals[np.isfinite(vals)]
+        c = OBJECT_COLOURS[k % len(OBJECT_COLOURS)]
+        if len(vals):
+            ax2.hist(vals * 100, bins=np.arange(0, heights.max_height_m * 100 + 1, 1.0), histtype="step", color=c, label=f"object {r['object']}")
+        if r["height_m"] is not None:
+            ax2.axvline(r["height_m"] * 100, color=c, lw=1.5)
+        if truth_m and r["object"] in truth_m:
+            ax2.axvline(truth_m[r["object"]] * 100, color=c, lw=1.0, ls=":")
+    ax2.set_xlabel("matched height (cm); solid line: estimate" + (", dotted: truth" if truth_m else ""))
+    ax2.set_ylabel("pixels")
+    ax2.set_xlim(0, heights.max_height_m * 100)
+    ax2.grid(alpha=0.3)
+    if n:
+        ax2.legend(fontsize=7)
+    ax2.set_title("each object's pixels by height:\nits top is the highest strong mode above the floor", fontsize=9)
+    if not n:
+        ax.text(0.5, 0.5, "no objects detected", transform=ax.transAxes, ha="center", color="w", fontsize=14)
+    return _rgb(fig)
