@@ -44,6 +44,7 @@ correspondences:
     threshold_px: 1.5          # small: features on objects move by their parallax and become outliers
     max_match_pixels: 1000000  # larger views are matched shrunk to this (ASIFT's time grows with the pixels)
     photometric_refine: false  # refine by direct alignment (ECC) after the feature fit
+    planes: 3                  # planes fitted in turn; the floor is the one that lines up the views' edges best
     min_matches: 30
     min_inliers: 20
   lattice:                     # floor2_tiles: auto

@@ -118,3 +118,36 @@ def test_at_least_as_accurate_as_plain_opencv_on_the_graffiti_pair():
     H, _ = match_plane(a, b, detector="sift", min_matches=30, min_inliers=20, section="t", **SETTINGS)
     assert corner_error(H) <= corner_error(H_cv)
     assert corner_error(H_cv) < 1.0  # the reference itself is as the data's README says
+
+
+def test_the_plane_filling_the_view_wins_over_a_richer_small_one(rng):
+    """A faint floor filling the views and a small, strongly textured face moved by another
+    homography (an object's side), which holds more matches: one robust fit takes the face;
+    with ``planes=3`` the floor, whose homography lines up most of the views' edges, is kept
+    (truth: the warps the views were made with)."""
+    h, w = 360, 480
+    floor = cv2.GaussianBlur(rng.integers(0, 256, (h, w, 3), dtype=np.uint8), (0, 0), 2.0)
+    floor = (128 + (floor.astype(np.float32) - 128) * 0.3).astype(np.uint8)  # fainter than the face
+    for x in range(0, w, 60):  # grout-like lines: edges all over the floor
+        floor[:, x : x + 2] = 60
+    for y in range(0, h, 60):
+        floor[y : y + 2, :] = 60
+    face = _texture(rng, 120, 140)
+    H_face = np.array([[1.0, 0.0, 9.0], [0.0, 1.0, -7.0], [0.0, 0.0, 1.0]]) @ H_TRUE
+    src, dst = floor.copy(), _warp(floor, H_TRUE)
+    y0, x0 = 120, 170
+    src[y0 : y0 + 120, x0 : x0 + 140] = face
+    # the face in the second view: where H_face puts it
+    big = np.zeros_like(src)
+    big[y0 : y0 + 120, x0 : x0 + 140] = face
+    mask = np.zeros((h, w), np.uint8)
+    mask[y0 : y0 + 120, x0 : x0 + 140] = 255
+    moved = cv2.warpPerspective(big, H_face, (w, h))
+    where = cv2.warpPerspective(mask, H_face, (w, h)) > 128
+    dst[where] = moved[where]
+    faint = dict(SETTINGS, contrast_threshold=0.01)  # the pipeline's default for a plain floor
+    H1, _ = match_plane(src, dst, detector="sift", min_matches=30, min_inliers=20, section="t", **faint)
+    H3, _ = match_plane(src, dst, detector="sift", min_matches=30, min_inliers=20, section="t", planes=3, **faint)
+    # the face holds the most matches (its H, fitted on a small patch, extrapolates by a pixel or so)
+    assert score_floor_homography(H1, H_face, src.shape) < 3.0 < score_floor_homography(H1, H_TRUE, src.shape)
+    assert score_floor_homography(H3, H_TRUE, src.shape) < 0.5

@@ -52,6 +52,11 @@ class AutoMatchConfig(Section):
     #: refine by direct alignment of the images after the feature fit (kept only where the
     #: feature inliers still fit it); helps where keypoints crowd into part of a view
     photometric_refine: bool = False
+    #: planes fitted in turn to the matches; the one whose homography lines up the views' edges
+    #: best is the floor (a textured object's face can hold more matches than a plain floor:
+    #: the default world rendered with one sample per pixel, floor6 -> floor7 87 px off with 1
+    #: plane, 3.5 px with 3; still too far for the objects stage, so look at the inliers)
+    planes: int = Field(3, ge=1, le=10)
     #: fewer matches or inliers stop the stage (a few dozen floor points fit a homography well)
     min_matches: int = Field(30, ge=4, le=100000)
     min_inliers: int = Field(20, ge=4, le=100000)
@@ -120,7 +125,7 @@ def matched_pairs(img_src, img_dst, cfg: CorrespondencesConfig, what: str):
     H, fit = match_plane(
         img_src, img_dst, detector=a.detector, ratio=a.ratio, contrast_threshold=a.contrast_threshold,
         max_pixels=a.max_match_pixels, method=a.robust_method, threshold_px=a.threshold_px,
-        min_matches=a.min_matches, min_inliers=a.min_inliers, section="correspondences.auto",
+        min_matches=a.min_matches, min_inliers=a.min_inliers, section="correspondences.auto", planes=a.planes,
     )  # fmt: skip
     refined = False
     if a.photometric_refine:

@@ -167,6 +167,27 @@ def refit_inliers(
     return est.H, inliers  # the inliers est.H was fitted to
 
 
+def edge_alignment(img_src: np.ndarray, img_dst: np.ndarray, H: np.ndarray) -> float:
+    """How well ``H`` lays the destination's edges onto the source's: the zero-mean normalised
+    cross-correlation of their gradient magnitudes (Sobel, after a 1-px Gaussian) over the part
+    of the source the destination covers. A plane that fills most of the view (a floor) scores
+    highest under its own homography; a homography of a smaller plane (an object's face) leaves
+    the rest of the view's edges apart."""
+
+    def edges(img):
+        g = cv2.GaussianBlur(_grey(img).astype(np.float32), (0, 0), 1.0)
+        return cv2.magnitude(cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1))
+
+    a = edges(img_src)
+    h, w = a.shape
+    b = cv2.warpPerspective(edges(img_dst), H, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=-1.0)
+    ok = b >= 0
+    if ok.sum() < 100:
+        return -1.0
+    x, y = a[ok] - a[ok].mean(), b[ok] - b[ok].mean()
+    return float(np.sum(x * y) / np.sqrt(max(np.sum(x * x) * np.sum(y * y), 1e-12)))
+
+
 def match_plane(
     img_src: np.ndarray,
     img_dst: np.ndarray,
@@ -180,11 +201,16 @@ def match_plane(
     min_matches: int,
     min_inliers: int,
     section: str,
+    planes: int = 1,
 ) -> tuple[np.ndarray, RobustFit]:
     """The homography of a plane seen in two views, ``x_dst ~ H x_src``, from feature matches:
     a robust fit, then :func:`refit_inliers`. Matches on anything off the plane (an object
     standing on the floor) move by their parallax, more than ``threshold_px`` for all but its
-    lowest few millimetres, and end up outliers. Returns ``(H, fit)`` with the final inliers.
+    lowest few millimetres, and end up outliers. With ``planes`` > 1, up to that many planes
+    are fitted in turn (each on the matches the earlier ones left), and the one whose
+    homography aligns the views' edges best (:func:`edge_alignment`) is kept: where a textured
+    object's face holds more matches than a plain floor, the floor still wins by covering most
+    of the view. Returns ``(H, fit)`` with the final inliers.
 
     Raises
     ------
@@ -198,6 +224,20 @@ def match_plane(
         src, dst, method=method, threshold_px=threshold_px, min_matches=min_matches, min_inliers=min_inliers,
         section=section, what=f"{detector.upper()} matches",
     )  # fmt: skip
+    candidates = [fit]
+    left = ~fit.inliers
+    while len(candidates) < planes and left.sum() >= min_inliers:
+        try:
+            more = robust_inliers(src[left], dst[left], method=method, threshold_px=threshold_px, min_matches=min_inliers,
+                                  min_inliers=min_inliers, section=section)  # fmt: skip
+        except MatchingError:
+            break
+        inl = np.zeros(len(src), bool)
+        inl[np.nonzero(left)[0][more.inliers]] = True
+        candidates.append(RobustFit(H0=more.H0, src=src, dst=dst, inliers=inl))
+        left &= ~inl
+    if len(candidates) > 1:
+        fit = max(candidates, key=lambda f: edge_alignment(img_src, img_dst, f.H0))
     H, inliers = refit_inliers(fit, threshold_px=threshold_px)
     if inliers.sum() < min_inliers:
         raise MatchingError(f"{int(inliers.sum())} inliers of {len(src)} matches after the refit; {section}.min_inliers = {min_inliers} are required")
