@@ -1,6 +1,6 @@
 """Every stage's accuracy over many generated rooms: median, 90th percentile, worst, failures.
 
-    python benchmarks/world_sweep.py [--worlds 20] [--first-seed 1000] [--work DIR] [--out FILE]
+    python benchmarks/world_sweep.py [--worlds 20] [--first-seed 1000] [--work DIR] [--out FILE] [--auto]
 
 Builds N generated worlds (``render.world: generated``, one Floor-E scene per seed, each with the
 tile size :func:`pipeline.render.world.generated_tile_size` draws for it) in one Snakemake run
@@ -10,6 +10,8 @@ at least as well as), the worst world, and how many worlds failed the stage or m
 with their seeds: ``render.world: generated`` and ``seed: S`` rebuild one to look at.
 
 The goals are the ones the tests and the README state for the reference room (see ``GOALS``).
+``--auto`` builds the worlds without clicks (:data:`AUTO`: every automatic correspondence
+setting, the tile lattice and the board's world frame), scored against the same truth.
 The render settings are the default config's (640 x 480, 2 x 2 samples); ``--small`` renders at
 320 x 240 with one sample per pixel to try the script quickly.
 """
@@ -127,8 +129,17 @@ GOALS = (
 )  # fmt: skip
 
 
-def sweep_config(seeds, small: bool) -> dict:
-    """The config of the sweep: one generated Floor-E scene per seed (no worksheet)."""
+#: the settings of a build without clicks (README "Your own scene")
+AUTO = {
+    "correspondences": {"floor2_floor3": "auto", "floor6_floor7": "auto", "floor2_tiles": "auto"},
+    "objects": {"world": "board"},
+    "mosaic": {"correspondences": "auto"},
+}
+
+
+def sweep_config(seeds, small: bool, auto: bool = False) -> dict:
+    """The config of the sweep: one generated Floor-E scene per seed (no worksheet), with
+    :data:`AUTO` for a sweep without clicks."""
     render = {"world": "generated"}
     if small:
         render.update(image_width=320, image_height=240, supersample=1)
@@ -136,7 +147,7 @@ def sweep_config(seeds, small: bool) -> dict:
         f"w{s}": {"source": "synthetic", "kind": "floore", "seed": int(s), "tile_size_m": generated_tile_size(s)}
         for s in seeds
     }
-    return {"scenes": scenes, "render": render}
+    return {"scenes": scenes, "render": render, **(AUTO if auto else {})}
 
 
 def failure_reason(work: Path, scene: str, stage: str) -> str:
@@ -174,10 +185,10 @@ def meets(metric: Metric, v: float) -> bool:
     return v <= metric.goal if metric.lower_is_better else v >= metric.goal
 
 
-def report(table: dict, seeds, elapsed_s: float | None, small: bool) -> str:
+def report(table: dict, seeds, elapsed_s: float | None, small: bool, auto: bool = False) -> str:
     size = "320 x 240, 1 sample per pixel" if small else "640 x 480, 2 x 2 samples (the default render)"
     lines = [
-        f"{len(seeds)} generated worlds (seeds {seeds[0]}-{seeds[-1]}), {size}"
+        f"{len(seeds)} generated worlds (seeds {seeds[0]}-{seeds[-1]}), {size}" + (", no clicks (--auto)" if auto else "")
         + (f"; built in {elapsed_s:.0f} s on 2 cores." if elapsed_s is not None else "."),
         "",
         "| stage | metric | median | 90th pct | worst (seed) | goal | failed | missed goal (seeds) |",
@@ -229,6 +240,7 @@ def main(argv=None) -> int:
     ap.add_argument("--small", action="store_true", help="320 x 240, one sample per pixel (a quick try)")
     ap.add_argument("--cores", type=int, default=2)
     ap.add_argument("--report-only", action="store_true", help="tabulate an earlier sweep in --work without building")
+    ap.add_argument("--auto", action="store_true", help="no clicks: every automatic correspondence setting (AUTO)")
     args = ap.parse_args(argv)
     if args.worlds < 1:
         ap.error("--worlds: expected at least 1")
@@ -236,7 +248,7 @@ def main(argv=None) -> int:
     if args.report_only:
         if args.work is None or not (args.work / "results").is_dir():
             ap.error("--report-only needs --work: the folder of an earlier sweep")
-        text = report(collect(args.work, seeds), seeds, None, args.small)
+        text = report(collect(args.work, seeds), seeds, None, args.small, args.auto)
         print(text)
         if args.out:
             args.out.write_text(text + "\n")
@@ -244,7 +256,7 @@ def main(argv=None) -> int:
     work = args.work or Path(tempfile.mkdtemp(prefix="world_sweep_"))
     work.mkdir(parents=True, exist_ok=True)
     cfg = work / "sweep.yaml"
-    cfg.write_text(yaml.safe_dump(sweep_config(seeds, args.small), sort_keys=False))
+    cfg.write_text(yaml.safe_dump(sweep_config(seeds, args.small, args.auto), sort_keys=False))
     print(f"building {len(seeds)} generated worlds in {work} ...", flush=True)
     import os
     import subprocess
@@ -258,7 +270,7 @@ def main(argv=None) -> int:
     elapsed = time.perf_counter() - t0
     if proc.returncode != 0 and not (work / "results").is_dir():
         sys.exit(f"snakemake could not start in {work}:\n{proc.stderr[-3000:]}")
-    text = report(collect(work, seeds), seeds, elapsed, args.small)
+    text = report(collect(work, seeds), seeds, elapsed, args.small, args.auto)
     print(text)
     if args.out:
         args.out.write_text(text + "\n")

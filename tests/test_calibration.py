@@ -132,6 +132,7 @@ def default_calibration_run(tmp_path_factory):
             "rrd": out / "c.rrd",
             "uncertainty": out / "calibration_uncertainty.png",
             "residuals": out / "calibration_residuals.png",
+            "camera": out / "camera.json",
         },
     )
     return out

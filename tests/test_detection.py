@@ -237,7 +237,7 @@ def default_world_metrics(tmp_path_factory):
         "masks": folder / layout.TRUTH_MASKS,
     }
     outputs = {n: out / f for n, f in zip(names, files)}
-    outputs.update(labels=out / "labels.png", metrics=out / "objects.json", rrd=out / "objects.rrd")
+    outputs.update(labels=out / "labels.png", floor_pairs=out / "pairs.csv", metrics=out / "objects.json", rrd=out / "objects.rrd")
     run_stage("objects", inputs, outputs, scene_fields={"tile_size_m": 0.31})
     return json.loads((out / "objects.json").read_text())
 
