@@ -54,6 +54,7 @@ correspondences:
     min_lines: 3               # grout lines each family needs
     min_grout_contrast: 5.0    # grey levels between the grout's centre and the tiles beside it
     max_rms_px: 2.0            # the grid must fit the grout's centres within this RMS (px at 640 wide)
+    max_shape_error: 0.05      # ... and its tiles be square within 5 % (with square pixels, centred principal point)
 
 # floor2 -> floor3 homography and floor_2_to_3.jpg (seed 000 §2.3).
 homography:
@@ -139,12 +140,14 @@ heights:
   min_score: 0.9               # a pixel votes when its best correlation reaches this ...
   min_texture: 20.0            # ... and floor6 has this grey-level variance in its window
   bin_m: 0.01                  # histogram bin of the pixels' heights
-  mode_fraction: 0.3           # the top: the highest mode with at least 30 % of the fullest one's pixels
+  mode_fraction: 0.3           # the top: the highest mode with at least 30 % of the fullest one's pixels ...
+  overhang_m: 0.03             # ... that does not overhang the object's base towards the camera by more
   min_height_m: 0.02           # below this a pixel is floor
   min_support_px: 30           # pixels the height needs
   margin_px: 20                # the region searched around each object's blob
   min_parallax_px_per_cm: 0.5  # below this the views cannot tell heights apart
   max_pose_rms_px: 3.0         # floor7's pose must reproject the floor points within this RMS
+  max_position_shift_px: 1.5   # check_ext must show the floor where floor6 does (same camera position)
 
 # Checkerboard calibration, extrinsics and the hummingbird (seed 000 §4).
 calibration:

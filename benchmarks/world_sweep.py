@@ -114,9 +114,10 @@ GOALS = (
         goal=2.0, goal_source="#18: within 2 cm on the default world",
     ),
     Metric(
-        "heights", "objects without a height",
-        lambda m: sum(e.get("true_object") is not None and e.get("height_m") is None for e in m["height_truth"].values()),
-        goal=0, goal_source="#18: a height for every object the views resolve",
+        "heights", "solid entries without a height",
+        lambda m: sum(e.get("true_object") is not None and e["true_height_m"] >= 0.02 and e.get("height_m") is None
+                      for e in m["height_truth"].values()),
+        goal=0, goal_source="#18: a height for every solid the views resolve (a sheet's none is right)",
     ),
     Metric(
         "theory", "true-camera H not exact", lambda m: sum(not v["exact"] for v in m["views"].values()),

@@ -35,18 +35,23 @@ def _cameras(dist=(0.0, 0.0, 0.0, 0.0, 0.0)):
             PinholeCamera(K=K, R=R2, t=t2, width=640, height=480, dist=d))  # fmt: skip
 
 
+@pytest.mark.parametrize("up", [1.0, -1.0], ids=["z up", "z down"])
 @pytest.mark.parametrize("h", [0.0, 0.05, 0.2, 0.38])
-def test_plane_homography_maps_the_projections_of_points_at_that_height(rng, h):
-    """Points on the plane z = h, projected by each camera (pipeline.common.camera), are
-    mapped from view 1 to view 2 by the homography of that height: a projective identity."""
+def test_plane_homography_maps_the_projections_of_points_at_that_height(rng, h, up):
+    """Points ``h`` above the floor, projected by each camera (pipeline.common.camera), are
+    mapped from view 1 to view 2 by the homography of that height: a projective identity. With
+    ``z down`` the floor frame is turned half about its x axis (a board whose Z points into the
+    floor), the cameras with it, and the points are at z = -h."""
     c1, c2 = _cameras()
     X = np.column_stack([rng.uniform(0.6, 1.5, 50), rng.uniform(0.2, 1.2, 50), np.full(50, h)])
     x1, x2 = project_points(c1, X), project_points(c2, X)
-    G = homography_at_height(c1.K, c1.R, c1.t, c2.R, c2.t, h, up=1.0)
+    F = np.diag([1.0, up, up])  # frame turned: X_frame = F X_world, so R_frame = R F
+    (R1, t1), (R2, t2) = (c1.R @ F, c1.t), (c2.R @ F, c2.t)
+    G = homography_at_height(c1.K, R1, t1, R2, t2, h, up=up)
     mapped = cv2.perspectiveTransform(x1.reshape(-1, 1, 2), G).reshape(-1, 2)
     np.testing.assert_allclose(mapped, x2, atol=1e-8)
     if h > 0:  # the floor's homography does not map them: the parallax
-        G0 = homography_at_height(c1.K, c1.R, c1.t, c2.R, c2.t, 0.0, up=1.0)
+        G0 = homography_at_height(c1.K, R1, t1, R2, t2, 0.0, up=up)
         assert np.linalg.norm(cv2.perspectiveTransform(x1.reshape(-1, 1, 2), G0).reshape(-1, 2) - x2, axis=1).min() > 1.0
 
 
@@ -90,6 +95,32 @@ def test_highest_mode_prefers_the_top_to_a_fuller_mode_below(rng):
     assert est.height_m == pytest.approx(0.25, abs=0.003)
     assert highest_mode(heights, bin_m=0.01, min_height_m=0.02, min_support=30, max_height_m=0.55,
                         mode_fraction=0.1).height_m == pytest.approx(0.40, abs=0.003)  # fmt: skip
+
+
+def test_highest_mode_skips_a_top_that_cannot_stand(rng):
+    """A strong stray mode above the top (36 cm over a 25-cm top) that ``stands`` refuses, as
+    one whose pixels would overhang the object's base: the next mode down is the top."""
+    heights = np.concatenate([np.zeros(100), rng.normal(0.25, 0.003, 200), rng.normal(0.36, 0.002, 150)])
+    seen = []
+
+    def stands(h, which):
+        seen.append(h)
+        return h < 0.3
+
+    est = highest_mode(heights, bin_m=0.01, min_height_m=0.02, min_support=30, max_height_m=0.55, stands=stands)
+    assert est.height_m == pytest.approx(0.25, abs=0.003)
+    assert seen[0] == pytest.approx(0.36, abs=0.003)  # the higher mode was asked first
+
+
+def test_floor_distance_of_points_at_a_height(rng):
+    """Points at height h seen by a camera: their horizontal distance from it, back from their
+    pixels (an identity with pipeline.common.camera's projection)."""
+    from pipeline.vision.heights import floor_distance
+
+    c1, _ = _cameras()
+    X = np.column_stack([rng.uniform(0.6, 1.5, 20), rng.uniform(0.2, 1.2, 20), np.full(20, 0.17)])
+    d = floor_distance(c1.K, c1.R, c1.t, project_points(c1, X), 0.17, up=1.0)
+    np.testing.assert_allclose(d, np.linalg.norm(X[:, :2] - c1.center[:2], axis=1), atol=1e-9)
 
 
 def test_highest_mode_refuses_too_little_support():
@@ -151,8 +182,11 @@ def default_world(tmp_path_factory):
     camera = {"K": v6["K"], "dist": v6["dist"], "image_size": [v6["width"], v6["height"]],
               "floor6_pose": {"R": v6["R"], "t_m": v6["t"], "frame": "truth"}}  # fmt: skip
     io.write_json(out / "camera.json", camera)
+    # check_ext is floor6's camera position: floor6 itself stands in for it (the pose comes from
+    # the truth, so its board is not needed; a moved view is refused below)
     h_inputs = {
-        "floor6": inputs["floor6"], "floor7": inputs["floor7"], "labels": out / "labels.png", "pairs": out / "pairs.csv",
+        "floor6": inputs["floor6"], "floor7": inputs["floor7"], "ext": inputs["floor6"], "labels": out / "labels.png",
+        "pairs": out / "pairs.csv",
         "camera": out / "camera.json", "truth": inputs["truth"], "masks": inputs["masks"],
     }  # fmt: skip
     h_outputs = {"csv": out / "object_heights.csv", "figure": out / "object_heights.png", "metrics": out / "heights.json",
@@ -170,8 +204,10 @@ def test_default_world_every_solid_height_within_two_centimetres(default_world):
     assert set(got) == set(solids)
     for name, e in got.items():
         assert e["height_m"] is not None, name
-        assert abs(e["height_m"] - solids[name]) <= 0.02, (name, e)
+        # the goal is 2 cm; measured at most 0.4 cm, so 1 cm also guards against a regression
+        assert abs(e["height_m"] - solids[name]) <= 0.01, (name, e)
     assert m["n_estimated"] == len(solids)
+    assert m["check_ext_shift_px"] < 0.5  # the same view
 
 
 def test_default_world_heights_csv_matches_the_metrics(default_world):
@@ -231,6 +267,19 @@ def test_mirrored_floor_points_are_refused(default_world, tmp_path):
     io.write_csv(tmp_path / "pairs.csv", ("x1", "y1", "x2", "y2"), pairs)
     proc = _run_failing("heights", {**default_world["inputs"], "pairs": tmp_path / "pairs.csv"}, _outputs(tmp_path))
     assert "pairs.csv" in proc.stderr and "other side" in proc.stderr
+
+
+def test_check_ext_from_another_position_is_refused(default_world, tmp_path):
+    """check_ext taken after the camera moved (floor6 zoomed by 2 % and shifted by 6 px, as a
+    step along the optical axis would): its board cannot place floor6's camera, and every
+    height would be scaled; refused, naming the file and the key."""
+    from pipeline import io
+
+    img = io.read_image(default_world["inputs"]["floor6"])
+    moved = cv2.warpAffine(img, np.float32([[1.02, 0, -6], [0, 1.02, -5]]), (img.shape[1], img.shape[0]), borderMode=cv2.BORDER_REFLECT)
+    io.write_image(tmp_path / "check_ext.jpg", moved)
+    proc = _run_failing("heights", {**default_world["inputs"], "ext": tmp_path / "check_ext.jpg"}, _outputs(tmp_path))
+    assert "check_ext.jpg" in proc.stderr and "max_position_shift_px" in proc.stderr
 
 
 def test_images_of_another_size_than_the_calibration_are_refused(default_world, tmp_path):

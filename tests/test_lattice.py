@@ -12,24 +12,31 @@ import cv2
 import numpy as np
 import pytest
 
+from pipeline.stages.correspondences import TileLatticeConfig
 from pipeline.vision.lattice import LatticeNotFoundError, find_tile_lattice
+
+SETTINGS = TileLatticeConfig().settings()  # the config's defaults
 
 TILE_PX = 60  # tile side on the flat floor texture
 
 
-def _floor_texture(n: int, grout: int, dark: bool, rng) -> np.ndarray:
-    """``n`` x ``n`` square tiles seen from straight above, grout lines ``grout`` px wide,
-    tiles of slightly varied shade with sensor-like noise."""
+def _floor_texture(n: int, grout: int, dark: bool, rng, aspect: float = 1.0) -> np.ndarray:
+    """``n`` x ``n`` tiles seen from straight above (``aspect``: their height over their width,
+    1 for squares), grout lines ``grout`` px wide, tiles of slightly varied shade with
+    sensor-like noise; the texture is square."""
     size = n * TILE_PX
+    th = TILE_PX * aspect
     img = np.zeros((size, size, 3), np.float32)
     for i in range(n):
-        for j in range(n):
-            img[j * TILE_PX:(j + 1) * TILE_PX, i * TILE_PX:(i + 1) * TILE_PX] = 170 + rng.uniform(-12, 12)
+        for j in range(int(np.ceil(size / th))):
+            img[int(j * th):int((j + 1) * th), i * TILE_PX:(i + 1) * TILE_PX] = 170 + rng.uniform(-12, 12)
     colour = 70.0 if dark else 235.0
     for k in range(n + 1):
         a, b = k * TILE_PX - grout // 2, k * TILE_PX + (grout + 1) // 2
         img[:, max(a, 0):b] = colour
-        img[max(a, 0):b, :] = colour
+    for k in range(int(size / th) + 1):
+        c = int(round(k * th))
+        img[max(c - grout // 2, 0):c + (grout + 1) // 2, :] = colour
     img += rng.normal(0, 2.0, img.shape)
     return np.clip(img, 0, 255).astype(np.uint8)
 
@@ -43,8 +50,8 @@ def _perspective(texture: np.ndarray) -> np.ndarray:
     return cv2.getPerspectiveTransform(src, dst).astype(np.float64)
 
 
-def _view(dark: bool, rng):
-    tex = _floor_texture(12, 5, dark, rng)
+def _view(dark: bool, rng, aspect: float = 1.0):
+    tex = _floor_texture(12, 5, dark, rng, aspect)
     H = _perspective(tex)
     img = cv2.warpPerspective(tex, H, (640, 480), flags=cv2.INTER_AREA, borderValue=(90, 90, 90))
     return img, H
@@ -65,7 +72,7 @@ def _corner_errors(lat, H) -> np.ndarray:
 @pytest.mark.parametrize("dark", [True, False], ids=["dark grout", "light grout"])
 def test_corners_where_the_known_homography_puts_them(rng, dark):
     img, H = _view(dark, rng)
-    lat = find_tile_lattice(img)
+    lat = find_tile_lattice(img, SETTINGS)
     assert lat.grout == ("dark" if dark else "light")
     assert len(lat.xy) >= 40
     err = _corner_errors(lat, H)
@@ -76,7 +83,7 @@ def test_lattice_indices_grow_right_and_up_the_image(rng):
     """The convention: ``i`` grows to the image's right, ``j`` up it, and (0, 0) is the corner
     nearest the bottom centre."""
     img, _ = _view(True, rng)
-    lat = find_tile_lattice(img)
+    lat = find_tile_lattice(img, SETTINGS)
     by = {tuple(k): p for k, p in zip(lat.ij.tolist(), lat.xy)}
     assert (0, 0) in by
     assert by[(1, 0)][0] > by[(0, 0)][0] and by[(0, 1)][1] < by[(0, 0)][1]
@@ -85,10 +92,18 @@ def test_lattice_indices_grow_right_and_up_the_image(rng):
     assert np.linalg.norm(by[(0, 0)] - centre) < 2 * TILE_PX
 
 
+def test_rectangular_tiles_are_refused(rng):
+    """Tiles of 2 x 3: a homography maps their grid onto a square one exactly, so the fit
+    alone cannot tell; the camera (square pixels, centred principal point) can."""
+    img, _ = _view(True, rng, aspect=1.5)
+    with pytest.raises(LatticeNotFoundError, match="not square"):
+        find_tile_lattice(img, SETTINGS)
+
+
 def test_no_lattice_in_a_plain_floor_is_refused(rng):
     img = np.clip(rng.normal(150, 3, (480, 640, 3)), 0, 255).astype(np.uint8)
     with pytest.raises(LatticeNotFoundError, match="needed"):
-        find_tile_lattice(img)
+        find_tile_lattice(img, SETTINGS)
 
 
 def test_one_family_of_lines_is_refused(rng):
@@ -98,7 +113,7 @@ def test_one_family_of_lines_is_refused(rng):
         img[:, x : x + 4] = 60
     img = np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
     with pytest.raises(LatticeNotFoundError):
-        find_tile_lattice(img)
+        find_tile_lattice(img, SETTINGS)
 
 
 @pytest.fixture(scope="module")
@@ -145,11 +160,14 @@ def test_seeds_0_to_9_tiles_as_square_as_the_clicks(seeds_0_to_9):
     r = RenderConfig()
     auto, clicked = {}, {}
     for seed, (img, cam) in seeds_0_to_9.items():
-        lat = find_tile_lattice(img)
+        lat = find_tile_lattice(img, SETTINGS)
         auto[seed] = _squareness(lat.xy, lat.ij, cam)
         ij, (pt,) = simulate_clicks([cam], 0.31, r.n_clicks, r.click_noise_px, r.click_margin_px, np.random.default_rng([seed, 1]))
         clicked[seed] = _squareness(pt, ij, cam)
     assert max(auto.values()) <= 0.011, auto
+    # the focal length that makes the tiles square is the camera's (the renderer's K)
+    for seed, (img, cam) in seeds_0_to_9.items():
+        assert find_tile_lattice(img, SETTINGS).focal_px == pytest.approx(cam.K[0, 0], rel=0.03), seed
     assert np.mean(list(auto.values())) <= np.mean(list(clicked.values())), (auto, clicked)
 
 

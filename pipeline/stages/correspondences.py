@@ -80,6 +80,11 @@ class TileLatticeConfig(Section):
     #: the fitted grid must pass within this RMS of the grout's centres (px at 640 wide; the
     #: rendered rooms: 0.45-0.8 px, the lens's distortion that a homography cannot follow)
     max_rms_px: float = Field(2.0, gt=0.0, le=100.0)
+    #: the tiles must be square within this (the larger of the sides' relative difference and
+    #: the cosine of their angle) at the focal length that makes them most square, with square
+    #: pixels and the principal point at the image centre: the rendered rooms give under 0.01
+    #: (lens distortion), tiles of 2 x 3 0.2
+    max_shape_error: float = Field(0.05, gt=0.0, le=1.0)
 
     def settings(self):
         from pipeline.vision.lattice import LatticeSettings

@@ -56,11 +56,16 @@ class HeightsConfig(Section):
     #: of the fullest mode's pixels (the generated rooms: a side's edge lower down can be fuller
     #: than the top; stray matches higher up hold under an eighth of it)
     mode_fraction: float = Field(0.3, gt=0.0, le=1.0)
+    #: ... and whose pixels, seen at that height, lie no nearer the camera than the object's
+    #: base less this: a top cannot overhang its base (a stray match too high lands in front
+    #: of it; the generated rooms: a can's 33-cm top taken at 45 cm)
+    overhang_m: float = Field(0.03, ge=0.0, le=1.0)
     #: heights below this are the floor (shadows, the object's base, floor in its region)
     min_height_m: float = Field(0.02, ge=0.0, le=1.0)
     #: pixels the height must be supported by (at 640 wide; scaled with the working area)
     min_support_px: int = Field(30, ge=1, le=10**6)
-    #: the region searched around each object's pixels (its top may reach beyond its blob)
+    #: the crop swept around each object's pixels (the windows at its edge see their
+    #: neighbourhood); only the object's own pixels vote
     margin_px: int = Field(20, ge=0, le=500)
     #: below this parallax (px of floor7 per cm of height at the object) the views cannot tell
     #: heights apart and none is reported
@@ -68,11 +73,17 @@ class HeightsConfig(Section):
     #: floor7's pose from the floor points must reproject them within this RMS (px at 640 wide):
     #: the default world's 12 clicks give 0.84 px
     max_pose_rms_px: float = Field(3.0, gt=0.0, le=100.0)
+    #: check_ext must be taken from floor6's camera position (its board places floor6's camera):
+    #: the homography between the two views (SIFT matches of the floor) must stay within this
+    #: RMS of the identity over the image (px at 640 wide). The rendered worlds: 0.03-0.3 px;
+    #: the camera moved by 2 % of the view and 6 px: 4.6 px. A wrong position scales every
+    #: height without any other sign
+    max_position_shift_px: float = Field(1.5, gt=0.0, le=100.0)
 
     def settings(self):
         from pipeline.vision.heights import SweepSettings
 
-        return SweepSettings(**self.model_dump(exclude={"max_width_px", "max_pose_rms_px"}))
+        return SweepSettings(**self.model_dump(exclude={"max_width_px", "max_pose_rms_px", "max_position_shift_px"}))
 
 
 STAGE = Stage(
@@ -82,6 +93,7 @@ STAGE = Stage(
     inputs={
         "floor6": scene_file(layout.FLOOR6),
         "floor7": scene_file(layout.FLOOR7),
+        "ext": scene_file(layout.CHECK_EXT),
         "labels": upstream("objects", "labels"),
         "pairs": upstream("objects", "floor_pairs"),
         "camera": upstream("calibration", "camera"),
@@ -122,15 +134,19 @@ def run(job) -> None:
             f"{cam['image_size'][0]} x {cam['image_size'][1]} px; the heights need floor6 and floor7 from the calibrated camera"
         )
     R6, t6 = np.asarray(cam["floor6_pose"]["R"]), np.asarray(cam["floor6_pose"]["t_m"])
-    pairs = io.read_csv_table(i.pairs, ("x1", "y1", "x2", "y2"))
-    R7, t7, pose_rms = second_view_pose(pairs[:, :2], pairs[:, 2:], K, dist, R6, t6)
     scale = max(1.0, img6.shape[1] / 640)
+    shift = same_position(i.floor6, img6, i.ext, cfg.max_position_shift_px * scale)
+    pairs = io.read_csv_table(i.pairs, ("x1", "y1", "x2", "y2"))
+    try:
+        R7, t7, pose_rms = second_view_pose(pairs[:, :2], pairs[:, 2:], K, dist, R6, t6)
+    except DegenerateGeometryError as e:
+        raise DegenerateGeometryError(f"{i.pairs}: floor7's pose from the floor points and {i.camera}: {e}") from None
     if pose_rms > cfg.max_pose_rms_px * scale:
         raise DegenerateGeometryError(
             f"{i.pairs}: floor7's pose from {len(pairs)} floor points reprojects them with an RMS of {pose_rms:.2f} px, "
             f"more than heights.max_pose_rms_px = {cfg.max_pose_rms_px:g} (x {scale:.2f} for the image width); the floor "
-            "points and the calibrated camera disagree (a wrong calibration, floor6 and check_ext not taken from one position, "
-            "or automatic floor matches that locked onto a wrong homography: see the objects stage's recording)"
+            "points and the calibrated camera disagree (a wrong calibration, or automatic floor matches that locked onto a "
+            "wrong homography: see the objects stage's recording)"
         )
     h6, h7 = float((-R6.T @ t6)[2]), float((-R7.T @ t7)[2])
     if h6 * h7 <= 0:
@@ -140,7 +156,10 @@ def run(job) -> None:
         )
     log.info("floor7's pose from %d floor points: reprojection RMS %.3f px; cameras %.3f and %.3f m above the floor",
              len(pairs), pose_rms, abs(h6), abs(h7))  # fmt: skip
-    res = estimate_heights(img6, img7, labels, K, dist, (R6, t6), (R7, t7), cfg.settings(), max_width=cfg.max_width_px)
+    try:
+        res = estimate_heights(img6, img7, labels, K, dist, (R6, t6), (R7, t7), cfg.settings(), max_width=cfg.max_width_px)
+    except DegenerateGeometryError as e:
+        raise DegenerateGeometryError(f"{i.camera} and {i.pairs}: {e}") from None
     rows = []
     for k, (est, sens) in enumerate(zip(res.objects, res.parallax_px_per_cm)):
         ys, xs = np.nonzero(labels == k + 1)
@@ -152,6 +171,7 @@ def run(job) -> None:
         else:
             log.info("object %d: %.3f m (%d pixels, spread %.3f m; %.1f px per cm)", k + 1, est.height_m, est.support_px, est.spread_m, sens)
     metrics = {
+        "check_ext_shift_px": shift,
         "floor7_pose_rms_px": pose_rms,
         "n_floor_points": len(pairs),
         "camera_heights_m": [abs(h6), abs(h7)],
@@ -169,6 +189,37 @@ def run(job) -> None:
     io.write_image(o.figure, heights_figure(res, rows, truth_m))
     io.write_json(o.metrics, metrics)
     _record(job, res, rows)
+
+
+def same_position(floor6_path, img6, ext_path, max_px: float) -> float | None:
+    """The RMS distance (px) of the homography between floor6 and check_ext (SIFT matches of
+    their floor) from the identity; refused above ``max_px``, ``None`` (logged) where the views
+    share too little texture to tell."""
+    import numpy as np
+
+    from pipeline import io
+    from pipeline.errors import DegenerateGeometryError, InputFileError
+    from pipeline.vision.detection import score_floor_homography
+    from pipeline.vision.matching import MatchingError, match_plane
+
+    ext = io.read_image(ext_path)
+    if ext.shape != img6.shape:
+        raise InputFileError(f"{ext_path}: {ext.shape[1]} x {ext.shape[0]} px, but {floor6_path.name} is {img6.shape[1]} x {img6.shape[0]} px")
+    try:
+        H, _ = match_plane(img6, ext, detector="sift", ratio=0.8, contrast_threshold=0.01, max_pixels=1_000_000,
+                           method="usac_magsac", threshold_px=1.5, min_matches=30, min_inliers=20, section="heights")  # fmt: skip
+    except (MatchingError, DegenerateGeometryError) as e:
+        log.info("whether %s was taken from %s's position could not be checked: %s", ext_path.name, floor6_path.name, e)
+        return None
+    shift = score_floor_homography(H, np.eye(3), img6.shape)
+    if shift > max_px:
+        raise DegenerateGeometryError(
+            f"{ext_path}: the floor is {shift:.1f} px (RMS) away from where {floor6_path.name} shows it, more than "
+            f"heights.max_position_shift_px = {max_px:g}: check_ext was not taken from floor6's camera position, so its "
+            "board does not place floor6's camera (the robot moved, or the camera was turned)"
+        )
+    log.info("%s taken from %s's position: the floor within %.2f px", ext_path.name, floor6_path.name, shift)
+    return shift
 
 
 def score_heights(rows: list[dict], labels, truth: dict, masks: dict) -> dict:
@@ -205,8 +256,8 @@ def _csv(rows: list[dict]) -> str:
     for r in rows:
         note = r["note"].replace('"', "'")
         lines.append(",".join([
-            str(r["object"]), num(r["centroid_px"][0], "%.1f"), num(r["centroid_px"][1], "%.1f"), num(r["height_m"], "%.4f"),
-            str(r["support_px"]), num(r["spread_m"], "%.4f"), num(r["parallax_px_per_cm"], "%.2f"), f'"{note}"' if note else "",
+            str(r["object"]), num(r["centroid_px"][0], "%.1f"), num(r["centroid_px"][1], "%.1f"), num(r["height_m"], "%.3f"),
+            str(r["support_px"]), num(r["spread_m"], "%.3f"), num(r["parallax_px_per_cm"], "%.2f"), f'"{note}"' if note else "",
         ]))  # fmt: skip
     return "\n".join(lines) + "\n"
 
@@ -222,8 +273,13 @@ def _record(job, res, rows) -> None:
     size = (res.image.shape[1], res.image.shape[0])
     with record.recording(job.outputs.rrd, scene=job.scene, stage=stage, blueprint=record.image_views(stage, ["floor6", "heights"])) as rec:
         record.log_image(rec, f"/{stage}/floor6/image", res.image)
-        centroids = np.array([r["centroid_px"] for r in rows], dtype=np.float64).reshape(-1, 2) * res.scale
-        text = [f"{r['object']}: " + (f"{r['height_m']:.3f} m" if r["height_m"] is not None else "no height") for r in rows]
-        record.log_points(rec, f"/{stage}/floor6/image/objects", centroids, labels=text)
+        # each object's centroid in the undistorted working image the recording shows
+        centroids, text = [], []
+        for r in rows:
+            ys, xs = np.nonzero(res.labels == r["object"])
+            if len(xs):
+                centroids.append((xs.mean(), ys.mean()))
+                text.append(f"{r['object']}: " + (f"{r['height_m']:.3f} m" if r["height_m"] is not None else "no height"))
+        record.log_points(rec, f"/{stage}/floor6/image/objects", np.array(centroids, float).reshape(-1, 2), labels=text)
         record.log_value_map(rec, f"/{stage}/heights/image", np.nan_to_num(res.height_map, nan=0.0), size, unit="m",
                              what="height each pixel matched at (undistorted floor6, 0 where none)")  # fmt: skip

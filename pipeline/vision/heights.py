@@ -21,6 +21,7 @@ to. Images are undistorted before the sweep, so the homographies are exact; pixe
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -139,17 +140,26 @@ class HeightEstimate:
 
 
 def highest_mode(
-    heights: np.ndarray, *, bin_m: float, min_height_m: float, min_support: int, max_height_m: float, mode_fraction: float = 0.3
+    heights: np.ndarray,
+    *,
+    bin_m: float,
+    min_height_m: float,
+    min_support: int,
+    max_height_m: float,
+    mode_fraction: float = 0.3,
+    stands: Callable[[float, np.ndarray], bool] | None = None,
 ) -> HeightEstimate:
     """The object's height from its pixels' heights: the highest mode of their ``bin_m``
     histogram above ``min_height_m`` (the floor's own pixels, shadows and the base sit below
-    it) that holds at least ``mode_fraction`` of the fullest mode's pixels, refined to the
-    median of the heights within one and a half bins of it. The top is the highest plane with
-    many textured pixels; a fuller mode lower down is a side's edge or a stripe of shading, and
-    a much weaker one higher up is a stray match. ``None`` when fewer than ``min_support``
-    pixels support it."""
+    it) that holds at least ``mode_fraction`` of the fullest mode's pixels and, with
+    ``stands``, whose pixels ``stands(height, which)`` accepts (a top that can stand on the
+    object's base), refined to the median of the heights within one and a half bins of it. The
+    top is the highest plane with many textured pixels; a fuller mode lower down is a side's
+    edge or a stripe of shading, and a weaker one higher up a stray match. ``None`` (with the
+    reason) when no strong mode stands or fewer than ``min_support`` pixels support it."""
     hs = np.asarray(heights, np.float64)
-    above = hs[hs >= min_height_m]
+    above_mask = hs >= min_height_m
+    above = hs[above_mask]
     if len(above) < min_support:
         return HeightEstimate(None, int(len(above)), float("nan"), int(len(hs)),
                               f"{len(above)} matched pixels above {min_height_m:g} m, {min_support} needed")  # fmt: skip
@@ -159,31 +169,54 @@ def highest_mode(
     smooth = np.convolve(counts, np.ones(3), mode="same")
     padded = np.concatenate([[-1.0], smooth, [-1.0]])
     peaks = np.nonzero((smooth >= padded[:-2]) & (smooth >= padded[2:]) & (smooth > 0))[0]
-    strong = peaks[smooth[peaks] >= mode_fraction * smooth.max()]
-    k = int(strong.max())
-    centre = 0.5 * (edges[k] + edges[k + 1])
-    near = above[np.abs(above - centre) <= 1.5 * bin_m]
-    if len(near) < min_support:
-        return HeightEstimate(None, int(len(near)), float("nan"), int(len(hs)),
-                              f"the best height is supported by {len(near)} pixels, {min_support} needed")  # fmt: skip
-    est = float(np.median(near))
-    return HeightEstimate(est, int(len(near)), float(np.median(np.abs(near - est))), int(len(hs)))
+    strong = sorted(peaks[smooth[peaks] >= mode_fraction * smooth.max()], reverse=True)
+    fullest = int(np.argmax(smooth))
+
+    def near(k):
+        centre = 0.5 * (edges[k] + edges[k + 1])
+        return above_mask & (np.abs(hs - centre) <= 1.5 * bin_m)
+
+    chosen = next((k for k in strong if stands is None or stands(float(np.median(hs[near(k)])), near(k))), None)
+    if chosen is None:
+        h_full = float(np.median(hs[near(fullest)]))
+        return HeightEstimate(None, int(near(fullest).sum()), float("nan"), int(len(hs)),
+                              f"no strong height stands on the object's base (the fullest, {h_full:.3f} m, would overhang it)")  # fmt: skip
+    sel = near(chosen)
+    if sel.sum() < min_support:
+        return HeightEstimate(None, int(sel.sum()), float("nan"), int(len(hs)),
+                              f"the best height is supported by {int(sel.sum())} pixels, {min_support} needed")  # fmt: skip
+    est = float(np.median(hs[sel]))
+    return HeightEstimate(est, int(sel.sum()), float(np.median(np.abs(hs[sel] - est))), int(len(hs)))
+
+
+def floor_distance(K, R, t, pixels: np.ndarray, h: float, up: float) -> np.ndarray:
+    """Horizontal distance (m) from the camera of the points at height ``h`` seen at
+    ``pixels`` (undistorted)."""
+    centre = -R.T @ t
+    rays = (R.T @ np.linalg.solve(K, np.column_stack([pixels, np.ones(len(pixels))]).T)).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = (up * h - centre[2]) / rays[:, 2]
+    pts = centre[:2] + lam[:, None] * rays[:, :2]
+    return np.linalg.norm(pts - centre[:2], axis=1)
 
 
 @dataclass(frozen=True)
 class SweepSettings:
-    """How the heights are swept and read (see the stage's config for the reasoning)."""
+    """How the heights are swept and read: the heights stage's config section
+    (:class:`pipeline.stages.heights.HeightsConfig`, where each is explained and has its
+    default), pixel sizes at 640 wide."""
 
-    step_m: float = 0.002
-    window_px: int = 7
-    min_score: float = 0.9
-    min_texture: float = 20.0
-    bin_m: float = 0.01
-    mode_fraction: float = 0.3
-    min_height_m: float = 0.02
-    min_support_px: int = 30
-    margin_px: int = 20
-    min_parallax_px_per_cm: float = 0.5
+    step_m: float
+    window_px: int
+    min_score: float
+    min_texture: float
+    bin_m: float
+    mode_fraction: float
+    overhang_m: float
+    min_height_m: float
+    min_support_px: int
+    margin_px: int
+    min_parallax_px_per_cm: float
 
 
 @dataclass(frozen=True)
@@ -250,11 +283,25 @@ def estimate_heights(img1, img2, labels, K, dist, pose1, pose2, settings: SweepS
         sweep = plane_sweep(gray[0], gray[1], (x0, y0, x1 - x0 + 1, y1 - y0 + 1), Hs, heights, window)
         region = lab[y0 : y1 + 1, x0 : x1 + 1] == k
         confident = region & (sweep.score >= settings.min_score) & (sweep.texture >= settings.min_texture)
+        cy, cx = np.nonzero(confident)
+        pixels = np.column_stack([cx + x0, cy + y0]).astype(float)
+        # the base: where the object's region meets the floor nearest the camera (its lowest rows)
+        bottom = ys >= ys.max() - 2 * grow
+        base = floor_distance(Kw, R1, t1, np.array([[np.median(xs[bottom]), ys.max()]], float), 0.0, up)[0]
+
+        def stands(height, which, pixels=pixels, base=base):
+            # a top cannot overhang the object's base towards the camera: its pixels seen at
+            # that height lie no nearer the camera than the base (less a few centimetres)
+            return float(np.median(floor_distance(Kw, R1, t1, pixels[which], height, up))) >= base - settings.overhang_m
+
         est = highest_mode(sweep.height_m[confident], bin_m=settings.bin_m, min_height_m=settings.min_height_m,
-                           min_support=min_support, max_height_m=max_h, mode_fraction=settings.mode_fraction)  # fmt: skip
+                           min_support=min_support, max_height_m=max_h, mode_fraction=settings.mode_fraction,
+                           stands=stands)  # fmt: skip
         centre = (float(xs.mean()), float(ys.mean()))
+        # in input pixels (what the user's photographs resolve); the test is in working pixels,
+        # against the limit grown with the working image as the other pixel sizes are
         sens = parallax_per_cm(Kw, R1, t1, R2, t2, centre, est.height_m or 0.0, up) / s
-        if est.height_m is not None and sens < settings.min_parallax_px_per_cm:
+        if est.height_m is not None and sens * s < settings.min_parallax_px_per_cm * grow:
             est = HeightEstimate(None, est.support_px, est.spread_m, est.matched_px,
                                  f"too little parallax: {sens:.2f} px per cm, {settings.min_parallax_px_per_cm:g} needed")  # fmt: skip
         view = height_map[y0 : y1 + 1, x0 : x1 + 1]

@@ -46,19 +46,19 @@ class LatticeNotFoundError(DegenerateGeometryError):
 
 @dataclass(frozen=True)
 class LatticeSettings:
-    #: segments shorter than this fraction of the image diagonal are texture, not grout
-    min_segment_frac: float = 0.02
-    #: a segment belongs to a vanishing point when it points at it within this angle, or its
-    #: endpoints lie within ``vp_tol_px`` (at 640 wide) of the line from its midpoint to it
-    vp_tol_deg: float = 1.0
-    vp_tol_px: float = 1.0
+    """The search's settings: the ``correspondences.lattice`` config section
+    (:class:`pipeline.stages.correspondences.TileLatticeConfig`, where each is explained and has
+    its default), pixel sizes at 640 wide."""
+
+    min_segment_frac: float
+    vp_tol_deg: float
+    vp_tol_px: float
+    min_lines: int
+    min_grout_contrast: float
+    max_rms_px: float
+    max_shape_error: float
     ransac_iterations: int = 2000
-    #: lines a family needs (3 lines: 2 tiles across)
-    min_lines: int = 3
-    #: the grout's centre must differ from the tiles beside it by this many grey levels
-    min_grout_contrast: float = 5.0
-    #: the fitted lattice must pass within this RMS (px, at 640 wide) of the grout's centres
-    max_rms_px: float = 2.0
+    #: the RANSAC's random draws (fixed: the same photograph gives the same lattice)
     seed: int = 0
 
 
@@ -75,6 +75,10 @@ class Lattice:
     n_lines: tuple[int, int]
     n_segments: tuple[int, int]
     grout: str
+    #: the tiles' shape through the fitted grid: how far from square they are at the focal
+    #: length that makes them most square (0 for squares), and that focal length (px)
+    shape_error: float = 0.0
+    focal_px: float = float("nan")
 
 
 def _apply(H: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -291,7 +295,7 @@ def _families(s, weight, settings: LatticeSettings, rng, px: float):
     return (v1, in1), (v2, in2)
 
 
-def find_tile_lattice(image: np.ndarray, settings: LatticeSettings = LatticeSettings()) -> Lattice:
+def find_tile_lattice(image: np.ndarray, settings: LatticeSettings) -> Lattice:
     """The tile lattice of a floor photograph (see the module's description).
 
     Raises
@@ -359,11 +363,42 @@ def find_tile_lattice(image: np.ndarray, settings: LatticeSettings = LatticeSett
             f"the tile lattice fits its {len(p)} grout points with an RMS of {rms:.2f} px, more than {settings.max_rms_px * px:.2f}; "
             "the lines found are not one grid of square tiles"
         )
+    shape, focal = tile_shape_error(H, (w, h))
+    if shape > settings.max_shape_error:
+        raise LatticeNotFoundError(
+            f"the grid's tiles are not square: {100 * shape:.0f} % off at the focal length that makes them most square "
+            f"({focal:.0f} px), more than {100 * settings.max_shape_error:.0f} % (rectangular tiles, offset rows, or every "
+            "other grout line missed)"
+        )
     lowest = p[np.argsort(p[:, 1])[-max(1, len(p) // 10):]]
     H = orient(H, np.array([np.median(lowest[:, 0]), np.median(lowest[:, 1])]))
     lat = _apply(H, p)
     xy, ij = visible_corners(H, lat, first, (w, h))
-    return Lattice(H, xy, ij, rms, len(p), (families[0][1], families[1][1]), (families[0][0], families[1][0]), grout)
+    return Lattice(H, xy, ij, rms, len(p), (families[0][1], families[1][1]), (families[0][0], families[1][0]), grout, shape, focal)
+
+
+def tile_shape_error(H: np.ndarray, size) -> tuple[float, float]:
+    """``(error, focal_px)``: how far the grid's tiles are from squares when the camera has
+    square pixels, its principal point at the image centre and the focal length (searched from
+    0.2 to 25 image widths, the calibration's plausible range) that makes them most square; the
+    error is the larger of the sides' relative difference and the cosine of their angle. A
+    homography maps any grid of parallelograms onto a square grid, so only the camera can tell
+    squares from rectangles: the image of the absolute conic ``diag(1/f^2, 1/f^2, 1)`` in centred
+    pixels measures the two tile directions ``g1, g2`` (the columns of ``H^-1``)."""
+    w, h = size
+    G = np.linalg.inv(H)
+    G = np.array([[1.0, 0.0, -w / 2.0], [0.0, 1.0, -h / 2.0], [0.0, 0.0, 1.0]]) @ G
+    g1, g2 = G[:, 0], G[:, 1]
+    f = np.geomspace(0.2 * w, 25.0 * w, 600)
+    a = 1.0 / f**2
+
+    def dot(u, v):
+        return a * (u[0] * v[0] + u[1] * v[1]) + u[2] * v[2]
+
+    l1, l2 = np.sqrt(dot(g1, g1)), np.sqrt(dot(g2, g2))
+    err = np.maximum(np.abs(l1 / l2 - 1.0), np.abs(dot(g1, g2)) / (l1 * l2))
+    k = int(np.argmin(err))
+    return float(err[k]), float(f[k])
 
 
 def visible_corners(H: np.ndarray, lat: np.ndarray, first: np.ndarray, size) -> tuple[np.ndarray, np.ndarray]:
