@@ -79,7 +79,7 @@ def test_highest_mode_finds_the_top_among_sides_and_floor(rng):
     heights = np.concatenate([
         np.zeros(300), rng.uniform(0.0, 0.2, 400), rng.normal(0.2, 0.003, 500), rng.uniform(0.2, 0.5, 40),
     ])  # fmt: skip
-    est = highest_mode(heights, bin_m=0.01, min_height_m=0.02, min_support=30, max_height_m=0.55)
+    est = highest_mode(heights, bin_m=0.01, min_height_m=0.02, min_support=30, max_height_m=0.55, mode_fraction=0.3)
     assert est.height_m == pytest.approx(0.2, abs=0.002)
     assert est.support_px >= 500 and est.spread_m < 0.005
 
@@ -91,7 +91,7 @@ def test_highest_mode_prefers_the_top_to_a_fuller_mode_below(rng):
     heights = np.concatenate([
         np.zeros(200), rng.normal(0.09, 0.002, 300), rng.normal(0.25, 0.003, 250), rng.normal(0.40, 0.002, 40),
     ])  # fmt: skip
-    est = highest_mode(heights, bin_m=0.01, min_height_m=0.02, min_support=30, max_height_m=0.55)
+    est = highest_mode(heights, bin_m=0.01, min_height_m=0.02, min_support=30, max_height_m=0.55, mode_fraction=0.3)
     assert est.height_m == pytest.approx(0.25, abs=0.003)
     assert highest_mode(heights, bin_m=0.01, min_height_m=0.02, min_support=30, max_height_m=0.55,
                         mode_fraction=0.1).height_m == pytest.approx(0.40, abs=0.003)  # fmt: skip
@@ -107,7 +107,7 @@ def test_highest_mode_skips_a_top_that_cannot_stand(rng):
         seen.append(h)
         return h < 0.3
 
-    est = highest_mode(heights, bin_m=0.01, min_height_m=0.02, min_support=30, max_height_m=0.55, stands=stands)
+    est = highest_mode(heights, bin_m=0.01, min_height_m=0.02, min_support=30, max_height_m=0.55, mode_fraction=0.3, stands=stands)
     assert est.height_m == pytest.approx(0.25, abs=0.003)
     assert seen[0] == pytest.approx(0.36, abs=0.003)  # the higher mode was asked first
 
@@ -124,7 +124,7 @@ def test_floor_distance_of_points_at_a_height(rng):
 
 
 def test_highest_mode_refuses_too_little_support():
-    est = highest_mode(np.array([0.0, 0.0, 0.1, 0.11, 0.1]), bin_m=0.01, min_height_m=0.02, min_support=30, max_height_m=0.5)
+    est = highest_mode(np.array([0.0, 0.0, 0.1, 0.11, 0.1]), bin_m=0.01, min_height_m=0.02, min_support=30, max_height_m=0.5, mode_fraction=0.3)
     assert est.height_m is None and "30 needed" in est.reason
 
 

@@ -146,7 +146,7 @@ def highest_mode(
     min_height_m: float,
     min_support: int,
     max_height_m: float,
-    mode_fraction: float = 0.3,
+    mode_fraction: float,
     stands: Callable[[float, np.ndarray], bool] | None = None,
 ) -> HeightEstimate:
     """The object's height from its pixels' heights: the highest mode of their ``bin_m``
@@ -243,7 +243,7 @@ def working_camera(K, size: tuple[int, int], max_width: int) -> tuple[np.ndarray
     return S @ np.asarray(K, np.float64), (max(1, round(w * s)), max(1, round(h * s))), s
 
 
-def estimate_heights(img1, img2, labels, K, dist, pose1, pose2, settings: SweepSettings, *, max_width: int = 1280) -> Heights:
+def estimate_heights(img1, img2, labels, K, dist, pose1, pose2, settings: SweepSettings, *, max_width: int) -> Heights:
     """The height above the floor of each labelled object of view 1 (``labels``: 0 floor,
     ``k`` the k-th object), from views 1 and 2 of one calibrated camera ``(K, dist)`` with
     poses ``(R, t)`` camera from floor. The images are undistorted to a working camera at most
