@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from pipeline.common.projective import normalization_transform
 from pipeline.errors import DegenerateGeometryError
 
 
@@ -218,16 +219,10 @@ def grout_centres(gray: np.ndarray, pts: np.ndarray, nrm: np.ndarray, radius: fl
     return centres, "dark" if dark else "light", inside & (b >= min_contrast)
 
 
-def _normalization(p: np.ndarray) -> np.ndarray:
-    m = p.mean(axis=0)
-    s = np.sqrt(2.0) / np.mean(np.linalg.norm(p - m, axis=1))
-    return np.array([[s, 0.0, -s * m[0]], [0.0, s, -s * m[1]], [0.0, 0.0, 1.0]])
-
-
 def fit_lattice_linear(pts: np.ndarray, first: np.ndarray, k: np.ndarray) -> np.ndarray:
     """``H`` (image -> tiles) with ``X = k`` on the points of the first family and ``Y = k`` on
     the others, in the least-squares algebraic sense (``h1 . p - k h3 . p = 0``), normalised."""
-    T = _normalization(pts)
+    T = normalization_transform(pts)
     q = np.column_stack([pts, np.ones(len(pts))]) @ T.T
     A = np.zeros((len(q), 9))
     A[first, 0:3] = q[first]
