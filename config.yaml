@@ -122,6 +122,8 @@ objects:
   parallax_step_m: 0.005   # spacing of the samples on a solid's true surface (parallax.png, truth only)
   min_overlap_fraction: 0.05
   world: clicks            # or board: the world frame from check_ext.jpg's board (no floor6_world.csv needed)
+  board_lattice: true      # with board: the floor's perspective from floor6's tile lattice, the frame from the board
+  board_lattice_tol_m: 0.005   # the lattice must put the board's corners within this RMS of their places
   max_output_pixels: 40000000
   jpeg_quality: 95
 

@@ -192,3 +192,20 @@ def test_stage_without_a_lattice_names_the_photograph(tmp_path, rng):
     last = proc.stderr.strip().splitlines()[-1]
     assert "floor2.jpg" in last and "no tile lattice" in last and "floor2_tiles.csv" in last, last
     assert not any(p.exists() for p in outputs.values())
+
+
+@pytest.mark.parametrize("mirror", [False, True])
+def test_similarity_onto_recovers_a_known_one(rng, mirror):
+    """Points moved by a known similarity (turn, scale, shift, and a mirror) give it back."""
+    from pipeline.vision.lattice import similarity_onto
+
+    src = rng.uniform(-3, 3, (24, 2))
+    a, s = np.radians(27.0), 0.31
+    R = s * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    if mirror:
+        R = R @ np.diag([1.0, -1.0])
+    dst = src @ R.T + [0.4, -1.2]
+    S, res = similarity_onto(src, dst)
+    np.testing.assert_allclose(S[:2, :2], R, atol=1e-12)
+    np.testing.assert_allclose(S[:2, 2], [0.4, -1.2], atol=1e-12)
+    assert res < 1e-12

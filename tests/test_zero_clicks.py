@@ -71,3 +71,27 @@ def test_zero_clicks_meet_the_goals_against_the_truth(builds):
     cal = _metrics(rendered, "calibration")
     assert cal["hummingbird_correct"] is True and cal["frames_translation_error_m"] < 0.02
     assert _metrics(rendered, "heights")["height_error_max_cm"] <= 2.0
+
+
+def test_the_board_frame_agrees_with_the_clicked_frame(builds):
+    """#15's goal for objects.world: board: the objects' world positions within 1 cm of the
+    clicked frame's on the default world. The board frame (floor6's tile lattice placed by the
+    board's corners) is moved into the tile frame by the rendered board's pose (the truth); the
+    clicked frame is the homography of the scene's own floor6_world.csv; both map the same
+    contact and centroid pixels."""
+    from pipeline import io
+    from pipeline.common.projective import apply_homography
+    from pipeline.stages.objects import world_from_board_truth
+    from pipeline.vision.geometry import estimate_homography
+
+    rendered, _, _ = builds
+    scene = rendered / "scene"
+    ob = _metrics(rendered, "objects")
+    assert ob["world_frame"] == "board" and ob["world_fit_method"] == "board + tile lattice"
+    clicks = io.read_csv_table(scene / "correspondences" / "floor6_world.csv", ("x", "y", "X", "Y"))
+    H_clicks = estimate_homography(clicks[:, :2], clicks[:, 2:], refine=True).H
+    T = world_from_board_truth(io.read_json(scene / "truth" / "calibration.json"), io.read_json(scene / "truth" / "floore.json"))
+    H_board = np.asarray(io.read_mat(rendered / "deliverables" / "sec3_3.mat")["H"])
+    px = np.array([o[k] for o in ob["objects_found"] for k in ("contact_px", "centroid_px")], float)
+    gap = np.linalg.norm(apply_homography(T @ H_board, px) - apply_homography(H_clicks, px), axis=1)
+    assert gap.max() < 0.01, gap

@@ -100,10 +100,20 @@ class ObjectsConfig(Section):
     #: corners (the board of the calibration section: metres along its X and Y from corner 1),
     #: so no file is clicked
     world: Literal["clicks", "board"] = "clicks"
+    #: with ``world: board``, take the floor's perspective from floor6's own tile lattice
+    #: (``correspondences.lattice``) and only the frame (a similarity) from the board, where a
+    #: lattice is found: the board covers a small patch near the camera, and its homography
+    #: extrapolated across floor6 errs by 2.0 cm RMS (8.9 cm at worst) on the default world,
+    #: the lattice's by 0.3 cm (1.0 cm). Without a lattice, the board's corners alone
+    board_lattice: bool = True
+    #: the similarity must put the board's corners within this RMS (m) of their board positions
+    #: (the default world: 0.3 mm); farther, the lattice is not the floor the board lies on
+    board_lattice_tol_m: float = Field(0.005, gt=0.0, le=1.0)
 
     def detection_settings(self) -> dict:
         """The keyword arguments of :func:`pipeline.vision.detection.detect_objects`."""
-        return self.model_dump(exclude={"refine", "max_output_pixels", "jpeg_quality", "parallax_step_m", "world"})
+        return self.model_dump(exclude={"refine", "max_output_pixels", "jpeg_quality", "parallax_step_m", "world",
+                                        "board_lattice", "board_lattice_tol_m"})  # fmt: skip
     max_output_pixels: MaxOutputPixels = 40_000_000
     jpeg_quality: JpegQuality = 95
 
@@ -238,6 +248,36 @@ def world_from_board_truth(cal_truth: dict, truth: dict):
     return T
 
 
+def _board_on_lattice(img6, imgpts, worldpts, wfit, corr, tol_m: float):
+    """``(estimate, method)``: floor6 -> board frame as floor6's tile lattice followed by the
+    similarity that puts the board's corners where the board says, where floor6 has a lattice
+    and the similarity fits; otherwise the board corners' own fit (and why, logged)."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from pipeline.common.projective import apply_homography
+    from pipeline.vision.geometry import transfer_errors
+    from pipeline.vision.lattice import LatticeNotFoundError, find_tile_lattice, similarity_onto
+
+    try:
+        lat = find_tile_lattice(img6, corr.lattice.settings())
+    except LatticeNotFoundError as e:
+        log.info("floor6 has no tile lattice (%s): the world frame is the board corners' homography alone", e)
+        return wfit, "board corners"
+    S, res = similarity_onto(apply_homography(lat.H, imgpts), worldpts)
+    if res > tol_m:
+        log.info("floor6's tile lattice puts the board's corners %.4f m (RMS) off a similarity, more than objects.board_lattice_tol_m "
+                 "= %g: the world frame is the board corners' homography alone", res, tol_m)  # fmt: skip
+        return wfit, "board corners"
+    H = S @ lat.H
+    H = H / H[2, 2]
+    tile = float(np.sqrt(abs(np.linalg.det(S[:2, :2]))))
+    log.info("world frame: floor6's tile lattice (%d and %d lines) placed by the board's corners (RMS %.4f m); tiles of %.4f m",
+             *lat.n_lines, res, tile)  # fmt: skip
+    return replace(wfit, H=H, residuals_px=transfer_errors(H, imgpts, worldpts), method="board+tile lattice"), "board + tile lattice"
+
+
 def _fit(p1, p2, source, refine: bool):
     from pipeline.errors import DegenerateGeometryError
     from pipeline.vision.geometry import estimate_homography
@@ -297,7 +337,10 @@ def run(job) -> None:
     p6, p7 = pairs_stats.pop("points")
     log.info("floor homography floor6 -> floor7 from %d floor points, transfer RMS %.3f px", est.n_points, rms(est.residuals_px))
     wfit = _fit(imgpts, worldpts, world_source, cfg.refine)
-    log.info("world frame from %s: %d points, residual RMS %.4f m", world_source, wfit.n_points, rms(wfit.residuals_px))
+    world_method = "clicks" if world is not None else "board corners"
+    if world is None and cfg.board_lattice:
+        wfit, world_method = _board_on_lattice(img6, imgpts, worldpts, wfit, job.config["correspondences"], cfg.board_lattice_tol_m)
+    log.info("world frame from %s (%s): %d points, residual RMS %.4f m", world_source, world_method, wfit.n_points, rms(wfit.residuals_px))
     det = detect_objects(img6, img7, est.H, wfit.H, **cfg.detection_settings())
     log.info("%d blobs after clean-up, %d ghosts dropped, %d objects", len(det.raw_blobs), len(det.ghosts), len(det.blobs))
 
@@ -310,6 +353,7 @@ def run(job) -> None:
         "H_7_from_6": est.H,
         "overlap_pct": 100.0 * float(det.overlap.mean()),
         "world_fit_residual_rms_m": rms(wfit.residuals_px),
+        "world_fit_method": world_method,
         "n_blobs": len(det.raw_blobs),
         "n_ghost_blobs": len(det.ghosts),
         "n_objects": len(det.blobs),

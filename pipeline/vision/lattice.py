@@ -417,3 +417,24 @@ def visible_corners(H: np.ndarray, lat: np.ndarray, first: np.ndarray, size) -> 
                     xy.append(q)
                     ij.append((i, j))
     return np.asarray(xy, float).reshape(-1, 2), np.asarray(ij, int).reshape(-1, 2)
+
+
+def similarity_onto(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(S, rms)``: the similarity (rotation, uniform scale, translation, and a mirror where
+    that fits better) taking the points ``src`` ``(N, 2)`` onto ``dst`` by least squares, and
+    its RMS residual. Lattice coordinates are tiles with an arbitrary orientation and handedness;
+    a board's corners on the floor give the metric frame they sit in."""
+    src, dst = np.asarray(src, float), np.asarray(dst, float)
+    best = None
+    for mirror in (1.0, -1.0):
+        u, v = src[:, 0], mirror * src[:, 1]
+        n = len(src)
+        A = np.zeros((2 * n, 4))
+        A[0::2] = np.column_stack([u, -v, np.ones(n), np.zeros(n)])
+        A[1::2] = np.column_stack([v, u, np.zeros(n), np.ones(n)])
+        (a, b, tx, ty), *_ = np.linalg.lstsq(A, dst.ravel(), rcond=None)
+        S = np.array([[a, -b, tx], [b, a, ty], [0.0, 0.0, 1.0]]) @ np.diag([1.0, mirror, 1.0])
+        res = float(np.sqrt(np.mean(np.sum((_apply(S, src) - dst) ** 2, axis=1))))
+        if best is None or res < best[1]:
+            best = (S, res)
+    return best
