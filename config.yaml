@@ -45,6 +45,7 @@ correspondences:
     max_match_pixels: 1000000  # larger views are matched shrunk to this (ASIFT's time grows with the pixels)
     photometric_refine: false  # refine by direct alignment (ECC) after the feature fit
     planes: 3                  # planes fitted in turn; the floor is the one that lines up the views' edges best
+    guided_radius_px: 3.0      # then matched again within this of where that plane puts each keypoint (0: off)
     min_matches: 30
     min_inliers: 20
   lattice:                     # floor2_tiles: auto

@@ -48,10 +48,14 @@ VARIANTS = [
     ("sift ct 0.01, MAGSAC++ 1.5 px", "sift", 0.01, "usac_magsac", 1.5, False),
     ("asift, MAGSAC++ 1.5 px", "asift", 0.04, "usac_magsac", 1.5, False),
     ("asift ct 0.01, MAGSAC++ 1.0 px", "asift", 0.01, "usac_magsac", 1.0, False),
-    ("asift ct 0.01, MAGSAC++ 1.5 px (default)", "asift", 0.01, "usac_magsac", 1.5, False),
+    ("asift ct 0.01, MAGSAC++ 1.5 px", "asift", 0.01, "usac_magsac", 1.5, False),
     ("asift ct 0.01, MAGSAC++ 3 px", "asift", 0.01, "usac_magsac", 3.0, False),
     ("asift ct 0.01, RANSAC 1.5 px", "asift", 0.01, "ransac", 1.5, False),
     ("asift ct 0.01, MAGSAC++ 1.5 px + direct alignment", "asift", 0.01, "usac_magsac", 1.5, True),
+    # the planes fitted in turn and the guided matching (correspondences.auto.planes, guided_radius_px)
+    ("asift ct 0.01, MAGSAC++ 1.5 px, 3 planes", "asift", 0.01, "usac_magsac", 1.5, False, {"planes": 3}),
+    ("asift ct 0.01, MAGSAC++ 1.5 px, 3 planes, guided 3 px (default)", "asift", 0.01, "usac_magsac", 1.5, False,
+     {"planes": 3, "guided_radius_px": 3.0}),
 ]
 
 
@@ -121,12 +125,12 @@ def main() -> None:
             H, n, k = plain_opencv(a, b)
             ref = score(H, H_true, a.shape) if H is not None else float("inf")
             print(f"| {name} | plain OpenCV | {n} | {k} | | {ref:.3f} | {time.perf_counter() - t0:.2f} |")
-            for label, det, ct, method, thr, photometric in VARIANTS:
+            for label, det, ct, method, thr, photometric, *extra in VARIANTS:
                 t0 = time.perf_counter()
                 try:
                     H, fit = match_plane(
                         a, b, detector=det, ratio=0.8, contrast_threshold=ct, max_pixels=None, method=method,
-                        threshold_px=thr, min_matches=8, min_inliers=8, section="benchmark",
+                        threshold_px=thr, min_matches=8, min_inliers=8, section="benchmark", **(extra[0] if extra else {}),
                     )  # fmt: skip
                     if photometric:
                         H, _ = photometric_refine(a, b, H, fit, threshold_px=thr)

@@ -151,3 +151,22 @@ def test_the_plane_filling_the_view_wins_over_a_richer_small_one(rng):
     # the face holds the most matches (its H, fitted on a small patch, extrapolates by a pixel or so)
     assert score_floor_homography(H1, H_face, src.shape) < 3.0 < score_floor_homography(H1, H_TRUE, src.shape)
     assert score_floor_homography(H3, H_TRUE, src.shape) < 0.5
+
+
+def test_guided_matching_locks_a_rough_homography_onto_a_repeated_pattern(rng):
+    """A floor of identical tiles (every tile like its neighbour, so the global ratio test keeps
+    few matches) and a homography 4 px off: matching again near where it puts the keypoints
+    recovers the true warp (truth: the warp the second view was made with)."""
+    from pipeline.vision.matching import guided_matches, keypoints
+
+    tile = cv2.GaussianBlur(rng.integers(0, 256, (40, 40, 3), dtype=np.uint8), (0, 0), 1.2)
+    src = np.tile(tile, (9, 12, 1))
+    dst = _warp(src, H_TRUE)
+    p1, d1 = keypoints(src, detector="sift", contrast_threshold=0.01, max_pixels=None)
+    p2, d2 = keypoints(dst, detector="sift", contrast_threshold=0.01, max_pixels=None)
+    rough = np.array([[1.0, 0.0, 4.0], [0.0, 1.0, -3.0], [0.0, 0.0, 1.0]]) @ H_TRUE
+    s, d = guided_matches(p1, d1, p2, d2, rough, radius_px=9.0, ratio=0.9, detector="sift")
+    fit = robust_inliers(s, d, method="usac_magsac", threshold_px=1.5, min_matches=20, min_inliers=20, section="t")
+    H = estimate_homography(s[fit.inliers], d[fit.inliers], refine=True).H
+    assert score_floor_homography(H, H_TRUE, src.shape) < 0.3
+    assert fit.n_inliers > 100

@@ -57,6 +57,11 @@ class AutoMatchConfig(Section):
     #: the default world rendered with one sample per pixel, floor6 -> floor7 87 px off with 1
     #: plane, 3.5 px with 3; still too far for the objects stage, so look at the inliers)
     planes: int = Field(3, ge=1, le=10)
+    #: then match the keypoints again near where the chosen homography puts them, within this
+    #: many pixels (at 640 wide; 0: off), and refit (kept where the views' edges line up at
+    #: least as well): a floor of repeated tiles fails the global ratio test, not this one. The
+    #: default world: floor6 -> floor7 0.50 -> 0.46 px; with one sample per pixel 3.5 -> 1.3 px
+    guided_radius_px: float = Field(3.0, ge=0.0, le=100.0)
     #: fewer matches or inliers stop the stage (a few dozen floor points fit a homography well)
     min_matches: int = Field(30, ge=4, le=100000)
     min_inliers: int = Field(20, ge=4, le=100000)
@@ -131,6 +136,7 @@ def matched_pairs(img_src, img_dst, cfg: CorrespondencesConfig, what: str):
         img_src, img_dst, detector=a.detector, ratio=a.ratio, contrast_threshold=a.contrast_threshold,
         max_pixels=a.max_match_pixels, method=a.robust_method, threshold_px=a.threshold_px,
         min_matches=a.min_matches, min_inliers=a.min_inliers, section="correspondences.auto", planes=a.planes,
+        guided_radius_px=a.guided_radius_px * max(1.0, img_src.shape[1] / 640),
     )  # fmt: skip
     refined = False
     if a.photometric_refine:

@@ -28,9 +28,13 @@ import numpy as np
 from pipeline.errors import DegenerateGeometryError, PipelineError
 from pipeline.vision.geometry import estimate_homography, transfer_errors
 
-__all__ = ["DETECTORS", "ROBUST_METHODS", "MatchingError", "RobustFit", "feature_matches", "match_plane", "photometric_refine", "refit_inliers", "robust_inliers"]
+__all__ = ["DETECTORS", "ROBUST_METHODS", "MatchingError", "RobustFit", "feature_matches", "guided_matches", "keypoints", "match_plane",
+           "photometric_refine", "refit_inliers", "robust_inliers"]  # fmt: skip
 
 DETECTORS = ("sift", "asift")
+#: the ratio test of guided matching, among the few keypoints within its radius (on the rendered
+#: floor pairs 0.8 and 0.9 gave homographies within 0.1 px of each other)
+GUIDED_RATIO = 0.9
 ROBUST_METHODS = {"usac_magsac": cv2.USAC_MAGSAC, "ransac": cv2.RANSAC}
 
 
@@ -68,6 +72,39 @@ def _scaled(img: np.ndarray, max_pixels: int | None) -> tuple[np.ndarray, np.nda
     return cv2.resize(img, size, interpolation=cv2.INTER_AREA), np.array([size[0] / w, size[1] / h])
 
 
+def keypoints(img: np.ndarray, *, detector: str, contrast_threshold: float, max_pixels: int | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Keypoints of ``detector`` (``"sift"`` or ``"asift"``) and their descriptors:
+    ``(pts, desc)``, the points ``(N, 2)`` in full-size pixels even where the image is
+    searched shrunk to ``max_pixels`` (which bounds ASIFT's time and memory)."""
+    if detector not in DETECTORS:
+        raise ValueError(f"detector: expected one of {DETECTORS}, got {detector!r}")
+    sift = cv2.SIFT_create(contrastThreshold=contrast_threshold)
+    extractor = cv2.AffineFeature_create(sift) if detector == "asift" else sift
+    small, f = _scaled(img, max_pixels)
+    k, d = extractor.detectAndCompute(_grey(small), None)
+    # pixel centres at integers at either size: x_full = (x_small + 0.5) / fx - 0.5, y likewise
+    pts = (np.array([p.pt for p in k], dtype=np.float64).reshape(-1, 2) + 0.5) / f - 0.5
+    return pts, d
+
+
+def _ratio_matches(p1, d1, p2, d2, ratio: float, detector: str) -> tuple[np.ndarray, np.ndarray]:
+    if d1 is None or d2 is None or len(p1) < 2 or len(p2) < 2:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d1, d2, k=2)
+    good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < ratio * p[1].distance]
+    src = np.array([p1[m.queryIdx] for m in good], dtype=np.float64).reshape(-1, 2)
+    dst = np.array([p2[m.trainIdx] for m in good], dtype=np.float64).reshape(-1, 2)
+    return _once(src, dst) if detector == "asift" else (src, dst)
+
+
+def _once(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """ASIFT finds one point in several simulated views: keep each source point once (the
+    first, so that the result is the same on every run)."""
+    _, first = np.unique(np.round(src, 2), axis=0, return_index=True)
+    keep = np.sort(first)
+    return src[keep], dst[keep]
+
+
 def feature_matches(
     img_src: np.ndarray,
     img_dst: np.ndarray,
@@ -85,25 +122,33 @@ def feature_matches(
     faint texture needs less). Images over ``max_pixels`` are matched shrunk to that size (the
     points are returned in full-size pixels), which bounds the time and memory ASIFT needs.
     """
-    if detector not in DETECTORS:
-        raise ValueError(f"detector: expected one of {DETECTORS}, got {detector!r}")
-    sift = cv2.SIFT_create(contrastThreshold=contrast_threshold)
-    extractor = cv2.AffineFeature_create(sift) if detector == "asift" else sift
-    (small_src, f_src), (small_dst, f_dst) = _scaled(img_src, max_pixels), _scaled(img_dst, max_pixels)
-    k1, d1 = extractor.detectAndCompute(_grey(small_src), None)
-    k2, d2 = extractor.detectAndCompute(_grey(small_dst), None)
-    if d1 is None or d2 is None or len(k1) < 2 or len(k2) < 2:
+    p1, d1 = keypoints(img_src, detector=detector, contrast_threshold=contrast_threshold, max_pixels=max_pixels)
+    p2, d2 = keypoints(img_dst, detector=detector, contrast_threshold=contrast_threshold, max_pixels=max_pixels)
+    return _ratio_matches(p1, d1, p2, d2, ratio, detector)
+
+
+def guided_matches(p1, d1, p2, d2, H: np.ndarray, *, radius_px: float, ratio: float, detector: str) -> tuple[np.ndarray, np.ndarray]:
+    """Matches searched near where ``H`` puts each source keypoint (Hartley & Zisserman §4.8,
+    guided matching): among the destination keypoints within ``radius_px`` of ``H x``, the
+    nearest descriptor, kept when it passes the ratio test against the next one there (or is
+    alone). A floor of repeated tiles, whose global ratio test fails because every tile looks
+    like its neighbour, matches here: only one copy of a tile lies within the radius."""
+    from scipy.spatial import cKDTree
+
+    if d1 is None or d2 is None or not len(p1) or not len(p2):
         return np.zeros((0, 2)), np.zeros((0, 2))
-    pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d1, d2, k=2)
-    good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < ratio * p[1].distance]
-    # pixel centres at integers at either size: x_full = (x_small + 0.5) / fx - 0.5, y likewise
-    src = (np.array([k1[m.queryIdx].pt for m in good], dtype=np.float64).reshape(-1, 2) + 0.5) / f_src - 0.5
-    dst = (np.array([k2[m.trainIdx].pt for m in good], dtype=np.float64).reshape(-1, 2) + 0.5) / f_dst - 0.5
-    if detector == "asift":  # one point found in several simulated views: keep it once
-        _, first = np.unique(np.round(src, 2), axis=0, return_index=True)
-        keep = np.sort(first)
-        src, dst = src[keep], dst[keep]
-    return src, dst
+    near = cKDTree(p2).query_ball_point(cv2.perspectiveTransform(p1.reshape(-1, 1, 2), H).reshape(-1, 2), radius_px)
+    src, dst = [], []
+    for k, cand in enumerate(near):
+        if not cand:
+            continue
+        dist = np.linalg.norm(d2[cand].astype(np.float64) - d1[k], axis=1)
+        order = np.argsort(dist, kind="stable")
+        if len(order) == 1 or dist[order[0]] < ratio * dist[order[1]]:
+            src.append(p1[k])
+            dst.append(p2[cand[order[0]]])
+    src, dst = np.array(src, dtype=np.float64).reshape(-1, 2), np.array(dst, dtype=np.float64).reshape(-1, 2)
+    return _once(src, dst) if detector == "asift" and len(src) else (src, dst)
 
 
 def robust_inliers(
@@ -202,6 +247,7 @@ def match_plane(
     min_inliers: int,
     section: str,
     planes: int = 1,
+    guided_radius_px: float = 0.0,
 ) -> tuple[np.ndarray, RobustFit]:
     """The homography of a plane seen in two views, ``x_dst ~ H x_src``, from feature matches:
     a robust fit, then :func:`refit_inliers`. Matches on anything off the plane (an object
@@ -210,16 +256,18 @@ def match_plane(
     are fitted in turn (each on the matches the earlier ones left), and the one whose
     homography aligns the views' edges best (:func:`edge_alignment`) is kept: where a textured
     object's face holds more matches than a plain floor, the floor still wins by covering most
-    of the view. Returns ``(H, fit)`` with the final inliers.
+    of the view. With ``guided_radius_px`` > 0 the keypoints are matched again near where the
+    chosen homography puts them (:func:`guided_matches`) and refitted, kept where the views'
+    edges line up at least as well. Returns ``(H, fit)`` with the final inliers.
 
     Raises
     ------
     MatchingError
         Too few matches or inliers (counts and ``section``'s settings named).
     """
-    src, dst = feature_matches(
-        img_src, img_dst, detector=detector, ratio=ratio, contrast_threshold=contrast_threshold, max_pixels=max_pixels
-    )
+    p1, d1 = keypoints(img_src, detector=detector, contrast_threshold=contrast_threshold, max_pixels=max_pixels)
+    p2, d2 = keypoints(img_dst, detector=detector, contrast_threshold=contrast_threshold, max_pixels=max_pixels)
+    src, dst = _ratio_matches(p1, d1, p2, d2, ratio, detector)
     fit = robust_inliers(
         src, dst, method=method, threshold_px=threshold_px, min_matches=min_matches, min_inliers=min_inliers,
         section=section, what=f"{detector.upper()} matches",
@@ -241,7 +289,24 @@ def match_plane(
     H, inliers = refit_inliers(fit, threshold_px=threshold_px)
     if inliers.sum() < min_inliers:
         raise MatchingError(f"{int(inliers.sum())} inliers of {len(src)} matches after the refit; {section}.min_inliers = {min_inliers} are required")
-    return H, RobustFit(H0=fit.H0, src=src, dst=dst, inliers=inliers)
+    best = (H, RobustFit(H0=fit.H0, src=src, dst=dst, inliers=inliers))
+    # coarse to fine: each round searches around the last round's homography
+    for radius in (3.0 * guided_radius_px, 5.0 / 3.0 * guided_radius_px, guided_radius_px) if guided_radius_px > 0 else ():
+        g_src, g_dst = guided_matches(p1, d1, p2, d2, best[0], radius_px=radius, ratio=GUIDED_RATIO, detector=detector)
+        if len(g_src) < min_inliers:
+            break
+        try:
+            g_fit = robust_inliers(g_src, g_dst, method=method, threshold_px=threshold_px, min_matches=min_inliers,
+                                   min_inliers=min_inliers, section=section)  # fmt: skip
+            H_g, g_inl = refit_inliers(g_fit, threshold_px=threshold_px)
+        except (MatchingError, DegenerateGeometryError):
+            break
+        # kept where it lines the views' edges up at least as well (it starts from the chosen
+        # plane, so another plane cannot take over)
+        if g_inl.sum() < min_inliers or edge_alignment(img_src, img_dst, H_g) < edge_alignment(img_src, img_dst, best[0]):
+            break
+        best = (H_g, RobustFit(H0=g_fit.H0, src=g_src, dst=g_dst, inliers=g_inl))
+    return best
 
 
 def photometric_refine(
