@@ -470,16 +470,25 @@ def rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
+def plane_hits(px: np.ndarray, K: np.ndarray, dist: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the rays of pixels ``px`` meet the plane ``Z = 0`` of a frame (``R, t``: camera
+    from that frame): the points ``(N, 3)`` and each ray's parameter (positive where the point
+    is in front of the camera). The lens is undistorted to convergence (OpenCV's default 5
+    iterations leave about 1e-5 px)."""
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
+    src = np.ascontiguousarray(px, dtype=np.float64).reshape(-1, 1, 2)
+    und = cv2.undistortPoints(src, K, dist, None, None, None, criteria).reshape(-1, 2)
+    # camera centre and ray directions in the frame
+    c = -R.T @ t
+    d = np.column_stack([und, np.ones(len(und))]) @ R  # R^T r for each row
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = -c[2] / d[:, 2]
+    return np.ascontiguousarray(c + s[:, None] * d), s
+
+
 def backproject_to_plane(px: np.ndarray, K: np.ndarray, dist: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Board-frame ``(X, Y)`` where the rays of pixels ``px`` meet the board plane ``Z = 0``."""
-    und = cv2.undistortPoints(np.asarray(px, dtype=np.float64).reshape(-1, 1, 2), K, dist).reshape(-1, 2)
-    rays_cam = np.column_stack([und, np.ones(len(und))])
-    # camera centre and ray directions in the board frame
-    c = -R.T @ t
-    d = rays_cam @ R  # R^T r for each row
-    s = -c[2] / d[:, 2]
-    pts = c + s[:, None] * d
-    return pts[:, :2]
+    return plane_hits(px, K, dist, R, t)[0][:, :2]
 
 
 def fit_rigid_2d(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -33,17 +33,12 @@ def floor_points(pixels: np.ndarray, K, dist, R, t) -> np.ndarray:
     """The floor points ``(N, 3)`` (``z = 0``) seen at ``pixels`` ``(N, 2)`` of a camera with pose
     ``(R, t)`` (camera from floor); a pixel whose ray misses the floor in front of the camera is
     refused."""
-    # iterated to convergence (the default 5 iterations leave about 1e-5 px)
-    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
-    src = np.ascontiguousarray(pixels, np.float64).reshape(-1, 1, 2)
-    n = cv2.undistortPoints(src, K, dist, None, None, None, criteria).reshape(-1, 2)
-    centre = -R.T @ t
-    rays = (R.T @ np.column_stack([n, np.ones(len(n))]).T).T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lam = -centre[2] / rays[:, 2]
+    from pipeline.vision.calibration import plane_hits
+
+    pts, lam = plane_hits(pixels, K, dist, R, t)
     if not np.all(np.isfinite(lam) & (lam > 0)):
         raise DegenerateGeometryError(f"{int(np.sum(~(lam > 0)))} floor point(s) lie above the horizon of floor6's camera")
-    return np.ascontiguousarray(centre + lam[:, None] * rays)
+    return pts
 
 
 def second_view_pose(p1: np.ndarray, p2: np.ndarray, K, dist, R1, t1) -> tuple[np.ndarray, np.ndarray, float]:
