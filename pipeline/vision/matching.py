@@ -212,20 +212,21 @@ def refit_inliers(
     return est.H, inliers  # the inliers est.H was fitted to
 
 
-def edge_alignment(img_src: np.ndarray, img_dst: np.ndarray, H: np.ndarray) -> float:
+def edge_map(img: np.ndarray) -> np.ndarray:
+    """Gradient magnitude (Sobel, after a 1-px Gaussian): what :func:`edge_alignment` compares."""
+    g = cv2.GaussianBlur(_grey(img).astype(np.float32), (0, 0), 1.0)
+    return cv2.magnitude(cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1))
+
+
+def edge_alignment(edges_src: np.ndarray, edges_dst: np.ndarray, H: np.ndarray) -> float:
     """How well ``H`` lays the destination's edges onto the source's: the zero-mean normalised
-    cross-correlation of their gradient magnitudes (Sobel, after a 1-px Gaussian) over the part
-    of the source the destination covers. A plane that fills most of the view (a floor) scores
-    highest under its own homography; a homography of a smaller plane (an object's face) leaves
-    the rest of the view's edges apart."""
-
-    def edges(img):
-        g = cv2.GaussianBlur(_grey(img).astype(np.float32), (0, 0), 1.0)
-        return cv2.magnitude(cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1))
-
-    a = edges(img_src)
+    cross-correlation of their :func:`edge_map` images over the part of the source the
+    destination covers. A plane that fills most of the view (a floor) scores highest under its
+    own homography; a homography of a smaller plane (an object's face) leaves the rest of the
+    view's edges apart."""
+    a = edges_src
     h, w = a.shape
-    b = cv2.warpPerspective(edges(img_dst), H, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=-1.0)
+    b = cv2.warpPerspective(edges_dst, H, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderValue=-1.0)
     ok = b >= 0
     if ok.sum() < 100:
         return -1.0
@@ -284,12 +285,14 @@ def match_plane(
         inl[np.nonzero(left)[0][more.inliers]] = True
         candidates.append(RobustFit(H0=more.H0, src=src, dst=dst, inliers=inl))
         left &= ~inl
+    edges = (edge_map(img_src), edge_map(img_dst)) if planes > 1 or guided_radius_px > 0 else None
     if len(candidates) > 1:
-        fit = max(candidates, key=lambda f: edge_alignment(img_src, img_dst, f.H0))
+        fit = max(candidates, key=lambda f: edge_alignment(*edges, f.H0))
     H, inliers = refit_inliers(fit, threshold_px=threshold_px)
     if inliers.sum() < min_inliers:
         raise MatchingError(f"{int(inliers.sum())} inliers of {len(src)} matches after the refit; {section}.min_inliers = {min_inliers} are required")
     best = (H, RobustFit(H0=fit.H0, src=src, dst=dst, inliers=inliers))
+    best_score = edge_alignment(*edges, H) if guided_radius_px > 0 else None
     # coarse to fine: each round searches around the last round's homography
     for radius in (3.0 * guided_radius_px, 5.0 / 3.0 * guided_radius_px, guided_radius_px) if guided_radius_px > 0 else ():
         g_src, g_dst = guided_matches(p1, d1, p2, d2, best[0], radius_px=radius, ratio=GUIDED_RATIO, detector=detector)
@@ -303,9 +306,10 @@ def match_plane(
             break
         # kept where it lines the views' edges up at least as well (it starts from the chosen
         # plane, so another plane cannot take over)
-        if g_inl.sum() < min_inliers or edge_alignment(img_src, img_dst, H_g) < edge_alignment(img_src, img_dst, best[0]):
+        score = edge_alignment(*edges, H_g) if g_inl.sum() >= min_inliers else -np.inf
+        if score < best_score:
             break
-        best = (H_g, RobustFit(H0=g_fit.H0, src=g_src, dst=g_dst, inliers=g_inl))
+        best, best_score = (H_g, RobustFit(H0=g_fit.H0, src=g_src, dst=g_dst, inliers=g_inl)), score
     return best
 
 
