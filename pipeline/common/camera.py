@@ -18,6 +18,18 @@ import numpy as np
 from pipeline.common.projective import normalize_homography
 
 
+#: pixel sizes in the config (limits, windows, tolerances) are stated for an image this wide
+#: (the seed's Floor-E camera) and scaled with the width of a larger one: a corner found to
+#: 0.3 px in a 640-px view is found to about 1.8 px in the same view taken at 3840 px
+REFERENCE_WIDTH_PX = 640
+
+
+def px_scale(width: float) -> float:
+    """The factor applied to the config's pixel sizes for an image ``width`` pixels wide (1 for
+    images up to :data:`REFERENCE_WIDTH_PX`; the sizes never shrink)."""
+    return max(1.0, width / REFERENCE_WIDTH_PX)
+
+
 def intrinsics(fx: float, fy: float, cx: float, cy: float, skew: float = 0.0) -> np.ndarray:
     """The 3 x 3 camera matrix ``K``."""
     return np.array([[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])

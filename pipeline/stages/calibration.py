@@ -38,17 +38,6 @@ log = logging.getLogger("pipeline")
 
 #: OpenCV's chessboard detectors need at least 3 inner corners (4 squares) on each side
 MIN_SQUARES = 4
-#: the pixel limits and tolerances of the config are stated for an image this wide (the seed's
-#: Floor-E camera) and scaled with the width of a larger image: a corner found to 0.3 px in a
-#: 640-px view is found to about 1.8 px in the same view taken at 3840 px
-REFERENCE_WIDTH_PX = 640
-
-
-def px_scale(width: int) -> float:
-    """The factor applied to the config's pixel limits for an image ``width`` pixels wide."""
-    return max(1.0, width / REFERENCE_WIDTH_PX)
-
-
 class CalibrationConfig(Section):
     """Checkerboard calibration, extrinsics and projection (seed 000 §4)."""
 
@@ -236,6 +225,7 @@ def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the sce
     once, and refuse an implausible fit (with a hint when a nearby board size finds more
     boards)."""
     from pipeline.common.board import board_points
+    from pipeline.common.camera import px_scale
     from pipeline.vision.calibration import (
         CalibrationError,
         FitLimits,
@@ -431,6 +421,7 @@ def extrinsics_and_projection(job, cfg: CalibrationConfig, fit: Fit, metrics: di
     import numpy as np
 
     from pipeline import io
+    from pipeline.common.camera import px_scale
     from pipeline.common.projective import rms
     from pipeline.vision.calibration import (
         CalibrationError,

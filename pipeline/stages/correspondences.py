@@ -129,6 +129,7 @@ def clicked_file(setting: str, name: str):
 def matched_pairs(img_src, img_dst, cfg: CorrespondencesConfig, what: str):
     """``(H, src, dst, stats)``: the floor homography of a pair from automatic matches, and
     its inlier matches."""
+    from pipeline.common.camera import px_scale
     from pipeline.vision.matching import match_plane, photometric_refine
 
     a = cfg.auto
@@ -136,7 +137,7 @@ def matched_pairs(img_src, img_dst, cfg: CorrespondencesConfig, what: str):
         img_src, img_dst, detector=a.detector, ratio=a.ratio, contrast_threshold=a.contrast_threshold,
         max_pixels=a.max_match_pixels, method=a.robust_method, threshold_px=a.threshold_px,
         min_matches=a.min_matches, min_inliers=a.min_inliers, section="correspondences.auto", planes=a.planes,
-        guided_radius_px=a.guided_radius_px * max(1.0, img_src.shape[1] / 640),
+        guided_radius_px=a.guided_radius_px * px_scale(img_src.shape[1]),
     )  # fmt: skip
     refined = False
     if a.photometric_refine:

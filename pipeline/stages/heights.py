@@ -116,8 +116,9 @@ def run(job) -> None:
     import numpy as np
 
     from pipeline import io
+    from pipeline.common.camera import px_scale
     from pipeline.errors import DegenerateGeometryError, InputFileError
-    from pipeline.vision.heights import estimate_heights, second_view_pose
+    from pipeline.vision.heights import camera_height, estimate_heights, second_view_pose
     from pipeline.vision.object_figures import heights_figure
 
     cfg: HeightsConfig = job.config["heights"]
@@ -134,7 +135,7 @@ def run(job) -> None:
             f"{cam['image_size'][0]} x {cam['image_size'][1]} px; the heights need floor6 and floor7 from the calibrated camera"
         )
     R6, t6 = np.asarray(cam["floor6_pose"]["R"]), np.asarray(cam["floor6_pose"]["t_m"])
-    scale = max(1.0, img6.shape[1] / 640)
+    scale = px_scale(img6.shape[1])
     shift = same_position(i.floor6, img6, i.ext, cfg.max_position_shift_px * scale)
     pairs = io.read_csv_table(i.pairs, ("x1", "y1", "x2", "y2"))
     try:
@@ -148,7 +149,7 @@ def run(job) -> None:
             "points and the calibrated camera disagree (a wrong calibration, or automatic floor matches that locked onto a "
             "wrong homography: see the objects stage's recording)"
         )
-    h6, h7 = float((-R6.T @ t6)[2]), float((-R7.T @ t7)[2])
+    h6, h7 = camera_height(R6, t6), camera_height(R7, t7)
     if h6 * h7 <= 0:
         raise DegenerateGeometryError(
             f"{i.pairs}: floor7's pose from the floor points puts its camera {h7:+.3f} m from the floor, on the other side "

@@ -26,6 +26,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from pipeline.common.camera import px_scale
 from pipeline.errors import DegenerateGeometryError
 
 
@@ -261,7 +262,7 @@ def estimate_heights(img1, img2, labels, K, dist, pose1, pose2, settings: SweepS
     # pixel sizes are stated at 640 wide and grow with a larger working image; they never
     # shrink below it: a smaller window matches noise (at 320 x 240 a 5-px window put the tops
     # of three of five solids 25-32 cm too high), and fewer pixels are weaker evidence
-    grow = max(1.0, s * w / 640)
+    grow = px_scale(s * w)
     window = int(round(settings.window_px * grow)) | 1
     margin = int(round(settings.margin_px * grow))
     min_support = int(round(settings.min_support_px * grow**2))

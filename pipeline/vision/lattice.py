@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from pipeline.common.camera import px_scale
 from pipeline.common.projective import normalization_transform
 from pipeline.errors import DegenerateGeometryError
 
@@ -301,7 +302,7 @@ def find_tile_lattice(image: np.ndarray, settings: LatticeSettings) -> Lattice:
     """
     gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
     h, w = gray.shape
-    px = max(1.0, w / 640.0)
+    px = px_scale(w)
     s = line_segments(gray, settings.min_segment_frac * np.hypot(w, h))
     need = 2 * settings.min_lines
     if len(s) < need:
