@@ -102,6 +102,7 @@ mosaic:
   jpeg_quality: 95
 
 # Non-planar objects and the world map (seed 000 §3).
+# Pixel sizes are at 640 wide and grow with larger images.
 objects:
   refine: true
   align_tolerance_px: 1    # misalignment the difference forgives (0 = plain difference)
@@ -120,6 +121,7 @@ objects:
   hue_tol_deg: 15.0        # hue around a colour that grows its region (one object's parts: <= 8.6 deg apart)
   merge_hue_deg: 15.0      # parts this close in hue that touch are one object (touching objects: >= 50 deg)
   merge_gap_px: 3          # "touch": regions within this many pixels
+  max_width_px: 1280       # larger views are shrunk to this width for the clean-up and the blobs
   parallax_step_m: 0.005   # spacing of the samples on a solid's true surface (parallax.png, truth only)
   min_overlap_fraction: 0.05
   world: clicks            # or board: the world frame from check_ext.jpg's board (no floor6_world.csv needed)

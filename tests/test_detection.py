@@ -495,3 +495,61 @@ def test_image_footprint_maps_back_onto_the_image_border():
     top = back[:, 1].min()
     assert np.all((on_edge < 1e-6) | (np.abs(back[:, 1] - top) < 1e-6))
     assert 0 <= top < 479.5
+
+
+def test_grown_settings_keep_640_and_scale_lengths_and_areas():
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import AREA_SETTINGS, LENGTH_SETTINGS, grown_settings
+
+    base = ObjectsConfig().detection_settings()
+    base.pop("max_width_px")
+    assert grown_settings(base, 1.0) == base
+    grown = grown_settings(base, 2.0)
+    assert all(grown[k] == 2 * base[k] for k in LENGTH_SETTINGS)
+    assert all(grown[k] == 4 * base[k] for k in AREA_SETTINGS)
+    assert grown["median_ksize"] == 5 and grown_settings(base, 3.0)["median_ksize"] == 7
+    assert grown["threshold"] == base["threshold"] and grown["hue_tol_deg"] == base["hue_tol_deg"]
+
+
+@pytest.fixture(scope="module")
+def seed0_640():
+    return _render_floore(0)
+
+
+@pytest.mark.parametrize("scale", [2, 3])
+def test_larger_photographs_find_the_same_objects(seed0_640, scale):
+    """The default world's floor6 and floor7 enlarged 2x (1280 wide: the clean-up's pixel sizes
+    grow) and 3x (1920 wide: also shrunk to the 1280-px working width): every solid found once,
+    nothing else, each contact within the 640-px goal of 2 cm of its true footprint (the
+    renderer's), and positions given in the enlarged views' pixels (the true masks enlarged
+    with them)."""
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import detect_objects, score_objects
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    h, w = imgs["floor6"].shape[:2]
+    big = {v: cv2.resize(imgs[v], (w * scale, h * scale), interpolation=cv2.INTER_CUBIC) for v in ("floor6", "floor7")}
+
+    def up(p):  # a 640-px pixel position in the enlarged view (pixel centres at integers)
+        return scale * (np.asarray(p, float) + 0.5) - 0.5
+
+    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
+    H = estimate_homography(up(pairs[:, :2]), up(pairs[:, 2:]), refine=True).H
+    Hw = estimate_homography(up(world[:, :2]), world[:, 2:], refine=True).H
+    det = detect_objects(big["floor6"], big["floor7"], H, Hw, **ObjectsConfig().detection_settings())
+    assert det.labels.shape == big["floor6"].shape[:2] and det.binary.shape == det.labels.shape
+    rows, cols = np.arange(h * scale) // scale, np.arange(w * scale) // scale
+    masks = {f"floor6/{o}": m[rows[:, None], cols[None, :]] for o, m in scene.masks["floor6"].items()}
+    m = score_objects(det.blobs, det.labels, Hw, scene.truth, masks)
+    assert m["false_blobs"] == 0
+    for name, o in m["objects"].items():
+        assert o["n_entries"] == (1 if o["solid"] else 0), (name, o["n_entries"])
+        if o["solid"]:
+            assert o["contact_world_error_m"] < 0.02, (name, o["contact_world_error_m"])
+    for b in det.blobs:  # each record describes its own region of the label image
+        region = det.labels == b.label
+        assert b.area_px == np.count_nonzero(region)
+        r, c = np.nonzero(region)
+        assert b.bbox == (r.min(), c.min(), r.max() + 1, c.max() + 1)
+        assert abs(b.centroid[0] - c.mean()) < scale and abs(b.centroid[1] - r.mean()) < scale

@@ -57,6 +57,33 @@ def test_gain_compensation_recovers_an_exposure_change(photo):
     np.testing.assert_allclose(gain, 1 / 0.8, rtol=0.02)
 
 
+def test_table_conversions_equal_the_transfer_curve(rng):
+    """The 8-bit tables give what the sRGB curve gives pixel by pixel (an identity)."""
+    from pipeline.common.colour import linear_to_srgb, srgb8_to_linear, srgb_to_linear
+
+    img = rng.integers(0, 256, size=(40, 50, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(srgb8_to_linear(img), srgb_to_linear(img / 255.0))
+    gain = np.array([0.7, 1.0, 1.6])
+    direct = np.clip(np.rint(linear_to_srgb(srgb_to_linear(img / 255.0) * gain) * 255), 0, 255).astype(np.uint8)
+    np.testing.assert_array_equal(apply_gain(img, gain), direct)
+    with pytest.raises(TypeError, match="8-bit"):
+        srgb8_to_linear(img.astype(np.float32))
+
+
+def test_feather_bands_equal_the_whole_canvas_formula(rng):
+    """Blending a canvas taller than one band of rows gives the whole-canvas weighted mean."""
+    from pipeline.vision.mosaic import _BAND_ROWS, blend, feather_weights
+
+    h, w = 2 * _BAND_ROWS + 37, 90
+    w1, w2 = (rng.integers(0, 256, size=(h, w, 3), dtype=np.uint8) for _ in range(2))
+    m1, m2 = np.zeros((h, w), bool), np.zeros((h, w), bool)
+    m1[:, :60], m2[40:, 30:] = True, True
+    d1, d2 = (feather_weights(m).astype(np.float64) for m in (m1, m2))
+    a = np.divide(d1, d1 + d2, out=np.zeros_like(d1), where=d1 + d2 > 0)[..., None]
+    whole = np.clip(np.rint(a * w1 + (1 - a) * w2), 0, 255).astype(np.uint8)
+    np.testing.assert_array_equal(blend(w1, m1, w2, m2, "feather"), whole)
+
+
 def test_feather_is_a_ramp_across_the_overlap():
     a = np.full((10, 100, 3), 200, np.uint8)
     b = np.full((10, 100, 3), 100, np.uint8)

@@ -90,6 +90,10 @@ class ObjectsConfig(Section):
     merge_hue_deg: float = Field(15.0, gt=0.0, le=90.0)
     #: "touch": the regions come within this many pixels of each other
     merge_gap_px: int = Field(3, ge=0, le=100)
+    #: larger views are shrunk to this width for the clean-up, the blobs and the colour regions
+    #: (the pixel sizes above are stated for 640 wide and grow with the working width); the
+    #: warps, the difference and every position stay at the photographs' own size
+    max_width_px: int = Field(1280, ge=64, le=20000)
     #: spacing (m) of the samples on a solid's true surface for the parallax figure (truth only)
     parallax_step_m: float = Field(0.005, gt=0.0, le=0.1)
     #: the two views must overlap on at least this fraction of floor6 under the homography
@@ -422,7 +426,7 @@ def _parallax(img6, det, truth, masks, cfg):
             for o in truth["objects"] if o["solid"]
         ]  # fmt: skip
         return samples, None, "truth"
-    mag = measured_displacement(img6, det.warp_7_to_6, det.overlap)
+    mag = measured_displacement(img6, det.warp_7_to_6, det.overlap, max_width_px=cfg.max_width_px)
     overlay = np.where(det.labels > 0, mag, 0.0)
     samples = []
     for k in range(len(det.blobs)):

@@ -35,6 +35,7 @@ from scipy import ndimage
 from skimage.measure import label, regionprops
 from skimage.morphology import disk, remove_small_objects
 
+from pipeline.common.camera import px_scale
 from pipeline.common.projective import apply_homography, rms
 from pipeline.errors import DegenerateGeometryError
 from pipeline.vision.warp import Canvas, warp_to_canvas
@@ -431,6 +432,8 @@ class ObjectDetection:
     groups: list = dataclasses.field(default_factory=list)
     #: raw blobs dropped as ghosts (only the other view's misplaced image of an object)
     ghosts: list = dataclasses.field(default_factory=list)
+    #: working pixels per input pixel of ``raw_blobs`` and ``raw_labels`` (:func:`detect_objects`)
+    work_scale: float = 1.0
 
 
 def object_entries(
@@ -473,7 +476,95 @@ def object_entries(
     return out, entries, kept
 
 
+#: the pixel sizes of :func:`detect_objects` that are lengths, and those that are areas: both
+#: stated for a 640-pixel-wide image and grown with the working image
+LENGTH_SETTINGS = ("align_tolerance_px", "open_radius", "close_radius", "border_px", "contact_band_px",
+                   "contact_max_extend_px", "merge_gap_px")  # fmt: skip
+AREA_SETTINGS = ("min_area_px", "min_seed_px")
+
+
+def grown_settings(settings: dict, grow: float) -> dict:
+    """``settings`` of :func:`detect_objects` for a working image ``grow`` times as wide as the
+    640 pixels they are stated for: lengths times ``grow``, areas times ``grow ** 2``, the
+    median aperture kept odd; the rest (thresholds, colours, angles) unchanged."""
+    out = dict(settings)
+    for key in LENGTH_SETTINGS:
+        out[key] = int(round(settings[key] * grow))
+    for key in AREA_SETTINGS:
+        out[key] = int(round(settings[key] * grow**2))
+    out["median_ksize"] = 2 * int(round((settings["median_ksize"] - 1) / 2 * grow)) + 1
+    return out
+
+
+def _pixel_map(size: int, work: int) -> np.ndarray:
+    """For each of ``size`` input pixels along an axis, the nearest of the ``work`` working
+    pixels (pixel centres at integers: input ``x`` is working ``(x + 0.5) work / size - 0.5``)."""
+    return np.clip(np.floor((np.arange(size) + 0.5) * work / size).astype(np.intp), 0, work - 1)
+
+
+def _to_input(region: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """A working-resolution image ``region`` at the input resolution (nearest pixel)."""
+    return region[rows[:, None], cols[None, :]]
+
+
 def detect_objects(
+    img6: np.ndarray,
+    img7: np.ndarray,
+    H_7_from_6: np.ndarray,
+    H_world_from_6: np.ndarray,
+    *,
+    max_width_px: int,
+    **settings,
+) -> ObjectDetection:
+    """Seed 000 §3 end to end (:func:`detect_objects_at`), on views shrunk (area averaging) to
+    at most ``max_width_px`` wide, with the pixel sizes of ``settings`` (stated for 640 wide,
+    :func:`grown_settings`) grown with the working width. Larger photographs cost the clean-up,
+    the blobs and the colour growing no more than one of ``max_width_px``, and an object covers
+    the same number of working pixels whatever the camera's resolution, so one set of sizes
+    serves all.
+
+    Everything returned is in the input views' pixels: the warps and the difference are
+    computed at full size, the masks and labels are brought back by nearest pixel, the
+    objects' centroids and contacts by the scale; only ``raw_blobs`` and ``raw_labels``, which
+    are counted, stay in working pixels (``work_scale`` working pixels per input pixel)."""
+    h, w = img6.shape[:2]
+    ww = min(w, max_width_px)
+    hw = max(1, int(round(h * ww / w)))
+    grown = grown_settings(settings, px_scale(ww))
+    if ww == w:
+        return detect_objects_at(img6, img7, H_7_from_6, H_world_from_6, **grown)
+    sx, sy = ww / w, hw / h
+    # input pixel (x, y) -> working pixel: ((x + 0.5) sx - 0.5, (y + 0.5) sy - 0.5)
+    S = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+    S_inv = np.linalg.inv(S)
+    small6, small7 = (cv2.resize(im, (ww, hw), interpolation=cv2.INTER_AREA) for im in (img6, img7))
+    work = detect_objects_at(small6, small7, S @ H_7_from_6 @ S_inv, H_world_from_6 @ S_inv, **grown)
+    rows, cols = _pixel_map(h, hw), _pixel_map(w, ww)
+    labels = _to_input(work.labels, rows, cols)
+    areas = np.bincount(labels.ravel(), minlength=len(work.blobs) + 1)
+    slices = ndimage.find_objects(labels, max_label=len(work.blobs))
+
+    def full(pt):
+        return tuple(float(v) for v in apply_homography(S_inv, [pt])[0])
+
+    blobs = [
+        Blob(label=b.label, area_px=int(areas[b.label]), centroid=full(b.centroid), contact=full(b.contact),
+             bbox=(sl[0].start, sl[1].start, sl[0].stop, sl[1].stop))
+        for b, sl in zip(work.blobs, slices)
+    ]  # fmt: skip
+    warp_6_to_7, _ = warp_into(img6, H_7_from_6, img7.shape)
+    warp_7_to_6, _ = warp_into(img7, np.linalg.inv(H_7_from_6), img6.shape)
+    diff, overlap = detect_non_planar_objects(img7, img6, np.linalg.inv(H_7_from_6))
+    contacts = np.array([b.contact for b in blobs]).reshape(-1, 2)
+    return ObjectDetection(
+        warp_6_to_7, warp_7_to_6, diff, overlap, _to_input(work.binary, rows, cols), labels, blobs,
+        stats_matrix(blobs, H_world_from_6), contacts,
+        apply_homography(H_world_from_6, contacts) if len(blobs) else np.zeros((0, 2)),
+        raw_blobs=work.raw_blobs, raw_labels=work.raw_labels, groups=work.groups, ghosts=work.ghosts, work_scale=sx,
+    )  # fmt: skip
+
+
+def detect_objects_at(
     img6: np.ndarray,
     img7: np.ndarray,
     H_7_from_6: np.ndarray,
@@ -497,8 +588,8 @@ def detect_objects(
     merge_hue_deg: float = 15.0,
     merge_gap_px: int = 3,
 ) -> ObjectDetection:
-    """Seed 000 §3 end to end: warp each view into the other by the floor homography, the
-    difference in floor6's frame, its clean-up, the blobs, the blobs of one object merged into
+    """Seed 000 §3 end to end at the views' own resolution, every pixel size as given: warp each
+    view into the other by the floor homography, the difference in floor6's frame, its clean-up, the blobs, the blobs of one object merged into
     one entry, each object's centroid and ground-contact point, and both in the world frame
     (``H_world_from_6``, metres).
 
@@ -587,15 +678,24 @@ def score_floor_homography(H: np.ndarray, H_true: np.ndarray, shape, step: int =
     return rms(np.linalg.norm(apply_homography(H, grid) - apply_homography(H_true, grid), axis=1))
 
 
-def measured_displacement(img: np.ndarray, warped: np.ndarray, overlap: np.ndarray) -> np.ndarray:
+def measured_displacement(img: np.ndarray, warped: np.ndarray, overlap: np.ndarray, *, max_width_px: int) -> np.ndarray:
     """Per pixel of ``img``, how far (px) its content lies in ``warped`` (the other view warped
     into ``img``'s frame by the floor homography): the magnitude of Farneback's dense optical
     flow (OpenCV; 5 pyramid levels, 21-px windows, so displacements of tens of pixels are
-    followed). Zero on the floor under a good homography, the residual parallax on objects;
-    0 outside ``overlap``. Without a scene's truth this is the parallax the figure shows."""
+    followed), computed on the views shrunk to at most ``max_width_px`` wide and given in
+    ``img``'s pixels. Zero on the floor under a good homography, the residual parallax on
+    objects; 0 outside ``overlap``. Without a scene's truth this is the parallax the figure
+    shows."""
     g1 = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
     g2 = cv2.cvtColor(warped, cv2.COLOR_RGB2GRAY) if warped.ndim == 3 else warped
+    h, w = g1.shape
+    ww = min(w, max_width_px)
+    if ww < w:
+        size = (ww, max(1, int(round(h * ww / w))))
+        g1, g2 = (cv2.resize(g, size, interpolation=cv2.INTER_AREA) for g in (g1, g2))
     flow = cv2.calcOpticalFlowFarneback(g1, g2, None, 0.5, 5, 21, 3, 7, 1.5, 0)
     mag = np.linalg.norm(flow, axis=2)
+    if ww < w:
+        mag = cv2.resize(mag * (w / ww), (w, h), interpolation=cv2.INTER_LINEAR)
     mag[~overlap] = 0.0
     return mag

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from pipeline.common.colour import linear_to_srgb, srgb_to_linear
+from pipeline.common.colour import linear_to_srgb, srgb8_to_linear
 from pipeline.common.projective import apply_homography, rms
 from pipeline.errors import DegenerateGeometryError
 from pipeline.vision.geometry import estimate_homography
@@ -52,21 +52,31 @@ def overlap_gain(img1: np.ndarray, m1: np.ndarray, img2: np.ndarray, m2: np.ndar
     both = m1 & m2
     if both.sum() < 100:
         return np.ones(3)
-    a = srgb_to_linear(img1[both] / 255.0).mean(axis=0)
-    b = srgb_to_linear(img2[both] / 255.0).mean(axis=0)
-    return a / np.maximum(b, 1e-6)
+    linear = srgb8_to_linear(np.arange(256, dtype=np.uint8))
+
+    def mean_linear(img):  # from each channel's histogram over the overlap: no per-pixel copies
+        return np.array([np.bincount(img[..., c][both], minlength=256) @ linear for c in range(img.shape[2])]) / both.sum()
+
+    return mean_linear(img1) / np.maximum(mean_linear(img2), 1e-6)
 
 
 def apply_gain(img: np.ndarray, gain: np.ndarray) -> np.ndarray:
-    lin = srgb_to_linear(img / 255.0) * gain
-    return np.clip(np.rint(linear_to_srgb(lin) * 255), 0, 255).astype(np.uint8)
+    """An 8-bit RGB image with each channel's linear intensity times ``gain``, back in sRGB
+    (clipped): one 256-entry table per channel, computed from the transfer curve."""
+    levels = np.clip(np.rint(linear_to_srgb(srgb8_to_linear(np.arange(256, dtype=np.uint8))[:, None] * gain) * 255), 0, 255)
+    table = levels.astype(np.uint8)
+    return np.stack([table[img[..., c], c] for c in range(img.shape[2])], axis=-1)
+
+
+#: canvas rows blended at a time
+_BAND_ROWS = 256
 
 
 def feather_weights(mask: np.ndarray) -> np.ndarray:
     """Distance of each valid pixel to the nearest invalid one or to the canvas edge (the
-    feathering weight), float64."""
+    feathering weight), float32."""
     padded = cv2.copyMakeBorder(mask.astype(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
-    return cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1].astype(np.float64)
+    return cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1]
 
 
 def blend(w1: np.ndarray, m1: np.ndarray, w2: np.ndarray, m2: np.ndarray, mode: str, bands: int = 5) -> np.ndarray:
@@ -84,10 +94,16 @@ def blend(w1: np.ndarray, m1: np.ndarray, w2: np.ndarray, m2: np.ndarray, mode: 
         return out
     if mode == "feather":
         d1, d2 = feather_weights(m1), feather_weights(m2)
-        tot = d1 + d2
-        a = np.divide(d1, tot, out=np.zeros_like(tot), where=tot > 0)[..., None]
-        out = a * w1.astype(np.float64) + (1 - a) * w2.astype(np.float64)
-        return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+        out = np.empty_like(w1)
+        # band by band: a canvas of two 12-megapixel photographs is 25-45 MP x 3 channels, and
+        # whole-canvas floating-point temporaries would cost gigabytes
+        for r0 in range(0, out.shape[0], _BAND_ROWS):
+            rows = slice(r0, r0 + _BAND_ROWS)
+            tot = d1[rows].astype(np.float64) + d2[rows]
+            a = np.divide(d1[rows], tot, out=np.zeros_like(tot), where=tot > 0)[..., None]
+            band = a * w1[rows] + (1 - a) * w2[rows]
+            out[rows] = np.clip(np.rint(band), 0, 255)
+        return out
     if mode == "multiband":
         # each image owns the pixels nearer its own centre than the other's (a distance-based
         # seam); the Laplacian pyramid spreads the transition over a width that grows with scale

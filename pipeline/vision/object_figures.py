@@ -18,6 +18,24 @@ from matplotlib.patches import Circle, Polygon, Rectangle
 OBJECT_COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 
 
+#: a photograph in a figure is drawn from a copy at most this wide: the figure shows a few
+#: hundred pixels across, and matplotlib resamples the whole array it is given on every draw
+FIGURE_MAX_WIDTH_PX = 1280
+
+
+def _for_figure(image: np.ndarray, *, nearest: bool = False) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+    """``image`` shrunk to at most :data:`FIGURE_MAX_WIDTH_PX` wide (area averaging, or the
+    nearest pixel for values that must not mix), and the ``imshow`` extent that keeps the
+    axes in the full image's pixel coordinates (centres at integers)."""
+    import cv2
+
+    h, w = image.shape[:2]
+    if w > FIGURE_MAX_WIDTH_PX:
+        size = (FIGURE_MAX_WIDTH_PX, max(1, int(round(h * FIGURE_MAX_WIDTH_PX / w))))
+        image = cv2.resize(image, size, interpolation=cv2.INTER_NEAREST if nearest else cv2.INTER_AREA)
+    return image, (-0.5, w - 0.5, h - 0.5, -0.5)
+
+
 def _rgb(fig: Figure) -> np.ndarray:
     canvas = FigureCanvasAgg(fig)
     canvas.draw()
@@ -159,11 +177,12 @@ def parallax_figure(
     with_height = source == "truth" and any("height_m" in s for s in samples)
     fig = Figure(figsize=(11.0, 4.6) if with_height else (7.0, 5.0), dpi=100)
     ax = fig.add_axes([0.02, 0.1, 0.55, 0.8] if with_height else [0.03, 0.08, 0.8, 0.84])
-    ax.imshow((0.45 * image + 0.55 * 128).astype(np.uint8))
+    photo, extent = _for_figure((0.45 * image + 0.55 * 128).astype(np.uint8))
+    ax.imshow(photo, extent=extent)
     vmax = max([float(np.max(s["parallax_px"])) for s in samples if len(s["parallax_px"])] + [1.0])
     if overlay is not None:
-        shown = np.ma.masked_less_equal(overlay, 0)
-        art = ax.imshow(shown, cmap="magma", vmin=0, vmax=vmax, alpha=0.9)
+        shown, extent = _for_figure(overlay.astype(np.float32), nearest=True)
+        art = ax.imshow(np.ma.masked_less_equal(shown, 0), cmap="magma", vmin=0, vmax=vmax, alpha=0.9, extent=extent)
     else:
         art = None
         for s in samples:
