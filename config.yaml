@@ -163,6 +163,7 @@ calibration:
   winx: 5                          # the toolbox's sub-pixel window (seed: winx = winy = 5)
   winy: 5
   detector: sb                     # sb (sector-based) or classic
+  max_width_px: 1280               # boards are looked for at most this wide, refined at full size
   distortion_model: k1k2p1p2k3
   corner_order: marker             # corner 1 beside the board's red dot (check_convention.jpg)
   min_views: 3

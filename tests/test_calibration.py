@@ -679,3 +679,23 @@ def test_cross_validation_ratio_stays_within_the_tolerance_under_the_noise_model
     assert 0.75 <= np.sqrt(np.mean(ratios**2)) <= 1.25, np.sqrt(np.mean(ratios**2, axis=0))
     within = np.all(ratios <= tol, axis=1)
     assert np.count_nonzero(within) >= 96, np.round(ratios, 2)
+
+
+def test_a_board_looked_for_in_a_shrunk_copy_is_refined_to_the_full_size_corners():
+    """OpenCV's sample photographs enlarged 3x (1920 wide): the board found in a copy shrunk
+    to 1280 wide and refined in the full view gives the corners the search at full size gives
+    (OpenCV's detector and cornerSubPix on the full view), in the full view's pixels."""
+    from tests.conftest import shared_data
+
+    from pipeline.vision.calibration import find_corners
+
+    compared = 0
+    for f in sorted(shared_data("opencv_chessboard").glob("left*.jpg"))[1:4]:
+        gray = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
+        big = cv2.resize(gray, None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC)
+        full = find_corners(big, (9, 6), (11, 11), "sb")
+        shrunk = find_corners(big, (9, 6), (11, 11), "sb", max_width_px=1280)
+        assert full is not None and shrunk is not None, f.name
+        assert np.abs(full - shrunk).max() < 0.01, f.name
+        compared += 1
+    assert compared == 3

@@ -54,6 +54,9 @@ class CalibrationConfig(Section):
     #: ``sb``: OpenCV's sector-based detector (sub-pixel from the start); ``classic``: the
     #: quad-based one, several pixels off on small or strongly tilted boards
     detector: Literal["sb", "classic"] = "sb"
+    #: boards are looked for in a copy of each view shrunk to this width (the detectors' time
+    #: grows with the pixels); the corners are then refined in the full view
+    max_width_px: int = Field(1280, ge=64, le=20000)
     distortion_model: Literal["none", "k1k2", "k1k2p1p2", "k1k2p1p2k3"] = "k1k2p1p2k3"
     #: corner order of the extrinsics view: ``marker``: corner 1 is the grid corner beside the
     #: board's red dot (needed when the pattern is symmetric under a half turn); ``opencv``:
@@ -202,9 +205,11 @@ def detect(path: Path, cfg: CalibrationConfig, *, fix_corner_1: bool = False, si
         check_image_size((gray.shape[1], gray.shape[0]), size, str(path))
     inner = (cfg.squares_x - 1, cfg.squares_y - 1)
     if not (fix_corner_1 and cfg.corner_order == "marker"):
-        return gray, board_corners(gray, inner, (cfg.winx, cfg.winy), cfg.detector)
+        return gray, board_corners(gray, inner, (cfg.winx, cfg.winy), cfg.detector, max_width_px=cfg.max_width_px)
     img = io.read_image(path)  # the red marker needs colour
-    return img, board_corners(img, inner, (cfg.winx, cfg.winy), cfg.detector, marker_order=True, source=str(path))
+    return img, board_corners(
+        img, inner, (cfg.winx, cfg.winy), cfg.detector, marker_order=True, source=str(path), max_width_px=cfg.max_width_px
+    )
 
 
 class Fit(NamedTuple):
@@ -284,7 +289,7 @@ def _board_hint(files: list[Path], cfg: CalibrationConfig, n_found: int) -> str:
 
     given = (cfg.squares_x, cfg.squares_y)
     sizes = nearby_board_sizes(given, MIN_SQUARES)
-    counts = count_boards((io.read_image(f, color=False) for f in files), sizes, cfg.detector)
+    counts = count_boards((io.read_image(f, color=False) for f in files), sizes, cfg.detector, max_width_px=cfg.max_width_px)
     hint = board_size_hint(given, n_found, counts, len(files))
     return f"; {hint}" if hint else ""
 

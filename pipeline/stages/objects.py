@@ -124,7 +124,7 @@ class ObjectsConfig(Section):
 
 
 #: the calibration settings that describe the board (objects.world: board finds it with them)
-BOARD_KEYS = ("squares_x", "squares_y", "square_mm", "winx", "winy", "detector", "corner_order")
+BOARD_KEYS = ("squares_x", "squares_y", "square_mm", "winx", "winy", "detector", "corner_order", "max_width_px")
 
 
 def _world_is(kind: str):
@@ -231,7 +231,8 @@ def board_world_points(path, board: dict, shape):
             "needs check_ext taken by floor6's camera from floor6's position"
         )
     inner = (board["squares_x"] - 1, board["squares_y"] - 1)
-    corners = board_corners(img, inner, (board["winx"], board["winy"]), board["detector"], marker_order=True, source=str(path))
+    corners = board_corners(img, inner, (board["winx"], board["winy"]), board["detector"], marker_order=True, source=str(path),
+                            max_width_px=board["max_width_px"])  # fmt: skip
     if corners is None:
         raise InputFileError(
             f"{path}: no board of {board['squares_x']} x {board['squares_y']} squares found (calibration.squares_x, "

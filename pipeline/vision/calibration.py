@@ -36,8 +36,11 @@ class CalibrationError(PipelineError, ValueError):
     order cannot be fixed."""
 
 
-def find_board(gray: np.ndarray, inner: tuple[int, int], detector: str = "sb") -> np.ndarray | None:
-    """OpenCV's board corners ``(nx * ny, 2)`` before refinement, or ``None`` if not found.
+def find_board(gray: np.ndarray, inner: tuple[int, int], detector: str = "sb", *, max_width_px: int | None = None) -> np.ndarray | None:
+    """OpenCV's board corners ``(nx * ny, 2)`` before refinement, or ``None`` if not found,
+    searched for in a copy of ``gray`` shrunk (area averaging) to at most ``max_width_px``
+    wide (``None``: at full size) and given in ``gray``'s pixels: the detectors' time grows
+    with the pixels (1.2 s a view at 12 MP), and :func:`find_corners` refines at full size.
 
     ``detector="sb"``: ``findChessboardCornersSB`` (sector-based); ``"classic"``: the
     quad-based ``findChessboardCorners``. Both find a board of ``nx x ny`` inner corners in
@@ -50,6 +53,12 @@ def find_board(gray: np.ndarray, inner: tuple[int, int], detector: str = "sb") -
     exhaustive, then accuracy flags (also where a flag finds no board at all), and the first
     grid that passes is returned.
     """
+    h, w = gray.shape[:2]
+    if max_width_px is not None and w > max_width_px:
+        size = (max_width_px, max(1, int(round(h * max_width_px / w))))
+        corners = find_board(cv2.resize(gray, size, interpolation=cv2.INTER_AREA), inner, detector)
+        # pixel centres at integers: working x is (x + 0.5) * size / w - 0.5
+        return None if corners is None else ((corners + 0.5) * np.array([w / size[0], h / size[1]]) - 0.5).astype(np.float32)
     if detector == "sb":
         attempts = [
             lambda f=flags: cv2.findChessboardCornersSB(gray, inner, flags=f)
@@ -102,7 +111,7 @@ def is_checkerboard_grid(gray: np.ndarray, corners: np.ndarray, inner: tuple[int
 
 
 def find_corners(
-    gray: np.ndarray, inner: tuple[int, int], win: tuple[int, int], detector: str = "sb"
+    gray: np.ndarray, inner: tuple[int, int], win: tuple[int, int], detector: str = "sb", *, max_width_px: int | None = None
 ) -> np.ndarray | None:
     """Inner corners ``(nx * ny, 2)`` refined to sub-pixel accuracy, or ``None`` if not found.
 
@@ -110,9 +119,10 @@ def find_corners(
     estimates are already sub-pixel; ``"classic"`` the quad-based ``findChessboardCorners``,
     whose estimates can be several pixels off on small or strongly tilted boards (beyond the
     reach of the refinement window). Either way the corners are then refined with
-    ``cornerSubPix`` in the toolbox's ``(2 winx + 1) x (2 winy + 1)`` window.
+    ``cornerSubPix`` in the toolbox's ``(2 winx + 1) x (2 winy + 1)`` window, in the full image
+    (the board is looked for at most ``max_width_px`` wide, :func:`find_board`).
     """
-    corners = find_board(gray, inner, detector)
+    corners = find_board(gray, inner, detector, max_width_px=max_width_px)
     if corners is None:
         return None
     win = subpixel_window(corners, inner, win)
@@ -138,12 +148,12 @@ def subpixel_window(corners: np.ndarray, inner: tuple[int, int], win: tuple[int,
 
 
 def board_corners(image: np.ndarray, inner: tuple[int, int], win: tuple[int, int], detector: str = "sb",
-                  *, marker_order: bool = False, source: str = "") -> np.ndarray | None:
+                  *, marker_order: bool = False, source: str = "", max_width_px: int | None = None) -> np.ndarray | None:
     """A board's inner corners in ``image`` (grey or RGB), refined (:func:`find_corners`);
     with ``marker_order``, re-ordered so that corner 1 is beside the red dot (which needs the
     RGB image). ``None`` when no board is found."""
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-    corners = find_corners(gray, inner, win, detector)
+    corners = find_corners(gray, inner, win, detector, max_width_px=max_width_px)
     if corners is None or not marker_order:
         return corners
     if image.ndim == 2:
@@ -158,8 +168,8 @@ def red_marker(
     """Centroids ``(M, 2)`` of strongly red regions (the board's corner-1 marker), keeping only
     those within ``reach_px`` of the bounding box of ``near`` (the detected corners) when given,
     so that red things elsewhere in the scene are not taken for the marker."""
-    rgb = image.astype(np.float64)
-    red = (rgb[..., 0] > 120) & (rgb[..., 0] > 2.0 * rgb[..., 1]) & (rgb[..., 0] > 2.0 * rgb[..., 2])
+    r, g, b = (image[..., c].astype(np.int16) for c in range(3))  # 2 x 255 fits: no float copy of a photograph
+    red = (r > 120) & (r > 2 * g) & (r > 2 * b)
     n, _, stats, cents = cv2.connectedComponentsWithStats(red.astype(np.uint8))
     keep = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] >= min_area_px]
     if near is not None:
@@ -353,13 +363,13 @@ def nearby_board_sizes(squares: tuple[int, int], min_squares: int = 4) -> list[t
     return [s for s in sizes if min(s) >= min_squares]
 
 
-def count_boards(grays, sizes: list[tuple[int, int]], detector: str) -> dict[tuple[int, int], int]:
+def count_boards(grays, sizes: list[tuple[int, int]], detector: str, *, max_width_px: int | None = None) -> dict[tuple[int, int], int]:
     """How many of the images ``grays`` (an iterable of grey images, read once) show a board of
     each of ``sizes`` (squares), by :func:`find_board`."""
     counts = dict.fromkeys(sizes, 0)
     for gray in grays:
         for s in sizes:
-            counts[s] += find_board(gray, (s[0] - 1, s[1] - 1), detector) is not None
+            counts[s] += find_board(gray, (s[0] - 1, s[1] - 1), detector, max_width_px=max_width_px) is not None
     return counts
 
 
