@@ -14,7 +14,7 @@ from pipeline.common.camera import PinholeCamera, project_points
 from pipeline.common.draw import draw_labelled_points
 from pipeline.render.board import BoardSpec, board_plane, held_pose_in_camera, pose_to_world
 from pipeline.render.floore import RenderedScene, cluttered_scene, floor_scene
-from pipeline.render.raycast import Scene, SensorModel, render_image
+from pipeline.render.raycast import Scene, SensorModel, expose, render_image, render_radiance
 from pipeline.render.world import REFERENCE, FloorWorld
 
 #: The board's face sits this far above the floor (paper on card).
@@ -33,17 +33,26 @@ def render_held_views(
 ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
     """``check1..8``: the board held at the world's poses in front of the camera, the floor
     behind it; the images and each board's true pose (camera from board, metres)."""
+    images, poses, _ = _held_views(seed, camera, tile_size_m, sensor, spec, world)
+    return images, poses
+
+
+def _held_views(seed, camera, tile_size_m, sensor, spec, world):
+    """:func:`render_held_views`, and the light (before the sensor) of ``check1``, which
+    ``check_convention`` shows again with another exposure's noise."""
     floor = floor_scene(tile_size_m, seed, world)
-    images, poses = {}, {}
+    images, poses, first = {}, {}, None
     for k, pose in enumerate(world.held_poses, start=1):
         Rcb, tcb = held_pose_in_camera(spec, pose)
         Rwb, owb = pose_to_world(Rcb, tcb, camera.R, camera.t)
-        img, _ = render_image(
-            _with_board(floor, board_plane(spec, Rwb, owb)), camera, sensor, np.random.default_rng([seed, 3000 + k])
-        )
-        images[f"check{k}"] = img
+        radiance, _ = render_radiance(
+            _with_board(floor, board_plane(spec, Rwb, owb)), camera, sensor.supersample,
+            edge_supersample=sensor.edge_supersample, edge_threshold=sensor.edge_threshold,
+        )  # fmt: skip
+        images[f"check{k}"] = expose(radiance, sensor, np.random.default_rng([seed, 3000 + k]))
         poses[f"check{k}"] = {"R_cam_from_board": Rcb.tolist(), "t_cam_from_board_m": tcb.tolist()}
-    return images, poses
+        first = radiance if first is None else first
+    return images, poses, first
 
 
 def build_checks(
@@ -51,10 +60,7 @@ def build_checks(
     world: FloorWorld = REFERENCE,
 ) -> RenderedScene:
     out = RenderedScene()
-    floor = floor_scene(tile_size_m, seed, world)
-    held, poses = render_held_views(
-        seed=seed, camera=camera, tile_size_m=tile_size_m, sensor=sensor, spec=spec, world=world
-    )
+    held, poses, radiance1 = _held_views(seed, camera, tile_size_m, sensor, spec, world)
     out.images.update(held)
 
     origin = np.array([world.ext_origin_floor[0], world.ext_origin_floor[1], EXT_LIFT_M])
@@ -70,11 +76,10 @@ def build_checks(
     t_cb = camera.R @ origin + camera.t
     poses["check_ext"] = {"R_cam_from_board": R_cb.tolist(), "t_cam_from_board_m": t_cb.tolist()}
 
+    # check1's scene and camera again: the same light, another exposure
     Rcb, tcb = held_pose_in_camera(spec, world.held_poses[0])
     Rwb1, owb1 = pose_to_world(Rcb, tcb, camera.R, camera.t)
-    img, _ = render_image(
-        _with_board(floor, board_plane(spec, Rwb1, owb1)), camera, sensor, np.random.default_rng([seed, 3200])
-    )
+    img = expose(radiance1, sensor, np.random.default_rng([seed, 3200]))
     corners = project_points(camera, spec.object_points() @ Rwb1.T + owb1)
     out.images["check_convention"] = draw_labelled_points(
         img, corners, [str(k + 1) for k in range(len(corners))], color=(255, 60, 60)

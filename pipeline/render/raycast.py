@@ -190,8 +190,9 @@ def shadow_candidates(primitives, light_position, points: np.ndarray) -> list:
     """Per primitive, the surface ``points`` whose shadow rays may hit it. Seen from the light,
     everything on the segment from a point to the light projects (centrally, onto the floor
     plane ``z = 0``) to where the point does; so a primitive can shadow only the points whose
-    projection falls in the rectangle bounding its corners' projections. ``None``: test every
-    ray (a primitive reaching the light's height)."""
+    projection falls in the rectangle bounding its corners' projections; an unbounded plane
+    only the points on its far side from the light. ``None``: test every ray (a primitive
+    reaching the light's height)."""
     L = np.asarray(light_position, dtype=np.float64)
 
     def to_floor(P):
@@ -204,6 +205,13 @@ def shadow_candidates(primitives, light_position, points: np.ndarray) -> list:
     out = []
     for prim in primitives:
         c = _corners(prim)
+        if c is None and isinstance(prim, TexturedPlane):
+            # an unbounded plane lies between a point and the light only where they are on
+            # opposite sides of it (a ray leaving the light's side crosses it beyond the light,
+            # which shadows nothing)
+            o, _, _, n = prim._frame()
+            out.append(((points - o) @ n) * float((L - o) @ n) <= 0)
+            continue
         if c is None or np.any(c[:, 2] >= L[2] - 1e-3):
             out.append(None)
             continue
@@ -275,11 +283,19 @@ def _cast(scene: Scene, camera: PinholeCamera, ideal: np.ndarray):
     return shade(scene, np.broadcast_to(camera.center, dirs.shape), dirs, candidates)
 
 
+#: samples cast at a time: few enough that a chunk's arrays stay in the processor's cache (the
+#: default world's ten calibration views render in 17 s, against 24 s in chunks of 164 000)
+CHUNK_SAMPLES = 40_960
+
+
+def _chunk_rows(width: int, samples_per_pixel: int) -> int:
+    return max(1, CHUNK_SAMPLES // (width * samples_per_pixel))
+
+
 def render_radiance(
     scene: Scene,
     camera: PinholeCamera,
     supersample: int = 3,
-    chunk_rows: int = 64,
     *,
     edge_supersample: int = 0,
     edge_threshold: float = 0.02,
@@ -289,6 +305,7 @@ def render_radiance(
     of edge pixels (see :class:`SensorModel`)."""
     w, h = camera.width, camera.height
     offsets = _sample_offsets(supersample)
+    chunk_rows = _chunk_rows(w, len(offsets))
     radiance = np.empty((h, w, 3))
     labels = np.empty((h, w), dtype=np.int64)
     all_ideal = _ideal_samples(camera, supersample)
@@ -351,7 +368,6 @@ def render_plane_by_homography(
     supersample: int = 2,
     illumination: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
     background_srgb: tuple[float, float, float] = (0.36, 0.35, 0.34),
-    chunk_rows: int = 64,
 ) -> np.ndarray:
     """Linear radiance ``(rows, cols, 3)`` of a textured plane seen through a plane homography.
 
@@ -362,6 +378,7 @@ def render_plane_by_homography(
     ``texture(u, v)`` and ``illumination(u, v)`` are evaluated at plane coordinates.
     """
     offsets = _sample_offsets(supersample)
+    chunk_rows = _chunk_rows(width, len(offsets))
     H = np.asarray(H_plane_from_px, dtype=np.float64)
     s0 = np.sign(H[2] @ np.array([(width - 1) / 2, (height - 1) / 2, 1.0]))
     background = srgb_to_linear(background_srgb)
