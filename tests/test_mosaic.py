@@ -70,6 +70,17 @@ def test_table_conversions_equal_the_transfer_curve(rng):
         srgb8_to_linear(img.astype(np.float32))
 
 
+def test_psnr_in_integers_equals_the_floating_point_formula(rng):
+    """PSNR = 10 log10(255^2 / MSE), the MSE over the mask and the channels (the definition)."""
+    a, b = (rng.integers(0, 256, size=(60, 70, 3), dtype=np.uint8) for _ in range(2))
+    mask = rng.random((60, 70)) > 0.4
+    mse = np.mean(((a.astype(float) - b) ** 2).mean(axis=2)[mask])
+    assert psnr(a, b, mask) == pytest.approx(10 * np.log10(255.0**2 / mse), rel=1e-12)
+    assert psnr(a, a) == float("inf") and np.isnan(psnr(a, b, np.zeros((60, 70), bool)))
+    with pytest.raises(TypeError, match="8-bit"):
+        psnr(a.astype(float), b)
+
+
 def test_feather_bands_equal_the_whole_canvas_formula(rng):
     """Blending a canvas taller than one band of rows gives the whole-canvas weighted mean."""
     from pipeline.vision.mosaic import _BAND_ROWS, blend, feather_weights

@@ -22,17 +22,23 @@ def homography_transfer_rms(H_est: np.ndarray, H_true: np.ndarray, pts: np.ndarr
 
 
 def psnr(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> float:
-    """Peak signal-to-noise ratio (dB) of two uint8 images over ``mask`` (all pixels if None)."""
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
-    diff2 = (a - b) ** 2
+    """Peak signal-to-noise ratio (dB) of two uint8 images over ``mask`` (all pixels if None).
+
+    The squared differences are summed exactly in integers (a 12-megapixel pair in floating
+    point would take over half a gigabyte)."""
+    a, b = np.asarray(a), np.asarray(b)
+    if a.dtype != np.uint8 or b.dtype != np.uint8:
+        raise TypeError(f"expected two 8-bit images, got {a.dtype} and {b.dtype}")
+    diff = np.abs(a.astype(np.int16) - b).astype(np.uint16)
+    diff2 = diff * diff  # at most 255 ** 2: fits
+    channels = diff2.shape[2] if diff2.ndim == 3 else 1
     if diff2.ndim == 3:
-        diff2 = diff2.mean(axis=2)
+        diff2 = diff2.sum(axis=2, dtype=np.uint32)
     if mask is not None:
         if not np.any(mask):
             return float("nan")
         diff2 = diff2[mask]
-    mse = float(np.mean(diff2))
+    mse = int(diff2.sum(dtype=np.uint64)) / (diff2.size * channels)
     return float("inf") if mse == 0 else float(10 * np.log10(255.0**2 / mse))
 
 
