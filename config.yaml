@@ -160,7 +160,7 @@ calibration:
   squares_x: 5                     # the seed's board: 5 x 7 squares of 30 mm
   squares_y: 7
   square_mm: 30.0
-  winx: 5                          # the toolbox's sub-pixel window (seed: winx = winy = 5)
+  winx: 5                          # the toolbox's sub-pixel window (seed: winx = winy = 5), at 640 wide
   winy: 5
   detector: sb                     # sb (sector-based) or classic
   max_width_px: 1280               # boards are looked for at most this wide, refined at full size

@@ -699,3 +699,24 @@ def test_a_board_looked_for_in_a_shrunk_copy_is_refined_to_the_full_size_corners
         assert np.abs(full - shrunk).max() < 0.01, f.name
         compared += 1
     assert compared == 3
+
+
+def test_the_subpixel_window_grows_with_the_photograph():
+    """OpenCV's sample photographs enlarged 4x (2560 wide): with the toolbox's 5-px window
+    stated for 640 wide and grown to 20 px, the corners, brought back to 640 px, are those
+    found in the photographs themselves (OpenCV's detector and cornerSubPix at 640) within
+    0.15 px RMS; a 5-px window on the enlarged views misses by 0.4-0.7 px."""
+    from tests.conftest import shared_data
+
+    from pipeline.vision.calibration import find_corners
+
+    compared = 0
+    for f in sorted(shared_data("opencv_chessboard").glob("left*.jpg"))[1:6]:
+        gray = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
+        own = find_corners(gray, (9, 6), (5, 5), "sb")
+        big = find_corners(cv2.resize(gray, None, fx=4, fy=4, interpolation=cv2.INTER_CUBIC), (9, 6), (5, 5), "sb", max_width_px=1280)
+        assert own is not None and big is not None, f.name
+        back = (big + 0.5) / 4 - 0.5
+        assert np.sqrt(((back - own) ** 2).sum(axis=1).mean()) < 0.15, f.name
+        compared += 1
+    assert compared == 5

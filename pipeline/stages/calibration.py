@@ -48,7 +48,8 @@ class CalibrationConfig(Section):
     squares_x: int = Field(5, ge=MIN_SQUARES, le=100)
     squares_y: int = Field(7, ge=MIN_SQUARES, le=100)
     square_mm: float = Field(30.0, gt=0.0, le=10000.0)
-    #: the toolbox's sub-pixel window half-size (seed: winx = winy = 5)
+    #: the toolbox's sub-pixel window half-size (seed: winx = winy = 5), for a 640-px-wide
+    #: image; it grows with wider ones
     winx: int = Field(5, ge=1, le=50)
     winy: int = Field(5, ge=1, le=50)
     #: ``sb``: OpenCV's sector-based detector (sub-pixel from the start); ``classic``: the

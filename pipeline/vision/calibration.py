@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from pipeline.common.camera import px_scale as width_scale
 from pipeline.errors import PipelineError
 
 DISTORTION_FLAGS = {
@@ -120,12 +121,17 @@ def find_corners(
     whose estimates can be several pixels off on small or strongly tilted boards (beyond the
     reach of the refinement window). Either way the corners are then refined with
     ``cornerSubPix`` in the toolbox's ``(2 winx + 1) x (2 winy + 1)`` window, in the full image
-    (the board is looked for at most ``max_width_px`` wide, :func:`find_board`).
+    (the board is looked for at most ``max_width_px`` wide, :func:`find_board`). ``win`` is
+    stated for a 640-pixel-wide image, as the toolbox's images are, and grows with wider ones
+    (:func:`~pipeline.common.camera.px_scale`): a corner's blur spans more pixels there (the
+    default world's calibration views enlarged to 3840 x 2880 fit with 2.2 px RMS in a 5-px
+    window, 1.0 px in a 30-px one: 0.16 px at 640 wide, as the views themselves fit).
     """
     corners = find_board(gray, inner, detector, max_width_px=max_width_px)
     if corners is None:
         return None
-    win = subpixel_window(corners, inner, win)
+    grow = width_scale(gray.shape[1])
+    win = subpixel_window(corners, inner, (int(round(win[0] * grow)), int(round(win[1] * grow))))
     corners = corners.reshape(-1, 1, 2)
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
     refined = cv2.cornerSubPix(gray, corners, win, (-1, -1), criteria)
