@@ -681,22 +681,21 @@ def test_cross_validation_ratio_stays_within_the_tolerance_under_the_noise_model
     assert np.count_nonzero(within) >= 96, np.round(ratios, 2)
 
 
-def test_a_board_looked_for_in_a_shrunk_copy_is_refined_to_the_full_size_corners():
-    """OpenCV's sample photographs enlarged 3x (1920 wide): the board found in a copy shrunk
-    to 1280 wide and refined in the full view gives the corners the search at full size gives
-    (OpenCV's detector and cornerSubPix on the full view), in the full view's pixels."""
+def test_a_board_found_in_a_shrunk_copy_is_given_in_the_full_views_pixels():
+    """OpenCV's sample photographs enlarged 2x by repeating each pixel, shrunk back to 640 wide
+    by area averaging, are the photographs exactly: the board found in the shrunk copy must be
+    the board found in the photograph, at ``2 x + 0.5`` (pixel centres at integers)."""
     from tests.conftest import shared_data
 
-    from pipeline.vision.calibration import find_corners
+    from pipeline.vision.calibration import find_board
 
     compared = 0
     for f in sorted(shared_data("opencv_chessboard").glob("left*.jpg"))[1:4]:
         gray = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
-        big = cv2.resize(gray, None, fx=3, fy=3, interpolation=cv2.INTER_CUBIC)
-        full = find_corners(big, (9, 6), (11, 11), "sb")
-        shrunk = find_corners(big, (9, 6), (11, 11), "sb", max_width_px=1280)
-        assert full is not None and shrunk is not None, f.name
-        assert np.abs(full - shrunk).max() < 0.01, f.name
+        big = np.repeat(np.repeat(gray, 2, axis=0), 2, axis=1)
+        own, shrunk = find_board(gray, (9, 6)), find_board(big, (9, 6), max_width_px=640)
+        assert own is not None and shrunk is not None, f.name
+        np.testing.assert_allclose(shrunk, 2 * own + 0.5, atol=1e-4)
         compared += 1
     assert compared == 3
 

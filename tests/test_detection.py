@@ -553,3 +553,34 @@ def test_larger_photographs_find_the_same_objects(seed0_640, scale):
         r, c = np.nonzero(region)
         assert b.bbox == (r.min(), c.min(), r.max() + 1, c.max() + 1)
         assert abs(b.centroid[0] - c.mean()) < scale and abs(b.centroid[1] - r.mean()) < scale
+
+
+def test_a_view_shrunk_to_its_own_pixels_gives_its_own_objects_in_the_larger_pixels(seed0_640):
+    """The default world's views enlarged 2x by repeating each pixel, then shrunk back to 640
+    wide by area averaging, are the 640-px views exactly; so the enlarged run must return the
+    640-px run's objects in the larger pixels (the mapping's identities: labels repeated,
+    areas x4, boxes x2, centroids and contacts at 2 c + 0.5, the contact's row the region's
+    bottom one)."""
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import detect_objects
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
+    H = estimate_homography(pairs[:, :2], pairs[:, 2:], refine=True).H
+    Hw = estimate_homography(world[:, :2], world[:, 2:], refine=True).H
+    U = np.array([[2.0, 0, 0.5], [0, 2.0, 0.5], [0, 0, 1]])  # 640-px pixel -> enlarged pixel
+    cfg = {**ObjectsConfig().detection_settings(), "max_width_px": 640}
+    small = detect_objects(imgs["floor6"], imgs["floor7"], H, Hw, **cfg)
+    big = {v: np.repeat(np.repeat(imgs[v], 2, axis=0), 2, axis=1) for v in ("floor6", "floor7")}
+    large = detect_objects(big["floor6"], big["floor7"], U @ H @ np.linalg.inv(U), Hw @ np.linalg.inv(U), **cfg)
+    assert large.work_scale == 0.5 and len(large.blobs) == len(small.blobs) == 5
+    np.testing.assert_array_equal(large.labels, np.repeat(np.repeat(small.labels, 2, axis=0), 2, axis=1))
+    for a, b in zip(small.blobs, large.blobs):
+        assert b.area_px == 4 * a.area_px and b.bbox == tuple(2 * v for v in a.bbox)
+        np.testing.assert_allclose(b.centroid, 2 * np.asarray(a.centroid) + 0.5, atol=1e-9)
+        assert b.contact[1] == 2 * a.contact[1] + 1 == b.bbox[2] - 1
+        assert b.contact[0] == pytest.approx(2 * a.contact[0] + 0.5, abs=1e-9)
+    # the bottom row's centre in the larger pixels lies a quarter of a 640-px pixel lower (at
+    # most 3 mm on the floor here)
+    np.testing.assert_allclose(large.contacts_world, small.contacts_world, atol=0.004)

@@ -236,6 +236,26 @@ def test_culling_gives_the_same_image_as_testing_every_ray(monkeypatch):
     assert (culled[0][1] > 0).any() and (culled[1][1] > 0).any()  # objects and the board are in view
 
 
+def test_chunks_of_rays_do_not_change_the_image(monkeypatch):
+    """Rays are cast a chunk at a time; the image does not depend on where the chunks end (a
+    generated room's cluttered view in one chunk and in chunks of 7 rows: every ray and edge
+    pixel is its own; the lens undistortion stops at a tolerance of 1e-15 per chunk, so the
+    radiance may differ in the last digits, the labels not at all)."""
+    from pipeline.render import raycast
+    from pipeline.render.floore import cluttered_scene
+
+    w, h, f = 120, 90, 460.0 * 120 / 640
+    world = generate_world(5, width=w, height=h, focal_px=f, dist=DIST)
+    cam = world.camera("floor6", w, h, f, DIST)
+    scene = cluttered_scene(0.31, 5, world)
+    whole, lab = raycast.render_radiance(scene, cam, 2, edge_supersample=4)
+    monkeypatch.setattr(raycast, "CHUNK_SAMPLES", 7 * w * 4)
+    assert raycast._chunk_rows(w, 4) == 7
+    rad, lab7 = raycast.render_radiance(scene, cam, 2, edge_supersample=4)
+    np.testing.assert_allclose(rad, whole, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(lab7, lab)
+
+
 def test_a_board_frame_needs_the_marker_order():
     """objects.world: board with calibration.corner_order: opencv is refused, naming both keys:
     without the red dot the board's frame may be half-turned."""

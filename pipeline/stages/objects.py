@@ -90,10 +90,12 @@ class ObjectsConfig(Section):
     merge_hue_deg: float = Field(15.0, gt=0.0, le=90.0)
     #: "touch": the regions come within this many pixels of each other
     merge_gap_px: int = Field(3, ge=0, le=100)
-    #: larger views are shrunk to this width for the clean-up, the blobs and the colour regions
-    #: (the pixel sizes above are stated for 640 wide and grow with the working width); the
-    #: warps, the difference and every position stay at the photographs' own size
-    max_width_px: int = Field(1280, ge=64, le=20000)
+    #: larger views are shrunk to this width for the clean-up, the blobs and the colour regions;
+    #: the warps, the difference and every position stay at the photographs' own size. Every
+    #: pixel size above (``*_px``, ``open_radius``, ``close_radius``, ``median_ksize``) is
+    #: stated for a 640-pixel-wide view and grows with the working width (a 1024-px view
+    #: takes them 1.6 times, areas 2.56 times); never below 640, where they were measured
+    max_width_px: int = Field(1280, ge=640, le=20000)
     #: spacing (m) of the samples on a solid's true surface for the parallax figure (truth only)
     parallax_step_m: float = Field(0.005, gt=0.0, le=0.1)
     #: the two views must overlap on at least this fraction of floor6 under the homography

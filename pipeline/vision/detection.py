@@ -27,6 +27,7 @@ Images ``(rows, cols, 3)`` uint8 RGB; ``H`` maps ``img1`` pixels to ``img2`` pix
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from dataclasses import dataclass
 
 import cv2
@@ -524,9 +525,15 @@ def detect_objects(
     serves all.
 
     Everything returned is in the input views' pixels: the warps and the difference are
-    computed at full size, the masks and labels are brought back by nearest pixel, the
-    objects' centroids and contacts by the scale; only ``raw_blobs`` and ``raw_labels``, which
-    are counted, stay in working pixels (``work_scale`` working pixels per input pixel)."""
+    computed at full size, the masks and labels are brought back by nearest pixel, and each
+    object's centroid and contact are measured again on its region there (the contact band
+    over the rows the working band covers); only ``raw_blobs`` and ``raw_labels``, which are counted,
+    stay in working pixels (``work_scale`` working pixels per input pixel)."""
+    if img6.shape != img7.shape:
+        raise ValueError(f"img6 and img7 must have one size, got shapes {img6.shape} and {img7.shape}")
+    defaults = {k: v.default for k, v in inspect.signature(detect_objects_at).parameters.items()
+                if v.kind is v.KEYWORD_ONLY and v.default is not v.empty}  # fmt: skip
+    settings = {**defaults, **settings}
     h, w = img6.shape[:2]
     ww = min(w, max_width_px)
     hw = max(1, int(round(h * ww / w)))
@@ -541,20 +548,25 @@ def detect_objects(
     work = detect_objects_at(small6, small7, S @ H_7_from_6 @ S_inv, H_world_from_6 @ S_inv, **grown)
     rows, cols = _pixel_map(h, hw), _pixel_map(w, ww)
     labels = _to_input(work.labels, rows, cols)
-    areas = np.bincount(labels.ravel(), minlength=len(work.blobs) + 1)
     slices = ndimage.find_objects(labels, max_label=len(work.blobs))
-
-    def full(pt):
-        return tuple(float(v) for v in apply_homography(S_inv, [pt])[0])
-
-    blobs = [
-        Blob(label=b.label, area_px=int(areas[b.label]), centroid=full(b.centroid), contact=full(b.contact),
-             bbox=(sl[0].start, sl[1].start, sl[0].stop, sl[1].stop))
-        for b, sl in zip(work.blobs, slices)
-    ]  # fmt: skip
+    # the rows the working band covers (the bottom row and grown["contact_band_px"] above it)
+    band = int(round((grown["contact_band_px"] + 1) / sy)) - 1
+    raw = _to_input(work.raw_labels, rows, cols) if settings["contact_method"] == "blob_bottom" else None
+    blobs = []
+    for k, (b, sl) in enumerate(zip(work.blobs, slices)):
+        r, c = np.nonzero(labels[sl] == b.label)
+        r, c = r + sl[0].start, c + sl[1].start
+        if raw is None:
+            own = np.column_stack([r, c])
+        else:
+            own = np.argwhere(np.isin(raw, [work.raw_blobs[i].label for i in work.groups[k]]))
+        blobs.append(Blob(label=b.label, area_px=len(r), centroid=(float(c.mean()), float(r.mean())),
+                          contact=contact_point(own, band), bbox=(sl[0].start, sl[1].start, sl[0].stop, sl[1].stop)))  # fmt: skip
+    H67 = np.linalg.inv(H_7_from_6)
     warp_6_to_7, _ = warp_into(img6, H_7_from_6, img7.shape)
-    warp_7_to_6, _ = warp_into(img7, np.linalg.inv(H_7_from_6), img6.shape)
-    diff, overlap = detect_non_planar_objects(img7, img6, np.linalg.inv(H_7_from_6))
+    warp_7_to_6, overlap = warp_into(img7, H67, img6.shape)
+    diff = cv2.absdiff(warp_7_to_6, img6)  # detect_non_planar_objects(img7, img6, H67), without a second warp
+    diff[~overlap] = 0
     contacts = np.array([b.contact for b in blobs]).reshape(-1, 2)
     return ObjectDetection(
         warp_6_to_7, warp_7_to_6, diff, overlap, _to_input(work.binary, rows, cols), labels, blobs,

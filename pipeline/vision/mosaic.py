@@ -63,6 +63,8 @@ def overlap_gain(img1: np.ndarray, m1: np.ndarray, img2: np.ndarray, m2: np.ndar
 def apply_gain(img: np.ndarray, gain: np.ndarray) -> np.ndarray:
     """An 8-bit RGB image with each channel's linear intensity times ``gain``, back in sRGB
     (clipped): one 256-entry table per channel, computed from the transfer curve."""
+    if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != len(gain):
+        raise TypeError(f"expected an 8-bit image of {len(gain)} channels, got {img.dtype} of shape {img.shape}")
     levels = np.clip(np.rint(linear_to_srgb(srgb8_to_linear(np.arange(256, dtype=np.uint8))[:, None] * gain) * 255), 0, 255)
     table = levels.astype(np.uint8)
     return np.stack([table[img[..., c], c] for c in range(img.shape[2])], axis=-1)

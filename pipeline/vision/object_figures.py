@@ -177,7 +177,8 @@ def parallax_figure(
     with_height = source == "truth" and any("height_m" in s for s in samples)
     fig = Figure(figsize=(11.0, 4.6) if with_height else (7.0, 5.0), dpi=100)
     ax = fig.add_axes([0.02, 0.1, 0.55, 0.8] if with_height else [0.03, 0.08, 0.8, 0.84])
-    photo, extent = _for_figure((0.45 * image + 0.55 * 128).astype(np.uint8))
+    photo, extent = _for_figure(image)
+    photo = (0.45 * photo + 0.55 * 128).astype(np.uint8)
     ax.imshow(photo, extent=extent)
     vmax = max([float(np.max(s["parallax_px"])) for s in samples if len(s["parallax_px"])] + [1.0])
     if overlay is not None:
