@@ -584,3 +584,24 @@ def test_a_view_shrunk_to_its_own_pixels_gives_its_own_objects_in_the_larger_pix
     # the bottom row's centre in the larger pixels lies a quarter of a 640-px pixel lower (at
     # most 3 mm on the floor here)
     np.testing.assert_allclose(large.contacts_world, small.contacts_world, atol=0.004)
+
+
+def test_the_world_map_draws_a_large_photograph_at_the_same_relative_size():
+    """The labels, marks and lines of worldmap.jpg grow with the photograph: on a view enlarged
+    6x (3840 wide) they cover about the same fraction of the image as at 640 wide (a drawing in
+    fixed pixels would cover 36 times less)."""
+    from pipeline.vision.world_map import draw_world_map
+
+    img = np.full((480, 640, 3), 128, np.uint8)
+    masks = np.zeros((480, 640), np.int32)
+    masks[200:260, 150:210], masks[220:300, 400:450] = 1, 2
+    cents = np.array([[179.5, 229.5], [424.5, 259.5]])
+    conts = np.array([[179.5, 259.0], [424.5, 299.0]])
+    world = np.array([[0.1, 0.5], [0.4, 0.3]])
+    small = draw_world_map(img, cents, conts, world, world, masks)
+    big_img = np.repeat(np.repeat(img, 6, axis=0), 6, axis=1)
+    big_masks = np.repeat(np.repeat(masks, 6, axis=0), 6, axis=1)
+    big = draw_world_map(big_img, 6 * cents + 2.5, 6 * conts + 2.5, world, world, big_masks)
+    drawn_small = np.any(small != img, axis=2).mean()
+    drawn_big = np.any(big != big_img, axis=2).mean()
+    assert 0.7 < drawn_big / drawn_small < 1.4, (drawn_small, drawn_big)

@@ -121,7 +121,8 @@ def draw_world_map(
 
     ``masks`` is the ``(rows, cols)`` label image of the objects (``k + 1`` for object ``k``).
     An image narrower than ``min_width_px`` is drawn enlarged by a whole factor, so that the
-    labels stay readable beside the objects.
+    labels stay readable beside the objects; on a wider one the labels, marks and lines grow
+    with the width (a 12-megapixel photograph's would otherwise be a few pixels of 3840).
     """
     f = max(1, int(np.ceil(min_width_px / image.shape[1])))
     if f > 1:
@@ -130,36 +131,42 @@ def draw_world_map(
         # pixel centres: x_big = f x + (f - 1) / 2
         centroids, contacts = (f * np.asarray(p, float).reshape(-1, 2) + (f - 1) / 2 for p in (centroids, contacts))
     out = np.ascontiguousarray(image.copy())
+    g = max(1.0, out.shape[1] / min_width_px)  # the drawing's scale
+
+    def px(v) -> int:
+        return max(1, int(round(v * g)))
+
     n = len(centroids)
     for k in range(n):
         cnts, _ = cv2.findContours((masks == k + 1).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        cv2.drawContours(out, cnts, -1, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.drawContours(out, cnts, -1, (255, 255, 255), px(1), cv2.LINE_AA)
     texts = [
         (f"object {k + 1}", f"c ({centroids_world[k, 0]:.2f}, {centroids_world[k, 1]:.2f}) m",
          f"g ({contacts_world[k, 0]:.2f}, {contacts_world[k, 1]:.2f}) m")
         for k in range(n)
     ]  # fmt: skip
-    thickness, pad = 1, 4
+    scale, thickness, pad = scale * g, px(1), px(4)
     dims = [text_box_size(t, scale, thickness, pad) for t in texts]
-    occupied = cv2.dilate((masks > 0).astype(np.uint8), np.ones((9, 9), np.uint8))
-    boxes = place_labels(centroids, [(w, h) for w, h, _ in dims], occupied, avoid=contacts)
+    occupied = cv2.dilate((masks > 0).astype(np.uint8), np.ones((px(9), px(9)), np.uint8))
+    radii = tuple(px(r) for r in (30, 50, 75, 105, 140, 180, 230))
+    boxes = place_labels(centroids, [(w, h) for w, h, _ in dims], occupied, avoid=contacts, radii=radii, margin=px(4))
     for k in range(n):
         box, (_, _, line_h) = boxes[k], dims[k]
         end = _box_edge_point(box, centroids[k])
-        cv2.line(out, to_fixed(centroids[k]), to_fixed(end), (0, 0, 0), 3, cv2.LINE_AA, SHIFT)
-        cv2.line(out, to_fixed(centroids[k]), to_fixed(end), (255, 255, 255), 1, cv2.LINE_AA, SHIFT)
+        cv2.line(out, to_fixed(centroids[k]), to_fixed(end), (0, 0, 0), px(3), cv2.LINE_AA, SHIFT)
+        cv2.line(out, to_fixed(centroids[k]), to_fixed(end), (255, 255, 255), px(1), cv2.LINE_AA, SHIFT)
         sub = out[box[1] : box[3], box[0] : box[2]]
         out[box[1] : box[3], box[0] : box[2]] = (0.35 * sub).astype(np.uint8)  # a dark backing
-        cv2.rectangle(out, box[:2], (box[2] - 1, box[3] - 1), (255, 255, 255), 1)
+        cv2.rectangle(out, box[:2], (box[2] - 1, box[3] - 1), (255, 255, 255), px(1))
         for j, (line, color) in enumerate(zip(texts[k], ((255, 255, 255), CENTROID_RGB, CONTACT_RGB))):
-            org = (box[0] + pad, box[1] + pad + (j + 1) * line_h - 5)
+            org = (box[0] + pad, box[1] + pad + (j + 1) * line_h - px(5))
             cv2.putText(out, line, org, FONT, scale, color, thickness, cv2.LINE_AA)
     for k in range(n):
-        cv2.circle(out, to_fixed(centroids[k]), 6 << SHIFT, (0, 0, 0), 3, cv2.LINE_AA, SHIFT)
-        cv2.circle(out, to_fixed(centroids[k]), 6 << SHIFT, CENTROID_RGB, 2, cv2.LINE_AA, SHIFT)
+        cv2.circle(out, to_fixed(centroids[k]), px(6) << SHIFT, (0, 0, 0), px(3), cv2.LINE_AA, SHIFT)
+        cv2.circle(out, to_fixed(centroids[k]), px(6) << SHIFT, CENTROID_RGB, px(2), cv2.LINE_AA, SHIFT)
         p = (round(contacts[k][0]), round(contacts[k][1]))
-        cv2.drawMarker(out, p, (0, 0, 0), cv2.MARKER_TILTED_CROSS, 13, 4, cv2.LINE_AA)
-        cv2.drawMarker(out, p, CONTACT_RGB, cv2.MARKER_TILTED_CROSS, 12, 2, cv2.LINE_AA)
+        cv2.drawMarker(out, p, (0, 0, 0), cv2.MARKER_TILTED_CROSS, px(13), px(4), cv2.LINE_AA)
+        cv2.drawMarker(out, p, CONTACT_RGB, cv2.MARKER_TILTED_CROSS, px(12), px(2), cv2.LINE_AA)
     return out
 
 
