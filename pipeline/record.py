@@ -49,8 +49,29 @@ def recording(path: str | Path, *, scene: str, stage: str, blueprint: rrb.Bluepr
             rec.disconnect()
 
 
+#: RGB images of more pixels than this are logged JPEG-encoded (``ENCODED_JPEG_QUALITY``): raw,
+#: a 12-megapixel photograph took 4 s to write and 31 MB of the recording; encoded, 0.3 s and
+#: about 1-3 MB. Smaller ones (the default world's 640 x 480) are logged as they are
+ENCODE_ABOVE_PX = 2_000_000
+ENCODED_JPEG_QUALITY = 95
+
+
+def _image(image: np.ndarray):
+    """The archetype that shows ``image`` (RGB uint8, or grey): raw, or a JPEG if it is large."""
+    image = np.asarray(image)
+    if image.shape[0] * image.shape[1] <= ENCODE_ABOVE_PX or image.dtype != np.uint8:
+        return rr.Image(image)
+    import cv2
+
+    bgr = image[..., ::-1] if image.ndim == 3 else image
+    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(bgr), [cv2.IMWRITE_JPEG_QUALITY, ENCODED_JPEG_QUALITY])
+    if not ok:  # pragma: no cover - OpenCV encodes any 8-bit image
+        return rr.Image(image)
+    return rr.EncodedImage(contents=buf.tobytes(), media_type="image/jpeg")
+
+
 def log_image(rec: rr.RecordingStream, entity: str, image: np.ndarray, *, static: bool = True) -> None:
-    rec.log(entity, rr.Image(image), static=static)
+    rec.log(entity, _image(image), static=static)
 
 
 def log_points(
@@ -90,7 +111,7 @@ def log_camera(rec: rr.RecordingStream, entity: str, camera: PinholeCamera, imag
         static=True,
     )
     if image is not None:
-        rec.log(f"{entity}/image", rr.Image(image), static=True)
+        rec.log(f"{entity}/image", _image(image), static=True)
 
 
 def log_floor_grid(rec: rr.RecordingStream, entity: str, tile_size_m: float, i_range, j_range) -> None:
@@ -159,9 +180,9 @@ def log_heatmap(rec: rr.RecordingStream, entity: str, values: np.ndarray) -> Non
     """A single-channel image shown through a colour map (a heat map of e.g. a difference)."""
     import cv2
 
-    v = np.asarray(values, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float32)  # a 12 MP mosaic's weights in float64: 350 MB
     scaled = np.clip(255.0 * v / max(1e-9, float(v.max())), 0, 255).astype(np.uint8)
-    rec.log(entity, rr.Image(cv2.applyColorMap(scaled, cv2.COLORMAP_INFERNO)[..., ::-1]), static=True)
+    rec.log(entity, _image(cv2.applyColorMap(scaled, cv2.COLORMAP_INFERNO)[..., ::-1]), static=True)
 
 
 def log_value_map(
@@ -177,7 +198,7 @@ def log_value_map(
     full = cv2.resize(v, (int(size[0]), int(size[1])), interpolation=cv2.INTER_LINEAR)
     scaled = np.clip(255.0 * full / top, 0, 255).astype(np.uint8)
     rgb = cv2.applyColorMap(scaled, cv2.COLORMAP_VIRIDIS)[..., ::-1]
-    rec.log(entity, rr.Image(rgb), rr.AnyValues(what=what, unit=unit, colour_map_max=top, colour_map_min=0.0), static=True)
+    rec.log(entity, _image(rgb), rr.AnyValues(what=what, unit=unit, colour_map_max=top, colour_map_min=0.0), static=True)
 
 
 def log_segmentation(rec: rr.RecordingStream, entity: str, labels: np.ndarray) -> None:

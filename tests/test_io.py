@@ -149,3 +149,29 @@ def test_a_mat_file_has_the_same_bytes_whenever_it_is_written(tmp_path, monkeypa
     back = scipy.io.loadmat(tmp_path / "b.mat")
     np.testing.assert_array_equal(back["H"], data["H"])
     assert (tmp_path / "b.mat").read_bytes()[:19] == b"MATLAB 5.0 MAT-file"
+
+
+def test_large_images_are_recorded_as_jpeg_and_small_ones_as_they_are(tmp_path):
+    """A recording holds a photograph above record.ENCODE_ABOVE_PX as a JPEG that decodes to
+    it within JPEG's error (OpenCV's decoder), and a 640 x 480 one as its raw pixels."""
+    import cv2
+    import rerun.chunk as rrc
+
+    from pipeline import record
+
+    rng = np.random.default_rng(0)
+    big = cv2.GaussianBlur(rng.integers(0, 256, (1200, 2000, 3), dtype=np.uint8), (0, 0), 2)
+    assert big.shape[0] * big.shape[1] > record.ENCODE_ABOVE_PX
+    small = big[:480, :640].copy()
+    with record.recording(tmp_path / "r.rrd", scene="s", stage="x") as rec:
+        record.log_image(rec, "/x/big/image", big)
+        record.log_image(rec, "/x/small/image", small)
+    batches = {c.entity_path: c.to_record_batch() for c in rrc.RrdReader(tmp_path / "r.rrd").stream()}
+    enc = batches["/x/big/image"]
+    assert enc.column("EncodedImage:media_type").to_pylist() == [["image/jpeg"]]
+    blob = np.frombuffer(bytes(enc.column("EncodedImage:blob").to_pylist()[0][0]), np.uint8)
+    decoded = cv2.imdecode(blob, cv2.IMREAD_COLOR)[..., ::-1]
+    assert decoded.shape == big.shape and np.abs(decoded.astype(int) - big).mean() < 2.0
+    raw = batches["/x/small/image"]
+    assert "Image:buffer" in raw.schema.names
+    assert bytes(np.asarray(raw.column("Image:buffer").to_pylist()[0][0], np.uint8)) == small.tobytes()
