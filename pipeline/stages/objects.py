@@ -185,6 +185,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 110),
+    priority=1,  # a scene's longest chain: objects -> calibration -> heights
     params=_board_params,
 )
 
