@@ -98,7 +98,7 @@ mosaic:
   min_inliers: 12
   refine: true
   multiband_bands: 5
-  max_output_pixels: 40000000
+  max_output_pixels: 100000000   # two 12 MP photographs need 30-60 MP
   jpeg_quality: 95
 
 # Non-planar objects and the world map (seed 000 §3).

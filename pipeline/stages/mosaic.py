@@ -55,7 +55,10 @@ class MosaicConfig(Section):
     min_inliers: int = Field(12, ge=4, le=100000)
     refine: bool = True
     multiband_bands: int = Field(5, ge=1, le=10)
-    max_output_pixels: MaxOutputPixels = 40_000_000
+    #: the largest canvas made (a homography that sends an image towards the horizon asks for
+    #: an absurd one); two 12-megapixel photographs need 30 to 60 MP (the default world's pair
+    #: enlarged to 3840 x 2880: 43.5 MP, 2.6 GB at the peak)
+    max_output_pixels: MaxOutputPixels = 100_000_000
     jpeg_quality: JpegQuality = 95
 
 
