@@ -527,8 +527,8 @@ def detect_objects(
     Everything returned is in the input views' pixels: the warps and the difference are
     computed at full size, the masks and labels are brought back by nearest pixel, and each
     object's centroid and contact are measured again on its region there (the contact band
-    over the rows the working band covers); only ``raw_blobs`` and ``raw_labels``, which are counted,
-    stay in working pixels (``work_scale`` working pixels per input pixel)."""
+    over the rows the working band covers); only ``raw_blobs`` and ``raw_labels``, which are
+    counted, stay in working pixels (``work_scale`` working pixels per input pixel)."""
     if img6.shape != img7.shape:
         raise ValueError(f"img6 and img7 must have one size, got shapes {img6.shape} and {img7.shape}")
     defaults = {k: v.default for k, v in inspect.signature(detect_objects_at).parameters.items()
@@ -601,9 +601,9 @@ def detect_objects_at(
     merge_gap_px: int = 3,
 ) -> ObjectDetection:
     """Seed 000 §3 end to end at the views' own resolution, every pixel size as given: warp each
-    view into the other by the floor homography, the difference in floor6's frame, its clean-up, the blobs, the blobs of one object merged into
-    one entry, each object's centroid and ground-contact point, and both in the world frame
-    (``H_world_from_6``, metres).
+    view into the other by the floor homography, the difference in floor6's frame, its
+    clean-up, the blobs, the blobs of one object merged into one entry, each object's centroid
+    and ground-contact point, and both in the world frame (``H_world_from_6``, metres).
 
     The parameters are those of :func:`tolerant_difference`, :func:`clean_difference`,
     :func:`find_blobs`, :func:`object_colour_mask` (``contact_colour_tol``),
