@@ -605,3 +605,18 @@ def test_the_world_map_draws_a_large_photograph_at_the_same_relative_size():
     drawn_small = np.any(small != img, axis=2).mean()
     drawn_big = np.any(big != big_img, axis=2).mean()
     assert 0.7 < drawn_big / drawn_small < 1.4, (drawn_small, drawn_big)
+
+
+def test_a_caption_reads_at_the_same_size_on_a_large_photograph():
+    """draw.caption's band and text grow with the image: on a 3840-px view the band is 6 times
+    as tall as on a 640-px one, and its text's ink covers about the same fraction of it."""
+    from pipeline.common.draw import caption
+
+    small, big = np.zeros((480, 640, 3), np.uint8), np.zeros((2880, 3840, 3), np.uint8)
+    a, b = caption(small, "no objects detected"), caption(big, "no objects detected")
+    band_a = int(np.any(a[:, 0] > 0, axis=1).sum())
+    band_b = int(np.any(b[:, 0] > 0, axis=1).sum())
+    assert band_a == 35 and band_b == 6 * 34 + 1  # cv2.rectangle fills rows 0 to 34 (6 x 34) inclusive
+    ink_a = (a[:band_a].max(axis=2) > 128).mean()
+    ink_b = (b[:band_b].max(axis=2) > 128).mean()
+    assert 0.6 < ink_b / ink_a < 1.6, (ink_a, ink_b)

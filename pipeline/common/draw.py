@@ -29,10 +29,13 @@ def draw_labelled_points(image: np.ndarray, pts: np.ndarray, labels: list[str], 
 
 
 def caption(image: np.ndarray, text: str) -> np.ndarray:
-    """``image`` with ``text`` written along its top edge on a dark band."""
+    """``image`` with ``text`` written along its top edge on a dark band (sized for 640 px wide,
+    and grown with a wider image so that it reads at the same size)."""
     out = np.ascontiguousarray(image.copy())
-    cv2.rectangle(out, (0, 0), (out.shape[1], 34), (30, 30, 30), -1)
-    cv2.putText(out, text, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.65, (255, 255, 255), 1, cv2.LINE_AA)
+    g = max(1.0, out.shape[1] / 640)
+    cv2.rectangle(out, (0, 0), (out.shape[1], round(34 * g)), (30, 30, 30), -1)
+    cv2.putText(out, text, (round(10 * g), round(24 * g)), cv2.FONT_HERSHEY_SIMPLEX, 0.65 * g, (255, 255, 255),
+                max(1, round(g)), cv2.LINE_AA)  # fmt: skip
     return out
 
 
