@@ -30,6 +30,20 @@ def px_scale(width: float) -> float:
     return max(1.0, width / REFERENCE_WIDTH_PX)
 
 
+def working_size(width: int, height: int, max_width: int) -> tuple[int, int]:
+    """``(w, h)`` of a ``width x height`` image shrunk to at most ``max_width`` wide, its aspect
+    kept (its own size when it is no wider)."""
+    if width <= max_width:
+        return width, height
+    return max_width, max(1, int(round(height * max_width / width)))
+
+
+def pixel_scaling(sx: float, sy: float) -> np.ndarray:
+    """The homography from an image's pixels to those of a copy resized by ``(sx, sy)``, pixel
+    centres at integers: ``x' = sx (x + 0.5) - 0.5``, ``y' = sy (y + 0.5) - 0.5``."""
+    return np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+
+
 def intrinsics(fx: float, fy: float, cx: float, cy: float, skew: float = 0.0) -> np.ndarray:
     """The 3 x 3 camera matrix ``K``."""
     return np.array([[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])

@@ -23,6 +23,7 @@ import numpy as np
 
 from pipeline.common.camera import px_scale as width_scale
 from pipeline.errors import PipelineError
+from pipeline.vision.warp import shrink_to_width
 
 DISTORTION_FLAGS = {
     "none": cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_FIX_K1 | cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3,
@@ -56,10 +57,11 @@ def find_board(gray: np.ndarray, inner: tuple[int, int], detector: str = "sb", *
     """
     h, w = gray.shape[:2]
     if max_width_px is not None and w > max_width_px:
-        size = (max_width_px, max(1, int(round(h * max_width_px / w))))
-        corners = find_board(cv2.resize(gray, size, interpolation=cv2.INTER_AREA), inner, detector)
-        # pixel centres at integers: working x is (x + 0.5) * size / w - 0.5
-        return None if corners is None else ((corners + 0.5) * np.array([w / size[0], h / size[1]]) - 0.5).astype(np.float32)
+        small = shrink_to_width(gray, max_width_px)
+        corners = find_board(small, inner, detector)
+        # pixel centres at integers: working x is (x + 0.5) * small width / w - 0.5
+        scale = np.array([w / small.shape[1], h / small.shape[0]])
+        return None if corners is None else ((corners + 0.5) * scale - 0.5).astype(np.float32)
     if detector == "sb":
         attempts = [
             lambda f=flags: cv2.findChessboardCornersSB(gray, inner, flags=f)

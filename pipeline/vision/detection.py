@@ -36,10 +36,10 @@ from scipy import ndimage
 from skimage.measure import label, regionprops
 from skimage.morphology import disk, remove_small_objects
 
-from pipeline.common.camera import px_scale
+from pipeline.common.camera import pixel_scaling, px_scale, working_size
 from pipeline.common.projective import apply_homography, rms
 from pipeline.errors import DegenerateGeometryError
-from pipeline.vision.warp import Canvas, warp_to_canvas
+from pipeline.vision.warp import Canvas, shrink_to_width, warp_to_canvas
 
 
 def warp_into(image: np.ndarray, H: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray]:
@@ -535,16 +535,14 @@ def detect_objects(
                 if v.kind is v.KEYWORD_ONLY and v.default is not v.empty}  # fmt: skip
     settings = {**defaults, **settings}
     h, w = img6.shape[:2]
-    ww = min(w, max_width_px)
-    hw = max(1, int(round(h * ww / w)))
+    ww, hw = working_size(w, h, max_width_px)
     grown = grown_settings(settings, px_scale(ww))
     if ww == w:
         return detect_objects_at(img6, img7, H_7_from_6, H_world_from_6, **grown)
     sx, sy = ww / w, hw / h
-    # input pixel (x, y) -> working pixel: ((x + 0.5) sx - 0.5, (y + 0.5) sy - 0.5)
-    S = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+    S = pixel_scaling(sx, sy)  # input pixel -> working pixel
     S_inv = np.linalg.inv(S)
-    small6, small7 = (cv2.resize(im, (ww, hw), interpolation=cv2.INTER_AREA) for im in (img6, img7))
+    small6, small7 = (shrink_to_width(im, max_width_px) for im in (img6, img7))
     work = detect_objects_at(small6, small7, S @ H_7_from_6 @ S_inv, H_world_from_6 @ S_inv, **grown)
     rows, cols = _pixel_map(h, hw), _pixel_map(w, ww)
     labels = _to_input(work.labels, rows, cols)
@@ -701,10 +699,8 @@ def measured_displacement(img: np.ndarray, warped: np.ndarray, overlap: np.ndarr
     g1 = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
     g2 = cv2.cvtColor(warped, cv2.COLOR_RGB2GRAY) if warped.ndim == 3 else warped
     h, w = g1.shape
-    ww = min(w, max_width_px)
-    if ww < w:
-        size = (ww, max(1, int(round(h * ww / w))))
-        g1, g2 = (cv2.resize(g, size, interpolation=cv2.INTER_AREA) for g in (g1, g2))
+    g1, g2 = (shrink_to_width(g, max_width_px) for g in (g1, g2))
+    ww = g1.shape[1]
     flow = cv2.calcOpticalFlowFarneback(g1, g2, None, 0.5, 5, 21, 3, 7, 1.5, 0)
     mag = np.linalg.norm(flow, axis=2)
     if ww < w:

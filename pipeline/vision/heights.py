@@ -26,7 +26,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from pipeline.common.camera import px_scale
+from pipeline.common.camera import pixel_scaling, px_scale
 from pipeline.errors import DegenerateGeometryError
 
 
@@ -235,8 +235,7 @@ def working_camera(K, size: tuple[int, int], max_width: int) -> tuple[np.ndarray
     wide (the pixel centres of ``s`` times smaller pixels: ``x' = s (x + 0.5) - 0.5``)."""
     w, h = size
     s = min(1.0, max_width / w)
-    S = np.array([[s, 0.0, 0.5 * s - 0.5], [0.0, s, 0.5 * s - 0.5], [0.0, 0.0, 1.0]])
-    return S @ np.asarray(K, np.float64), (max(1, round(w * s)), max(1, round(h * s))), s
+    return pixel_scaling(s, s) @ np.asarray(K, np.float64), (max(1, round(w * s)), max(1, round(h * s))), s
 
 
 def estimate_heights(img1, img2, labels, K, dist, pose1, pose2, settings: SweepSettings, *, max_width: int) -> Heights:

@@ -27,13 +27,10 @@ def _for_figure(image: np.ndarray, *, nearest: bool = False) -> tuple[np.ndarray
     """``image`` shrunk to at most :data:`FIGURE_MAX_WIDTH_PX` wide (area averaging, or the
     nearest pixel for values that must not mix), and the ``imshow`` extent that keeps the
     axes in the full image's pixel coordinates (centres at integers)."""
-    import cv2
+    from pipeline.vision.warp import shrink_to_width
 
     h, w = image.shape[:2]
-    if w > FIGURE_MAX_WIDTH_PX:
-        size = (FIGURE_MAX_WIDTH_PX, max(1, int(round(h * FIGURE_MAX_WIDTH_PX / w))))
-        image = cv2.resize(image, size, interpolation=cv2.INTER_NEAREST if nearest else cv2.INTER_AREA)
-    return image, (-0.5, w - 0.5, h - 0.5, -0.5)
+    return shrink_to_width(image, FIGURE_MAX_WIDTH_PX, nearest=nearest), (-0.5, w - 0.5, h - 0.5, -0.5)
 
 
 def _rgb(fig: Figure) -> np.ndarray:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from pipeline.common.camera import working_size
 from pipeline.common.projective import apply_homography, to_homogeneous
 from pipeline.errors import CanvasTooLargeError, DegenerateGeometryError
 
@@ -121,6 +122,17 @@ def warped_canvas(shape, H: np.ndarray, *, max_pixels: int, include_frame=None) 
     if include_frame is not None:
         pts = np.vstack([pts, image_corners(include_frame)])
     return canvas_for(pts, max_pixels=max_pixels)
+
+
+def shrink_to_width(image: np.ndarray, max_width: int, *, nearest: bool = False) -> np.ndarray:
+    """``image`` shrunk to at most ``max_width`` wide (:func:`~pipeline.common.camera.working_size`)
+    by area averaging, or by the nearest pixel for values that must not mix (masks, labels);
+    ``image`` itself when it is no wider."""
+    h, w = image.shape[:2]
+    size = working_size(w, h, max_width)
+    if size == (w, h):
+        return image
+    return cv2.resize(image, size, interpolation=cv2.INTER_NEAREST if nearest else cv2.INTER_AREA)
 
 
 def warp_to_canvas(
