@@ -8,6 +8,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from pipeline.common.camera import px_scale
+
 SHIFT = 4  # sub-pixel bits for cv2 drawing
 
 
@@ -32,7 +34,7 @@ def caption(image: np.ndarray, text: str) -> np.ndarray:
     """``image`` with ``text`` written along its top edge on a dark band (sized for 640 px wide,
     and grown with a wider image so that it reads at the same size)."""
     out = np.ascontiguousarray(image.copy())
-    g = max(1.0, out.shape[1] / 640)
+    g = px_scale(out.shape[1])
     cv2.rectangle(out, (0, 0), (out.shape[1], round(34 * g)), (30, 30, 30), -1)
     cv2.putText(out, text, (round(10 * g), round(24 * g)), cv2.FONT_HERSHEY_SIMPLEX, 0.65 * g, (255, 255, 255),
                 max(1, round(g)), cv2.LINE_AA)  # fmt: skip
