@@ -236,6 +236,60 @@ def test_culling_gives_the_same_image_as_testing_every_ray(monkeypatch):
     assert (culled[0][1] > 0).any() and (culled[1][1] > 0).any()  # objects and the board are in view
 
 
+def test_primitives_rendered_over_a_backdrop_give_the_whole_scenes_image():
+    """render_over casts again only the pixels an added primitive can cover or shadow; the rest
+    comes from the backdrop. In a generated room's floor6 view, a held board over the bare floor
+    (render_checks' views), the board lying among the objects (check_ext) and each solid added
+    to the others come out as the whole scene's image, labels included, while most pixels are
+    reused. The solids shadow floor outside their own outline, so the shadow bound is in play."""
+    from pipeline.render import raycast
+    from pipeline.render.board import board_plane, held_pose_in_camera, pose_to_world
+    from pipeline.render.floore import cluttered_scene, floor_scene
+
+    w, h, f = 120, 90, 460.0 * 120 / 640
+    world = generate_world(5, width=w, height=h, focal_px=f, dist=DIST)
+    cam = world.camera("floor6", w, h, f, DIST)
+    floor, clutter = floor_scene(0.31, 5, world), cluttered_scene(0.31, 5, world)
+    R, t = held_pose_in_camera(BoardSpec(), world.held_poses[1])
+    held = board_plane(BoardSpec(), *pose_to_world(R, t, cam.R, cam.t))
+    flat = board_plane(BoardSpec(), world.ext_rotation(), (*world.ext_origin_floor, 0.001))
+    cases = [(floor, (held,)), (clutter, (flat,))]
+    n = len(floor.primitives)
+    for k in range(n, len(clutter.primitives)):
+        others = clutter.primitives[:k] + clutter.primitives[k + 1 :]
+        cases.append((raycast.Scene(others, clutter.light, clutter.ambient), (clutter.primitives[k],)))
+    shadowed = 0
+    for base, added in cases:
+        backdrop = raycast.render_backdrop(base, cam, 2, edge_supersample=4)
+        rad, lab = raycast.render_over(backdrop, added)
+        whole = raycast.Scene(base.primitives + added, base.light, base.ambient)
+        rad_all, lab_all = raycast.render_radiance(whole, cam, 2, edge_supersample=4)
+        np.testing.assert_allclose(rad, rad_all, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(lab, lab_all)
+        changed = raycast.changed_pixels(base, cam, added, 2).reshape(h, w)
+        assert changed.mean() < 0.6
+        differs = np.abs(rad_all - backdrop.radiance).max(axis=2) > 1e-9
+        assert not (differs & ~changed).any()
+        shadowed += int((differs & (lab_all < len(base.primitives))).sum())  # darker, not covered
+    assert shadowed > 0
+
+
+def test_every_pixel_is_cast_again_where_no_bound_can_be_drawn():
+    """A primitive around the camera (its corners behind it) or reaching the light changes
+    every pixel as far as render_over can tell."""
+    from pipeline.render import raycast
+    from pipeline.render.floore import floor_scene
+
+    cam = REFERENCE.camera("floor6", 64, 48, 46.0)
+    floor = floor_scene(0.31, 0)
+    cx, cy, cz = cam.center
+    around = raycast.Box("around", cx - 1, cx + 1, cy - 1, cy + 1, cz + 1, lambda p: np.ones((len(p), 3)))
+    lx, ly, lz = REFERENCE.light_position
+    tall = raycast.Box("tall", lx + 0.5, lx + 0.6, ly, ly + 0.1, lz + 1, lambda p: np.ones((len(p), 3)))
+    assert raycast.changed_pixels(floor, cam, (around,), 2).all()
+    assert raycast.changed_pixels(floor, cam, (tall,), 2).all()
+
+
 def test_chunks_of_rays_do_not_change_the_image(monkeypatch):
     """Rays are cast a chunk at a time; the image does not depend on where the chunks end (a
     generated room's cluttered view in one chunk and in chunks of 7 rows: every ray and edge

@@ -14,7 +14,7 @@ from pipeline.common.camera import PinholeCamera, project_points
 from pipeline.common.draw import draw_labelled_points
 from pipeline.render.board import BoardSpec, board_plane, held_pose_in_camera, pose_to_world
 from pipeline.render.floore import RenderedScene, cluttered_scene, floor_scene
-from pipeline.render.raycast import Scene, SensorModel, expose, render_image, render_radiance
+from pipeline.render.raycast import Scene, SensorModel, expose, render_backdrop, render_image, render_over
 from pipeline.render.world import REFERENCE, FloorWorld
 
 #: The board's face sits this far above the floor (paper on card).
@@ -40,15 +40,16 @@ def render_held_views(
 def _held_views(seed, camera, tile_size_m, sensor, spec, world):
     """:func:`render_held_views`, and the light (before the sensor) of ``check1``, which
     ``check_convention`` shows again with another exposure's noise."""
-    floor = floor_scene(tile_size_m, seed, world)
+    # one camera sees the same floor behind every board: render it once, then each board over it
+    floor = render_backdrop(
+        floor_scene(tile_size_m, seed, world), camera, sensor.supersample,
+        edge_supersample=sensor.edge_supersample, edge_threshold=sensor.edge_threshold,
+    )  # fmt: skip
     images, poses, first = {}, {}, None
     for k, pose in enumerate(world.held_poses, start=1):
         Rcb, tcb = held_pose_in_camera(spec, pose)
         Rwb, owb = pose_to_world(Rcb, tcb, camera.R, camera.t)
-        radiance, _ = render_radiance(
-            _with_board(floor, board_plane(spec, Rwb, owb)), camera, sensor.supersample,
-            edge_supersample=sensor.edge_supersample, edge_threshold=sensor.edge_threshold,
-        )  # fmt: skip
+        radiance, _ = render_over(floor, (board_plane(spec, Rwb, owb),))
         images[f"check{k}"] = expose(radiance, sensor, np.random.default_rng([seed, 3000 + k]))
         poses[f"check{k}"] = {"R_cam_from_board": Rcb.tolist(), "t_cam_from_board_m": tcb.tolist()}
         first = radiance if first is None else first

@@ -304,17 +304,26 @@ def render_radiance(
     ``(rows, cols)`` (-1 = background), by supersampled ray casting, with adaptive refinement
     of edge pixels (see :class:`SensorModel`)."""
     w, h = camera.width, camera.height
+    radiance = np.empty((h * w, 3))
+    labels = np.empty(h * w, dtype=np.int64)
+    _render_pixels(scene, camera, np.arange(h * w), radiance, labels, supersample, edge_supersample, edge_threshold)
+    return radiance.reshape(h, w, 3), labels.reshape(h, w)
+
+
+def _render_pixels(scene, camera, pixels, radiance, labels, supersample, edge_supersample, edge_threshold) -> None:
+    """Render the pixels ``pixels`` (row-major indices, ascending) into ``radiance`` ``(rows *
+    cols, 3)`` and ``labels`` ``(rows * cols,)``, :data:`CHUNK_SAMPLES` samples at a time."""
+    w = camera.width
     offsets = _sample_offsets(supersample)
-    chunk_rows = _chunk_rows(w, len(offsets))
-    radiance = np.empty((h, w, 3))
-    labels = np.empty((h, w), dtype=np.int64)
-    all_ideal = _ideal_samples(camera, supersample)
-    per_row = w * len(offsets)
-    for r0 in range(0, h, chunk_rows):
-        rows = np.arange(r0, min(h, r0 + chunk_rows), dtype=np.float64)
-        ideal = all_ideal[r0 * per_row : (r0 + len(rows)) * per_row]
-        rad, k = _cast(scene, camera, ideal)
-        ns = len(offsets)
+    ns = len(offsets)
+    chunk = _chunk_rows(w, ns) * w
+    all_ideal = _ideal_samples(camera, supersample).reshape(-1, ns, 2)
+    whole = len(pixels) == len(all_ideal)
+    for c0 in range(0, len(pixels), chunk):
+        px = pixels[c0 : c0 + chunk]
+        # a run of whole rows is sliced, not gathered: the full image costs no copies
+        ideal = all_ideal[px[0] : px[-1] + 1] if whole else all_ideal[px]
+        rad, k = _cast(scene, camera, ideal.reshape(-1, 2))
         rad = rad.reshape(-1, ns, 3)
         k = k.reshape(-1, ns)
         lab = k[:, ns // 2]  # one sample decides the label: the centre sample for odd supersampling
@@ -324,15 +333,144 @@ def render_radiance(
             edge = np.flatnonzero(spread > edge_threshold)
             if len(edge):
                 hi = _sample_offsets(edge_supersample)
-                gx, gy = np.meshgrid(np.arange(w, dtype=np.float64), rows)
-                pix = np.column_stack([gx.ravel(), gy.ravel()])[edge]
+                pix = np.column_stack([px[edge] % w, px[edge] // w]).astype(np.float64)
                 samples = (pix[:, None, :] + hi[None, :, :]).reshape(-1, 2)
                 rad_hi, _ = _cast(scene, camera, undistort_pixels(camera, samples))
                 rad[edge] = rad_hi.reshape(len(edge), len(hi), 3).mean(axis=1)
-        n_rows = len(rows)
-        radiance[r0 : r0 + n_rows] = rad.reshape(n_rows, w, 3)
-        labels[r0 : r0 + n_rows] = lab.reshape(n_rows, w)
-    return radiance, labels
+        radiance[px] = rad
+        labels[px] = lab
+
+
+@dataclass(frozen=True)
+class Backdrop:
+    """A rendered view of a scene's fixed part (the floor, the objects on it) that views of the
+    same camera adding primitives to it reuse (the calibration board held at eight poses in front
+    of one camera): :func:`render_over` casts again only the pixels an added primitive can
+    change, by covering them or by shadowing what they show, and gives the image
+    :func:`render_radiance` gives for the whole scene."""
+
+    scene: Scene
+    camera: PinholeCamera
+    radiance: np.ndarray
+    labels: np.ndarray
+    supersample: int
+    edge_supersample: int
+    edge_threshold: float
+
+
+def render_backdrop(
+    scene: Scene, camera: PinholeCamera, supersample: int = 3, *, edge_supersample: int = 0, edge_threshold: float = 0.02
+) -> Backdrop:
+    """Render ``scene`` once, to add primitives to with :func:`render_over`."""
+    radiance, labels = render_radiance(
+        scene, camera, supersample, edge_supersample=edge_supersample, edge_threshold=edge_threshold
+    )
+    return Backdrop(scene, camera, radiance, labels, supersample, edge_supersample, edge_threshold)
+
+
+def render_over(backdrop: Backdrop, added: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`render_radiance` of the backdrop's scene with the primitives ``added`` (appended,
+    so the backdrop's labels keep their indices): the backdrop's pixels, with those
+    :func:`changed_pixels` finds cast again in the whole scene."""
+    base, cam = backdrop.scene, backdrop.camera
+    scene = Scene(base.primitives + tuple(added), base.light, base.ambient, base.background_srgb, base.shadows)
+    radiance = backdrop.radiance.reshape(-1, 3).copy()
+    labels = backdrop.labels.reshape(-1).copy()
+    pixels = np.flatnonzero(changed_pixels(base, cam, tuple(added), backdrop.supersample))
+    _render_pixels(
+        scene, cam, pixels, radiance, labels, backdrop.supersample, backdrop.edge_supersample, backdrop.edge_threshold
+    )
+    return radiance.reshape(backdrop.radiance.shape), labels.reshape(backdrop.labels.shape)
+
+
+def changed_pixels(base: Scene, camera: PinholeCamera, added: tuple, supersample: int) -> np.ndarray:
+    """The pixels ``(rows * cols,)`` whose radiance primitives ``added`` to ``base`` can change:
+    those with a sample inside an image rectangle, padded by a pixel, that bounds what can show
+    an added primitive (its corners' projections, as :func:`primary_candidates`) or a point it
+    can shadow. Seen from the light, a point on the segment to the light projects onto the floor
+    plane where the point does (as in :func:`shadow_candidates`); so an added primitive shadows
+    only points above the rectangle its corners project to, inside the cone from the light, at
+    the heights the base scene's primitives span; the rectangle bounds that slice's corners'
+    projections. Every pixel is changed where a bound cannot be drawn (a primitive reaching
+    behind the camera or up to the light, an unbounded one, a slice behind the camera)."""
+    ideal = _ideal_samples(camera, supersample)
+    everything = np.ones(camera.width * camera.height, dtype=bool)
+    L = np.asarray(base.light.position, dtype=np.float64)
+    heights = _height_span(base.primitives)
+    rects = []
+    for prim in added:
+        c = _corners(prim)
+        if c is None:
+            return everything
+        rects.append(c)
+        if base.shadows:
+            if heights is None or np.any(c[:, 2] >= L[2] - 1e-3) or heights[1] >= L[2] - 1e-3:
+                return everything
+            s = L[2] / (L[2] - c[:, 2])
+            q = L[:2] + (c[:, :2] - L[:2]) * s[:, None]
+            lo, hi = q.min(axis=0), q.max(axis=0)
+            floor_rect = np.array([[lo[0], lo[1]], [lo[0], hi[1]], [hi[0], lo[1]], [hi[0], hi[1]]])
+            rects.append(
+                np.vstack([np.column_stack([L[:2] + (floor_rect - L[:2]) * (L[2] - z) / L[2], np.full(4, z)]) for z in heights])
+            )
+    hit = np.zeros(len(ideal), dtype=bool)
+    for pts in rects:
+        cam = pts @ camera.R.T + camera.t
+        if np.any(cam[:, 2] <= 1e-6):
+            return everything
+        px = ((cam / cam[:, 2:3]) @ camera.K.T)[:, :2]
+        inside = _inside_rect(ideal, px, 1.0)
+        idx = np.flatnonzero(inside)
+        inside[idx] = _inside_hull(ideal[idx], px, 1.0)
+        hit |= inside
+    return hit.reshape(-1, supersample * supersample).any(axis=1)
+
+
+def _inside_hull(xy: np.ndarray, pts: np.ndarray, pad: float) -> np.ndarray:
+    """Whether points ``xy`` lie within ``pad`` of the convex hull of ``pts`` (each edge moved
+    out by ``pad``; a hull of fewer than three corners bounds nothing here)."""
+    hull = _convex_hull(pts)
+    inside = np.ones(len(xy), dtype=bool)
+    if len(hull) < 3:
+        return inside
+    for a, b in zip(hull, np.roll(hull, -1, axis=0)):
+        e = b - a
+        inside &= e[0] * (xy[:, 1] - a[1]) - e[1] * (xy[:, 0] - a[0]) >= -pad * np.hypot(*e)
+    return inside
+
+
+def _convex_hull(pts: np.ndarray) -> np.ndarray:
+    """Corners of the convex hull of 2-D points, counter-clockwise (x right, y up), by
+    Andrew's monotone chain."""
+    p = sorted(map(tuple, np.asarray(pts, dtype=np.float64)))
+
+    def chain(points):
+        out: list = []
+        for q in points:
+            while len(out) >= 2 and (out[-1][0] - out[-2][0]) * (q[1] - out[-2][1]) - (out[-1][1] - out[-2][1]) * (q[0] - out[-2][0]) <= 0:
+                out.pop()
+            out.append(q)
+        return out[:-1]
+
+    return np.array(chain(p) + chain(p[::-1]))
+
+
+def _height_span(primitives) -> tuple[float, float] | None:
+    """The lowest and highest ``z`` of the primitives' points (their bounding corners; an
+    unbounded plane must be level); ``None`` when a primitive is neither."""
+    zs = []
+    for prim in primitives:
+        c = _corners(prim)
+        if c is not None:
+            zs += [c[:, 2].min(), c[:, 2].max()]
+            continue
+        if not isinstance(prim, TexturedPlane):
+            return None
+        o, _, _, n = prim._frame()
+        if abs(n[2]) < 1 - 1e-12:
+            return None
+        zs.append(o[2])
+    return (min(zs), max(zs)) if zs else None
 
 
 def expose(radiance: np.ndarray, sensor: SensorModel, rng: np.random.Generator) -> np.ndarray:
