@@ -32,7 +32,7 @@ CHECKS = tuple(f"check{k}.jpg" for k in range(1, 9))
 CHECK_EXT = "check_ext.jpg"
 CHECK_CONVENTION = "check_convention.jpg"
 TRUTH_CALIBRATION = "truth/calibration.json"
-RENDERED_CHECKS = (*CHECKS, CHECK_EXT, CHECK_CONVENTION, TRUTH_CALIBRATION)
+RENDERED_CHECKS = (*CHECKS, CHECK_CONVENTION, TRUTH_CALIBRATION)
 
 #: The panorama pair of seed 000 §2.4, its clicks, and (rendered scenes) the truth and the
 #: ideal panorama on the mosaic's canvas.
@@ -50,7 +50,7 @@ TRUTH_MASKS = "truth/object_masks.npz"
 
 #: Everything the synthetic Floor-E render writes into the scene folder.
 RENDERED_FLOORE = (
-    FLOOR1, FLOOR2, FLOOR3, FLOOR6, FLOOR7, FLOOR6_WORLD,
+    FLOOR1, FLOOR2, FLOOR3, FLOOR6, FLOOR7, FLOOR6_WORLD, CHECK_EXT,
     FLOOR2_FLOOR3, FLOOR2_TILES, FLOOR6_FLOOR7, FLOOR6_WORLD_CSV,
     TRUTH_FLOORE, TRUTH_MASKS,
 )  # fmt: skip

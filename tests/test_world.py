@@ -101,11 +101,13 @@ def test_every_object_is_in_both_cluttered_views(rendered):
 def test_every_board_is_found_whole_by_opencv_where_the_truth_puts_it(rendered):
     """cv2.findChessboardCornersSB finds all inner corners in check1..8 and check_ext, each
     within 1.5 px of the truth pose projected with cv2.projectPoints (provenance: OpenCV)."""
-    world, _, checks = rendered
+    world, floor, checks = rendered
     spec = BoardSpec()
     cam = world.camera("floor6", W, H, F, DIST)
+    images = {**checks.images, **floor.images}  # check_ext is rendered over floor6
+    assert set(checks.truth["poses"]) == {f"check{k}" for k in range(1, 9)} | {"check_ext"}
     for name, pose in checks.truth["poses"].items():
-        gray = cv2.cvtColor(checks.images[name], cv2.COLOR_RGB2GRAY)
+        gray = cv2.cvtColor(images[name], cv2.COLOR_RGB2GRAY)
         ok, found = cv2.findChessboardCornersSB(gray, spec.inner)
         assert ok, name
         rvec, _ = cv2.Rodrigues(np.asarray(pose["R_cam_from_board"]))

@@ -63,6 +63,10 @@ def board_texture(spec: BoardSpec):
     return albedo
 
 
+#: The seed's board (5 x 7 squares of 30 mm), in every calibration view.
+SEED_BOARD = BoardSpec()
+
+
 def board_plane(spec: BoardSpec, R_world_from_board: np.ndarray, origin_world) -> TexturedPlane:
     R = np.asarray(R_world_from_board, dtype=np.float64)
     return TexturedPlane(

@@ -1,9 +1,10 @@
 """Floor-E's calibration images (seed 000 §4): the checkerboard seen by the robot's fixed camera.
 
 ``check1..8`` show the board held at eight positions and tilts in front of the camera (the
-floor behind it); ``check_ext`` shows it lying flat on the floor of the ``floor6`` scene, objects
-included, where it defines the world frame of §4.2; ``check_convention`` is a frontal view with
-the corner numbers drawn on it.
+floor behind it); ``check_convention`` is a frontal view with the corner numbers drawn on it.
+``check_ext`` shows the board lying flat on the floor of the ``floor6`` scene, objects included,
+where it defines the world frame of §4.2: it is rendered over floor6 with the floor views
+(:func:`pipeline.render.floore.build_floore`); its pose is in this module's truth.
 """
 
 from __future__ import annotations
@@ -12,15 +13,10 @@ import numpy as np
 
 from pipeline.common.camera import PinholeCamera, project_points
 from pipeline.common.draw import draw_labelled_points
-from pipeline.render.board import BoardSpec, board_plane, held_pose_in_camera, pose_to_world
-from pipeline.render.floore import RenderedScene, cluttered_scene, floor_scene
-from pipeline.render.raycast import Scene, SensorModel, expose, render_backdrop, render_image, render_over
+from pipeline.render.board import SEED_BOARD, BoardSpec, board_plane, held_pose_in_camera, pose_to_world
+from pipeline.render.floore import RenderedScene, floor_scene
+from pipeline.render.raycast import Scene, SensorModel, expose, render_backdrop, render_over
 from pipeline.render.world import REFERENCE, FloorWorld
-
-#: The board's face sits this far above the floor (paper on card).
-EXT_LIFT_M = 0.001
-#: The seed's board (5 x 7 squares of 30 mm).
-SEED_BOARD = BoardSpec()
 
 
 def _with_board(base: Scene, board) -> Scene:
@@ -60,19 +56,13 @@ def build_checks(
     *, seed: int, camera: PinholeCamera, tile_size_m: float, sensor: SensorModel, spec: BoardSpec = SEED_BOARD,
     world: FloorWorld = REFERENCE,
 ) -> RenderedScene:
+    """``check1..8`` and ``check_convention`` seen by ``camera`` (floor6's), and the truth: the
+    board, the camera and every board's pose, check_ext's included."""
     out = RenderedScene()
     held, poses, radiance1 = _held_views(seed, camera, tile_size_m, sensor, spec, world)
     out.images.update(held)
 
-    origin = np.array([world.ext_origin_floor[0], world.ext_origin_floor[1], EXT_LIFT_M])
-    Rwb = world.ext_rotation()
-    img, _ = render_image(
-        _with_board(cluttered_scene(tile_size_m, seed, world), board_plane(spec, Rwb, origin)),
-        camera,
-        sensor,
-        np.random.default_rng([seed, 3100]),
-    )
-    out.images["check_ext"] = img
+    origin, Rwb = world.ext_origin(), world.ext_rotation()
     R_cb = camera.R @ Rwb
     t_cb = camera.R @ origin + camera.t
     poses["check_ext"] = {"R_cam_from_board": R_cb.tolist(), "t_cam_from_board_m": t_cb.tolist()}

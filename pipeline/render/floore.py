@@ -23,9 +23,12 @@ from pipeline.render.raycast import (
     Scene,
     SensorModel,
     TexturedPlane,
-    render_image,
+    expose,
+    render_backdrop,
+    render_over,
     solid_color,
 )
+from pipeline.render.board import SEED_BOARD, BoardSpec, board_plane
 from pipeline.render.texture import TileFloor
 from pipeline.render.world import REFERENCE, FloorWorld, ObjectSpec
 
@@ -196,19 +199,27 @@ def build_floore(
     margin_px: float,
     dist=None,
     world: FloorWorld = REFERENCE,
+    board: BoardSpec = SEED_BOARD,
 ) -> RenderedScene:
     """Render Floor-E's views (``floor1..3``, the cluttered ``floor6``, ``floor7``) of ``world``
-    with the clicks and the truth (cameras, plane homographies, objects and their masks)."""
+    with the clicks and the truth (cameras, plane homographies, objects and their masks); and
+    ``check_ext``, the calibration board lying among floor6's objects, rendered over floor6 (its
+    pose is in :func:`pipeline.render.checks.build_checks`' truth)."""
     scene = floor_scene(tile_size_m, seed, world)
     clutter = cluttered_scene(tile_size_m, seed, world)
     out = RenderedScene()
     cams = {name: world.camera(name, width, height, focal_px, dist) for name in world.views}
-    labels = {}
+    labels, backdrops = {}, {}
     for k, (name, cam) in enumerate(cams.items()):
-        rng = np.random.default_rng([seed, 1000 + k])
-        image, lab = render_image(clutter if name in world.clutter_views else scene, cam, sensor, rng)
-        out.images[name] = image
-        labels[name] = lab
+        backdrops[name] = render_backdrop(
+            clutter if name in world.clutter_views else scene, cam, sensor.supersample,
+            edge_supersample=sensor.edge_supersample, edge_threshold=sensor.edge_threshold,
+        )  # fmt: skip
+        out.images[name] = expose(backdrops[name].radiance, sensor, np.random.default_rng([seed, 1000 + k]))
+        labels[name] = backdrops[name].labels
+    ext_board = board_plane(board, world.ext_rotation(), world.ext_origin())
+    radiance, _ = render_over(backdrops["floor6"], (ext_board,))
+    out.images["check_ext"] = expose(radiance, sensor, np.random.default_rng([seed, 3100]))
 
     rng = np.random.default_rng([seed, 1])
     _, (p2, p3) = simulate_clicks(

@@ -28,6 +28,9 @@ import numpy as np
 
 from pipeline.common.camera import PinholeCamera, intrinsics, look_at, project_points
 
+#: The board lying on the floor in check_ext: its face sits this far above the floor (paper on card).
+EXT_LIFT_M = 0.001
+
 #: the render config's values: the reference room and a generated one
 WORLD_KINDS = ("reference", "generated")
 
@@ -87,6 +90,11 @@ class FloorWorld:
     def camera(self, name: str, width: int, height: int, focal_px: float, dist=None) -> PinholeCamera:
         """Floor-E's camera at view ``name``, with lens distortion ``dist`` (``None`` = ideal)."""
         return view_camera(self.views[name], width, height, focal_px, dist)
+
+    def ext_origin(self) -> np.ndarray:
+        """Floor position (metres) of the origin of the board lying on the floor in check_ext,
+        its face :data:`EXT_LIFT_M` above the floor."""
+        return np.array([self.ext_origin_floor[0], self.ext_origin_floor[1], EXT_LIFT_M])
 
     def ext_rotation(self) -> np.ndarray:
         """``R_world_from_board`` of the board lying on the floor in check_ext (a turn about z)."""

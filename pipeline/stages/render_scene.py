@@ -1,7 +1,8 @@
 """Stages: render a synthetic scene into the scene-folder layout, with its truth.
 
-``render_floore`` writes Floor-E's floor views (JPEG), the simulated clicks (CSV) and
-``truth/floore.json`` with the object masks; ``render_checks`` the calibration views;
+``render_floore`` writes Floor-E's floor views (JPEG), the board lying among floor6's objects
+(``check_ext.jpg``, rendered over floor6), the simulated clicks (CSV) and ``truth/floore.json``
+with the object masks; ``render_checks`` the held calibration views and every board's pose;
 ``render_panorama`` the skyline pair and its ideal panorama; ``render_worksheet`` the seed-001
 webcam photograph. Each also writes a recording of what it rendered.
 """
@@ -250,7 +251,7 @@ def run_checks(job) -> None:
     io.write_json(out / layout.TRUTH_CALIBRATION, rendered.truth)
     blueprint = record.image_views("world", [], with_world=True)
     with record.recording(job.outputs.rrd, scene=job.scene, stage="scene", blueprint=blueprint) as rec:
-        record.log_camera(rec, "/world/camera/floore", camera, rendered.images["check_ext"])
+        record.log_camera(rec, "/world/camera/floore", camera, rendered.images["check1"])
         record.log_floor_grid(rec, "/world/floor", tile, (-1, 10), (-2, 10))
 
 
