@@ -95,3 +95,17 @@ def test_spread_pick_spreads_the_clicks():
     assert np.sum(pick >= len(strip)) >= 4  # uniform picks: 12 * 20 / 420 = 0.6 expected
     with pytest.raises(ValueError, match="cannot pick"):
         spread_pick(pts[:5], 12, np.random.default_rng(1))
+
+
+def test_the_ideal_panorama_reuses_the_left_view_without_changing_a_pixel():
+    """The ideal panorama's canvas holds the left view at an integer offset; copying the left
+    view's radiance there gives the canvas the whole render gives."""
+    from pipeline.render.skyline import pano_camera, render_directions
+
+    cam = pano_camera("left", 48, 36, 40.0)
+    shape, offset = (50, 90), (-30, -6)
+    whole = render_directions(cam, 3, 2, shape=shape, offset=offset)
+    left = render_directions(cam, 3, 2)
+    reused = render_directions(cam, 3, 2, shape=shape, offset=offset, known=(left, (30, 6)))
+    np.testing.assert_allclose(reused, whole, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(whole[6:42, 30:78], left, rtol=0, atol=1e-12)

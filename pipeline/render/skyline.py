@@ -95,29 +95,40 @@ def skyline_radiance(dirs: np.ndarray, seed: int) -> np.ndarray:
 
 
 def render_directions(
-    camera: PinholeCamera, seed: int, supersample: int, pixels=None, shape=None, offset=(0, 0)
+    camera: PinholeCamera, seed: int, supersample: int, shape=None, offset=(0, 0), known=None
 ) -> np.ndarray:
     """Mean radiance per pixel of the skyline through ``camera`` (rotation only), supersampled.
 
     ``shape`` and ``offset`` render a canvas of ``shape`` whose pixel ``(0, 0)`` is the
-    camera's pixel ``offset`` (for the ideal panorama on the mosaic's canvas).
+    camera's pixel ``offset`` (for the ideal panorama on the mosaic's canvas). ``known`` =
+    ``(radiance, (x0, y0))``: radiance this call would give for the canvas block whose corner
+    is the canvas pixel ``(x0, y0)`` (the left view, inside the ideal panorama's canvas): it is
+    copied there, not rendered again.
     """
     h, w = shape if shape is not None else (camera.height, camera.width)
     g = (np.arange(supersample) + 0.5) / supersample - 0.5
     ox, oy = offset
     Kinv = np.linalg.inv(camera.K)
     out = np.empty((h, w, 3))
+    todo = np.ones((h, w), dtype=bool)
+    if known is not None:
+        block, (x0, y0) = known
+        out[y0 : y0 + block.shape[0], x0 : x0 + block.shape[1]] = block
+        todo[y0 : y0 + block.shape[0], x0 : x0 + block.shape[1]] = False
     for r0 in range(0, h, 64):
-        rows = np.arange(r0, min(h, r0 + 64))
-        acc = np.zeros((len(rows) * w, 3))
+        gx, gy = np.meshgrid(np.arange(w), np.arange(r0, min(h, r0 + 64)))
+        sel = todo[r0 : r0 + 64].ravel()
+        xs, ys = gx.ravel()[sel], gy.ravel()[sel]
+        if len(xs) == 0:
+            continue
+        acc = np.zeros((len(xs), 3))
         for dy in g:
             for dx in g:
-                gx, gy = np.meshgrid(np.arange(w) + ox + dx, rows + oy + dy)
-                pix = np.column_stack([gx.ravel(), gy.ravel(), np.ones(gx.size)])
+                pix = np.column_stack([xs + ox + dx, ys + oy + dy, np.ones(len(xs))])
                 d = (pix @ Kinv.T) @ camera.R
                 d /= np.linalg.norm(d, axis=1, keepdims=True)
                 acc += skyline_radiance(d, seed)
-        out[r0 : r0 + len(rows)] = (acc / supersample**2).reshape(len(rows), w, 3)
+        out[ys, xs] = acc / supersample**2
     return out
 
 
@@ -150,8 +161,9 @@ def build_panorama(
     out = RenderedScene()
     cams = {n: pano_camera(n, width, height, focal_px, world) for n in ("left", "right")}
     exposure = world.pano_exposure
+    radiance = {}
     for k, (name, cam) in enumerate(cams.items()):
-        rad = render_directions(cam, seed, sensor.supersample)
+        rad = radiance[name] = render_directions(cam, seed, sensor.supersample)
         s = SensorModel(
             exposure=exposure[name],
             vignetting=VIGNETTING,
@@ -167,7 +179,9 @@ def build_panorama(
     pts = np.vstack([corners, mapped])
     lo, hi = np.floor(pts.min(axis=0)).astype(int), np.ceil(pts.max(axis=0)).astype(int)
     shape = (int(hi[1] - lo[1] + 1), int(hi[0] - lo[0] + 1))
-    ideal = render_directions(cams["left"], seed, sensor.supersample, shape=shape, offset=(lo[0], lo[1]))
+    ideal = render_directions(
+        cams["left"], seed, sensor.supersample, shape=shape, offset=(lo[0], lo[1]), known=(radiance["left"], (-lo[0], -lo[1]))
+    )
     out.images["panorama_ideal"] = expose(
         ideal, SensorModel(exposure=exposure["left"], vignetting=0.0, noise_sigma=0.0), np.random.default_rng(0)
     )
