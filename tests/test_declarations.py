@@ -104,6 +104,32 @@ def test_closure_follows_nested_and_package_imports(tmp_path):
     ]
 
 
+def test_the_import_scan_finds_what_pythons_parser_finds_in_every_module():
+    """import_statements reads imports line by line; in every module of the package it finds
+    exactly the import statements ``ast`` parses (a module written in a form it does not read,
+    a statement after ``;`` or continued by a backslash, fails here), and it reads parenthesised
+    lists over lines with comments, and relative imports."""
+    from pipeline.workflow.closure import import_statements
+
+    def parsed(source):
+        out = []
+        for node in ast.walk(ast.parse(source)):
+            if isinstance(node, ast.Import):
+                out += [(None, a.name) for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                out += [("." * node.level + (node.module or ""), a.name) for a in node.names]
+        return sorted(out, key=str)
+
+    files = sorted((ROOT / "pipeline").rglob("*.py"))
+    assert len(files) > 50
+    for path in files:
+        source = path.read_text()
+        assert sorted(import_statements(source), key=str) == parsed(source), path
+    source = "import a.b as c, d\nfrom .. import (\n    e,  # one\n    f as g,\n)\ndef h():\n    from .i import j\n"
+    assert sorted(import_statements(source), key=str) == parsed(source)
+    assert len(parsed(source)) == 5
+
+
 def test_the_conda_environment_pins_the_projects_dependencies():
     deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
     env = yaml.safe_load((ROOT / "envs" / "pipeline.yaml").read_text())

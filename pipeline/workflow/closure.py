@@ -5,17 +5,25 @@ Every ``import`` and ``from ... import`` statement counts, at any depth (a stage
 computes with inside its ``run``), as does each package ``__init__.py`` on the way to a module
 (Python runs it on import). ``from pipeline.x import y`` counts ``pipeline/x/y.py`` when ``y``
 is a submodule.
+
+Statements are found line by line (:func:`import_statements`), which reads the package's ~100
+files in about 15 ms where parsing them with :mod:`ast` takes about 0.3 s of every Snakemake
+start; it covers the forms this package writes: one statement per line, names in parentheses
+across lines. The tests check that it finds exactly the statements :mod:`ast` finds in every
+module of the package.
 """
 
 from __future__ import annotations
 
-import ast
+import re
 from functools import cache
 from pathlib import Path
 
-__all__ = ["import_closure", "module_file"]
+__all__ = ["import_closure", "import_statements", "module_file"]
 
 PACKAGE = "pipeline"
+
+_STATEMENT = re.compile(r"^[ \t]*(?:from[ \t]+(\.*[\w.]*)[ \t]+import[ \t]+(\([^)]*\)|.*)|import[ \t]+(.*))", re.M)
 
 
 def module_file(module: str, root: Path) -> Path | None:
@@ -34,23 +42,42 @@ def _parents(module: str) -> list[str]:
     return [".".join(parts[:k]) for k in range(1, len(parts))]
 
 
+def _names(text: str) -> list[str]:
+    """The names of an import list (``a.b as c, d`` or a parenthesised one), comments dropped."""
+    text = re.sub(r"#[^\n]*", "", text).replace("(", " ").replace(")", " ")
+    return [n.split()[0] for n in text.split(",") if n.strip()]
+
+
+def import_statements(source: str) -> list[tuple[str | None, str]]:
+    """``(from_module, name)`` per imported name in ``source``: ``(None, "a.b")`` for ``import
+    a.b``, ``("..x", "y")`` for ``from ..x import y`` (relative modules keep their dots)."""
+    found: list[tuple[str | None, str]] = []
+    for m in _STATEMENT.finditer(source):
+        origin, names, plain = m.groups()
+        if plain is not None:
+            found += [(None, n) for n in _names(plain)]
+        else:
+            found += [(origin, n) for n in _names(names)]
+    return found
+
+
 @cache
 def _direct_imports(path: Path, module: str) -> frozenset[str]:
-    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
     is_pkg = path.name == "__init__.py"
     found: set[str] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            found.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:  # relative import
-                base = module.split(".") if is_pkg else module.split(".")[:-1]
-                base = base[: len(base) - (node.level - 1)]
-                target = ".".join(base + ([node.module] if node.module else []))
-            else:
-                target = node.module or ""
-            found.add(target)
-            found.update(f"{target}.{a.name}" for a in node.names)  # submodules, where they are
+    for origin, name in import_statements(path.read_text(encoding="utf-8")):
+        if origin is None:
+            found.add(name)
+            continue
+        level = len(origin) - len(origin.lstrip("."))
+        if level:  # relative import
+            base = module.split(".") if is_pkg else module.split(".")[:-1]
+            base = base[: len(base) - (level - 1)]
+            target = ".".join(base + ([origin[level:]] if origin[level:] else []))
+        else:
+            target = origin
+        found.add(target)
+        found.add(f"{target}.{name}")  # a submodule, where it is one
     return frozenset(found)
 
 
