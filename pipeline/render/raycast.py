@@ -263,15 +263,21 @@ _IDEAL_SAMPLES: dict = {}
 def _ideal_samples(camera: PinholeCamera, supersample: int) -> np.ndarray:
     """Ideal (undistorted) positions of every supersample of the image, ``(rows * cols * s^2, 2)``
     in row-major pixel order. Views of one camera share its lens, so this is computed once per
-    intrinsics and lens and reused."""
+    intrinsics and lens and reused. The lens is inverted a chunk of rows at a time: the
+    temporaries stay small, which is several times faster than on the whole image at once."""
     key = (camera.K.tobytes(), camera.dist.tobytes(), camera.width, camera.height, supersample)
     if key not in _IDEAL_SAMPLES:
         offsets = _sample_offsets(supersample)
-        gx, gy = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
-        pix = np.column_stack([gx.ravel(), gy.ravel()])
-        samples = (pix[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
+        w, h = camera.width, camera.height
+        out = np.empty((h * w * len(offsets), 2))
+        rows = _chunk_rows(w, len(offsets))
+        for r0 in range(0, h, rows):
+            gx, gy = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(r0, min(h, r0 + rows), dtype=np.float64))
+            pix = np.column_stack([gx.ravel(), gy.ravel()])
+            samples = (pix[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
+            out[r0 * w * len(offsets) : r0 * w * len(offsets) + len(samples)] = undistort_pixels(camera, samples)
         _IDEAL_SAMPLES.clear()
-        _IDEAL_SAMPLES[key] = undistort_pixels(camera, samples)
+        _IDEAL_SAMPLES[key] = out
     return _IDEAL_SAMPLES[key]
 
 
