@@ -199,9 +199,7 @@ def shadow_candidates(primitives, light_position, points: np.ndarray) -> list:
         s = L[2] / (L[2] - P[:, 2])
         return L[:2] + (P[:, :2] - L[:2]) * s[:, None]
 
-    below = points[:, 2] < L[2] - 1e-6
-    q = np.zeros((len(points), 2))
-    q[below] = to_floor(points[below])
+    below = q = None  # the points' projections, once a bounded primitive needs them
     out = []
     for prim in primitives:
         c = _corners(prim)
@@ -215,6 +213,10 @@ def shadow_candidates(primitives, light_position, points: np.ndarray) -> list:
         if c is None or np.any(c[:, 2] >= L[2] - 1e-3):
             out.append(None)
             continue
+        if q is None:
+            below = points[:, 2] < L[2] - 1e-6
+            q = np.zeros((len(points), 2))
+            q[below] = to_floor(points[below])
         qc = to_floor(c)
         pad = 1e-6 * (1.0 + np.abs(qc).max())
         out.append(~below | _inside_rect(q, qc, pad))

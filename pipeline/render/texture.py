@@ -95,6 +95,7 @@ class TileFloor:
             u, v, self.mottle_scale_m / 2.7, self.seed, 12
         )
         tile *= (1 + self.mottle * (fine / 1.5 - 0.5))[..., None]
-        grout = srgb_to_linear(self.grout_srgb) * (1 + 0.3 * (value_noise(u, v, 0.004, self.seed, 13) - 0.5))[..., None]
-        in_grout = (edge < self.grout_m / 2)[..., None]
-        return np.where(in_grout, grout, tile)
+        in_grout = edge < self.grout_m / 2  # a few percent of the floor: its noise only there
+        noise = value_noise(u[in_grout], v[in_grout], 0.004, self.seed, 13)
+        tile[in_grout] = srgb_to_linear(self.grout_srgb) * (1 + 0.3 * (noise - 0.5))[..., None]
+        return tile
