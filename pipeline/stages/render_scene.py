@@ -82,7 +82,7 @@ STAGES = (
         scene_fields=("seed", "tile_size_m"),
         outputs={**_outputs(layout.RENDERED_FLOORE), "rrd": recording("scene.rrd")},
         memory=RENDER_MEMORY,
-        priority=1,  # the second longest job; most of the scene's stages wait for it
+        priority=2,  # the longest job of a clean build, and most of the scene's stages wait for it
     ),
     Stage(
         name="render_checks",
@@ -92,7 +92,7 @@ STAGES = (
         scene_fields=("seed", "tile_size_m"),
         outputs={**_outputs(layout.RENDERED_CHECKS), "rrd": recording("scene_checks.rrd")},
         memory=RENDER_MEMORY,
-        priority=2,  # the longest job of a clean build: started first
+        priority=1,  # the second longest job: started beside render_floore
     ),
     Stage(
         name="render_panorama",
