@@ -2,23 +2,16 @@
 
 from __future__ import annotations
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-
-def _to_rgb(fig) -> np.ndarray:
-    fig.canvas.draw()
-    rgba = np.asarray(fig.canvas.buffer_rgba())
-    plt.close(fig)
-    return np.ascontiguousarray(rgba[..., :3])
+from pipeline.common.figure import figure as _figure
+from pipeline.common.figure import to_rgb as _to_rgb
 
 
 def step_response_figure(title: str, t, xy, xy_ref, q_deg, q_ref_deg, tau, unit: str, torque_unit: str) -> np.ndarray:
     """Actual against desired x and y (the seed's figures 14-17), joint angles and torques."""
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6.5), dpi=100, sharex=True)
+    fig = _figure(figsize=(10, 6.5), dpi=100)
+    axes = fig.subplots(2, 2, sharex=True)
     for k, (ax, name) in enumerate(zip(axes[0], ("x", "y"))):
         ax.plot(t, xy[:, k], label=f"actual {name}")
         ax.axhline(xy_ref[k], color="k", ls="--", lw=1, label=f"desired {name}")
@@ -47,7 +40,7 @@ def step_response_figure(title: str, t, xy, xy_ref, q_deg, q_ref_deg, tau, unit:
 
 def message_figure(title: str, text: str) -> np.ndarray:
     """A figure that says why a scenario has no response (a refused target)."""
-    fig = plt.figure(figsize=(10, 2), dpi=100)
+    fig = _figure(figsize=(10, 2), dpi=100)
     fig.text(0.02, 0.6, title, fontsize=14)
     fig.text(0.02, 0.3, text, fontsize=10)
     return _to_rgb(fig)

@@ -5,10 +5,11 @@ per-view residuals with the corners' coverage of the image."""
 from __future__ import annotations
 
 import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.patches import Rectangle
+
+from pipeline.common.figure import figure as _figure
+from pipeline.common.figure import to_rgb as _to_rgb
 
 from pipeline.vision.calibration_uncertainty import (
     REGIONS,
@@ -17,16 +18,9 @@ from pipeline.vision.calibration_uncertainty import (
 )
 
 
-def _to_rgb(fig) -> np.ndarray:
-    fig.canvas.draw()
-    rgba = np.asarray(fig.canvas.buffer_rgba())
-    plt.close(fig)
-    return np.ascontiguousarray(rgba[..., :3])
-
-
 def _view_colours(n: int) -> list:
     """One colour per view: matplotlib's 10 cycle colours, its 20 paired ones beyond 10 views."""
-    cmap = plt.get_cmap("tab10" if n <= 10 else "tab20")
+    cmap = matplotlib.colormaps["tab10" if n <= 10 else "tab20"]
     return [cmap(k % cmap.N) for k in range(n)]
 
 
@@ -96,7 +90,8 @@ def uncertainty_figure(
     infinity and at the distance, the corners observed in red. Bottom row: the
     cross-validation, the difference of the two halves' models beside the one their
     uncertainties predict (on one colour scale), or why it was skipped."""
-    fig, axes = plt.subplots(2, 2, figsize=(12, 9), dpi=100)
+    fig = _figure(figsize=(12, 9), dpi=100)
+    axes = fig.subplots(2, 2)
     for ax, m in zip(axes[0], maps):
         _heat(
             ax, fig, m.xs, m.ys, m.std_px, image_size,
@@ -155,9 +150,8 @@ def residuals_figure(
     hatched."""
     dropped = dropped or {}
     w, h = image_size
-    fig, axes = plt.subplots(
-        1, 3, figsize=(16, 5), dpi=100, gridspec_kw={"width_ratios": [1.0, 1.2, 1.2]}
-    )
+    fig = _figure(figsize=(16, 5), dpi=100)
+    axes = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1.0, 1.2, 1.2]})
     ax = axes[0]
     names = list(view_names) + list(dropped)
     values = list(per_view_rms_px) + list(dropped.values())
@@ -212,7 +206,7 @@ def residuals_figure(
             x0, y0 = -0.5 + c * w / 3, -0.5 + r * h / 3
             if counts[r, c] == 0:
                 ax.add_patch(
-                    plt.Rectangle(
+                    Rectangle(
                         (x0, y0), w / 3, h / 3, fill=False, hatch="//", color="C3", lw=0
                     )
                 )

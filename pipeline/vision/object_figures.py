@@ -11,9 +11,10 @@ World points ``(X, Y)`` metres on the floor (the frame of floor6_world.jpg); ima
 from __future__ import annotations
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon, Rectangle
+
+from pipeline.common.figure import to_rgb
 
 OBJECT_COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 
@@ -31,12 +32,6 @@ def _for_figure(image: np.ndarray, *, nearest: bool = False) -> tuple[np.ndarray
 
     h, w = image.shape[:2]
     return shrink_to_width(image, FIGURE_MAX_WIDTH_PX, nearest=nearest), (-0.5, w - 0.5, h - 0.5, -0.5)
-
-
-def _rgb(fig: Figure) -> np.ndarray:
-    canvas = FigureCanvasAgg(fig)
-    canvas.draw()
-    return np.ascontiguousarray(np.asarray(canvas.buffer_rgba())[..., :3])
 
 
 def _anchor(kind: str, fp) -> tuple[float, float]:
@@ -147,7 +142,7 @@ def topdown_map(
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
     if note:
         fig.text(0.08, 0.015, note, fontsize=8, wrap=True)
-    return _rgb(fig)
+    return to_rgb(fig)
 
 
 def parallax_figure(
@@ -211,7 +206,7 @@ def parallax_figure(
         ax2.grid(alpha=0.3)
         ax2.legend(fontsize=7, markerscale=3)
         ax2.set_title("parallax grows with height (truth)", fontsize=9)
-    return _rgb(fig)
+    return to_rgb(fig)
 
 
 def heights_figure(heights, rows: list[dict], truth_m: dict[int, float] | None = None) -> np.ndarray:
@@ -269,4 +264,4 @@ def heights_figure(heights, rows: list[dict], truth_m: dict[int, float] | None =
     ax2.set_title("each object's pixels by height:\nits top is the highest strong mode above the floor", fontsize=9)
     if not n:
         ax.text(0.5, 0.5, "no objects detected", transform=ax.transAxes, ha="center", color="w", fontsize=14)
-    return _rgb(fig)
+    return to_rgb(fig)
