@@ -159,7 +159,7 @@ def _record(job, left, right, H, mos, matches) -> None:
     from pipeline import record
     from pipeline.common.projective import apply_homography
     from pipeline.vision.mosaic import feather_weights
-    from pipeline.vision.warp import image_corners
+    from pipeline.vision.warp import image_corners, shrink_to_width
 
     stage, (src, dst, inl), c = job.stage, matches, mos.canvas
     views = ["left", "right", "mosaic"]
@@ -175,5 +175,8 @@ def _record(job, left, right, H, mos, matches) -> None:
         for name, shape, Hm in (("left", left.shape, np.eye(3)), ("right", right.shape, H)):
             poly = apply_homography(Hm, image_corners(shape)) + off
             record.log_outline(rec, f"/{stage}/mosaic/image/{name}_footprint", np.vstack([poly, poly[:1]]), label=name)
-        f1, f2 = feather_weights(mos.mask1), feather_weights(mos.mask2)
+        # the weights' share does not change with scale: shown from masks of at most
+        # record.ENCODE_ABOVE_PX pixels (a 12 MP pair's canvas is 25-45 MP)
+        width = max(1, int(c.width * min(1.0, (record.ENCODE_ABOVE_PX / (c.width * c.height)) ** 0.5)))
+        f1, f2 = (feather_weights(shrink_to_width(m.astype(np.uint8), width, nearest=True)) for m in (mos.mask1, mos.mask2))
         record.log_heatmap(rec, f"/{stage}/blend_weight_left/image", f1 / np.maximum(f1 + f2, 1e-9))
