@@ -39,6 +39,8 @@ def test_shipped_config_validates():
         ({"scenes": {"s": {"source": "tape"}}}, "scenes.s", "tag"),
         ({"scenes": {}}, "scenes", "at least 1"),
         ({"scenes": {"bad name": {"source": "synthetic"}}}, "scenes", "scene name"),
+        # a barrel this strong folds back inside the image at 200 px focal length: it has no inverse there
+        ({"render": {"distortion": [-0.25, 0, 0, 0, 0], "focal_px": 200.0}}, "render.distortion", "cannot be inverted"),
     ],
 )
 def test_bad_values_name_the_key_path(patch, key, expected):

@@ -106,9 +106,8 @@ def test_closure_follows_nested_and_package_imports(tmp_path):
 
 def test_the_import_scan_finds_what_pythons_parser_finds_in_every_module():
     """import_statements reads imports line by line; in every module of the package it finds
-    exactly the import statements ``ast`` parses (a module written in a form it does not read,
-    a statement after ``;`` or continued by a backslash, fails here), and it reads parenthesised
-    lists over lines with comments, and relative imports."""
+    exactly the import statements ``ast`` parses, it reads parenthesised lists over lines with
+    comments, and relative imports, and it hands the forms it does not read to ast."""
     from pipeline.workflow.closure import import_statements
 
     def parsed(source):
@@ -125,9 +124,12 @@ def test_the_import_scan_finds_what_pythons_parser_finds_in_every_module():
     for path in files:
         source = path.read_text()
         assert sorted(import_statements(source), key=str) == parsed(source), path
-    source = "import a.b as c, d\nfrom .. import (\n    e,  # one\n    f as g,\n)\ndef h():\n    from .i import j\n"
+    source = "import a.b as c, d\nfrom .. import (\n    e,  # one (of two)\n    f as g,\n)\ndef h():\n    from .i import j\n"
     assert sorted(import_statements(source), key=str) == parsed(source)
     assert len(parsed(source)) == 5
+    # forms read by ast instead: after ";" or ":" on one line, continued by a backslash
+    for unusual in ("import os; import pipeline.x\n", "if X: from pipeline.x import y\n", "from pipeline.a import \\\n    b, c\n"):
+        assert sorted(import_statements(unusual), key=str) == parsed(unusual) and "pipeline" in str(parsed(unusual))
 
 
 def test_the_conda_environment_pins_the_projects_dependencies():

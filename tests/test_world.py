@@ -238,12 +238,27 @@ def test_culling_gives_the_same_image_as_testing_every_ray(monkeypatch):
     assert (culled[0][1] > 0).any() and (culled[1][1] > 0).any()  # objects and the board are in view
 
 
+def _over_and_whole(base, added, cam, supersample=2, edge=4):
+    """render_over of ``added`` on ``base``'s backdrop, the whole scene's render, the backdrop
+    and the pixels changed_pixels marks."""
+    from pipeline.render import raycast
+
+    backdrop = raycast.render_backdrop(base, cam, supersample, edge_supersample=edge)
+    over = raycast.render_over(backdrop, added)
+    whole = raycast.render_radiance(
+        raycast.Scene(base.primitives + added, base.light, base.ambient), cam, supersample, edge_supersample=edge
+    )
+    changed = raycast.changed_pixels(base, cam, added, supersample).reshape(cam.height, cam.width)
+    return over, whole, backdrop, changed
+
+
 def test_primitives_rendered_over_a_backdrop_give_the_whole_scenes_image():
     """render_over casts again only the pixels an added primitive can cover or shadow; the rest
     comes from the backdrop. In a generated room's floor6 view, a held board over the bare floor
     (render_checks' views), the board lying among the objects (check_ext) and each solid added
-    to the others come out as the whole scene's image, labels included, while most pixels are
-    reused. The solids shadow floor outside their own outline, so the shadow bound is in play."""
+    to the others come out as the whole scene's image: the same exposed bytes and labels (the
+    radiance to the last digits: the lens is inverted in other batches of samples), while most
+    pixels are reused; and without a lens the very same radiance."""
     from pipeline.render import raycast
     from pipeline.render.board import board_plane, held_pose_in_camera, pose_to_world
     from pipeline.render.floore import cluttered_scene, floor_scene
@@ -254,26 +269,46 @@ def test_primitives_rendered_over_a_backdrop_give_the_whole_scenes_image():
     floor, clutter = floor_scene(0.31, 5, world), cluttered_scene(0.31, 5, world)
     R, t = held_pose_in_camera(BoardSpec(), world.held_poses[1])
     held = board_plane(BoardSpec(), *pose_to_world(R, t, cam.R, cam.t))
-    flat = board_plane(BoardSpec(), world.ext_rotation(), (*world.ext_origin_floor, 0.001))
+    flat = board_plane(BoardSpec(), world.ext_rotation(), world.ext_origin())
     cases = [(floor, (held,)), (clutter, (flat,))]
-    n = len(floor.primitives)
-    for k in range(n, len(clutter.primitives)):
+    for k in range(len(floor.primitives), len(clutter.primitives)):
         others = clutter.primitives[:k] + clutter.primitives[k + 1 :]
         cases.append((raycast.Scene(others, clutter.light, clutter.ambient), (clutter.primitives[k],)))
-    shadowed = 0
+    sensor = SensorModel(noise_sigma=1.5, vignetting=0.1)
     for base, added in cases:
-        backdrop = raycast.render_backdrop(base, cam, 2, edge_supersample=4)
-        rad, lab = raycast.render_over(backdrop, added)
-        whole = raycast.Scene(base.primitives + added, base.light, base.ambient)
-        rad_all, lab_all = raycast.render_radiance(whole, cam, 2, edge_supersample=4)
+        (rad, lab), (rad_all, lab_all), backdrop, changed = _over_and_whole(base, added, cam)
         np.testing.assert_allclose(rad, rad_all, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(lab, lab_all)
-        changed = raycast.changed_pixels(base, cam, added, 2).reshape(h, w)
+        exposed = [raycast.expose(r, sensor, np.random.default_rng(0)) for r in (rad, rad_all)]
+        np.testing.assert_array_equal(*exposed)
         assert changed.mean() < 0.6
         differs = np.abs(rad_all - backdrop.radiance).max(axis=2) > 1e-9
-        assert not (differs & ~changed).any()
-        shadowed += int((differs & (lab_all < len(base.primitives))).sum())  # darker, not covered
-    assert shadowed > 0
+        assert differs.any() and not (differs & ~changed).any()
+    ideal = world.camera("floor6", w, h, f)  # no lens: the same arithmetic on every sample
+    (rad, _), (rad_all, _), _, _ = _over_and_whole(floor, (held,), ideal)
+    np.testing.assert_array_equal(rad, rad_all)
+
+
+def test_a_shadow_cast_onto_a_taller_object_is_cast_again():
+    """A pillar added beside a box, lit from the side, shadows the box's top away from the
+    pillar's own outline: the shadow bound spans the base scene's heights, not the floor's
+    alone, so render_over casts those pixels again and gives the whole scene's image."""
+    import cv2
+
+    from pipeline.render import raycast
+    from pipeline.render.floore import floor_scene
+
+    cam = REFERENCE.camera("floor6", 120, 90, 460.0 * 120 / 640)
+    grey = lambda p: np.full((len(p), 3), 0.5)  # noqa: E731
+    box = raycast.Box("box", 0.88, 1.12, 0.43, 0.67, 0.25, grey)
+    pillar = raycast.Box("pillar", 0.82, 0.86, 0.53, 0.57, 0.5, grey)
+    base = raycast.Scene(floor_scene(0.31, 0).primitives + (box,), raycast.PointLight((-0.5, 0.55, 1.2), 3.0), 0.35)
+    (rad, lab), (rad_all, lab_all), backdrop, changed = _over_and_whole(base, (pillar,), cam)
+    np.testing.assert_allclose(rad, rad_all, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(lab, lab_all)
+    near_pillar = cv2.dilate((lab_all == 2).astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    on_box = (lab_all == 1) & (rad_all.max(axis=2) < backdrop.radiance.max(axis=2) - 0.01) & ~near_pillar
+    assert on_box.sum() >= 20 and changed[on_box].all()
 
 
 def test_every_pixel_is_cast_again_where_no_bound_can_be_drawn():
@@ -290,6 +325,33 @@ def test_every_pixel_is_cast_again_where_no_bound_can_be_drawn():
     tall = raycast.Box("tall", lx + 0.5, lx + 0.6, ly, ly + 0.1, lz + 1, lambda p: np.ones((len(p), 3)))
     assert raycast.changed_pixels(floor, cam, (around,), 2).all()
     assert raycast.changed_pixels(floor, cam, (tall,), 2).all()
+    # a base scene with an unbounded wall spans no bounded heights for the shadow bound
+    small = raycast.Box("small", 1.0, 1.05, 0.5, 0.55, 0.05, lambda p: np.ones((len(p), 3)))
+    assert not raycast.changed_pixels(floor, cam, (small,), 2).all()
+    wall = raycast.TexturedPlane("wall", (0.0, 3.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 1.0), lambda u, v: np.ones(u.shape + (3,)))
+    walled = raycast.Scene(floor.primitives + (wall,), floor.light, floor.ambient)
+    assert raycast.changed_pixels(walled, cam, (small,), 2).all()
+
+
+def test_the_renderer_refuses_a_lens_it_cannot_invert():
+    """distort_pixels is OpenCV's lens model (cv2.projectPoints of the same normalised points);
+    Floor-E's lens inverts over its image to 1e-9 px, and a barrel that folds back within the
+    image (k1 = -0.25 at 77 degrees across) is refused rather than rendered."""
+    from pipeline.common.camera import distort_pixels, lens_round_trip_px, undistort_pixels
+    from pipeline.render import raycast
+    from pipeline.render.floore import floor_scene
+
+    cam = REFERENCE.camera("floor6", 64, 48, 46.0, DIST)
+    xy = np.array([[0.0, 0.0], [63.0, 47.0], [10.5, 40.25], [32.0, 24.0]])
+    n = np.column_stack([xy, np.ones(4)]) @ np.linalg.inv(cam.K).T
+    cv, _ = cv2.projectPoints(n, np.zeros(3), np.zeros(3), cam.K, np.asarray(DIST))
+    np.testing.assert_allclose(distort_pixels(cam, xy), cv.reshape(-1, 2), atol=1e-9)
+    np.testing.assert_allclose(distort_pixels(cam, undistort_pixels(cam, xy)), xy, atol=1e-9)
+    assert lens_round_trip_px(cam) < 1e-9
+    folding = REFERENCE.camera("floor6", 64, 48, 40.0, (-0.25, 0.0, 0.0, 0.0, 0.0))
+    assert not lens_round_trip_px(folding) < 1.0
+    with pytest.raises(ValueError, match="cannot be inverted over the 64 x 48 image"):
+        raycast.render_radiance(floor_scene(0.31, 0), folding, 1)
 
 
 def test_chunks_of_rays_do_not_change_the_image(monkeypatch):

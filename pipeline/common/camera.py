@@ -166,6 +166,41 @@ def undistort_pixels(camera: "PinholeCamera", xy: np.ndarray) -> np.ndarray:
     return np.column_stack([u, np.ones(len(u))]) @ K.T[:, :2]
 
 
+def distort_pixels(camera: "PinholeCamera", xy: np.ndarray) -> np.ndarray:
+    """Observed pixel positions of ideal (undistorted) ones ``xy`` (N, 2): the inverse of
+    :func:`undistort_pixels` where the lens model is invertible."""
+    if not np.any(camera.dist):
+        return np.asarray(xy, dtype=np.float64)
+    K = camera.K
+    n = np.column_stack([xy, np.ones(len(xy))]) @ np.linalg.inv(K).T
+    d = distort_normalized(n[:, :2], camera.dist)
+    return np.column_stack([d, np.ones(len(d))]) @ K.T[:, :2]
+
+
+#: an observed pixel, undistorted and distorted again, lands this close to itself (px) where
+#: the lens model inverts; where it folds back within the image, the inversion does not converge
+LENS_ROUND_TRIP_TOL_PX = 1e-6
+
+
+def lens_round_trip_px(camera: "PinholeCamera", xy: np.ndarray | None = None) -> float:
+    """The largest distance (px) between observed pixels ``xy`` (by default the image's border
+    every 4 px and a 16 x 12 grid inside) and their undistorted positions distorted again: at
+    most :data:`LENS_ROUND_TRIP_TOL_PX` where the lens model can be inverted over them, far more
+    where it folds back (a strong barrel at a wide field of view), and NaN where it diverges."""
+    if xy is None:
+        w, h = camera.width, camera.height
+        xs, ys = np.arange(0, w, 4.0), np.arange(0, h, 4.0)
+        gx, gy = np.meshgrid(np.linspace(0, w - 1, 16), np.linspace(0, h - 1, 12))
+        xy = np.vstack([
+            np.column_stack([xs, np.zeros_like(xs)]), np.column_stack([xs, np.full_like(xs, h - 1)]),
+            np.column_stack([np.zeros_like(ys), ys]), np.column_stack([np.full_like(ys, w - 1), ys]),
+            np.column_stack([gx.ravel(), gy.ravel()]),
+        ])  # fmt: skip
+    with np.errstate(all="ignore"):
+        err = np.linalg.norm(distort_pixels(camera, undistort_pixels(camera, xy)) - xy, axis=1)
+    return float(np.nan if np.isnan(err).any() else err.max(initial=0.0))
+
+
 def project_points(camera: PinholeCamera, X) -> np.ndarray:
     """Project world points ``(N, 3)`` to pixels ``(N, 2)``; points behind the camera give NaN."""
     X = np.asarray(X, dtype=np.float64).reshape(-1, 3)

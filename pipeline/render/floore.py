@@ -209,16 +209,18 @@ def build_floore(
     clutter = cluttered_scene(tile_size_m, seed, world)
     out = RenderedScene()
     cams = {name: world.camera(name, width, height, focal_px, dist) for name in world.views}
-    labels, backdrops = {}, {}
+    labels, floor6 = {}, None  # floor6's render is kept: check_ext is rendered over it
     for k, (name, cam) in enumerate(cams.items()):
-        backdrops[name] = render_backdrop(
+        view = render_backdrop(
             clutter if name in world.clutter_views else scene, cam, sensor.supersample,
             edge_supersample=sensor.edge_supersample, edge_threshold=sensor.edge_threshold,
         )  # fmt: skip
-        out.images[name] = expose(backdrops[name].radiance, sensor, np.random.default_rng([seed, 1000 + k]))
-        labels[name] = backdrops[name].labels
+        out.images[name] = expose(view.radiance, sensor, np.random.default_rng([seed, 1000 + k]))
+        labels[name] = view.labels
+        if name == "floor6":
+            floor6 = view
     ext_board = board_plane(board, world.ext_rotation(), world.ext_origin())
-    radiance, _ = render_over(backdrops["floor6"], (ext_board,))
+    radiance, _ = render_over(floor6, (ext_board,))
     out.images["check_ext"] = expose(radiance, sensor, np.random.default_rng([seed, 3100]))
 
     rng = np.random.default_rng([seed, 1])

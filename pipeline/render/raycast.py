@@ -22,7 +22,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from pipeline.common.camera import PinholeCamera, undistort_pixels
+from pipeline.common.camera import LENS_ROUND_TRIP_TOL_PX, PinholeCamera, distort_pixels, undistort_pixels
 from pipeline.common.colour import linear_to_srgb, srgb_to_linear
 
 _EPS = 1e-7
@@ -266,18 +266,32 @@ def _ideal_samples(camera: PinholeCamera, supersample: int) -> np.ndarray:
     """Ideal (undistorted) positions of every supersample of the image, ``(rows * cols * s^2, 2)``
     in row-major pixel order. Views of one camera share its lens, so this is computed once per
     intrinsics and lens and reused. The lens is inverted a chunk of rows at a time: the
-    temporaries stay small, which is several times faster than on the whole image at once."""
+    temporaries stay small, which is several times faster than on the whole image at once.
+    A lens model that cannot be inverted over the image is refused (``ValueError``): its rays
+    would depend on which samples are inverted together."""
     key = (camera.K.tobytes(), camera.dist.tobytes(), camera.width, camera.height, supersample)
     if key not in _IDEAL_SAMPLES:
         offsets = _sample_offsets(supersample)
         w, h = camera.width, camera.height
         out = np.empty((h * w * len(offsets), 2))
         rows = _chunk_rows(w, len(offsets))
+        worst = 0.0
         for r0 in range(0, h, rows):
             gx, gy = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(r0, min(h, r0 + rows), dtype=np.float64))
             pix = np.column_stack([gx.ravel(), gy.ravel()])
             samples = (pix[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
-            out[r0 * w * len(offsets) : r0 * w * len(offsets) + len(samples)] = undistort_pixels(camera, samples)
+            ideal = out[r0 * w * len(offsets) : r0 * w * len(offsets) + len(samples)]
+            ideal[:] = undistort_pixels(camera, samples)
+            if np.any(camera.dist):
+                with np.errstate(all="ignore"):
+                    back = np.linalg.norm(distort_pixels(camera, ideal) - samples, axis=1)
+                worst = np.nan if np.isnan(back).any() else max(worst, float(back.max()))
+        if not worst <= LENS_ROUND_TRIP_TOL_PX:  # NaN included
+            raise ValueError(
+                f"lens distortion {tuple(float(d) for d in camera.dist)} cannot be inverted over the {w} x {h} "
+                f"image: undistorted and distorted again, a sample lands {worst:.3g} px from itself (the model "
+                "folds back within the image); use smaller coefficients or a narrower field of view"
+            )
         _IDEAL_SAMPLES.clear()
         _IDEAL_SAMPLES[key] = out
     return _IDEAL_SAMPLES[key]
@@ -326,7 +340,7 @@ def _render_pixels(scene, camera, pixels, radiance, labels, supersample, edge_su
     ns = len(offsets)
     chunk = _chunk_rows(w, ns) * w
     all_ideal = _ideal_samples(camera, supersample).reshape(-1, ns, 2)
-    whole = len(pixels) == len(all_ideal)
+    whole = len(pixels) == len(all_ideal)  # every pixel, ascending: pixels is arange
     for c0 in range(0, len(pixels), chunk):
         px = pixels[c0 : c0 + chunk]
         # a run of whole rows is sliced, not gathered: the full image costs no copies

@@ -113,6 +113,8 @@ def render_directions(
     todo = np.ones((h, w), dtype=bool)
     if known is not None:
         block, (x0, y0) = known
+        if x0 < 0 or y0 < 0 or x0 + block.shape[1] > w or y0 + block.shape[0] > h:
+            raise ValueError(f"known block {block.shape[1]} x {block.shape[0]} at ({x0}, {y0}) is not inside the {w} x {h} canvas")
         out[y0 : y0 + block.shape[0], x0 : x0 + block.shape[1]] = block
         todo[y0 : y0 + block.shape[0], x0 : x0 + block.shape[1]] = False
     for r0 in range(0, h, 64):

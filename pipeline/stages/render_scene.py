@@ -13,7 +13,7 @@ import logging
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from pipeline import layout
 from pipeline.config import JpegQuality, Section
@@ -46,6 +46,28 @@ class RenderConfig(Section):
     distortion: tuple[float, float, float, float, float] = (-0.015, 0.003, 0.0004, -0.0003, 0.0)
     #: simulated manual clicks per correspondence file (more than the 4 of a minimal fit)
     n_clicks: int = Field(12, ge=4, le=200)
+
+    @field_validator("distortion")
+    @classmethod
+    def _invertible(cls, dist, info):
+        """The renderer inverts the lens at every sample: the model must not fold back within
+        the image (a strong barrel at a wide field of view does)."""
+        import numpy as np
+
+        from pipeline.common.camera import LENS_ROUND_TRIP_TOL_PX, PinholeCamera, lens_round_trip_px
+        from pipeline.render.world import floore_intrinsics
+
+        w, h, f = (info.data.get(k) for k in ("image_width", "image_height", "focal_px"))
+        if None in (w, h, f) or not any(dist):
+            return dist
+        K = floore_intrinsics(w, h, f * w / 640.0)
+        err = lens_round_trip_px(PinholeCamera(K=K, R=np.eye(3), t=np.zeros(3), width=w, height=h, dist=dist))
+        if not err <= LENS_ROUND_TRIP_TOL_PX:
+            raise ValueError(
+                f"the lens model cannot be inverted over the {w} x {h} image at focal_px {f:g} (a pixel undistorted "
+                f"and distorted again lands {err:.3g} px from itself): use smaller coefficients"
+            )
+        return dist
     #: click noise per coordinate, pixels (a careful person with cpselect: about 0.5 px)
     click_noise_px: float = Field(0.5, ge=0.0, le=20.0)
     #: clicked points keep at least this distance from the image border

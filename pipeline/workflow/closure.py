@@ -8,13 +8,15 @@ is a submodule.
 
 Statements are found line by line (:func:`import_statements`), which reads the package's ~100
 files in about 15 ms where parsing them with :mod:`ast` takes about 0.3 s of every Snakemake
-start; it covers the forms this package writes: one statement per line, names in parentheses
-across lines. The tests check that it finds exactly the statements :mod:`ast` finds in every
-module of the package.
+start. It reads one statement per line and names in parentheses across lines (comments
+included); a file with a form it does not read (a statement after ``;`` or after ``:`` on one
+line, a backslash continuation) is parsed with :mod:`ast` instead. The tests check that it
+finds exactly the statements :mod:`ast` finds in every module of the package.
 """
 
 from __future__ import annotations
 
+import ast
 import re
 from functools import cache
 from pathlib import Path
@@ -23,7 +25,12 @@ __all__ = ["import_closure", "import_statements", "module_file"]
 
 PACKAGE = "pipeline"
 
-_STATEMENT = re.compile(r"^[ \t]*(?:from[ \t]+(\.*[\w.]*)[ \t]+import[ \t]+(\([^)]*\)|.*)|import[ \t]+(.*))", re.M)
+_STATEMENT = re.compile(
+    r"^[ \t]*(?:from[ \t]+(\.*[\w.]*)[ \t]+import[ \t]+(\((?:[^)#]|#[^\n]*)*\)|.*)|import[ \t]+(.*))", re.M
+)
+#: forms the line scan does not read: a file with any of them (or with something that looks
+#: like one, in a string) is parsed with ast
+_UNUSUAL = re.compile(r"[;:][ \t]*(?:import|from)[ \t]|\\[ \t]*\n")
 
 
 def module_file(module: str, root: Path) -> Path | None:
@@ -51,6 +58,8 @@ def _names(text: str) -> list[str]:
 def import_statements(source: str) -> list[tuple[str | None, str]]:
     """``(from_module, name)`` per imported name in ``source``: ``(None, "a.b")`` for ``import
     a.b``, ``("..x", "y")`` for ``from ..x import y`` (relative modules keep their dots)."""
+    if _UNUSUAL.search(source):
+        return _parsed(source)
     found: list[tuple[str | None, str]] = []
     for m in _STATEMENT.finditer(source):
         origin, names, plain = m.groups()
@@ -58,6 +67,16 @@ def import_statements(source: str) -> list[tuple[str | None, str]]:
             found += [(None, n) for n in _names(plain)]
         else:
             found += [(origin, n) for n in _names(names)]
+    return found
+
+
+def _parsed(source: str) -> list[tuple[str | None, str]]:
+    found: list[tuple[str | None, str]] = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            found += [(None, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            found += [("." * node.level + (node.module or ""), a.name) for a in node.names]
     return found
 
 
