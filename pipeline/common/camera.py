@@ -156,25 +156,26 @@ def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 3
     return np.column_stack([x, y])
 
 
-def undistort_pixels(camera: "PinholeCamera", xy: np.ndarray) -> np.ndarray:
-    """Ideal (undistorted) pixel positions of observed pixels ``xy`` (N, 2)."""
+def _in_normalized(camera: "PinholeCamera", xy: np.ndarray, lens) -> np.ndarray:
+    """Pixels ``xy`` (N, 2) taken to normalised image points, through ``lens(points, dist)``
+    and back to pixels (``xy`` itself for a camera without distortion)."""
     if not np.any(camera.dist):
         return np.asarray(xy, dtype=np.float64)
     K = camera.K
     n = np.column_stack([xy, np.ones(len(xy))]) @ np.linalg.inv(K).T
-    u = undistort_normalized(n[:, :2], camera.dist)
-    return np.column_stack([u, np.ones(len(u))]) @ K.T[:, :2]
+    m = lens(n[:, :2], camera.dist)
+    return np.column_stack([m, np.ones(len(m))]) @ K.T[:, :2]
+
+
+def undistort_pixels(camera: "PinholeCamera", xy: np.ndarray) -> np.ndarray:
+    """Ideal (undistorted) pixel positions of observed pixels ``xy`` (N, 2)."""
+    return _in_normalized(camera, xy, undistort_normalized)
 
 
 def distort_pixels(camera: "PinholeCamera", xy: np.ndarray) -> np.ndarray:
     """Observed pixel positions of ideal (undistorted) ones ``xy`` (N, 2): the inverse of
     :func:`undistort_pixels` where the lens model is invertible."""
-    if not np.any(camera.dist):
-        return np.asarray(xy, dtype=np.float64)
-    K = camera.K
-    n = np.column_stack([xy, np.ones(len(xy))]) @ np.linalg.inv(K).T
-    d = distort_normalized(n[:, :2], camera.dist)
-    return np.column_stack([d, np.ones(len(d))]) @ K.T[:, :2]
+    return _in_normalized(camera, xy, distort_normalized)
 
 
 #: an observed pixel, undistorted and distorted again, lands this close to itself (px) where

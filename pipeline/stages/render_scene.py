@@ -200,6 +200,9 @@ def _record_floore(job, rendered, seed, tile) -> None:
         record.log_floor_grid(rec, "/world/floor", tile, (-1, 10), (-2, 10))
         for name, cam in rendered.truth["views"].items():
             record.log_camera(rec, f"/world/camera/{name}", PinholeCamera.from_dict(cam), rendered.images[name])
+        # the board lying among floor6's objects, seen from floor6's camera
+        floor6 = PinholeCamera.from_dict(rendered.truth["views"]["floor6"])
+        record.log_camera(rec, "/world/camera/check_ext", floor6, rendered.images["check_ext"])
         clicks = rendered.clicks["floor2_floor3"].rows
         record.log_points(rec, "/world/camera/floor2/image/clicks", clicks[:, :2])
         record.log_points(rec, "/world/camera/floor3/image/clicks", clicks[:, 2:])
