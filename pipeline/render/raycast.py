@@ -407,14 +407,16 @@ def render_over(backdrop: Backdrop, added: tuple) -> tuple[np.ndarray, np.ndarra
 
 def changed_pixels(base: Scene, camera: PinholeCamera, added: tuple, supersample: int) -> np.ndarray:
     """The pixels ``(rows * cols,)`` whose radiance primitives ``added`` to ``base`` can change:
-    those with a sample inside an image rectangle, padded by a pixel, that bounds what can show
-    an added primitive (its corners' projections, as :func:`primary_candidates`) or a point it
-    can shadow. Seen from the light, a point on the segment to the light projects onto the floor
-    plane where the point does (as in :func:`shadow_candidates`); so an added primitive shadows
-    only points above the rectangle its corners project to, inside the cone from the light, at
-    the heights the base scene's primitives span; the rectangle bounds that slice's corners'
-    projections. Every pixel is changed where a bound cannot be drawn (a primitive reaching
-    behind the camera or up to the light, an unbounded one, a slice behind the camera)."""
+    those with a sample within a pixel of the convex hull of the projections of what can show an
+    added primitive (its bounding corners: a convex solid projects inside their hull, as in
+    :func:`primary_candidates`) or a point it can shadow. Seen from the light, a point on the
+    segment to the light projects onto the floor plane where the point does (as in
+    :func:`shadow_candidates`); so an added primitive shadows only points inside the cone from
+    the light through the rectangle its corners project to, at the heights the base scene's
+    primitives span: a convex slice whose eight corners' projections bound it. Every pixel is
+    changed where a bound cannot be drawn (an added primitive that is unbounded or reaches up to
+    the light, a base scene with an unbounded plane that is not level, a corner behind the
+    camera)."""
     ideal = _ideal_samples(camera, supersample)
     everything = np.ones(camera.width * camera.height, dtype=bool)
     L = np.asarray(base.light.position, dtype=np.float64)
