@@ -46,6 +46,10 @@ class RenderConfig(Section):
     distortion: tuple[float, float, float, float, float] = (-0.015, 0.003, 0.0004, -0.0003, 0.0)
     #: simulated manual clicks per correspondence file (more than the 4 of a minimal fit)
     n_clicks: int = Field(12, ge=4, le=200)
+    #: click noise per coordinate, pixels (a careful person with cpselect: about 0.5 px)
+    click_noise_px: float = Field(0.5, ge=0.0, le=20.0)
+    #: clicked points keep at least this distance from the image border
+    click_margin_px: float = Field(12.0, ge=0.0, le=200.0)
 
     @field_validator("distortion")
     @classmethod
@@ -68,10 +72,6 @@ class RenderConfig(Section):
                 f"and distorted again lands {err:.3g} px from itself): use smaller coefficients"
             )
         return dist
-    #: click noise per coordinate, pixels (a careful person with cpselect: about 0.5 px)
-    click_noise_px: float = Field(0.5, ge=0.0, le=20.0)
-    #: clicked points keep at least this distance from the image border
-    click_margin_px: float = Field(12.0, ge=0.0, le=200.0)
 
 
 class RenderWorksheetConfig(Section):
