@@ -23,6 +23,13 @@ DIST = (-0.015, 0.003, 0.0004, -0.0003, 0.0)
 SENSOR = SensorModel(noise_sigma=1.0, supersample=1, vignetting=0.0)
 
 
+def _with(base, *primitives):
+    """``base`` with ``primitives`` added: the same light and ambient."""
+    from pipeline.render.raycast import Scene
+
+    return Scene(base.primitives + primitives, base.light, base.ambient)
+
+
 def test_the_same_seed_draws_the_same_room_and_other_seeds_other_rooms():
     a, b = generate_world(11), generate_world(11)
     assert a == b
@@ -165,7 +172,6 @@ def test_a_grid_shifted_onto_the_margin_is_not_a_checkerboard_and_find_board_rec
     true corners). The grid check rejects that shift of the true grid, and find_board returns
     corners within 2 px of the truth (provenance: the renderer's pose, cv2.projectPoints)."""
     from pipeline.render.board import board_plane, held_pose_in_camera, pose_to_world
-    from pipeline.render.checks import _with_board
     from pipeline.render.floore import floor_scene
     from pipeline.render.raycast import render_image
     from pipeline.vision.calibration import find_board, is_checkerboard_grid
@@ -176,7 +182,7 @@ def test_a_grid_shifted_onto_the_margin_is_not_a_checkerboard_and_find_board_rec
     spec = BoardSpec()
     R, t = held_pose_in_camera(spec, world.held_poses[3])
     Rw, ow = pose_to_world(R, t, cam.R, cam.t)
-    scene = _with_board(floor_scene(0.3, 1011, world), board_plane(spec, Rw, ow))
+    scene = _with(floor_scene(0.3, 1011, world), board_plane(spec, Rw, ow))
     img, _ = render_image(scene, cam, SensorModel(noise_sigma=1.5, supersample=2), np.random.default_rng(0))
     gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
     true, _ = cv2.projectPoints(spec.object_points(), cv2.Rodrigues(R)[0], t, cam.K, cam.dist)
@@ -218,7 +224,6 @@ def test_culling_gives_the_same_image_as_testing_every_ray(monkeypatch):
     and a held board's view come out identical, labels included."""
     from pipeline.render import raycast
     from pipeline.render.board import board_plane, held_pose_in_camera, pose_to_world
-    from pipeline.render.checks import _with_board
     from pipeline.render.floore import cluttered_scene, floor_scene
 
     w, h, f = 120, 90, 460.0 * 120 / 640
@@ -226,7 +231,7 @@ def test_culling_gives_the_same_image_as_testing_every_ray(monkeypatch):
     cam = world.camera("floor6", w, h, f, DIST)
     R, t = held_pose_in_camera(BoardSpec(), world.held_poses[1])
     board = board_plane(BoardSpec(), *pose_to_world(R, t, cam.R, cam.t))
-    scenes = [cluttered_scene(0.31, 5, world), _with_board(floor_scene(0.31, 5, world), board)]
+    scenes = [cluttered_scene(0.31, 5, world), _with(floor_scene(0.31, 5, world), board)]
     sensor = SensorModel(noise_sigma=0.0, supersample=1, vignetting=0.0)
     culled = [raycast.render_radiance(sc, cam, 1, edge_supersample=3) for sc in scenes]
     monkeypatch.setattr(raycast, "primary_candidates", lambda prims, *a: [None] * len(prims))
@@ -245,9 +250,7 @@ def _over_and_whole(base, added, cam, supersample=2, edge=4):
 
     backdrop = raycast.render_backdrop(base, cam, supersample, edge_supersample=edge)
     over = raycast.render_over(backdrop, added)
-    whole = raycast.render_radiance(
-        raycast.Scene(base.primitives + added, base.light, base.ambient), cam, supersample, edge_supersample=edge
-    )
+    whole = raycast.render_radiance(_with(base, *added), cam, supersample, edge_supersample=edge)
     changed = raycast.changed_pixels(base, cam, added, supersample).reshape(cam.height, cam.width)
     return over, whole, backdrop, changed
 

@@ -197,8 +197,14 @@ def lens_round_trip_px(camera: "PinholeCamera", xy: np.ndarray | None = None) ->
             np.column_stack([np.zeros_like(ys), ys]), np.column_stack([np.full_like(ys, w - 1), ys]),
             np.column_stack([gx.ravel(), gy.ravel()]),
         ])  # fmt: skip
+    return round_trip_px(camera, xy, undistort_pixels(camera, xy))
+
+
+def round_trip_px(camera: "PinholeCamera", observed: np.ndarray, ideal: np.ndarray) -> float:
+    """The largest distance (px) between ``observed`` pixels and their undistorted positions
+    ``ideal`` distorted again; NaN where any is NaN (the inversion diverged)."""
     with np.errstate(all="ignore"):
-        err = np.linalg.norm(distort_pixels(camera, undistort_pixels(camera, xy)) - xy, axis=1)
+        err = np.linalg.norm(distort_pixels(camera, ideal) - observed, axis=1)
     return float(np.nan if np.isnan(err).any() else err.max(initial=0.0))
 
 

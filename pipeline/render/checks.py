@@ -15,12 +15,8 @@ from pipeline.common.camera import PinholeCamera, project_points
 from pipeline.common.draw import draw_labelled_points
 from pipeline.render.board import SEED_BOARD, BoardSpec, board_plane, held_pose_in_camera, pose_to_world
 from pipeline.render.floore import RenderedScene, floor_scene
-from pipeline.render.raycast import Scene, SensorModel, expose, render_backdrop, render_over
+from pipeline.render.raycast import SensorModel, expose, render_backdrop, render_over
 from pipeline.render.world import REFERENCE, FloorWorld
-
-
-def _with_board(base: Scene, board) -> Scene:
-    return Scene(primitives=base.primitives + (board,), light=base.light, ambient=base.ambient)
 
 
 def render_held_views(

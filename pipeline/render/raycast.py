@@ -22,7 +22,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from pipeline.common.camera import LENS_ROUND_TRIP_TOL_PX, PinholeCamera, distort_pixels, undistort_pixels
+from pipeline.common.camera import LENS_ROUND_TRIP_TOL_PX, PinholeCamera, round_trip_px, undistort_pixels
 from pipeline.common.colour import linear_to_srgb, srgb_to_linear
 
 _EPS = 1e-7
@@ -166,6 +166,15 @@ def _inside_rect(xy: np.ndarray, pts: np.ndarray, pad: float) -> np.ndarray:
     return (xy[:, 0] >= lo[0]) & (xy[:, 0] <= hi[0]) & (xy[:, 1] >= lo[1]) & (xy[:, 1] <= hi[1])
 
 
+def _ideal_projection(camera: PinholeCamera, points: np.ndarray) -> np.ndarray | None:
+    """Ideal (undistorted) pixel positions ``(N, 2)`` of world points, ``None`` when one lies
+    behind the camera (or on its plane)."""
+    cam = points @ camera.R.T + camera.t
+    if np.any(cam[:, 2] <= 1e-6):
+        return None
+    return ((cam / cam[:, 2:3]) @ camera.K.T)[:, :2]
+
+
 def primary_candidates(primitives, camera: PinholeCamera, ideal: np.ndarray) -> list:
     """Per primitive, the samples (ideal pixel positions ``(N, 2)``) whose rays may hit it:
     inside the image rectangle bounding its projected corners (a convex solid projects inside
@@ -177,12 +186,8 @@ def primary_candidates(primitives, camera: PinholeCamera, ideal: np.ndarray) -> 
         if c is None:
             out.append(None)
             continue
-        cam = c @ camera.R.T + camera.t
-        if np.any(cam[:, 2] <= 1e-6):
-            out.append(None)
-            continue
-        px = (cam / cam[:, 2:3]) @ camera.K.T
-        out.append(_inside_rect(ideal, px[:, :2], 1.0))
+        px = _ideal_projection(camera, c)
+        out.append(None if px is None else _inside_rect(ideal, px, 1.0))
     return out
 
 
@@ -283,9 +288,8 @@ def _ideal_samples(camera: PinholeCamera, supersample: int) -> np.ndarray:
             ideal = out[r0 * w * len(offsets) : r0 * w * len(offsets) + len(samples)]
             ideal[:] = undistort_pixels(camera, samples)
             if np.any(camera.dist):
-                with np.errstate(all="ignore"):
-                    back = np.linalg.norm(distort_pixels(camera, ideal) - samples, axis=1)
-                worst = np.nan if np.isnan(back).any() else max(worst, float(back.max()))
+                err = round_trip_px(camera, samples, ideal)
+                worst = err if np.isnan(err) or err > worst else worst  # NaN stays
         if not worst <= LENS_ROUND_TRIP_TOL_PX:  # NaN included
             raise ValueError(
                 f"lens distortion {tuple(float(d) for d in camera.dist)} cannot be inverted over the {w} x {h} "
@@ -439,10 +443,9 @@ def changed_pixels(base: Scene, camera: PinholeCamera, added: tuple, supersample
             )
     hit = np.zeros(len(ideal), dtype=bool)
     for pts in rects:
-        cam = pts @ camera.R.T + camera.t
-        if np.any(cam[:, 2] <= 1e-6):
+        px = _ideal_projection(camera, pts)
+        if px is None:
             return everything
-        px = ((cam / cam[:, 2:3]) @ camera.K.T)[:, :2]
         inside = _inside_rect(ideal, px, 1.0)
         idx = np.flatnonzero(inside)
         inside[idx] = _inside_hull(ideal[idx], px, 1.0)
