@@ -85,15 +85,21 @@ def write_text(path, text: str) -> None:
         tmp.write_text(text)
 
 
+def to_bgr(image: np.ndarray) -> np.ndarray:
+    """OpenCV's channel order for an RGB (or grey) uint8 image: a contiguous BGR copy
+    (``cv2.cvtColor``, some 20 times faster than copying ``image[..., ::-1]`` on a 12 MP
+    photograph), or a grey image itself."""
+    return cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image
+
+
 def write_image(path, image: np.ndarray, jpeg_quality: int = 95) -> None:
     """Write an RGB (or grey) uint8 image; the format follows the suffix (.jpg, .png)."""
     image = np.asarray(image)
     if image.dtype != np.uint8:
         raise ValueError(f"{path}: expected a uint8 image, got {image.dtype}")
-    bgr = image[..., ::-1] if image.ndim == 3 else image
     suffix = Path(path).suffix.lower()
     params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if suffix in (".jpg", ".jpeg") else []
-    ok, buf = cv2.imencode(suffix, np.ascontiguousarray(bgr), params)
+    ok, buf = cv2.imencode(suffix, to_bgr(image), params)
     if not ok:
         raise ValueError(f"{path}: OpenCV could not encode the image as {suffix}")
     with atomic_path(path) as tmp:
@@ -224,15 +230,16 @@ def read_image(path, *, color: bool = True) -> np.ndarray:
     orientation = exif_orientation(data) if is_jpeg else 1
     if orientation != 1:
         log.info("%s: read as a viewer shows it (EXIF orientation %d: stored pixels %s)", path, orientation, _ORIENTATION[orientation])
-    if arr.ndim == 3 and arr.shape[2] == 4:
-        arr = arr[..., :3]
-    if color:
-        if arr.ndim == 2 or arr.shape[2] == 1:
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[..., 0]
+    if arr.ndim == 2:
+        if color:
             raise InputFileError(f"{path}: single-channel image; this stage needs a colour (RGB) image")
-        return np.ascontiguousarray(arr[..., ::-1])
-    if arr.ndim == 3:
-        return cv2.cvtColor(arr, cv2.COLOR_BGR2GRAY)
-    return arr
+        return arr
+    alpha = arr.shape[2] == 4  # the decoder drops it; should one keep it, it is dropped here
+    if color:
+        return cv2.cvtColor(arr, cv2.COLOR_BGRA2RGB if alpha else cv2.COLOR_BGR2RGB)
+    return cv2.cvtColor(arr, cv2.COLOR_BGRA2GRAY if alpha else cv2.COLOR_BGR2GRAY)
 
 
 _BOMS = ((b"\xef\xbb\xbf", "utf-8-sig"), (b"\xff\xfe\x00\x00", "utf-32"), (b"\x00\x00\xfe\xff", "utf-32"),

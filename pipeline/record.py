@@ -22,7 +22,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from pipeline.common.camera import PinholeCamera
-from pipeline.io import atomic_path
+from pipeline.io import atomic_path, to_bgr
 
 APPLICATION_ID = "floore_pipeline"
 
@@ -63,8 +63,7 @@ def _image(image: np.ndarray):
         return rr.Image(image)
     import cv2
 
-    bgr = image[..., ::-1] if image.ndim == 3 else image
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(bgr), [cv2.IMWRITE_JPEG_QUALITY, ENCODED_JPEG_QUALITY])
+    ok, buf = cv2.imencode(".jpg", to_bgr(image), [cv2.IMWRITE_JPEG_QUALITY, ENCODED_JPEG_QUALITY])
     if not ok:  # pragma: no cover - OpenCV encodes any 8-bit image
         return rr.Image(image)
     return rr.EncodedImage(contents=buf.tobytes(), media_type="image/jpeg")
@@ -181,8 +180,18 @@ def log_heatmap(rec: rr.RecordingStream, entity: str, values: np.ndarray) -> Non
     import cv2
 
     v = np.asarray(values, dtype=np.float32)  # a 12 MP mosaic's weights in float64: 350 MB
-    scaled = np.clip(255.0 * v / max(1e-9, float(v.max())), 0, 255).astype(np.uint8)
-    rec.log(entity, _image(cv2.applyColorMap(scaled, cv2.COLORMAP_INFERNO)[..., ::-1]), static=True)
+    scaled = _levels(v, max(1e-9, float(v.max())))
+    rec.log(entity, _image(cv2.cvtColor(cv2.applyColorMap(scaled, cv2.COLORMAP_INFERNO), cv2.COLOR_BGR2RGB)), static=True)
+
+
+def _levels(values: np.ndarray, top: float) -> np.ndarray:
+    """``clip(255 * values / top, 0, 255)`` as uint8, computed in one temporary (a 12 MP map
+    in float64 is 100 MB, and every fresh temporary of that size costs its page faults)."""
+    x = 255.0 * values
+    x /= top
+    np.maximum(x, 0, out=x)
+    np.minimum(x, 255, out=x)
+    return x.astype(np.uint8)
 
 
 def log_value_map(
@@ -196,8 +205,7 @@ def log_value_map(
     v = np.asarray(values, dtype=np.float64)
     top = max(1e-12, float(v.max()))
     full = cv2.resize(v, (int(size[0]), int(size[1])), interpolation=cv2.INTER_LINEAR)
-    scaled = np.clip(255.0 * full / top, 0, 255).astype(np.uint8)
-    rgb = cv2.applyColorMap(scaled, cv2.COLORMAP_VIRIDIS)[..., ::-1]
+    rgb = cv2.cvtColor(cv2.applyColorMap(_levels(full, top), cv2.COLORMAP_VIRIDIS), cv2.COLOR_BGR2RGB)
     rec.log(entity, _image(rgb), rr.AnyValues(what=what, unit=unit, colour_map_max=top, colour_map_min=0.0), static=True)
 
 

@@ -719,3 +719,17 @@ def test_the_subpixel_window_grows_with_the_photograph():
         assert np.sqrt(((back - own) ** 2).sum(axis=1).mean()) < 0.15, f.name
         compared += 1
     assert compared == 5
+
+
+def test_red_marker_test_is_exact_in_saturating_uint8():
+    """``r > 2 g`` with OpenCV's saturating uint8 sum equals the comparison in integers for
+    every pair of 8-bit values (an identity: a saturated 2 g is 255, which no r exceeds), so
+    the marker's pixels are those of the integer definition."""
+    r, g = (v.astype(np.uint8) for v in np.meshgrid(np.arange(256), np.arange(256)))
+    np.testing.assert_array_equal(r > cv2.add(g, g), r.astype(int) > 2 * g.astype(int))
+    from pipeline.vision.calibration import red_marker
+
+    img = np.zeros((60, 80, 3), np.uint8)
+    img[10:20, 10:20] = (200, 99, 99)  # r > 2 g, 2 b: red
+    img[30:40, 40:50] = (200, 100, 0)  # r = 2 g: not red
+    np.testing.assert_allclose(red_marker(img), [[14.5, 14.5]])

@@ -12,12 +12,14 @@ from pipeline.render.floore import CLUTTER, cluttered_scene, floor_camera
 from pipeline.render.raycast import SensorModel, render_image
 from pipeline.vision.detection import (
     Blob,
+    channel_max,
     clean_difference,
     colour_contacts,
     contact_point,
     detect_non_planar_objects,
     distance_to_footprint,
     find_blobs,
+    label_pixels,
     stats_matrix,
     tolerant_difference,
     warp_into,
@@ -83,6 +85,41 @@ def test_tolerant_difference_forgives_a_one_pixel_shift(rng):
     tol = tolerant_difference(img, shifted, ov, 1)[:, 2:-2]
     assert plain.mean() > 3
     assert tol.max() == 0
+
+
+@pytest.mark.parametrize("radius", [0, 1, 2, 3])
+@pytest.mark.parametrize("channels", [3, None])
+def test_tolerant_difference_is_its_definition(rng, radius, channels):
+    """min over |dx|, |dy| <= radius of max over channels |img(x) - warped(x + d)|, the warped
+    image's border repeated, zero outside the overlap: the docstring's formula in integers."""
+    shape = (23, 31) + ((channels,) if channels else ())
+    img, warped = (rng.integers(0, 256, shape, dtype=np.uint8) for _ in range(2))
+    overlap = rng.random(shape[:2]) > 0.3
+    pad = np.pad(warped.astype(int), [(radius, radius), (radius, radius)] + ([(0, 0)] if channels else []), mode="edge")
+    best = np.full(shape[:2], 10**9)
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            d = np.abs(img.astype(int) - pad[radius + dy : radius + dy + shape[0], radius + dx : radius + dx + shape[1]])
+            best = np.minimum(best, d.max(axis=2) if channels else d)
+    best[~overlap] = 0
+    np.testing.assert_array_equal(tolerant_difference(img, warped, overlap, radius), best)
+    with pytest.raises(ValueError, match="uint8"):
+        tolerant_difference(img.astype(np.int16), warped, overlap, radius)
+
+
+def test_channel_max_and_label_pixels_equal_numpy(rng):
+    """The fast forms give what ``max(axis=2)`` and ``nonzero(labels == k)`` give, in the same
+    order, also for a label that is absent."""
+    img = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(channel_max(img), img.max(axis=2))
+    labels = rng.integers(0, 4, (40, 50)).astype(np.int32)
+    labels[labels == 2] = 0  # label 2 absent
+    got = label_pixels(labels, 4)
+    assert len(got) == 4
+    for k, (rows, cols) in enumerate(got, start=1):
+        want = np.nonzero(labels == k)
+        np.testing.assert_array_equal(rows, want[0])
+        np.testing.assert_array_equal(cols, want[1])
 
 
 def test_views_that_do_not_overlap_are_refused(views):

@@ -175,3 +175,14 @@ def test_large_images_are_recorded_as_jpeg_and_small_ones_as_they_are(tmp_path):
     raw = batches["/x/small/image"]
     assert "Image:buffer" in raw.schema.names
     assert bytes(np.asarray(raw.column("Image:buffer").to_pylist()[0][0], np.uint8)) == small.tobytes()
+
+
+def test_colour_maps_scale_values_like_the_clipped_formula(rng):
+    """The recordings' 8-bit levels are ``clip(255 v / top, 0, 255)`` cast to uint8 (NumPy's
+    own formula), in float64 and in float32."""
+    from pipeline import record
+
+    v = rng.normal(1.0, 1.0, (50, 60))
+    np.testing.assert_array_equal(record._levels(v, 1.7), np.clip(255.0 * v / 1.7, 0, 255).astype(np.uint8))
+    v32 = v.astype(np.float32)
+    np.testing.assert_array_equal(record._levels(v32, 1.7), np.clip(255.0 * v32 / 1.7, 0, 255).astype(np.uint8))

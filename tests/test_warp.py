@@ -98,3 +98,16 @@ def test_pixels_behind_the_horizon_stay_black():
 
 def test_image_corners_are_pixel_centres():
     np.testing.assert_array_equal(image_corners((3, 4)), [[0, 0], [3, 0], [3, 2], [0, 2]])
+
+
+def test_zero_outside_equals_masked_assignment(rng):
+    """OpenCV's masked copy gives what ``image[~mask] = 0`` gives, colour or grey, any dtype."""
+    from pipeline.vision.warp import zero_outside
+
+    for img in (rng.integers(0, 256, (30, 40, 3), dtype=np.uint8), rng.random((30, 40)).astype(np.float32)):
+        mask = rng.random((30, 40)) > 0.5
+        want = img.copy()
+        want[~mask] = 0
+        np.testing.assert_array_equal(zero_outside(img, mask), want)
+    with pytest.raises(ValueError, match="mask of shape"):
+        zero_outside(img, mask[:-1])

@@ -418,7 +418,7 @@ def _parallax(img6, det, truth, masks, cfg):
     import numpy as np
 
     from pipeline.common.camera import PinholeCamera
-    from pipeline.vision.detection import measured_displacement
+    from pipeline.vision.detection import label_pixels, measured_displacement
     from pipeline.vision.plane_homography import solid_parallax
 
     if truth is not None:
@@ -433,8 +433,7 @@ def _parallax(img6, det, truth, masks, cfg):
     mag = measured_displacement(img6, det.warp_7_to_6, det.overlap, max_width_px=cfg.max_width_px)
     overlay = np.where(det.labels > 0, mag, 0.0)
     samples = []
-    for k in range(len(det.blobs)):
-        rows, cols = np.nonzero(det.labels == k + 1)
+    for k, (rows, cols) in enumerate(label_pixels(det.labels, len(det.blobs))):
         samples.append({"name": f"object {k + 1}", "pixels": np.column_stack([cols, rows]).astype(float), "parallax_px": mag[rows, cols]})
     return samples, overlay, "measured"
 
@@ -447,15 +446,16 @@ def _topdown(img6, det, H_7_from_6, H_world_from_6, truth, tile_size_m, T_truth,
     import numpy as np
 
     from pipeline.common.projective import apply_homography
+    from pipeline.vision.detection import label_pixels
     from pipeline.vision.object_figures import topdown_map
     from pipeline.vision.world_map import front_edge, image_footprint
 
     H_world_from_7 = H_world_from_6 @ np.linalg.inv(H_7_from_6)
     views = {"floor6": image_footprint(H_world_from_6, img6.shape), "floor7": image_footprint(H_world_from_7, img6.shape)}
     objects = [
-        {"contact": det.contacts_world[k], "centroid": det.stats[2:, k], "front_edge": front_edge(det.labels == k + 1, H_world_from_6),
-         "rgb": np.median(img6[det.labels == k + 1], axis=0)}
-        for k in range(len(det.blobs))
+        {"contact": det.contacts_world[k], "centroid": det.stats[2:, k], "front_edge": front_edge((rows, cols), H_world_from_6),
+         "rgb": np.median(img6[rows, cols], axis=0)}
+        for k, (rows, cols) in enumerate(label_pixels(det.labels, len(det.blobs)))
     ]  # fmt: skip
     cameras = footprints = None
     if truth is not None:
@@ -499,6 +499,7 @@ def _record(job, img6, img7, p6, p7, det, worldmap, truth, T_truth, world_kind) 
     drawn without the tile grid, whose lines it need not follow."""
     from pipeline import record
     from pipeline.common.projective import apply_homography
+    from pipeline.vision.detection import channel_max
 
     stage = job.stage
     views = ["floor6", "floor7", "floor7_to_6", "diff", "binary", "worldmap"]
@@ -508,7 +509,7 @@ def _record(job, img6, img7, p6, p7, det, worldmap, truth, T_truth, world_kind) 
         record.log_image(rec, f"/{stage}/floor7/image", img7)
         record.log_points(rec, f"/{stage}/floor7/image/floor_points", p7)
         record.log_image(rec, f"/{stage}/floor7_to_6/image", det.warp_7_to_6)
-        record.log_heatmap(rec, f"/{stage}/diff/image", det.diff.max(axis=2))
+        record.log_heatmap(rec, f"/{stage}/diff/image", channel_max(det.diff))
         record.log_segmentation(rec, f"/{stage}/binary/image", det.labels)
         labels = [f"{k + 1}" for k in range(len(det.blobs))]
         record.log_points(rec, f"/{stage}/binary/image/centroids", det.stats[:2].T, labels=labels)

@@ -176,9 +176,11 @@ def red_marker(
     """Centroids ``(M, 2)`` of strongly red regions (the board's corner-1 marker), keeping only
     those within ``reach_px`` of the bounding box of ``near`` (the detected corners) when given,
     so that red things elsewhere in the scene are not taken for the marker."""
-    r, g, b = (image[..., c].astype(np.int16) for c in range(3))  # 2 x 255 fits: no float copy of a photograph
-    red = (r > 120) & (r > 2 * g) & (r > 2 * b)
-    n, _, stats, cents = cv2.connectedComponentsWithStats(red.astype(np.uint8))
+    r, g, b = cv2.split(np.asarray(image, np.uint8))
+    # OpenCV's uint8 sum saturates at 255, where r > 2 g is false either way: exact comparisons
+    # without a wider copy of the photograph
+    red = (r > 120) & (r > cv2.add(g, g)) & (r > cv2.add(b, b))
+    n, _, stats, cents = cv2.connectedComponentsWithStats(red.view(np.uint8))
     keep = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] >= min_area_px]
     if near is not None:
         lo, hi = near.min(axis=0) - reach_px, near.max(axis=0) + reach_px

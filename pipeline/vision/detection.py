@@ -39,7 +39,7 @@ from skimage.morphology import disk, remove_small_objects
 from pipeline.common.camera import pixel_scaling, px_scale, working_size
 from pipeline.common.projective import apply_homography, rms
 from pipeline.errors import DegenerateGeometryError
-from pipeline.vision.warp import Canvas, shrink_to_width, warp_to_canvas
+from pipeline.vision.warp import Canvas, shrink_to_width, warp_to_canvas, zero_outside
 
 
 def warp_into(image: np.ndarray, H: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray]:
@@ -66,9 +66,7 @@ def detect_non_planar_objects(img1: np.ndarray, img2: np.ndarray, H: np.ndarray)
     warped, overlap = warp_into(img1, H, img2.shape)
     if not overlap.any():
         raise DegenerateGeometryError("the two views do not overlap under H (zero overlapping pixels)")
-    diff = cv2.absdiff(warped, img2)
-    diff[~overlap] = 0
-    return diff, overlap
+    return zero_outside(cv2.absdiff(warped, img2), overlap), overlap
 
 
 def tolerant_difference(img: np.ndarray, warped: np.ndarray, overlap: np.ndarray, radius: int) -> np.ndarray:
@@ -79,19 +77,24 @@ def tolerant_difference(img: np.ndarray, warped: np.ndarray, overlap: np.ndarray
     bright lines along every grout edge in the plain difference. Objects displace by tens of
     pixels, so a tolerance of one or two pixels removes the lines and keeps the objects.
     """
-    a = img.astype(np.int16)
-    h, w = a.shape[:2]
-    padded = cv2.copyMakeBorder(warped, radius, radius, radius, radius, cv2.BORDER_REPLICATE).astype(np.int16)
-    best = None
+    if img.dtype != np.uint8 or warped.dtype != np.uint8 or img.shape != warped.shape:
+        raise ValueError(f"expected two uint8 images of one shape, got {img.dtype} {img.shape} and {warped.dtype} {warped.shape}")
+    h, w = img.shape[:2]
+    padded = cv2.copyMakeBorder(warped, radius, radius, radius, radius, cv2.BORDER_REPLICATE)
+    # one plane per channel, so that each step is OpenCV's saturating uint8 arithmetic (exact
+    # for |a - b|) on contiguous rows
+    planes = cv2.split(img) if img.ndim == 3 else [img]
+    padded_planes = cv2.split(padded) if img.ndim == 3 else [padded]
+    best = np.full((h, w), 255, np.uint8)
+    d, dc = np.empty((h, w), np.uint8), np.empty((h, w), np.uint8)
     for dy in range(-radius, radius + 1):
         for dx in range(-radius, radius + 1):
-            shifted = padded[radius + dy : radius + dy + h, radius + dx : radius + dx + w]
-            d = np.abs(a - shifted)
-            d = d.max(axis=2) if d.ndim == 3 else d
-            best = d if best is None else np.minimum(best, d)
-    out = best.astype(np.uint8)
-    out[~overlap] = 0
-    return out
+            rows, cols = slice(radius + dy, radius + dy + h), slice(radius + dx, radius + dx + w)
+            cv2.absdiff(planes[0], padded_planes[0][rows, cols], dst=d)
+            for a, b in zip(planes[1:], padded_planes[1:]):
+                cv2.max(d, cv2.absdiff(a, b[rows, cols], dst=dc), dst=d)
+            cv2.min(best, d, dst=best)
+    return zero_outside(best, overlap)
 
 
 def clean_difference(
@@ -149,6 +152,31 @@ def contact_point(coords: np.ndarray, band_px: int) -> tuple[float, float]:
     bottom = coords[:, 0].max()
     near = coords[coords[:, 0] >= bottom - band_px]
     return float(near[:, 1].mean()), float(bottom)
+
+
+def channel_max(image: np.ndarray) -> np.ndarray:
+    """The largest channel of each pixel of a ``(rows, cols, channels)`` image (``image.max(
+    axis=2)``, which NumPy computes some 20 times slower than a pairwise maximum of planes)."""
+    out = image[..., 0].copy()
+    for c in range(1, image.shape[2]):
+        np.maximum(out, image[..., c], out=out)
+    return out
+
+
+def label_pixels(labels: np.ndarray, count: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(rows, cols)`` of the pixels of labels ``1 .. count`` in ``labels``, each in row-major
+    order (as ``np.nonzero(labels == k)``), from one pass over the image and then each label's
+    bounding box only: on a 12 MP photograph a whole-image comparison per object costs more
+    than the objects."""
+    slices = ndimage.find_objects(np.asarray(labels), max_label=count)
+    out = []
+    for k, sl in enumerate(slices, start=1):
+        if sl is None:
+            out.append((np.zeros(0, np.intp), np.zeros(0, np.intp)))
+            continue
+        r, c = np.nonzero(labels[sl] == k)
+        out.append((r + sl[0].start, c + sl[1].start))
+    return out
 
 
 def find_blobs(binary: np.ndarray, *, contact_band_px: int) -> tuple[np.ndarray, list[Blob]]:
@@ -563,8 +591,7 @@ def detect_objects(
     H67 = np.linalg.inv(H_7_from_6)
     warp_6_to_7, _ = warp_into(img6, H_7_from_6, img7.shape)
     warp_7_to_6, overlap = warp_into(img7, H67, img6.shape)
-    diff = cv2.absdiff(warp_7_to_6, img6)  # detect_non_planar_objects(img7, img6, H67), without a second warp
-    diff[~overlap] = 0
+    diff = zero_outside(cv2.absdiff(warp_7_to_6, img6), overlap)  # detect_non_planar_objects(img7, img6, H67), without a second warp
     contacts = np.array([b.contact for b in blobs]).reshape(-1, 2)
     return ObjectDetection(
         warp_6_to_7, warp_7_to_6, diff, overlap, _to_input(work.binary, rows, cols), labels, blobs,
@@ -705,5 +732,4 @@ def measured_displacement(img: np.ndarray, warped: np.ndarray, overlap: np.ndarr
     mag = np.linalg.norm(flow, axis=2)
     if ww < w:
         mag = cv2.resize(mag * (w / ww), (w, h), interpolation=cv2.INTER_LINEAR)
-    mag[~overlap] = 0.0
-    return mag
+    return zero_outside(mag, overlap)

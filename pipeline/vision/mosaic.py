@@ -30,6 +30,7 @@ from pipeline.vision.warp import (
     image_corners,
     warp_points_checked,
     warp_to_canvas,
+    zero_outside,
 )
 
 BLENDINGS = ("none", "feather", "multiband")
@@ -67,6 +68,8 @@ def apply_gain(img: np.ndarray, gain: np.ndarray) -> np.ndarray:
         raise TypeError(f"expected an 8-bit image of {len(gain)} channels, got {img.dtype} of shape {img.shape}")
     levels = np.clip(np.rint(linear_to_srgb(srgb8_to_linear(np.arange(256, dtype=np.uint8))[:, None] * gain) * 255), 0, 255)
     table = levels.astype(np.uint8)
+    if img.shape[2] <= 4:  # OpenCV looks up each channel in its own column at once
+        return cv2.LUT(img, np.ascontiguousarray(table).reshape(256, 1, img.shape[2]))
     return np.stack([table[img[..., c], c] for c in range(img.shape[2])], axis=-1)
 
 
@@ -96,15 +99,20 @@ def blend(w1: np.ndarray, m1: np.ndarray, w2: np.ndarray, m2: np.ndarray, mode: 
         return out
     if mode == "feather":
         d1, d2 = feather_weights(m1), feather_weights(m2)
-        out = np.empty_like(w1)
-        # band by band: a canvas of two 12-megapixel photographs is 25-45 MP x 3 channels, and
-        # whole-canvas floating-point temporaries would cost gigabytes
+        # where one weight is zero the formula below gives the other image exactly: only the
+        # overlap is computed, band by band (a canvas of two 12-megapixel photographs is
+        # 25-45 MP x 3 channels, and whole-canvas floating-point temporaries would cost gigabytes)
+        out = w2.copy()
+        cv2.copyTo(w1, ((d1 > 0) & (d2 == 0)).view(np.uint8), out)
         for r0 in range(0, out.shape[0], _BAND_ROWS):
             rows = slice(r0, r0 + _BAND_ROWS)
-            tot = d1[rows].astype(np.float64) + d2[rows]
-            a = np.divide(d1[rows], tot, out=np.zeros_like(tot), where=tot > 0)[..., None]
-            band = a * w1[rows] + (1 - a) * w2[rows]
-            out[rows] = np.clip(np.rint(band), 0, 255)
+            both = (d1[rows] > 0) & (d2[rows] > 0)
+            if not both.any():
+                continue
+            e1 = d1[rows][both].astype(np.float64)
+            a = (e1 / (e1 + d2[rows][both]))[:, None]
+            band = a * w1[rows][both] + (1 - a) * w2[rows][both]
+            out[rows][both] = np.clip(np.rint(band), 0, 255)
         return out
     if mode == "multiband":
         # each image owns the pixels nearer its own centre than the other's (a distance-based
@@ -116,8 +124,7 @@ def blend(w1: np.ndarray, m1: np.ndarray, w2: np.ndarray, m2: np.ndarray, mode: 
         b = np.where(m2[..., None], w2, w1).astype(np.float32)
         out = laplacian_blend(a, b, own1, bands)
         out = np.clip(np.rint(out), 0, 255).astype(np.uint8)
-        out[~(m1 | m2)] = 0
-        return out
+        return zero_outside(out, m1 | m2)
     raise ValueError(f"blending: expected one of {BLENDINGS}, got {mode!r}")
 
 
@@ -189,7 +196,7 @@ def create_mosaic(
     gain = overlap_gain(w1, m1, w2, m2) if gain_compensation else np.ones(3)
     if gain_compensation:
         w2 = apply_gain(w2, gain)
-        w2[~m2] = 0
+        w2 = zero_outside(w2, m2)
     return Mosaic(
         image=blend(w1, m1, w2, m2, blending, bands),
         canvas=canvas,
