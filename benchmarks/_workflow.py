@@ -29,8 +29,23 @@ def timed_run(
 ) -> float:
     """Wall time (s) of one Snakemake run of ``snakefile_root``'s Snakefile in ``work``; on
     failure exit with the end of Snakemake's log."""
+    return timed_run_cpu(snakefile_root, work, *args, configfile=configfile, cores=cores)[0]
+
+
+def timed_run_cpu(
+    snakefile_root: Path, work: Path, *args: str, configfile: Path | None = None, cores: int = 2
+) -> tuple[float, float]:
+    """Wall time and CPU time (s: user and system, of Snakemake and every job it ran) of one
+    Snakemake run, as :func:`timed_run`. The CPU time moves far less than the wall time on a
+    shared machine, so it tells a change's effect where the wall time cannot."""
+    import resource
     import time
 
+    def cpu() -> float:
+        use = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return use.ru_utime + use.ru_stime
+
+    c0 = cpu()
     cmd = [sys.executable, "-m", "snakemake", "-s", str(snakefile_root / "Snakefile"), "-d", str(work), "--cores", str(cores), *args]
     if configfile is not None:  # last: --configfile takes every following word as a file
         cmd += ["--configfile", str(configfile)]
@@ -39,4 +54,4 @@ def timed_run(
     secs = time.perf_counter() - t0
     if proc.returncode != 0:
         sys.exit(f"run of {snakefile_root / 'Snakefile'} in {work} failed:\n{proc.stderr[-3000:]}")
-    return secs
+    return secs, cpu() - c0

@@ -9,7 +9,8 @@ photographs as a folder scene in at most 4 s; the same photographs upscaled to 1
 slower than the baseline's (3 % allowed for timing noise). Both sides' sources are compiled to
 bytecode first, so neither pays for it in its first run; then each measurement runs on one side
 and then the other, once (wall times on this machine vary by about 15 % from run to run: repeat
-the script before trusting a small difference). The folder scene is also built on 1 core, and
+the script before trusting a small difference; each row also gives the CPU time of Snakemake
+and all its jobs, which moves far less). The folder scene is also built on 1 core, and
 its deliverables must be byte-identical to the 2-core build's.
 """
 
@@ -31,10 +32,21 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _workflow import timed_run as timed  # noqa: E402
+from _workflow import timed_run_cpu  # noqa: E402
 from rule_memory import upscale_scene  # noqa: E402
 
 BIG_LIMITS = {s: {"max_output_pixels": 400_000_000} for s in ("homography", "warps", "overhead", "mosaic")}
+
+
+#: CPU seconds of each measurement and side, filled by :func:`timed`
+CPU: dict[tuple[str, str], float] = {}
+
+
+def timed(src: Path, work: Path, *args: str, configfile: Path | None = None, cores: int = 2, label: str = "") -> float:
+    """Wall time of one run; its CPU time is kept in :data:`CPU` under ``(label, str(src))``."""
+    wall, cpu = timed_run_cpu(src, work, *args, configfile=configfile, cores=cores)
+    CPU[(label, str(src))] = cpu
+    return wall
 
 
 def fresh(path: Path) -> Path:
@@ -64,19 +76,19 @@ def main() -> None:
     sides = {args.baseline: tree, "working tree": ROOT}
     for src in sides.values():
         subprocess.run([sys.executable, "-m", "compileall", "-q", str(src / "pipeline")], check=True, capture_output=True)
-    rows: list[tuple[str, float, dict[str, float]]] = []
+    rows: list[tuple[str, float, dict[str, float], str]] = []
     try:
-        clean = {name: timed(src, fresh(root / f"clean-{i}")) for i, (name, src) in enumerate(sides.items())}
-        rows.append(("clean build, default config", 15.0, clean))
-        noop = {name: timed(src, root / f"clean-{i}") for i, (name, src) in enumerate(sides.items())}
-        rows.append(("no-op rerun, default config", 1.0, noop))
+        clean = {name: timed(src, fresh(root / f"clean-{i}"), label="clean") for i, (name, src) in enumerate(sides.items())}
+        rows.append(("clean build, default config", 15.0, clean, "clean"))
+        noop = {name: timed(src, root / f"clean-{i}", label="noop") for i, (name, src) in enumerate(sides.items())}
+        rows.append(("no-op rerun, default config", 1.0, noop, "noop"))
 
         photos = root / "photos"
         shutil.copytree(root / "clean-1" / "results" / "floore" / "scene", photos, ignore=shutil.ignore_patterns("truth"))
         cfg = root / "photos.yaml"
         cfg.write_text(yaml.safe_dump({"scenes": {"photos": {"source": "folder", "path": str(photos)}}}))
-        folder = {name: timed(src, fresh(root / f"folder-{i}"), configfile=cfg) for i, (name, src) in enumerate(sides.items())}
-        rows.append(("folder scene (the default world's photographs)", 4.0, folder))
+        folder = {name: timed(src, fresh(root / f"folder-{i}"), configfile=cfg, label="folder") for i, (name, src) in enumerate(sides.items())}
+        rows.append(("folder scene (the default world's photographs)", 4.0, folder, "folder"))
         one_core = fresh(root / "folder-1core")
         timed(ROOT, one_core, configfile=cfg, cores=1)
         same = digest(root / "folder-1" / "results" / "photos" / "deliverables") == digest(one_core / "results" / "photos" / "deliverables")
@@ -84,23 +96,26 @@ def main() -> None:
         upscale_scene(root / "clean-1" / "results" / "floore" / "scene", root / "photos12mp")
         big_cfg = root / "photos12mp.yaml"
         big_cfg.write_text(yaml.safe_dump({"scenes": {"photos12mp": {"source": "folder", "path": str(root / "photos12mp")}}, **BIG_LIMITS}))
-        big = {name: timed(src, fresh(root / f"big-{i}"), configfile=big_cfg) for i, (name, src) in enumerate(sides.items())}
-        rows.append(("12 MP folder scene (3840 x 2880)", 12.0, big))
+        big = {name: timed(src, fresh(root / f"big-{i}"), configfile=big_cfg, label="big") for i, (name, src) in enumerate(sides.items())}
+        rows.append(("12 MP folder scene (3840 x 2880)", 12.0, big, "big"))
 
         many_cfg = root / "many.yaml"
         scenes = {f"s{k}": {"source": "folder", "path": str(photos)} for k in range(args.scenes)}
         many_cfg.write_text(yaml.safe_dump({"scenes": scenes}))
-        plan = {name: timed(src, fresh(root / f"plan-{i}"), "-n", configfile=many_cfg) for i, (name, src) in enumerate(sides.items())}
-        rows.append((f"dry run of {args.scenes} folder scenes", plan[args.baseline] * 1.03, plan))
+        plan = {name: timed(src, fresh(root / f"plan-{i}"), "-n", configfile=many_cfg, label="plan") for i, (name, src) in enumerate(sides.items())}
+        rows.append((f"dry run of {args.scenes} folder scenes", plan[args.baseline] * 1.03, plan, "plan"))
     finally:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
 
     print()
-    print(f"| measurement | {args.baseline} (s) | working tree (s) | goal (s) | met |")
-    print("|---|---:|---:|---:|---|")
-    for what, goal, t in rows:
+    print(f"| measurement | {args.baseline} (s) | working tree (s) | goal (s) | met | CPU {args.baseline} (s) | CPU working tree (s) |")
+    print("|---|---:|---:|---:|---|---:|---:|")
+    for what, goal, t, label in rows:
         ok = t["working tree"] <= goal
-        print(f"| {what} | {t[args.baseline]:.2f} | {t['working tree']:.2f} | {goal:.1f} | {'yes' if ok else 'NO'} |")
+        cpu = [CPU[(label, str(src))] for src in sides.values()]
+        print(f"| {what} | {t[args.baseline]:.2f} | {t['working tree']:.2f} | {goal:.1f} | {'yes' if ok else 'NO'} | {cpu[0]:.1f} | {cpu[1]:.1f} |")
+    print()
+    print("Goals are wall times; the CPU columns are user and system time of Snakemake and all its jobs.")
     print()
     print(f"Folder scene on 1 core and on 2 cores: deliverables {'byte-identical' if same else 'DIFFER'}.")
     shutil.rmtree(root, ignore_errors=True)
