@@ -18,8 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
 
 from pipeline.common.projective import (
     apply_homography,
@@ -232,6 +230,9 @@ def refine_homography_gold_standard(H0: np.ndarray, pts1: np.ndarray, pts2: np.n
         proj = to_homogeneous(xh) @ Hn.T
         proj = proj[:, :2] / proj[:, 2:3]
         return np.concatenate([((n1 - xh) / s1).ravel(), ((n2 - proj) / s2).ravel()])
+
+    from scipy.optimize import least_squares  # here: 0.4 s to import, and only a refinement needs it
+    from scipy.sparse import lil_matrix
 
     sparsity = lil_matrix((4 * n, 8 + 2 * n), dtype=int)
     idx = np.arange(n)

@@ -15,8 +15,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
 from pipeline.common.colour import linear_to_srgb, srgb8_to_linear
 from pipeline.common.projective import apply_homography, rms
@@ -221,6 +219,8 @@ def centred_intrinsics(f: float, shape) -> np.ndarray:
 def rotation_homography(f: float, rotvec, shape_src, shape_dst) -> np.ndarray:
     """``H = K_dst R K_src^-1`` (H&Z §8.4.2) of a camera turning by ``rotvec`` (axis-angle)
     about its centre, normalised so that ``H[2, 2] = 1``."""
+    from scipy.spatial.transform import Rotation  # the rotation model's alone
+
     R = Rotation.from_rotvec(np.asarray(rotvec, dtype=np.float64)).as_matrix()
     H = centred_intrinsics(f, shape_dst) @ R @ np.linalg.inv(centred_intrinsics(f, shape_src))
     return H / H[2, 2]
@@ -248,6 +248,9 @@ def fit_rotation_homography(src: np.ndarray, dst: np.ndarray, shape_src, shape_d
     DegenerateGeometryError
         When the points do not determine even a general homography.
     """
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
     src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
     est = estimate_homography(src, dst, refine=False)
     if not est:
