@@ -457,8 +457,9 @@ def write_labels(path, labels: np.ndarray) -> None:
 
 
 def read_labels(path) -> np.ndarray:
+    """A label image written by :func:`write_labels`, as int32 (0 = background)."""
     path = Path(path)
     arr = cv2.imdecode(np.frombuffer(_require_file(path), np.uint8), cv2.IMREAD_UNCHANGED)
     if arr is None or arr.ndim != 2:
         raise InputFileError(f"{path}: expected a single-channel label PNG")
-    return arr.astype(np.int64)
+    return arr.astype(np.int32)
