@@ -88,8 +88,10 @@ def write_text(path, text: str) -> None:
 def to_bgr(image: np.ndarray) -> np.ndarray:
     """OpenCV's channel order for an RGB (or grey) uint8 image: a contiguous BGR copy
     (``cv2.cvtColor``, some 20 times faster than copying ``image[..., ::-1]`` on a 12 MP
-    photograph), or a grey image itself."""
-    return cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image
+    photograph), or a grey image itself. Other channel counts have their channels reversed."""
+    if image.ndim == 3 and image.shape[2] == 3:
+        return cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    return np.ascontiguousarray(image[..., ::-1]) if image.ndim == 3 else image
 
 
 def write_image(path, image: np.ndarray, jpeg_quality: int = 95) -> None:

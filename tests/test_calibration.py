@@ -732,4 +732,5 @@ def test_red_marker_test_is_exact_in_saturating_uint8():
     img = np.zeros((60, 80, 3), np.uint8)
     img[10:20, 10:20] = (200, 99, 99)  # r > 2 g, 2 b: red
     img[30:40, 40:50] = (200, 100, 0)  # r = 2 g: not red
+    img[40:50, 10:20] = (250, 130, 0)  # 2 g = 260 > r: not red (a wrapping uint8 sum gives 4)
     np.testing.assert_allclose(red_marker(img), [[14.5, 14.5]])

@@ -66,6 +66,7 @@ def test_table_conversions_equal_the_transfer_curve(rng):
     gain = np.array([0.7, 1.0, 1.6])
     direct = np.clip(np.rint(linear_to_srgb(srgb_to_linear(img / 255.0) * gain) * 255), 0, 255).astype(np.uint8)
     np.testing.assert_array_equal(apply_gain(img, gain), direct)
+    np.testing.assert_array_equal(apply_gain(img[..., 2:], gain[2:]), direct[..., 2:])  # one channel keeps its axis
     with pytest.raises(TypeError, match="8-bit"):
         srgb8_to_linear(img.astype(np.float32))
 

@@ -101,13 +101,22 @@ def test_image_corners_are_pixel_centres():
 
 
 def test_zero_outside_equals_masked_assignment(rng):
-    """OpenCV's masked copy gives what ``image[~mask] = 0`` gives, colour or grey, any dtype."""
+    """``zero_outside`` gives what ``image[~mask] = 0`` gives, of the same dtype and shape:
+    colour, grey, one channel on a third axis, floating point and 64-bit integers."""
     from pipeline.vision.warp import zero_outside
 
-    for img in (rng.integers(0, 256, (30, 40, 3), dtype=np.uint8), rng.random((30, 40)).astype(np.float32)):
+    images = (
+        rng.integers(0, 256, (30, 40, 3), dtype=np.uint8),
+        rng.random((30, 40)).astype(np.float32),
+        rng.integers(0, 256, (30, 40, 1), dtype=np.uint8),
+        rng.integers(-(2**40), 2**40, (30, 40), dtype=np.int64),
+    )
+    for img in images:
         mask = rng.random((30, 40)) > 0.5
         want = img.copy()
         want[~mask] = 0
-        np.testing.assert_array_equal(zero_outside(img, mask), want)
+        got = zero_outside(img, mask)
+        assert got.dtype == img.dtype and got.shape == img.shape
+        np.testing.assert_array_equal(got, want)
     with pytest.raises(ValueError, match="mask of shape"):
         zero_outside(img, mask[:-1])

@@ -176,7 +176,7 @@ def red_marker(
     """Centroids ``(M, 2)`` of strongly red regions (the board's corner-1 marker), keeping only
     those within ``reach_px`` of the bounding box of ``near`` (the detected corners) when given,
     so that red things elsewhere in the scene are not taken for the marker."""
-    r, g, b = cv2.split(np.asarray(image, np.uint8))
+    r, g, b = cv2.split(np.asarray(image, np.uint8)[..., :3])
     # OpenCV's uint8 sum saturates at 255, where r > 2 g is false either way: exact comparisons
     # without a wider copy of the photograph
     red = (r > 120) & (r > cv2.add(g, g)) & (r > cv2.add(b, b))

@@ -75,7 +75,8 @@ def tolerant_difference(img: np.ndarray, warped: np.ndarray, overlap: np.ndarray
 
     A homography fitted to a dozen clicks is off by a pixel or two; on a tiled floor that leaves
     bright lines along every grout edge in the plain difference. Objects displace by tens of
-    pixels, so a tolerance of one or two pixels removes the lines and keeps the objects.
+    pixels, so a tolerance of one or two pixels removes the lines and keeps the objects. Both
+    images are uint8 of one shape (``ValueError`` otherwise).
     """
     if img.dtype != np.uint8 or warped.dtype != np.uint8 or img.shape != warped.shape:
         raise ValueError(f"expected two uint8 images of one shape, got {img.dtype} {img.shape} and {warped.dtype} {warped.shape}")

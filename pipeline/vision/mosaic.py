@@ -67,7 +67,7 @@ def apply_gain(img: np.ndarray, gain: np.ndarray) -> np.ndarray:
     levels = np.clip(np.rint(linear_to_srgb(srgb8_to_linear(np.arange(256, dtype=np.uint8))[:, None] * gain) * 255), 0, 255)
     table = levels.astype(np.uint8)
     if img.shape[2] <= 4:  # OpenCV looks up each channel in its own column at once
-        return cv2.LUT(img, np.ascontiguousarray(table).reshape(256, 1, img.shape[2]))
+        return cv2.LUT(img, np.ascontiguousarray(table).reshape(256, 1, img.shape[2])).reshape(img.shape)
     return np.stack([table[img[..., c], c] for c in range(img.shape[2])], axis=-1)
 
 
@@ -101,7 +101,7 @@ def blend(w1: np.ndarray, m1: np.ndarray, w2: np.ndarray, m2: np.ndarray, mode: 
         # overlap is computed, band by band (a canvas of two 12-megapixel photographs is
         # 25-45 MP x 3 channels, and whole-canvas floating-point temporaries would cost gigabytes)
         out = w2.copy()
-        cv2.copyTo(w1, ((d1 > 0) & (d2 == 0)).view(np.uint8), out)
+        out = cv2.copyTo(w1, ((d1 > 0) & (d2 == 0)).view(np.uint8), out)
         for r0 in range(0, out.shape[0], _BAND_ROWS):
             rows = slice(r0, r0 + _BAND_ROWS)
             both = (d1[rows] > 0) & (d2[rows] > 0)

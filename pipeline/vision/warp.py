@@ -138,11 +138,16 @@ def shrink_to_width(image: np.ndarray, max_width: int, *, nearest: bool = False)
 def zero_outside(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """A copy of ``image`` with every pixel outside ``mask`` (bool, the image's rows and
     columns) set to zero: OpenCV's masked copy, some 20 times faster than ``image[~mask] = 0``
-    on a large colour canvas."""
+    on a large colour canvas (which is used where OpenCV would not keep the array's type or
+    shape: 64-bit integers, a third axis of one channel)."""
     mask = np.ascontiguousarray(mask, dtype=bool)
     if mask.shape != image.shape[:2]:
         raise ValueError(f"mask of shape {mask.shape} for an image of shape {image.shape}")
-    return cv2.copyTo(image, mask.view(np.uint8))  # a new array is zero where the mask is
+    out = cv2.copyTo(image, mask.view(np.uint8))  # a new array: zero where the mask is zero
+    if out.dtype != image.dtype or out.shape != image.shape:
+        out = np.array(image)
+        out[~mask] = 0
+    return out
 
 
 def warp_to_canvas(
