@@ -49,6 +49,17 @@ def timed(src: Path, work: Path, *args: str, configfile: Path | None = None, cor
     return wall
 
 
+def copy_working_tree(dest: Path) -> Path:
+    """The repository's tracked and untracked (not ignored) files, as they are, in ``dest``."""
+    listed = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-z", "-co", "--exclude-standard"], check=True, capture_output=True)
+    for rel in filter(None, listed.stdout.decode().split("\0")):
+        src = ROOT / rel
+        if src.is_file():
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / rel)
+    return dest
+
+
 def fresh(path: Path) -> Path:
     shutil.rmtree(path, ignore_errors=True)
     path.mkdir(parents=True)
@@ -73,7 +84,11 @@ def main() -> None:
     root = Path(tempfile.mkdtemp(prefix="floore-speed-"))
     tree = root / "baseline"
     subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), args.baseline], check=True, capture_output=True)
-    sides = {args.baseline: tree, "working tree": ROOT}
+    # the working tree is measured from a copy beside the baseline's: the same dry run from the
+    # repository's own folder measured about 10 % slower than from a copy of it in the temporary
+    # folder, which would count against the working tree
+    work = copy_working_tree(root / "working")
+    sides = {args.baseline: tree, "working tree": work}
     for src in sides.values():
         subprocess.run([sys.executable, "-m", "compileall", "-q", str(src / "pipeline")], check=True, capture_output=True)
     rows: list[tuple[str, float, dict[str, float], str]] = []
@@ -90,7 +105,7 @@ def main() -> None:
         folder = {name: timed(src, fresh(root / f"folder-{i}"), configfile=cfg, label="folder") for i, (name, src) in enumerate(sides.items())}
         rows.append(("folder scene (the default world's photographs)", 4.0, folder, "folder"))
         one_core = fresh(root / "folder-1core")
-        timed(ROOT, one_core, configfile=cfg, cores=1)
+        timed(work, one_core, configfile=cfg, cores=1)
         same = digest(root / "folder-1" / "results" / "photos" / "deliverables") == digest(one_core / "results" / "photos" / "deliverables")
 
         upscale_scene(root / "clean-1" / "results" / "floore" / "scene", root / "photos12mp")
