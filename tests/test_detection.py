@@ -517,6 +517,22 @@ def test_front_edge_drops_a_jagged_leaning_side():
     np.testing.assert_array_equal(edge, np.column_stack([np.arange(20, 41), np.full(21, 40)]))
 
 
+def test_front_edge_of_an_enlarged_label_map_is_the_working_one_enlarged():
+    """The jagged side above, found at a working width and enlarged 3 x by repeating pixels (as
+    the objects stage enlarges its labels to the photograph): with ``upsampled=3`` the trim
+    drops the same side, and the edge is the working edge's columns, enlarged."""
+    from pipeline.vision.world_map import front_edge
+
+    mask = np.zeros((60, 60), bool)
+    mask[30:41, 20:41] = True
+    for k, c in enumerate(range(10, 20)):
+        mask[5 : 11 + 6 * (k // 2), c] = True
+    big = mask.repeat(3, axis=0).repeat(3, axis=1)
+    edge = front_edge(big, np.eye(3), upsampled=3)
+    np.testing.assert_array_equal(edge, np.column_stack([np.arange(60, 123), np.full(63, 122)]))
+    assert len(front_edge(big, np.eye(3))) > 63  # counted in the enlarged columns, part of the side stays
+
+
 def test_image_footprint_maps_back_onto_the_image_border():
     """The floor a view sees, mapped back into the image by the inverse homography, lies on the
     image's outline (a round trip through the true floor homography)."""

@@ -453,7 +453,7 @@ def _topdown(img6, det, H_7_from_6, H_world_from_6, truth, tile_size_m, T_truth,
     H_world_from_7 = H_world_from_6 @ np.linalg.inv(H_7_from_6)
     views = {"floor6": image_footprint(H_world_from_6, img6.shape), "floor7": image_footprint(H_world_from_7, img6.shape)}
     objects = [
-        {"contact": det.contacts_world[k], "centroid": det.stats[2:, k], "front_edge": front_edge((rows, cols), H_world_from_6),
+        {"contact": det.contacts_world[k], "centroid": det.stats[2:, k], "front_edge": front_edge((rows, cols), H_world_from_6, upsampled=1 / det.work_scale),
          "rgb": np.median(img6[rows, cols], axis=0)}
         for k, (rows, cols) in enumerate(label_pixels(det.labels, len(det.blobs)))
     ]  # fmt: skip

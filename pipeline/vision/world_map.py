@@ -203,7 +203,9 @@ def image_footprint(H_world_from_img: np.ndarray, shape, *, max_range_m: float =
     return apply_homography(H, edge)
 
 
-def front_edge(mask: np.ndarray | tuple, H_world_from_img: np.ndarray, *, max_slope: float = 1.5, span: int = 5) -> np.ndarray:
+def front_edge(
+    mask: np.ndarray | tuple, H_world_from_img: np.ndarray, *, max_slope: float = 1.5, span: int = 5, upsampled: float = 1.0
+) -> np.ndarray:
     """The visible front edge of an object's base on the floor ``(M, 2)`` metres: the lowest
     pixel of its silhouette in each column (nearest the camera, on the floor), mapped by ``H``.
 
@@ -211,7 +213,12 @@ def front_edge(mask: np.ndarray | tuple, H_world_from_img: np.ndarray, *, max_sl
     steep in the image; columns are trimmed from each end while the envelope rises by more than
     ``max_slope`` rows per column (steeper than a floor edge in a view looking down at it),
     from any of the next ``span`` columns, so that a flat step of a jagged outline does not stop
-    the trim. ``mask`` may also be given as the silhouette's pixels, ``(rows, cols)``."""
+    the trim. ``mask`` may also be given as the silhouette's pixels, ``(rows, cols)``.
+
+    ``upsampled`` is the number of columns of ``mask`` per column of the image the silhouette
+    was found in (a label map found at a working width and enlarged to the photograph's repeats
+    each step of its outline that many times); ``span`` counts columns of that image."""
+    span = int(np.ceil(span * upsampled))
     rows, cols = (np.asarray(v) for v in mask) if isinstance(mask, tuple) else np.nonzero(mask)
     if len(cols) == 0:
         return np.zeros((0, 2))
