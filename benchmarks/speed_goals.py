@@ -32,21 +32,10 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _workflow import timed_run_cpu  # noqa: E402
+from _workflow import timed_run_cpu as timed  # noqa: E402  (wall and CPU seconds of one run)
 from rule_memory import upscale_scene  # noqa: E402
 
 BIG_LIMITS = {s: {"max_output_pixels": 400_000_000} for s in ("homography", "warps", "overhead", "mosaic")}
-
-
-#: CPU seconds of each measurement and side, filled by :func:`timed`
-CPU: dict[tuple[str, str], float] = {}
-
-
-def timed(src: Path, work: Path, *args: str, configfile: Path | None = None, cores: int = 2, label: str = "") -> float:
-    """Wall time of one run; its CPU time is kept in :data:`CPU` under ``(label, str(src))``."""
-    wall, cpu = timed_run_cpu(src, work, *args, configfile=configfile, cores=cores)
-    CPU[(label, str(src))] = cpu
-    return wall
 
 
 def copy_working_tree(dest: Path) -> Path:
@@ -91,19 +80,19 @@ def main() -> None:
     sides = {args.baseline: tree, "working tree": work}
     for src in sides.values():
         subprocess.run([sys.executable, "-m", "compileall", "-q", str(src / "pipeline")], check=True, capture_output=True)
-    rows: list[tuple[str, float, dict[str, float], str]] = []
+    rows: list[tuple[str, float, dict[str, tuple[float, float]]]] = []
     try:
-        clean = {name: timed(src, fresh(root / f"clean-{i}"), label="clean") for i, (name, src) in enumerate(sides.items())}
-        rows.append(("clean build, default config", 15.0, clean, "clean"))
-        noop = {name: timed(src, root / f"clean-{i}", label="noop") for i, (name, src) in enumerate(sides.items())}
-        rows.append(("no-op rerun, default config", 1.0, noop, "noop"))
+        clean = {name: timed(src, fresh(root / f"clean-{i}")) for i, (name, src) in enumerate(sides.items())}
+        rows.append(("clean build, default config", 15.0, clean))
+        noop = {name: timed(src, root / f"clean-{i}") for i, (name, src) in enumerate(sides.items())}
+        rows.append(("no-op rerun, default config", 1.0, noop))
 
         photos = root / "photos"
         shutil.copytree(root / "clean-1" / "results" / "floore" / "scene", photos, ignore=shutil.ignore_patterns("truth"))
         cfg = root / "photos.yaml"
         cfg.write_text(yaml.safe_dump({"scenes": {"photos": {"source": "folder", "path": str(photos)}}}))
-        folder = {name: timed(src, fresh(root / f"folder-{i}"), configfile=cfg, label="folder") for i, (name, src) in enumerate(sides.items())}
-        rows.append(("folder scene (the default world's photographs)", 4.0, folder, "folder"))
+        folder = {name: timed(src, fresh(root / f"folder-{i}"), configfile=cfg) for i, (name, src) in enumerate(sides.items())}
+        rows.append(("folder scene (the default world's photographs)", 4.0, folder))
         one_core = fresh(root / "folder-1core")
         timed(work, one_core, configfile=cfg, cores=1)
         same = digest(root / "folder-1" / "results" / "photos" / "deliverables") == digest(one_core / "results" / "photos" / "deliverables")
@@ -111,24 +100,23 @@ def main() -> None:
         upscale_scene(root / "clean-1" / "results" / "floore" / "scene", root / "photos12mp")
         big_cfg = root / "photos12mp.yaml"
         big_cfg.write_text(yaml.safe_dump({"scenes": {"photos12mp": {"source": "folder", "path": str(root / "photos12mp")}}, **BIG_LIMITS}))
-        big = {name: timed(src, fresh(root / f"big-{i}"), configfile=big_cfg, label="big") for i, (name, src) in enumerate(sides.items())}
-        rows.append(("12 MP folder scene (3840 x 2880)", 12.0, big, "big"))
+        big = {name: timed(src, fresh(root / f"big-{i}"), configfile=big_cfg) for i, (name, src) in enumerate(sides.items())}
+        rows.append(("12 MP folder scene (3840 x 2880)", 12.0, big))
 
         many_cfg = root / "many.yaml"
         scenes = {f"s{k}": {"source": "folder", "path": str(photos)} for k in range(args.scenes)}
         many_cfg.write_text(yaml.safe_dump({"scenes": scenes}))
-        plan = {name: timed(src, fresh(root / f"plan-{i}"), "-n", configfile=many_cfg, label="plan") for i, (name, src) in enumerate(sides.items())}
-        rows.append((f"dry run of {args.scenes} folder scenes", plan[args.baseline] * 1.03, plan, "plan"))
+        plan = {name: timed(src, fresh(root / f"plan-{i}"), "-n", configfile=many_cfg) for i, (name, src) in enumerate(sides.items())}
+        rows.append((f"dry run of {args.scenes} folder scenes", plan[args.baseline][0] * 1.03, plan))
     finally:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
 
     print()
     print(f"| measurement | {args.baseline} (s) | working tree (s) | goal (s) | met | CPU {args.baseline} (s) | CPU working tree (s) |")
     print("|---|---:|---:|---:|---|---:|---:|")
-    for what, goal, t, label in rows:
-        ok = t["working tree"] <= goal
-        cpu = [CPU[(label, str(src))] for src in sides.values()]
-        print(f"| {what} | {t[args.baseline]:.2f} | {t['working tree']:.2f} | {goal:.1f} | {'yes' if ok else 'NO'} | {cpu[0]:.1f} | {cpu[1]:.1f} |")
+    for what, goal, t in rows:
+        (wall0, cpu0), (wall1, cpu1) = t[args.baseline], t["working tree"]
+        print(f"| {what} | {wall0:.2f} | {wall1:.2f} | {goal:.1f} | {'yes' if wall1 <= goal else 'NO'} | {cpu0:.1f} | {cpu1:.1f} |")
     print()
     print("Goals are wall times; the CPU columns are user and system time of Snakemake and all its jobs.")
     print()
