@@ -119,6 +119,7 @@ def run(job) -> None:
     from pipeline import io
     from pipeline.common.camera import px_scale
     from pipeline.errors import DegenerateGeometryError, InputFileError
+    from pipeline.vision.detection import label_pixels
     from pipeline.vision.heights import camera_height, estimate_heights, second_view_pose
     from pipeline.vision.object_figures import heights_figure
 
@@ -163,8 +164,8 @@ def run(job) -> None:
     except DegenerateGeometryError as e:
         raise DegenerateGeometryError(f"{i.camera} and {i.pairs}: {e}") from None
     rows = []
-    for k, (est, sens) in enumerate(zip(res.objects, res.parallax_px_per_cm)):
-        ys, xs = np.nonzero(labels == k + 1)
+    pixels = label_pixels(labels, len(res.objects))
+    for k, (est, sens, (ys, xs)) in enumerate(zip(res.objects, res.parallax_px_per_cm, pixels)):
         centroid = (float(xs.mean()), float(ys.mean())) if len(xs) else (float("nan"), float("nan"))
         rows.append({"object": k + 1, "centroid_px": centroid, "height_m": est.height_m, "support_px": est.support_px,
                      "spread_m": est.spread_m, "parallax_px_per_cm": sens, "note": est.reason})  # fmt: skip

@@ -21,6 +21,12 @@ from pipeline.workflow.declare import Memory, Stage, recording, scene_output
 
 log = logging.getLogger("pipeline")
 
+def _scaled_focal_px(focal_px: float, width: int) -> float:
+    """The focal length at ``width`` pixels of one given for a 640-pixel-wide image (the same
+    field of view)."""
+    return focal_px * width / 640.0
+
+
 class RenderConfig(Section):
     """The embedded world's room, camera and sensor (synthetic scenes only)."""
 
@@ -64,7 +70,7 @@ class RenderConfig(Section):
         w, h, f = (info.data.get(k) for k in ("image_width", "image_height", "focal_px"))
         if None in (w, h, f) or not any(dist):
             return dist
-        K = floore_intrinsics(w, h, f * w / 640.0)
+        K = floore_intrinsics(w, h, _scaled_focal_px(f, w))
         err = lens_round_trip_px(PinholeCamera(K=K, R=np.eye(3), t=np.zeros(3), width=w, height=h, dist=dist))
         if not err <= LENS_ROUND_TRIP_TOL_PX:
             raise ValueError(
@@ -148,7 +154,7 @@ def _camera_settings(cfg: RenderConfig):
     from pipeline.render.raycast import SensorModel
 
     sensor = SensorModel(vignetting=cfg.vignetting, noise_sigma=cfg.noise_sigma, supersample=cfg.supersample)
-    return cfg.focal_px * cfg.image_width / 640.0, sensor
+    return _scaled_focal_px(cfg.focal_px, cfg.image_width), sensor
 
 
 def _world(job, cfg: RenderConfig):
@@ -158,7 +164,7 @@ def _world(job, cfg: RenderConfig):
 
     seed = job.scene_fields["seed"]
     world = make_world(
-        cfg.world, seed, cfg.image_width, cfg.image_height, cfg.focal_px * cfg.image_width / 640.0, cfg.distortion,
+        cfg.world, seed, cfg.image_width, cfg.image_height, _scaled_focal_px(cfg.focal_px, cfg.image_width), cfg.distortion,
         tile_size_m=job.scene_fields.get("tile_size_m", 0.31),
     )  # fmt: skip
     if world.kind == "generated":

@@ -575,20 +575,17 @@ def detect_objects(
     work = detect_objects_at(small6, small7, S @ H_7_from_6 @ S_inv, H_world_from_6 @ S_inv, **grown)
     rows, cols = _pixel_map(h, hw), _pixel_map(w, ww)
     labels = _to_input(work.labels, rows, cols)
-    slices = ndimage.find_objects(labels, max_label=len(work.blobs))
     # the rows the working band covers (the bottom row and grown["contact_band_px"] above it)
     band = int(round((grown["contact_band_px"] + 1) / sy)) - 1
     raw = _to_input(work.raw_labels, rows, cols) if settings["contact_method"] == "blob_bottom" else None
     blobs = []
-    for k, (b, sl) in enumerate(zip(work.blobs, slices)):
-        r, c = np.nonzero(labels[sl] == b.label)
-        r, c = r + sl[0].start, c + sl[1].start
+    for k, (b, (r, c)) in enumerate(zip(work.blobs, label_pixels(labels, len(work.blobs)))):
         if raw is None:
             own = np.column_stack([r, c])
         else:
             own = np.argwhere(np.isin(raw, [work.raw_blobs[i].label for i in work.groups[k]]))
         blobs.append(Blob(label=b.label, area_px=len(r), centroid=(float(c.mean()), float(r.mean())),
-                          contact=contact_point(own, band), bbox=(sl[0].start, sl[1].start, sl[0].stop, sl[1].stop)))  # fmt: skip
+                          contact=contact_point(own, band), bbox=(int(r.min()), int(c.min()), int(r.max()) + 1, int(c.max()) + 1)))  # fmt: skip
     H67 = np.linalg.inv(H_7_from_6)
     warp_6_to_7, _ = warp_into(img6, H_7_from_6, img7.shape)
     warp_7_to_6, overlap = warp_into(img7, H67, img6.shape)
