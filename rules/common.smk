@@ -12,6 +12,7 @@ from pipeline.errors import ConfigError, FolderBusyError, InputFileError
 from pipeline.workflow.configfiles import read_config
 from pipeline.workflow.lock import hold_folder
 from pipeline.workflow.plan import Plan
+from pipeline.workflow.warm import start_server, stop_server
 
 # Stages run with the interpreter running Snakemake (so with the same installed packages, as
 # $FLOORE_PYTHON) and import the `pipeline` package beside this Snakefile, whatever copy of it is
@@ -46,6 +47,23 @@ onstart:
         hold_folder(Path.cwd())
     except FolderBusyError as err:
         raise WorkflowError(str(err)) from None
+    # a local run's jobs start in children of one process that has imported the packages they
+    # use (pipeline/workflow/warm.py; FLOORE_WARM=0 turns it off)
+    if workflow.local_exec:
+        WARM.append(start_server(str(BASE), "logs/warm_start.log"))
+
+
+WARM = []  # the warm-start server of this run, once it is started
+
+
+onsuccess:
+    for proc in WARM:
+        stop_server(proc)
+
+
+onerror:
+    for proc in WARM:
+        stop_server(proc)
 
 NONE_MATCHES = "(?!x)x"
 

@@ -78,6 +78,23 @@ def test_one_core_and_two_cores_give_identical_deliverables(reference, tmp_path)
     assert_same_recordings(reference, tmp_path)
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="warm starts are for Linux")
+def test_warm_and_cold_starts_give_identical_deliverables(reference, tmp_path):
+    """The reference build ran its jobs (all but the first few) in children of the warm-start
+    server; with warm starts off, every job in its own process, the deliverables are the same."""
+    log = (reference / "logs" / "warm_start.log").read_text()
+    served = int(log.split("stopped after ")[1].split()[0])
+    assert served >= 5, log
+    cfg = write_config(tmp_path / "c.yaml", CONFIG)
+    proc = subprocess.run(
+        snakemake_command(tmp_path, configfile=cfg), capture_output=True, text=True, env=dict(os.environ, CI="1", FLOORE_WARM="0")
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert not (tmp_path / "logs" / "warm_start.log").exists()
+    assert_same_deliverables(reference, tmp_path)
+    assert_same_recordings(reference, tmp_path)
+
+
 def test_a_killed_run_finishes_when_started_again(reference, tmp_path):
     cfg = write_config(tmp_path / "c.yaml", CONFIG)
     cmd = snakemake_command(tmp_path, configfile=cfg)

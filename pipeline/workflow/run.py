@@ -25,10 +25,9 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
-from pipeline.config import parse_section
 from pipeline.errors import CanvasTooLargeError, PipelineError
 
-__all__ = ["Job", "main", "make_job", "peak_memory_mb"]
+__all__ = ["Job", "main", "make_job", "peak_memory_mb", "run_here"]
 
 log = logging.getLogger("pipeline")
 
@@ -82,6 +81,8 @@ class Job:
 
 def load_job(text: str) -> tuple[Any, Job]:
     """The stage's declaration and its :class:`Job`, from the job JSON."""
+    from pipeline.config import parse_section  # pydantic and NumPy: not for a warm start's client
+
     data = json.loads(text)
     stage = data["stage"]
     module = importlib.import_module(data["module"])
@@ -163,9 +164,21 @@ def execute(decl, job: Job) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the job ``argv`` (one word: the job JSON, or ``@file`` holding it) in a warm-start
+    server's child where a local run has one (:mod:`pipeline.workflow.warm`), else here."""
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 1:
         raise SystemExit("usage: python -m pipeline.workflow.run JOB_JSON  (or @file holding it)")
+    from pipeline.workflow.warm import run_warm
+
+    status = run_warm(argv)
+    if status is not None:
+        sys.exit(status)
+    run_here(argv)
+
+
+def run_here(argv: list[str]) -> None:
+    """Run the job ``argv`` (as :func:`main`'s) in this process."""
     text = argv[0]
     if text.startswith("@"):
         text = Path(text[1:]).read_text(encoding="utf-8")

@@ -1,0 +1,379 @@
+"""A warm start for the jobs of a local run: one process imports the packages the stages use,
+once, and forks a child for each job.
+
+Every job is its own process (``python -m pipeline.workflow.run JOB``), and before it computes
+anything it imports NumPy, OpenCV, rerun-sdk, SciPy, matplotlib, pydantic or python-control:
+0.3-3 s of CPU per job, paid again by every job of a run. So for a local run the Snakefile starts
+:func:`serve` when the first job is about to run (not for a dry run or a run with nothing to do).
+It imports :data:`PACKAGES` and then listens on a Unix socket, named to the jobs by
+``$FLOORE_WARM_SOCKET``. :func:`run_warm` sends the server the job's command line, working
+folder, environment, import path and standard streams; the server forks, and the child runs the
+job just as its own process would have:
+
+- Output goes to the job's own log (the child writes to the job's streams).
+- The job ends as its process would: exit status, one ``ERROR`` line, no outputs left behind.
+- The ``pipeline`` package is imported afresh from the job's import path, so the code that runs
+  is the code the rule lists as its inputs. The server imports only third-party packages, and
+  the child forgets this module before it runs the job.
+
+The job's own process waits for the child and exits with its status. If the job's process is
+killed (Snakemake cancelling the run), the server kills the child.
+
+A job runs in its own process, as before, whenever there is no server to ask:
+
+- the server is not running, or not ready yet (the first jobs of a run);
+- the job runs elsewhere (a cluster job) or by hand;
+- ``FLOORE_WARM=0`` is set;
+- the platform is not Linux;
+- the job's interpreter or its thread settings (``OMP_NUM_THREADS`` and the like, which the
+  packages read once, on import) differ from the server's: the server refuses it.
+
+The server stops when Snakemake's run ends, or when the process that started it is gone,
+after its running children finish. Its log is ``logs/warm_start.log``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import selectors
+import signal
+import socket
+import struct
+import sys
+import time
+
+__all__ = ["PACKAGES", "THREAD_VARIABLES", "run_warm", "serve", "start_server", "stop_server"]
+
+#: what the server imports: the third-party packages (and the modules of them) that the stages
+#: import. One left out costs only its import in the jobs that need it.
+PACKAGES = (
+    "numpy",
+    "cv2",
+    "pydantic",
+    "yaml",
+    "rerun",
+    "rerun.blueprint",
+    "scipy.io",
+    "scipy.optimize",
+    "scipy.sparse",
+    "scipy.spatial",
+    "scipy.spatial.transform",
+    "skimage.measure",
+    "skimage.morphology",
+    "matplotlib.figure",
+    "matplotlib.patches",
+    "matplotlib.backends.backend_agg",
+    "matplotlib.backends.backend_pdf",
+    "control",
+)
+
+#: the thread counts the numerical libraries read when they are imported; Snakemake sets them for
+#: each job from the rule's ``threads``, and the server serves only jobs whose values are its own
+THREAD_VARIABLES = (
+    "OMP_NUM_THREADS",
+    "GOTO_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "VECLIB_MAXIMUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+)
+
+SOCKET_VARIABLE = "FLOORE_WARM_SOCKET"
+_HEADER = struct.Struct("!Q")  # the request's length, sent with the job's three standard streams
+
+
+def _log(msg: str) -> None:
+    print(f"{time.strftime('%H:%M:%S')} warm start: {msg}", file=sys.stderr, flush=True)
+
+
+# -- the job's side -------------------------------------------------------------------------
+
+
+def run_warm(argv: list[str]) -> int | None:
+    """Run the job ``argv`` (``pipeline.workflow.run``'s arguments) in a child of the server; its
+    exit status, or ``None`` where there is no server to run it (the caller runs the job itself).
+    Nothing of the job has run when this returns ``None``."""
+    path = os.environ.get(SOCKET_VARIABLE)
+    if not path or os.environ.get("FLOORE_WARM") == "0" or not sys.platform.startswith("linux"):
+        return None
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        sock.connect(path)
+    except OSError:  # no server (yet), or it has stopped
+        sock.close()
+        return None
+    with sock:
+        request = json.dumps(
+            {
+                "argv": list(argv),
+                "cwd": os.getcwd(),
+                "env": dict(os.environ),
+                "path": list(sys.path),
+                "executable": sys.executable,
+                "umask": _umask(),
+            }
+        ).encode()
+        try:
+            socket.send_fds(sock, [_HEADER.pack(len(request))], [0, 1, 2])
+            sock.sendall(request)
+        except OSError:
+            return None  # the server went away before it read the job: nothing has run
+        replies = sock.makefile("r", encoding="utf-8")
+        first = replies.readline().split()
+        if not first or first[0] == "refused":
+            return None  # refused (another interpreter or thread settings), or gone: not run
+        # the child runs the job; from here on the job cannot be run again
+        last = replies.readline().split()
+    if len(last) == 2 and last[0] == "exit":
+        return int(last[1])
+    if len(last) == 2 and last[0] == "signal":
+        name = signal.Signals(int(last[1])).name
+        print(f"ERROR: the job's process (in the warm-start server) was killed by {name}", file=sys.stderr)
+        return 128 + int(last[1])
+    print("ERROR: the warm-start server stopped while it ran this job; its outcome is unknown", file=sys.stderr)
+    return 1
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+# -- the server's side ----------------------------------------------------------------------
+
+
+def _compatible(req: dict) -> str | None:
+    """Why the server cannot run this request as the job's own process would (``None``: it can)."""
+    if req.get("executable") != sys.executable:
+        return f"the job's interpreter {req.get('executable')} is not the server's {sys.executable}"
+    for name in THREAD_VARIABLES:
+        if req["env"].get(name) != os.environ.get(name):
+            return f"the job's {name}={req['env'].get(name)} is not the server's {os.environ.get(name)}"
+    return None
+
+
+def _read_request(conn: socket.socket) -> tuple[dict, list[int]]:
+    conn.settimeout(10.0)
+    header, fds, _, _ = socket.recv_fds(conn, _HEADER.size, 3)
+    if len(header) != _HEADER.size or len(fds) != 3:
+        for fd in fds:
+            os.close(fd)
+        raise OSError("incomplete request")
+    (size,) = _HEADER.unpack(header)
+    data = bytearray()
+    while len(data) < size:
+        chunk = conn.recv(min(1 << 20, size - len(data)))
+        if not chunk:
+            for fd in fds:
+                os.close(fd)
+            raise OSError("incomplete request")
+        data += chunk
+    conn.settimeout(None)
+    return json.loads(data), fds
+
+
+def _child(req: dict, fds: list[int], server_fds: list[int]) -> None:
+    """In the forked child: become the job's process, run the job, exit with its status."""
+    code = 1
+    try:
+        signal.set_wakeup_fd(-1)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        for fd in server_fds:
+            os.close(fd)
+        for target, fd in enumerate(fds):
+            os.dup2(fd, target)
+            os.close(fd)
+        os.chdir(req["cwd"])
+        os.environ.clear()
+        os.environ.update(req["env"])
+        os.umask(req["umask"])
+        import tempfile
+
+        tempfile.tempdir = None  # found again from the job's environment
+        sys.path[:] = req["path"]
+        for name in [m for m in sys.modules if m == "pipeline" or m.startswith("pipeline.")]:
+            del sys.modules[name]
+        from pipeline.workflow import run
+
+        sys.argv = [run.__file__, *req["argv"]]
+        run.run_here(req["argv"])
+        code = 0
+    except SystemExit as err:
+        if err.code is None or isinstance(err.code, int):
+            code = err.code or 0
+        else:
+            print(err.code, file=sys.stderr)
+    except BaseException:
+        import traceback
+
+        traceback.print_exc()
+    finally:
+        # what the interpreter does when a process ends, then end without unwinding into the server
+        try:
+            import atexit
+
+            atexit._run_exitfuncs()
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            os._exit(code)
+
+
+def serve(path: str) -> None:
+    """Import :data:`PACKAGES`, then listen on the Unix socket ``path`` and run each job sent to
+    it in a forked child, until SIGTERM or until the process that started this one is gone;
+    then finish the running children and remove the socket."""
+    t0 = time.perf_counter()
+    parent = os.getppid()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the jobs; Snakemake stops this
+    stopping: list[bool] = []
+    signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
+    wake_r, wake_w = os.pipe()  # a signal wakes the loop at once
+    os.set_blocking(wake_w, False)
+    signal.set_wakeup_fd(wake_w)
+    os.close(os.pidfd_open(os.getpid()))  # the kernel must tell the server when a child ends (Linux 5.3)
+    import importlib
+
+    for name in PACKAGES:
+        try:
+            importlib.import_module(name)
+        except ImportError as err:  # the job that needs it will say so
+            _log(f"{name} not imported: {err}")
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    tmp = f"{path}.{os.getpid()}"
+    listener.bind(tmp)
+    listener.listen(64)
+    os.rename(tmp, path)  # the socket appears only when the server is ready
+    _log(f"ready in {time.perf_counter() - t0:.2f} s (process {os.getpid()})")
+    sel = selectors.DefaultSelector()
+    sel.register(listener, selectors.EVENT_READ, ("accept", None))
+    sel.register(wake_r, selectors.EVENT_READ, ("wake", None))
+    children: dict[int, tuple[socket.socket, int]] = {}  # pid -> (the job's connection, pidfd)
+    served = 0
+    try:
+        while listener.fileno() >= 0 or children:
+            if listener.fileno() >= 0 and (stopping or os.getppid() != parent):
+                sel.unregister(listener)
+                listener.close()
+                os.unlink(path)
+            for key, _ in sel.select(timeout=0.5):
+                what, pid = key.data
+                if what == "wake":
+                    os.read(wake_r, 512)
+                elif what == "accept":
+                    conn, _ = listener.accept()
+                    own = [listener.fileno(), sel.fileno(), wake_r, wake_w, conn.fileno()]
+                    own += [fd for c, p in children.values() for fd in (c.fileno(), p)]
+                    pid = _start(conn, own)
+                    if pid is None:
+                        conn.close()
+                        continue
+                    served += 1
+                    pidfd = os.pidfd_open(pid)
+                    children[pid] = (conn, pidfd)
+                    sel.register(pidfd, selectors.EVENT_READ, ("ended", pid))
+                    sel.register(conn, selectors.EVENT_READ, ("gone", pid))
+                elif what == "gone":  # the job's process closed its end: it was killed, so is its child
+                    sel.unregister(key.fileobj)
+                    os.kill(pid, signal.SIGTERM)
+                else:  # "ended"
+                    conn, pidfd = children.pop(pid)
+                    _, status = os.waitpid(pid, 0)
+                    sel.unregister(pidfd)
+                    os.close(pidfd)
+                    if conn.fileno() in {k.fd for k in sel.get_map().values()}:
+                        sel.unregister(conn)
+                    code = f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else f"exit {os.waitstatus_to_exitcode(status)}"
+                    try:
+                        conn.sendall(f"{code}\n".encode())
+                    except OSError:
+                        pass
+                    conn.close()
+    finally:
+        if listener.fileno() >= 0:
+            listener.close()
+            if os.path.exists(path):
+                os.unlink(path)
+        _log(f"stopped after {served} jobs")
+
+
+def _start(conn: socket.socket, server_fds: list[int]) -> int | None:
+    """Read a job from ``conn`` and fork its child; the child's pid, or ``None`` where the job
+    was refused or its request was incomplete (told to the job, which then runs itself)."""
+    try:
+        req, fds = _read_request(conn)
+    except (OSError, ValueError) as err:
+        _log(f"dropped a request: {err}")
+        return None
+    why = _compatible(req)
+    if why is not None:
+        for fd in fds:
+            os.close(fd)
+        _log(f"refused a job: {why}")
+        try:
+            conn.sendall(f"refused {why}\n".encode())
+        except OSError:
+            pass
+        return None
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid == 0:
+        _child(req, fds, server_fds)
+    for fd in fds:
+        os.close(fd)
+    try:
+        conn.sendall(f"started {pid}\n".encode())
+    except OSError:  # the job's process is gone: the "gone" event kills the child
+        pass
+    return pid
+
+
+# -- the run's side (the Snakefile) ---------------------------------------------------------
+
+
+def start_server(base: str, log_path: str):
+    """Start :func:`serve` for this run's jobs (``base``: the folder holding ``pipeline/``), with
+    one thread for each numerical library (the rules' ``threads``); set
+    ``$FLOORE_WARM_SOCKET`` for the jobs this process starts. The server process, or ``None``
+    where warm starts are off (``FLOORE_WARM=0``, not Linux)."""
+    import subprocess
+    import tempfile
+
+    if os.environ.get("FLOORE_WARM") == "0" or not sys.platform.startswith("linux"):
+        return None
+    folder = tempfile.mkdtemp(prefix="floore-warm-")
+    path = os.path.join(folder, "socket")
+    env = dict(os.environ, **{name: "1" for name in THREAD_VARIABLES})
+    env["PYTHONPATH"] = base + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    os.makedirs(os.path.dirname(log_path) or ".", exist_ok=True)
+    with open(log_path, "w", encoding="utf-8") as log:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "pipeline.workflow.warm", path], env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=log
+        )
+    proc.socket_folder = folder
+    os.environ[SOCKET_VARIABLE] = path
+    return proc
+
+
+def stop_server(proc) -> None:
+    """Stop a server :func:`start_server` started (it finishes its running children) and wait
+    for it, so that its CPU time counts as this process's children's."""
+    if proc is None:
+        return
+    os.environ.pop(SOCKET_VARIABLE, None)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    proc.wait()
+    import shutil
+
+    shutil.rmtree(proc.socket_folder, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 2:
+        raise SystemExit("usage: python -m pipeline.workflow.warm SOCKET_PATH")
+    serve(sys.argv[1])

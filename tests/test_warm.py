@@ -1,0 +1,200 @@
+"""The warm start (pipeline/workflow/warm.py): a job run in a child of the server ends as it
+would in its own process (status, streams, outputs), sees its own folder, environment and
+code, and dies with its process; jobs the server cannot run as themselves run on their own."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from pipeline.workflow import warm
+from tests.conftest import ROOT
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="warm starts are for Linux")
+
+#: a stage module for these tests: what the job's process sees, a failure, a signal, a long run
+PROBE = '''
+import json, os, sys, time
+from types import SimpleNamespace
+
+from pipeline.errors import InputFileError
+
+STAGES = tuple(SimpleNamespace(name=n, config={}, run=f"probe_stage:{n}") for n in ("probe", "fails", "killed", "slow"))
+
+
+def probe(job):
+    import pipeline
+
+    job.outputs.out.write_text(json.dumps({
+        "pid": os.getpid(), "ppid": os.getppid(), "cwd": os.getcwd(), "marker": os.environ.get("PROBE_MARKER"),
+        "umask": os.umask(0o022), "pipeline": pipeline.__file__, "argv0": sys.argv[0],
+    }))
+    print("probe says hello", file=sys.stderr)
+
+
+def fails(job):
+    job.outputs.out.write_text("partial")
+    raise InputFileError(f"{job.inputs.src}: not a probe file")
+
+
+def killed(job):
+    os.kill(os.getpid(), 9)
+
+
+def slow(job):
+    job.outputs.out.write_text(str(os.getpid()))
+    time.sleep(60)
+'''
+
+
+def job(stage: str, out: Path, src: Path | None = None) -> str:
+    return json.dumps(
+        {"stage": stage, "module": "probe_stage", "scene": "t", "config": {}, "scene_fields": {}, "params": {},
+         "inputs": {"src": None if src is None else str(src)}, "outputs": {"out": str(out)}}  # fmt: skip
+    )
+
+
+@pytest.fixture
+def probe_path(tmp_path):
+    mods = tmp_path / "mods"
+    mods.mkdir()
+    (mods / "probe_stage.py").write_text(textwrap.dedent(PROBE))
+    return mods
+
+
+@pytest.fixture
+def server(tmp_path, monkeypatch):
+    """A warm-start server for ROOT's package, ready; its process, socket and log."""
+    log = tmp_path / "warm.log"
+    monkeypatch.delenv("FLOORE_WARM", raising=False)
+    proc = warm.start_server(str(ROOT), str(log))
+    path = os.environ[warm.SOCKET_VARIABLE]
+    deadline = time.time() + 120
+    while not os.path.exists(path) and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert os.path.exists(path), f"the server never became ready: {log.read_text()}"
+    yield proc, path, log
+    warm.stop_server(proc)
+    assert not os.path.exists(path)
+
+
+def client_env(probe_path: Path, socket_path: str | None, **extra) -> dict:
+    env = {k: v for k, v in os.environ.items() if k != warm.SOCKET_VARIABLE}
+    env.update({name: "1" for name in warm.THREAD_VARIABLES}, PYTHONPATH=f"{ROOT}{os.pathsep}{probe_path}", CI="1")
+    if socket_path is not None:
+        env[warm.SOCKET_VARIABLE] = socket_path
+    env.update(extra)
+    return env
+
+
+def run_job(text: str, cwd: Path, env: dict, **kw) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "pipeline.workflow.run", text]
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=120, **kw)
+
+
+def test_a_job_runs_in_a_child_of_the_server_as_in_its_own_process(server, probe_path, tmp_path):
+    proc, path, log = server
+    work = tmp_path / "work"
+    work.mkdir()
+    seen = {}
+    for how, sock in (("warm", path), ("cold", None)):
+        out = work / f"{how}.json"
+        done = run_job(job("probe", out), work, client_env(probe_path, sock, PROBE_MARKER=how), preexec_fn=lambda: os.umask(0o027))
+        assert done.returncode == 0, done.stderr
+        assert "probe says hello" in done.stderr  # the child writes to the job's own streams
+        assert "start (scene t)" in done.stderr and "done in" in done.stderr
+        seen[how] = json.loads(out.read_text())
+    warm_, cold = seen["warm"], seen["cold"]
+    assert warm_["ppid"] == proc.pid  # run by the server
+    assert cold["ppid"] != proc.pid
+    for key in ("cwd", "umask", "pipeline", "argv0"):
+        assert warm_[key] == cold[key], key
+    assert (warm_["marker"], cold["marker"]) == ("warm", "cold")  # the job's own environment
+    assert warm_["cwd"] == str(work) and warm_["umask"] == 0o027
+    assert warm_["pipeline"] == str(ROOT / "pipeline" / "__init__.py")
+
+
+def test_a_failing_job_ends_as_in_its_own_process(server, probe_path, tmp_path):
+    _, path, _ = server
+    ends = {}
+    for how, sock in (("warm", path), ("cold", None)):
+        out = tmp_path / f"{how}.txt"
+        done = run_job(job("fails", out, src=tmp_path / "x.csv"), tmp_path, client_env(probe_path, sock))
+        assert not out.exists()  # no partial output
+        ends[how] = (done.returncode, done.stderr.strip().splitlines()[-1])
+    assert ends["warm"] == ends["cold"] == (1, f"ERROR fails: {tmp_path / 'x.csv'}: not a probe file")
+
+
+def test_a_child_killed_by_a_signal_fails_its_job(server, probe_path, tmp_path):
+    _, path, _ = server
+    done = run_job(job("killed", tmp_path / "o"), tmp_path, client_env(probe_path, path))
+    assert done.returncode == 128 + signal.SIGKILL
+    assert "killed by SIGKILL" in done.stderr
+
+
+def test_killing_the_jobs_process_kills_its_child(server, probe_path, tmp_path):
+    _, path, _ = server
+    out = tmp_path / "pid.txt"
+    cmd = [sys.executable, "-m", "pipeline.workflow.run", job("slow", out)]
+    client = subprocess.Popen(cmd, cwd=tmp_path, env=client_env(probe_path, path), stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    while not (out.exists() and out.read_text()) and time.time() < deadline:
+        time.sleep(0.05)
+    child = int(out.read_text())
+    assert child != client.pid
+    client.send_signal(signal.SIGTERM)
+    client.wait(timeout=10)
+    deadline = time.time() + 10
+    while Path(f"/proc/{child}").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    assert not Path(f"/proc/{child}").exists(), "the job's child outlived its process"
+
+
+@pytest.mark.parametrize("setting", [{"OMP_NUM_THREADS": "2"}, {"OPENBLAS_NUM_THREADS": "4"}])
+def test_a_job_with_other_thread_settings_runs_in_its_own_process(server, probe_path, tmp_path, setting):
+    proc, path, log = server
+    out = tmp_path / "o.json"
+    done = run_job(job("probe", out), tmp_path, client_env(probe_path, path, **setting))
+    assert done.returncode == 0, done.stderr
+    assert json.loads(out.read_text())["ppid"] != proc.pid
+    name = next(iter(setting))
+    assert f"refused a job: the job's {name}={setting[name]} is not the server's 1" in log.read_text()
+
+
+def test_warm_starts_off(server, probe_path, tmp_path):
+    proc, path, _ = server
+    out = tmp_path / "o.json"
+    done = run_job(job("probe", out), tmp_path, client_env(probe_path, path, FLOORE_WARM="0"))
+    assert done.returncode == 0, done.stderr
+    assert json.loads(out.read_text())["ppid"] != proc.pid
+
+
+def test_the_server_stops_when_the_run_that_started_it_is_gone(tmp_path):
+    log = tmp_path / "warm.log"
+    starter = textwrap.dedent(f"""
+        import os, sys, time
+        sys.path.insert(0, {str(ROOT)!r})
+        from pipeline.workflow import warm
+        proc = warm.start_server({str(ROOT)!r}, {str(log)!r})
+        path = os.environ[warm.SOCKET_VARIABLE]
+        while not os.path.exists(path):
+            time.sleep(0.05)
+        print(path, flush=True)
+        os._exit(0)  # gone without stopping it
+    """)
+    done = subprocess.run([sys.executable, "-c", starter], capture_output=True, text=True, timeout=120)
+    path = done.stdout.strip()
+    assert path, done.stderr
+    deadline = time.time() + 10
+    while "stopped after 0 jobs" not in log.read_text() and time.time() < deadline:
+        time.sleep(0.1)
+    assert "stopped after 0 jobs" in log.read_text()
+    assert not os.path.exists(path)
