@@ -12,7 +12,6 @@ from pipeline.errors import ConfigError, FolderBusyError, InputFileError
 from pipeline.workflow.configfiles import read_config
 from pipeline.workflow.lock import hold_folder
 from pipeline.workflow.plan import Plan
-from pipeline.workflow.warm import start_server, stop_server
 
 # Stages run with the interpreter running Snakemake (so with the same installed packages, as
 # $FLOORE_PYTHON) and import the `pipeline` package beside this Snakefile, whatever copy of it is
@@ -50,20 +49,27 @@ onstart:
     # a local run's jobs start in children of one process that has imported the packages they
     # use (pipeline/workflow/warm.py; FLOORE_WARM=0 turns it off)
     if workflow.local_exec:
+        from pipeline.workflow.warm import start_server
+
         WARM.append(start_server(str(BASE), "logs/warm_start.log"))
 
 
 WARM = []  # the warm-start server of this run, once it is started
 
 
+def stop_warm():
+    if WARM:
+        from pipeline.workflow.warm import stop_server
+
+        stop_server(WARM.pop())
+
+
 onsuccess:
-    for proc in WARM:
-        stop_server(proc)
+    stop_warm()
 
 
 onerror:
-    for proc in WARM:
-        stop_server(proc)
+    stop_warm()
 
 NONE_MATCHES = "(?!x)x"
 

@@ -166,10 +166,10 @@ def test_a_job_with_other_thread_settings_runs_in_its_own_process(server, probe_
     assert done.returncode == 0, done.stderr
     assert json.loads(out.read_text())["ppid"] != proc.pid
     name = next(iter(setting))
-    assert f"refused a job: the job's {name}={setting[name]} is not the server's 1" in log.read_text()
+    assert f"refused probe of scene t: the job's {name}={setting[name]} is not the server's 1" in log.read_text()
 
 
-def test_warm_starts_off(server, probe_path, tmp_path):
+def test_warm_starts_turned_off_run_the_job_in_its_own_process(server, probe_path, tmp_path):
     proc, path, _ = server
     out = tmp_path / "o.json"
     done = run_job(job("probe", out), tmp_path, client_env(probe_path, path, FLOORE_WARM="0"))
@@ -197,4 +197,29 @@ def test_the_server_stops_when_the_run_that_started_it_is_gone(tmp_path):
     while "stopped after 0 jobs" not in log.read_text() and time.time() < deadline:
         time.sleep(0.1)
     assert "stopped after 0 jobs" in log.read_text()
+    assert not os.path.exists(path)
+
+
+def test_a_job_that_would_import_another_copy_of_a_package_runs_in_its_own_process(server, probe_path, tmp_path):
+    proc, path, log = server
+    other = tmp_path / "other"
+    (other / "skimage").mkdir(parents=True)
+    (other / "skimage" / "__init__.py").write_text("")
+    out = tmp_path / "o.json"
+    env = client_env(probe_path, path)
+    env["PYTHONPATH"] = f"{other}{os.pathsep}{env['PYTHONPATH']}"
+    done = run_job(job("probe", out), tmp_path, env)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(out.read_text())["ppid"] != proc.pid
+    assert f"the job would import skimage from {other / 'skimage' / '__init__.py'}" in log.read_text()
+
+
+def test_a_server_stopped_before_it_is_ready_ends_at_once(tmp_path, monkeypatch):
+    log = tmp_path / "warm.log"
+    monkeypatch.delenv("FLOORE_WARM", raising=False)
+    proc = warm.start_server(str(ROOT), str(log))
+    path = os.environ[warm.SOCKET_VARIABLE]
+    warm.stop_server(proc)
+    assert proc.returncode == -signal.SIGTERM  # killed while importing, not after serving
+    assert "ready" not in log.read_text()
     assert not os.path.exists(path)

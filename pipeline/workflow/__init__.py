@@ -3,7 +3,7 @@ registry of every declared stage and the config model made of their sections (:m
 reading a run's config files and overrides (:mod:`.configfiles`), the plan of a run
 (:mod:`.plan`) with the content fingerprints of a user's files (:mod:`.fingerprints`), the import
 closure that gives a job its code inputs (:mod:`.closure`), the run lock of a working directory
-(:mod:`.lock`), the config check (:mod:`.check`) and the one entry point every rule runs
-(:mod:`.run`)."""
+(:mod:`.lock`), the config check (:mod:`.check`), the one entry point every rule runs
+(:mod:`.run`) and the warm start of a local run's jobs (:mod:`.warm`)."""
 
-__all__ = ["check", "closure", "configfiles", "declare", "fingerprints", "lock", "plan", "registry", "run"]
+__all__ = ["check", "closure", "configfiles", "declare", "fingerprints", "lock", "plan", "registry", "run", "warm"]

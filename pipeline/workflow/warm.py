@@ -79,6 +79,10 @@ THREAD_VARIABLES = (
     "NUMEXPR_NUM_THREADS",
 )
 
+#: the environment the packages (and the interpreter) may read when they start: a job whose
+#: variables of these prefixes differ from the server's is refused
+IMPORT_VARIABLE_PREFIXES = ("OMP_", "GOTO_", "OPENBLAS_", "MKL_", "VECLIB_", "NUMEXPR_", "NPY_", "SCIPY_", "MPL", "OPENCV_", "RERUN_", "PYTHON")
+
 SOCKET_VARIABLE = "FLOORE_WARM_SOCKET"
 _HEADER = struct.Struct("!Q")  # the request's length, sent with the job's three standard streams
 
@@ -111,6 +115,7 @@ def run_warm(argv: list[str]) -> int | None:
                 "env": dict(os.environ),
                 "path": list(sys.path),
                 "executable": sys.executable,
+                "packages": _package_files(),
                 "umask": _umask(),
             }
         ).encode()
@@ -135,6 +140,24 @@ def run_warm(argv: list[str]) -> int | None:
     return 1
 
 
+def _package_files() -> dict[str, str | None]:
+    """Where this process would import each of :data:`PACKAGES` from (without importing it)."""
+    from importlib.util import find_spec
+
+    files = {}
+    for name in sorted({p.split(".")[0] for p in PACKAGES}):
+        try:
+            spec = find_spec(name)
+        except (ImportError, ValueError):
+            spec = None
+        files[name] = None if spec is None else spec.origin
+    return files
+
+
+def _import_variables(env) -> dict[str, str]:
+    return {k: v for k, v in env.items() if k.startswith(IMPORT_VARIABLE_PREFIXES) and k != "PYTHONPATH"}
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -148,9 +171,14 @@ def _compatible(req: dict) -> str | None:
     """Why the server cannot run this request as the job's own process would (``None``: it can)."""
     if req.get("executable") != sys.executable:
         return f"the job's interpreter {req.get('executable')} is not the server's {sys.executable}"
-    for name in THREAD_VARIABLES:
-        if req["env"].get(name) != os.environ.get(name):
-            return f"the job's {name}={req['env'].get(name)} is not the server's {os.environ.get(name)}"
+    theirs, ours = _import_variables(req["env"]), _import_variables(os.environ)
+    for name in sorted(set(theirs) | set(ours)):
+        if theirs.get(name) != ours.get(name):
+            return f"the job's {name}={theirs.get(name)} is not the server's {ours.get(name)}"
+    for name, origin in req.get("packages", {}).items():
+        module = sys.modules.get(name)
+        if origin != getattr(module, "__file__", None):
+            return f"the job would import {name} from {origin}, the server has {getattr(module, '__file__', None)}"
     return None
 
 
@@ -229,19 +257,19 @@ def serve(path: str) -> None:
     t0 = time.perf_counter()
     parent = os.getppid()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the jobs; Snakemake stops this
+    os.close(os.pidfd_open(os.getpid()))  # the kernel must tell the server when a child ends (Linux 5.3)
+    import importlib
+
+    for name in PACKAGES:  # a SIGTERM now ends the server at once: it has no children yet
+        try:
+            importlib.import_module(name)
+        except ImportError as err:  # the job that needs it will say so
+            _log(f"{name} not imported: {err}")
     stopping: list[bool] = []
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
     wake_r, wake_w = os.pipe()  # a signal wakes the loop at once
     os.set_blocking(wake_w, False)
     signal.set_wakeup_fd(wake_w)
-    os.close(os.pidfd_open(os.getpid()))  # the kernel must tell the server when a child ends (Linux 5.3)
-    import importlib
-
-    for name in PACKAGES:
-        try:
-            importlib.import_module(name)
-        except ImportError as err:  # the job that needs it will say so
-            _log(f"{name} not imported: {err}")
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     tmp = f"{path}.{os.getpid()}"
     listener.bind(tmp)
@@ -251,7 +279,7 @@ def serve(path: str) -> None:
     sel = selectors.DefaultSelector()
     sel.register(listener, selectors.EVENT_READ, ("accept", None))
     sel.register(wake_r, selectors.EVENT_READ, ("wake", None))
-    children: dict[int, tuple[socket.socket, int]] = {}  # pid -> (the job's connection, pidfd)
+    children: dict[int, tuple[socket.socket, int, str, float]] = {}  # pid -> (connection, pidfd, job, start)
     served = 0
     try:
         while listener.fileno() >= 0 or children:
@@ -266,27 +294,29 @@ def serve(path: str) -> None:
                 elif what == "accept":
                     conn, _ = listener.accept()
                     own = [listener.fileno(), sel.fileno(), wake_r, wake_w, conn.fileno()]
-                    own += [fd for c, p in children.values() for fd in (c.fileno(), p)]
-                    pid = _start(conn, own)
-                    if pid is None:
+                    own += [fd for c, p, _, _ in children.values() for fd in (c.fileno(), p)]
+                    started = _start(conn, own)
+                    if started is None:
                         conn.close()
                         continue
+                    pid, what = started
                     served += 1
                     pidfd = os.pidfd_open(pid)
-                    children[pid] = (conn, pidfd)
+                    children[pid] = (conn, pidfd, what, time.perf_counter())
                     sel.register(pidfd, selectors.EVENT_READ, ("ended", pid))
                     sel.register(conn, selectors.EVENT_READ, ("gone", pid))
                 elif what == "gone":  # the job's process closed its end: it was killed, so is its child
                     sel.unregister(key.fileobj)
                     os.kill(pid, signal.SIGTERM)
                 else:  # "ended"
-                    conn, pidfd = children.pop(pid)
+                    conn, pidfd, what, t_start = children.pop(pid)
                     _, status = os.waitpid(pid, 0)
                     sel.unregister(pidfd)
                     os.close(pidfd)
                     if conn.fileno() in {k.fd for k in sel.get_map().values()}:
                         sel.unregister(conn)
                     code = f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else f"exit {os.waitstatus_to_exitcode(status)}"
+                    _log(f"{what} (process {pid}): {code} after {time.perf_counter() - t_start:.2f} s")
                     try:
                         conn.sendall(f"{code}\n".encode())
                     except OSError:
@@ -300,9 +330,9 @@ def serve(path: str) -> None:
         _log(f"stopped after {served} jobs")
 
 
-def _start(conn: socket.socket, server_fds: list[int]) -> int | None:
-    """Read a job from ``conn`` and fork its child; the child's pid, or ``None`` where the job
-    was refused or its request was incomplete (told to the job, which then runs itself)."""
+def _start(conn: socket.socket, server_fds: list[int]) -> tuple[int, str] | None:
+    """Read a job from ``conn`` and fork its child; the child's pid and what it runs, or ``None``
+    where the job was refused or its request was incomplete (it then runs in its own process)."""
     try:
         req, fds = _read_request(conn)
     except (OSError, ValueError) as err:
@@ -312,7 +342,7 @@ def _start(conn: socket.socket, server_fds: list[int]) -> int | None:
     if why is not None:
         for fd in fds:
             os.close(fd)
-        _log(f"refused a job: {why}")
+        _log(f"refused {_what(req)}: {why}")
         try:
             conn.sendall(f"refused {why}\n".encode())
         except OSError:
@@ -329,7 +359,19 @@ def _start(conn: socket.socket, server_fds: list[int]) -> int | None:
         conn.sendall(f"started {pid}\n".encode())
     except OSError:  # the job's process is gone: the "gone" event kills the child
         pass
-    return pid
+    return pid, _what(req)
+
+
+def _what(req: dict) -> str:
+    """The job a request runs, for the log: its stage and scene (or its job file)."""
+    word = req["argv"][0] if req.get("argv") else ""
+    if word.startswith("@"):
+        return f"job {word[1:]}"
+    try:
+        data = json.loads(word)
+        return f"{data['stage']} of scene {data['scene']}"
+    except (ValueError, KeyError, TypeError):
+        return "a job"
 
 
 # -- the run's side (the Snakefile) ---------------------------------------------------------
