@@ -188,7 +188,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 60),
-    priority=1,  # a scene's longest chain: objects -> calibration -> heights
+    priority=3,  # a scene's longest chain after its renders: objects -> calibration -> heights
     # the frame sec3_3.mat's H maps to (objects.world), for the truth's cross-check of the frames
     params=lambda ctx: {"world_frame": ctx.section("objects").world} if _floore(ctx) else {},
 )

@@ -110,7 +110,7 @@ STAGES = (
         scene_fields=("seed", "tile_size_m"),
         outputs={**_outputs(layout.RENDERED_FLOORE), "rrd": recording("scene.rrd")},
         memory=RENDER_MEMORY,
-        priority=2,  # the longest job of a clean build, and most of the scene's stages wait for it
+        priority=5,  # the longest job of a clean build, and most of the scene's stages wait for it
     ),
     Stage(
         name="render_checks",
@@ -120,7 +120,7 @@ STAGES = (
         scene_fields=("seed", "tile_size_m"),
         outputs={**_outputs(layout.RENDERED_CHECKS), "rrd": recording("scene_checks.rrd")},
         memory=RENDER_MEMORY,
-        priority=1,  # the second longest job: started beside render_floore
+        priority=4,  # the second longest job: started beside render_floore
     ),
     Stage(
         name="render_panorama",
@@ -130,6 +130,7 @@ STAGES = (
         scene_fields=("seed",),
         outputs={**_outputs(layout.RENDERED_PANORAMA), "rrd": recording("scene_panorama.rrd")},
         memory=RENDER_MEMORY,
+        priority=2,  # the third longest, and the mosaic waits for it: next when a core is free
     ),
     Stage(
         name="render_worksheet",
@@ -140,6 +141,7 @@ STAGES = (
         scene_fields=("seed",),
         outputs={**_outputs(layout.RENDERED_WORKSHEET), "rrd": recording("scene.rrd")},
         memory=RENDER_MEMORY,
+        priority=1,  # the worksheet's chain (render_worksheet -> worksheet -> control) before the short stages
     ),
 )
 

@@ -217,8 +217,11 @@ class Stage:
         Fields of the scene's own entry the stage reads (``seed``, ``tile_size_m``).
     memory : Memory
     priority : int
-        Snakemake's scheduling priority: a job on the critical path (the longest render) starts
-        before shorter jobs that are ready at the same time, so both cores stay busy to the end.
+        Snakemake's scheduling priority: of the jobs ready at the same time, the one with the
+        longest chain of work after it starts first (the renders, then the chain they feed), so
+        that both cores stay busy to the end. The values rank the stages by the chains of a
+        clean build: render_floore 5, render_checks 4, objects -> calibration -> heights 3,
+        render_panorama 2, the worksheet's chain 1, the short stages 0.
     summary : bool
         A run-level stage (the metrics table, the blueprint) whose inputs are other stages'
         outputs of the same scene; it is not itself a part of the targets it collects.

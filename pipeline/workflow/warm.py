@@ -419,3 +419,6 @@ if __name__ == "__main__":
     if len(sys.argv) != 2:
         raise SystemExit("usage: python -m pipeline.workflow.warm SOCKET_PATH")
     serve(sys.argv[1])
+    # the run waits for this process: skip tearing down the packages it imported (0.8 s)
+    sys.stderr.flush()
+    os._exit(0)
