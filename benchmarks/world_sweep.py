@@ -102,10 +102,10 @@ GOALS = (
     Metric("calibration", "rms_reprojection_px", lambda m: m["rms_reprojection_px"]),
     Metric("calibration", "check_ext rotation_error_deg", lambda m: m["rotation_error_deg"]),
     Metric("calibration", "check_ext translation_error_mm", lambda m: m["translation_error_mm"]),
-    Metric("calibration", "floor frames translation error (m)", lambda m: m.get("frames_translation_error_m")),
-    Metric("calibration", "floor frames rotation error (deg)", lambda m: m.get("frames_rotation_error_deg")),
+    Metric("hummingbird", "floor frames translation error (m)", lambda m: m.get("frames_translation_error_m")),
+    Metric("hummingbird", "floor frames rotation error (deg)", lambda m: m.get("frames_rotation_error_deg")),
     Metric(
-        "calibration", "hummingbird object wrong",
+        "hummingbird", "hummingbird object wrong",
         lambda m: None if m.get("hummingbird_true_object") is None else int(not m["hummingbird_correct"]),
         goal=0, goal_source="seed 000 §4.3 (worlds where the point hides an object)",
     ),

@@ -158,7 +158,7 @@ def test_equivalent_configs_rerun_nothing(built, tmp_path):
         ({"homography": {"refine": False}}, {"homography", "theory"}),
         (
             {"correspondences": {"collinearity_tol": 0.002}},
-            {"correspondences", "homography", "overhead", "objects", "calibration", "mosaic", "theory", "heights"},
+            {"correspondences", "homography", "overhead", "objects", "hummingbird", "mosaic", "theory", "heights"},
         ),
         (
             {"render": {"noise_sigma": 2.0}},
@@ -171,14 +171,15 @@ def test_equivalent_configs_rerun_nothing(built, tmp_path):
                 "overhead",
                 "objects",
                 "calibration",
+                "hummingbird",
                 "render_panorama",
                 "mosaic",
                 "theory",
                 "heights",
             },
         ),
-        ({"objects": {"threshold": 35.0}}, {"objects", "calibration", "theory", "heights"}),
-        ({"calibration": {"winx": 4}}, {"calibration", "heights"}),
+        ({"objects": {"threshold": 35.0}}, {"objects", "hummingbird", "theory", "heights"}),
+        ({"calibration": {"winx": 4}}, {"calibration", "hummingbird", "heights"}),
         ({"heights": {"bin_m": 0.02}}, {"heights"}),
         ({"mosaic": {"blending": "multiband"}}, {"mosaic"}),
         ({"arm": {"elbow": "minus"}}, {"worksheet", "control"}),
@@ -550,9 +551,12 @@ def test_calibration_deliverables_and_the_hummingbird(built):
         np.asarray(m["hummingbird_mm"], float).reshape(1, 1, 3), rvec, t, k, np.asarray(m["distortion"])
     )
     np.testing.assert_allclose(pt, ref.ravel(), atol=1e-6)
-    assert m["hummingbird_correct"] is True and m["hummingbird_object"] == m["hummingbird_true_object"]
     assert m["fx_rel_error"] < 0.02  # a 320 x 240 render with one sample per pixel; the goals hold at the default size
-    assert "floor_frames_disagreement_rms_m" in m
+    # §4.3's answer, from the objects stage's blobs of floor6 (the hummingbird stage)
+    hb = io.read_json(res / "metrics" / "hummingbird.json")
+    assert hb["hummingbird_px"] == m["hummingbird_px"]
+    assert hb["hummingbird_correct"] is True and hb["hummingbird_object"] == hb["hummingbird_true_object"]
+    assert hb["floor_frames_disagreement_rms_m"] < 0.02
 
 
 def test_board_never_found_and_too_few_views(built, tmp_path):

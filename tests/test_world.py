@@ -163,7 +163,8 @@ def test_the_pipeline_builds_a_generated_room_and_scores_it(tmp_path):
     objects = io.read_json(res / "metrics" / "objects.json")
     assert set(objects["objects"]) == {o.name for o in world.clutter}
     calibration = io.read_json(res / "metrics" / "calibration.json")
-    assert calibration["fx_rel_error"] < 0.05 and calibration["frames_rotation_error_deg"] < 2.0
+    assert calibration["fx_rel_error"] < 0.05
+    assert io.read_json(res / "metrics" / "hummingbird.json")["frames_rotation_error_deg"] < 2.0
 
 
 def test_a_grid_shifted_onto_the_margin_is_not_a_checkerboard_and_find_board_recovers():

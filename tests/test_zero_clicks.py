@@ -68,8 +68,8 @@ def test_zero_clicks_meet_the_goals_against_the_truth(builds):
     assert ob["flat_object_reported"] is False and ob["false_blobs"] == 0
     assert max(e["contact_world_error_m"] for e in solids.values()) < 0.02  # #18's goal
     assert _metrics(rendered, "mosaic")["h_corner_error_px"] < 20.0  # the sweep's goal
-    cal = _metrics(rendered, "calibration")
-    assert cal["hummingbird_correct"] is True and cal["frames_translation_error_m"] < 0.02
+    hb = _metrics(rendered, "hummingbird")
+    assert hb["hummingbird_correct"] is True and hb["frames_translation_error_m"] < 0.02
     assert _metrics(rendered, "heights")["height_error_max_cm"] <= 2.0
 
 

@@ -6,9 +6,9 @@ uncertainty across the image and the cross-validation of two halves of the views
 ``calibration_residuals.png`` (each view's RMS, the residual vectors, the corners' coverage);
 for Floor-E scenes also ``sec4_2.mat`` (``R``, ``t``, ``M = K [R | t]``, board frame in mm)
 and ``sec4_3.mat`` (``pt``, the hummingbird's pixel).
-The metrics answer §4.3's question, which object the hummingbird hides, from the objects
-detected in ``floor6.jpg`` (same camera, same view), and cross-check the floor homography of
-§3.3 against the calibrated camera.
+§4.3's question, which object the hummingbird hides, needs the objects detected in
+``floor6.jpg``: the hummingbird stage answers it (:mod:`pipeline.stages.hummingbird`), so that
+this stage runs beside the objects stage.
 """
 
 from __future__ import annotations
@@ -30,7 +30,6 @@ from pipeline.workflow.declare import (
     recording,
     scene_files,
     truth,
-    upstream,
     work,
 )
 
@@ -166,11 +165,7 @@ STAGE = Stage(
     inputs={
         "views": scene_files(_views),
         "ext": inputs_from(_floore_file(layout.CHECK_EXT), many=False, scene=True),
-        "labels": upstream("objects", "labels", when=_floore),
-        "sec3": upstream("objects", "mat", when=_floore),
         "truth": truth(layout.TRUTH_CALIBRATION),
-        "truth_floore": truth(layout.TRUTH_FLOORE),
-        "masks": truth(layout.TRUTH_MASKS),
     },
     outputs={
         "k": deliverable("sec4_1.mat"),
@@ -188,9 +183,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 60),
-    priority=3,  # a scene's longest chain after its renders: objects -> calibration -> heights
-    # the frame sec3_3.mat's H maps to (objects.world), for the truth's cross-check of the frames
-    params=lambda ctx: {"world_frame": ctx.section("objects").world} if _floore(ctx) else {},
+    priority=3,  # a scene's longest chain after its renders: calibration -> heights, beside the objects
 )
 
 
@@ -345,14 +338,10 @@ def run(job) -> None:
         **uncertainty(cal),
         "image_size": list(fit.size),
     }
-    truth = {
-        "calibration": io.read_json(i.truth) if i.truth else None,
-        "floore": io.read_json(i.truth_floore) if i.truth_floore else None,
-        "masks": io.read_masks(i.masks) if i.masks else None,
-    }
-    if truth["calibration"]:
-        metrics.update(score_intrinsics(cal.K, truth["calibration"]))
-    quality, figures = assess_quality(cfg, fit, metrics, truth["calibration"])
+    truth = io.read_json(i.truth) if i.truth else None
+    if truth:
+        metrics.update(score_intrinsics(cal.K, truth))
+    quality, figures = assess_quality(cfg, fit, metrics, truth)
     ext = extrinsics_and_projection(job, cfg, fit, metrics, truth) if i.ext else None
     io.write_mat(o.k, {"k": cal.K})
     for name, image in figures.items():
@@ -421,21 +410,18 @@ def assess_quality(cfg: CalibrationConfig, fit: Fit, metrics: dict, truth_cal: d
     return quality, figures
 
 
-def extrinsics_and_projection(job, cfg: CalibrationConfig, fit: Fit, metrics: dict, truth: dict) -> dict:
-    """§4.2-4.3: the board pose in check_ext, ``M``, the hummingbird's pixel and the object it
-    hides, and the cross-check of the §3.3 floor frame; refused when check_ext's size is not
-    the calibration views' or the origin check fails."""
+def extrinsics_and_projection(job, cfg: CalibrationConfig, fit: Fit, metrics: dict, truth: dict | None) -> dict:
+    """§4.2-4.3: the board pose in check_ext, ``M`` and the hummingbird's pixel (scored against
+    the calibration's truth where there is one); refused when check_ext's size is not the
+    calibration views' or the origin check fails."""
     import numpy as np
 
-    from pipeline import io
     from pipeline.common.camera import px_scale
     from pipeline.common.projective import rms
     from pipeline.vision.calibration import (
         CalibrationError,
         board_pose,
         check_origin,
-        cross_check_frames,
-        hidden_object,
         project,
         score_extrinsics,
     )
@@ -454,19 +440,13 @@ def extrinsics_and_projection(job, cfg: CalibrationConfig, fit: Fit, metrics: di
         R=R, t_mm=t, M=M, origin_to_corner1_px=origin_err, origin_check_tol_px=cfg.origin_check_tol_px,
         origin_check_passed=True, ext_pose_rms_px=pose_rms,
     )  # fmt: skip
-    if truth["calibration"]:
-        metrics.update(score_extrinsics(R, t, truth["calibration"]))
+    if truth:
+        metrics.update(score_extrinsics(R, t, truth))
     hb = np.asarray(cfg.hummingbird_mm, dtype=np.float64)
     pt = project(hb[None], R, t, K, dist)
     metrics["hummingbird_mm"] = hb
     metrics["hummingbird_px"] = pt[0]
-    hidden = hidden_object(pt[0], hb, io.read_labels(job.inputs.labels), truth["floore"], truth["calibration"], truth["masks"])
-    metrics.update(hidden)
-    name = hidden["hummingbird_object"] or "no detected object"
-    log.info("the hummingbird projects to (%.1f, %.1f) px, over %s", pt[0][0], pt[0][1], name)
-    H_world = np.asarray(io.read_mat(job.inputs.sec3)["H"])
-    frame = job.params.get("world_frame", "clicks")
-    metrics.update(cross_check_frames(H_world, K, dist, R, t, img.shape, truth["floore"], truth["calibration"], frame))
+    log.info("the hummingbird projects to (%.1f, %.1f) px", pt[0][0], pt[0][1])
     return {
         "img": img, "corners": corners, "pt": pt, "hb_cam": R @ hb + t,
         "mat_ext": {"R": R, "t": t.reshape(3, 1), "M": M}, "mat_pt": {"pt": pt[0]},

@@ -185,7 +185,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 110),
-    priority=3,  # a scene's longest chain after its renders: objects -> calibration -> heights
+    priority=3,  # a scene's longest chain after its renders: objects (beside calibration) -> heights
     params=_board_params,
 )
 

@@ -1,0 +1,94 @@
+"""Stage: seed 000 §4.3's question, which object the hummingbird hides, and the cross-check of
+the §3.3 floor frame against the calibrated camera.
+
+Both join the two halves of the seed: the calibration's answer (the hummingbird's pixel,
+``sec4_3.mat``; the board's pose in check_ext, ``sec4_2.mat``; the camera) and the objects
+stage's (floor6's detected objects; the floor homography of ``sec3_3.mat``). So they are a
+stage of their own, after both, and the calibration runs beside the objects stage, not after it.
+
+Metrics: the floor6 blob under the hummingbird's pixel or nearest to it, named by the truth's
+object masks where there are some (with the object really behind the hummingbird and whether
+the answer is right), and how far the §3.3 floor frame and the board's frame disagree on floor
+points once the rigid transform between them is fitted (with the truth, that transform's error).
+"""
+
+from __future__ import annotations
+
+import logging
+
+from pipeline import layout
+from pipeline.stages.calibration import CalibrationConfig
+from pipeline.workflow.declare import Memory, Stage, metrics, recording, scene_file, truth, upstream
+
+log = logging.getLogger("pipeline")
+
+STAGE = Stage(
+    name="hummingbird",
+    run="pipeline.stages.hummingbird:run",
+    config={"calibration": CalibrationConfig},
+    inputs={
+        "floor6": scene_file(layout.FLOOR6),
+        "ext": upstream("calibration", "ext"),
+        "pt": upstream("calibration", "pt"),
+        "camera": upstream("calibration", "camera"),
+        "labels": upstream("objects", "labels"),
+        "sec3": upstream("objects", "mat"),
+        "truth": truth(layout.TRUTH_CALIBRATION),
+        "truth_floore": truth(layout.TRUTH_FLOORE),
+        "masks": truth(layout.TRUTH_MASKS),
+    },
+    outputs={"metrics": metrics(), "rrd": recording()},
+    memory=Memory(300, 60),
+    # the frame sec3_3.mat's H maps to (objects.world), for the truth's cross-check of the frames
+    params=lambda ctx: {"world_frame": ctx.section("objects").world},
+)
+
+
+def run(job) -> None:
+    import numpy as np
+
+    from pipeline import io
+    from pipeline.errors import InputFileError
+    from pipeline.vision.calibration import cross_check_frames, hidden_object
+
+    cfg: CalibrationConfig = job.config["calibration"]
+    i = job.inputs
+    cam = io.read_json(i.camera)
+    K, dist = np.asarray(cam["K"]), np.asarray(cam["dist"], np.float64).ravel()
+    ext = io.read_mat(i.ext)
+    R, t = np.asarray(ext["R"]), np.asarray(ext["t"], np.float64).ravel()
+    pt = np.asarray(io.read_mat(i.pt)["pt"], np.float64).ravel()
+    labels = io.read_labels(i.labels)
+    w, h = cam["image_size"]
+    if labels.shape != (h, w):
+        raise InputFileError(
+            f"{i.labels}: {labels.shape[1]} x {labels.shape[0]} px, but the camera was calibrated at {w} x {h} px; "
+            "floor6 and check_ext must come from the calibrated camera"
+        )
+    truth = {
+        "calibration": io.read_json(i.truth) if i.truth else None,
+        "floore": io.read_json(i.truth_floore) if i.truth_floore else None,
+        "masks": io.read_masks(i.masks) if i.masks else None,
+    }
+    hb = np.asarray(cfg.hummingbird_mm, dtype=np.float64)
+    out = {"hummingbird_mm": hb, "hummingbird_px": pt}
+    out.update(hidden_object(pt, hb, labels, truth["floore"], truth["calibration"], truth["masks"]))
+    log.info("the hummingbird projects to (%.1f, %.1f) px, over %s", pt[0], pt[1], out["hummingbird_object"] or "no detected object")
+    H_world = np.asarray(io.read_mat(i.sec3)["H"])
+    frame = job.params.get("world_frame", "clicks")
+    out.update(cross_check_frames(H_world, K, dist, R, t, (h, w), truth["floore"], truth["calibration"], frame))
+    log.info("the §3.3 floor frame and the board's disagree by %.4f m RMS on floor points", out["floor_frames_disagreement_rms_m"])
+    io.write_json(job.outputs.metrics, out)
+    _record(job, io.read_image(i.floor6), labels, pt, out)
+
+
+def _record(job, floor6, labels, pt, out) -> None:
+    from pipeline import record
+
+    stage = job.stage
+    blueprint = record.image_views(stage, ["floor6"])
+    with record.recording(job.outputs.rrd, scene=job.scene, stage=stage, blueprint=blueprint) as rec:
+        record.log_image(rec, f"/{stage}/floor6/image", floor6)
+        record.log_segmentation(rec, f"/{stage}/floor6/image/objects", labels)
+        name = out["hummingbird_object"] or "no detected object"
+        record.log_points(rec, f"/{stage}/floor6/image/hummingbird", pt[None], color=(255, 0, 255), radius=6.0, labels=[f"hummingbird: {name}"])
