@@ -202,10 +202,12 @@ def _read_request(conn: socket.socket) -> tuple[dict, list[int]]:
     return json.loads(data), fds
 
 
-def _child(req: dict, fds: list[int], server_fds: list[int]) -> None:
-    """In the forked child: become the job's process, run the job, exit with its status."""
+def _child(req: dict, fds: list[int], conn: socket.socket, server_fds: list[int]) -> None:
+    """In the forked child: tell the job's process that its job runs here (so that it will not
+    run it itself), become the job's process, run the job, exit with its status."""
     code = 1
     try:
+        conn.sendall(f"started {os.getpid()}\n".encode())
         signal.set_wakeup_fd(-1)
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
@@ -352,13 +354,9 @@ def _start(conn: socket.socket, server_fds: list[int]) -> tuple[int, str] | None
     sys.stderr.flush()
     pid = os.fork()
     if pid == 0:
-        _child(req, fds, server_fds)
+        _child(req, fds, conn, server_fds)
     for fd in fds:
         os.close(fd)
-    try:
-        conn.sendall(f"started {pid}\n".encode())
-    except OSError:  # the job's process is gone: the "gone" event kills the child
-        pass
     return pid, _what(req)
 
 
