@@ -27,7 +27,7 @@ from types import SimpleNamespace
 
 from pipeline.errors import InputFileError
 
-STAGES = tuple(SimpleNamespace(name=n, config={}, run=f"probe_stage:{n}") for n in ("probe", "fails", "killed", "slow"))
+STAGES = tuple(SimpleNamespace(name=n, config={}, run=f"probe_stage:{n}") for n in ("probe", "fails", "killed", "slow", "nap", "threaded"))
 
 
 def probe(job):
@@ -52,6 +52,22 @@ def killed(job):
 def slow(job):
     job.outputs.out.write_text(str(os.getpid()))
     time.sleep(60)
+
+
+def nap(job):
+    job.outputs.out.write_text(str(os.getpid()))
+    time.sleep(2)
+    job.outputs.out.with_suffix(".done").write_text("done")
+
+
+def threaded(job):
+    import threading
+
+    def late():
+        time.sleep(0.5)
+        job.outputs.out.write_text("written by a thread")
+
+    threading.Thread(target=late).start()
 '''
 
 
@@ -223,3 +239,41 @@ def test_a_server_stopped_before_it_is_ready_ends_at_once(tmp_path, monkeypatch)
     assert proc.returncode == -signal.SIGTERM  # killed while importing, not after serving
     assert "ready" not in log.read_text()
     assert not os.path.exists(path)
+
+
+def test_a_job_whose_server_is_lost_fails_only_after_its_child_ends(server, probe_path, tmp_path):
+    proc, path, _ = server
+    out = tmp_path / "pid.txt"
+    cmd = [sys.executable, "-m", "pipeline.workflow.run", job("nap", out)]
+    client = subprocess.Popen(cmd, cwd=tmp_path, env=client_env(probe_path, path), stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while not (out.exists() and out.read_text()) and time.time() < deadline:
+        time.sleep(0.02)
+    proc.kill()  # the server is lost while the child runs
+    _, err = client.communicate(timeout=60)
+    assert client.returncode == 1
+    assert "outcome is unknown" in err
+    assert out.with_suffix(".done").exists()  # the job's process ended only after its child
+
+
+def test_jobs_waiting_for_a_server_that_stops_run_in_their_own_process(server, probe_path, tmp_path):
+    proc, path, _ = server
+    os.kill(proc.pid, signal.SIGSTOP)  # the jobs connect while the server cannot take them
+    outs = [tmp_path / f"o{k}.json" for k in range(3)]
+    cmd = [sys.executable, "-m", "pipeline.workflow.run"]
+    clients = [subprocess.Popen([*cmd, job("probe", o)], cwd=tmp_path, env=client_env(probe_path, path), stderr=subprocess.PIPE, text=True) for o in outs]
+    time.sleep(1.0)
+    os.kill(proc.pid, signal.SIGTERM)
+    os.kill(proc.pid, signal.SIGCONT)
+    for c, o in zip(clients, outs):
+        _, err = c.communicate(timeout=120)
+        assert c.returncode == 0, err
+        assert json.loads(o.read_text())["cwd"] == str(tmp_path)  # each ran once, warm or on its own
+
+
+def test_the_threads_a_job_starts_finish_before_its_child_ends(server, probe_path, tmp_path):
+    proc, path, _ = server
+    out = tmp_path / "o.txt"
+    done = run_job(job("threaded", out), tmp_path, client_env(probe_path, path))
+    assert done.returncode == 0, done.stderr
+    assert out.read_text() == "written by a thread"

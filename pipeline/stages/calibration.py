@@ -183,7 +183,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 60),
-    priority=3,  # a scene's longest chain after its renders: calibration -> heights, beside the objects
+    priority=2,  # with the objects beside it, the longest chain of a folder scene: then the heights
 )
 
 

@@ -101,7 +101,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(500),
-    priority=1,  # the worksheet's chain (render_worksheet -> worksheet -> control)
+    priority=2,  # the worksheet's chain (render_worksheet -> worksheet -> control)
 )
 
 

@@ -107,7 +107,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(300, 60),
-    priority=3,  # a scene's longest chain after its renders: objects (beside calibration) -> heights
+    priority=1,  # the end of that chain, and longer than the short stages
 )
 
 COLUMNS = ("object", "centroid_x_px", "centroid_y_px", "height_m", "support_px", "spread_m", "parallax_px_per_cm", "note")

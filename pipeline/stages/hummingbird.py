@@ -62,8 +62,8 @@ def run(job) -> None:
     w, h = cam["image_size"]
     if labels.shape != (h, w):
         raise InputFileError(
-            f"{i.labels}: {labels.shape[1]} x {labels.shape[0]} px, but the camera was calibrated at {w} x {h} px; "
-            "floor6 and check_ext must come from the calibrated camera"
+            f"{i.floor6}: {labels.shape[1]} x {labels.shape[0]} px, but the camera was calibrated at {w} x {h} px; "
+            "the hummingbird's object needs floor6 and check_ext from the calibrated camera"
         )
     truth = {
         "calibration": io.read_json(i.truth) if i.truth else None,

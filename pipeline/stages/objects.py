@@ -185,7 +185,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 110),
-    priority=3,  # a scene's longest chain after its renders: objects (beside calibration) -> heights
+    priority=2,  # with the calibration beside it, the longest chain of a folder scene: then the heights
     params=_board_params,
 )
 

@@ -130,7 +130,7 @@ STAGES = (
         scene_fields=("seed",),
         outputs={**_outputs(layout.RENDERED_PANORAMA), "rrd": recording("scene_panorama.rrd")},
         memory=RENDER_MEMORY,
-        priority=2,  # the third longest, and the mosaic waits for it: next when a core is free
+        priority=3,  # the third longest, and the mosaic waits for it: next when a core is free
     ),
     Stage(
         name="render_worksheet",
@@ -141,7 +141,7 @@ STAGES = (
         scene_fields=("seed",),
         outputs={**_outputs(layout.RENDERED_WORKSHEET), "rrd": recording("scene.rrd")},
         memory=RENDER_MEMORY,
-        priority=1,  # the worksheet's chain (render_worksheet -> worksheet -> control) before the short stages
+        priority=2,  # the worksheet's chain (render_worksheet -> worksheet -> control) before the short stages
     ),
 )
 

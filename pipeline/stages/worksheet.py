@@ -135,7 +135,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(450, 150),
-    priority=1,  # the worksheet's chain (render_worksheet -> worksheet -> control)
+    priority=2,  # the worksheet's chain (render_worksheet -> worksheet -> control)
 )
 
 

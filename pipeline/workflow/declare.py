@@ -220,8 +220,9 @@ class Stage:
         Snakemake's scheduling priority: of the jobs ready at the same time, the one with the
         longest chain of work after it starts first (the renders, then the chain they feed), so
         that both cores stay busy to the end. The values rank the stages by the chains of a
-        clean build: render_floore 5, render_checks 4, the objects and the calibration (then
-        the heights) 3, render_panorama 2, the worksheet's chain 1, the short stages 0.
+        clean build: render_floore 5, render_checks 4, render_panorama 3 (then the mosaic), the
+        worksheet's chain and the objects and the calibration 2, the heights 1, the short
+        stages 0.
     summary : bool
         A run-level stage (the metrics table, the blueprint) whose inputs are other stages'
         outputs of the same scene; it is not itself a part of the targets it collects.

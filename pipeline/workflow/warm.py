@@ -25,8 +25,16 @@ A job runs in its own process, as before, whenever there is no server to ask:
 - the job runs elsewhere (a cluster job) or by hand;
 - ``FLOORE_WARM=0`` is set;
 - the platform is not Linux;
-- the job's interpreter or its thread settings (``OMP_NUM_THREADS`` and the like, which the
-  packages read once, on import) differ from the server's: the server refuses it.
+- the server refuses it: the job's interpreter, a package the server imported (where the job
+  would find it), or a variable read when the packages are imported or the interpreter starts
+  (:data:`IMPORT_VARIABLE_PREFIXES`: ``OMP_NUM_THREADS`` and the other thread counts,
+  ``MPLBACKEND``, ``PYTHON...``, ``LD_...``, the locale, ``HOME``) differs from the server's.
+
+What a child shares with the server and a process of its own would not: the hash seed of
+Python's ``str`` and ``bytes`` (the stages' outputs do not depend on it: they are the same bytes
+on every run), and what rerun-sdk set up on import (its runtime's threads and descriptors;
+rerun-sdk cleans up after a fork in the child, ``rerun.cleanup_if_forked_child``). Each child
+draws NumPy's global random state afresh, as a new process does.
 
 The server stops when Snakemake's run ends, or when the process that started it is gone,
 after its running children finish. Its log is ``logs/warm_start.log``.
@@ -81,9 +89,13 @@ THREAD_VARIABLES = (
 
 #: the environment the packages (and the interpreter) may read when they start: a job whose
 #: variables of these prefixes differ from the server's is refused
-IMPORT_VARIABLE_PREFIXES = ("OMP_", "GOTO_", "OPENBLAS_", "MKL_", "VECLIB_", "NUMEXPR_", "NPY_", "SCIPY_", "MPL", "OPENCV_", "RERUN_", "PYTHON")
+IMPORT_VARIABLE_PREFIXES = (
+    "OMP_", "GOTO_", "OPENBLAS_", "MKL_", "VECLIB_", "NUMEXPR_", "NPY_", "SCIPY_", "MPL", "MATPLOTLIB", "OPENCV_",
+    "RERUN_", "PYTHON", "LD_", "LANG", "LC_", "XDG_", "HOME",
+)  # fmt: skip
 
 SOCKET_VARIABLE = "FLOORE_WARM_SOCKET"
+FOLDER_PREFIX = "floore-warm-"  # start_server's folder for the socket
 _HEADER = struct.Struct("!Q")  # the request's length, sent with the job's three standard streams
 
 
@@ -115,7 +127,7 @@ def run_warm(argv: list[str]) -> int | None:
                 "env": dict(os.environ),
                 "path": list(sys.path),
                 "executable": sys.executable,
-                "packages": _package_files(),
+                "packages": _package_files(path),
                 "umask": _umask(),
             }
         ).encode()
@@ -125,27 +137,62 @@ def run_warm(argv: list[str]) -> int | None:
         except OSError:
             return None  # the server went away before it read the job: nothing has run
         replies = sock.makefile("r", encoding="utf-8")
-        first = replies.readline().split()
-        if not first or first[0] == "refused":
-            return None  # refused (another interpreter or thread settings), or gone: not run
+        try:
+            first = replies.readline().split()
+        except OSError:  # the server stopped before it took the job
+            return None
+        if len(first) != 2 or first[0] != "started":
+            return None  # refused (another interpreter or settings), or gone: nothing has run
         # the child runs the job; from here on the job cannot be run again
-        last = replies.readline().split()
+        child = int(first[1])
+        try:
+            last = replies.readline().split()
+        except OSError:
+            last = []
     if len(last) == 2 and last[0] == "exit":
         return int(last[1])
     if len(last) == 2 and last[0] == "signal":
         name = signal.Signals(int(last[1])).name
         print(f"ERROR: the job's process (in the warm-start server) was killed by {name}", file=sys.stderr)
         return 128 + int(last[1])
+    _wait_for(child)  # not to end while the job still writes
     print("ERROR: the warm-start server stopped while it ran this job; its outcome is unknown", file=sys.stderr)
     return 1
 
 
-def _package_files() -> dict[str, str | None]:
-    """Where this process would import each of :data:`PACKAGES` from (without importing it)."""
+def _wait_for(pid: int) -> None:
+    """Wait until process ``pid`` (not a child of this one) has ended."""
+    import select
+
+    try:
+        fd = os.pidfd_open(pid)
+    except OSError:  # already gone
+        return
+    try:
+        select.select([fd], [], [])
+    finally:
+        os.close(fd)
+
+
+def _imported_packages() -> list[str]:
+    """The top-level packages this process imported that are neither the standard library's nor
+    ``pipeline``: what a warm child uses from the server, wherever the job would find them."""
+    names = {m.split(".")[0] for m in list(sys.modules)}
+    return sorted(n for n in names if n not in sys.stdlib_module_names and n != "pipeline" and not n.startswith("_") and n != "__main__")
+
+
+def _package_files(path: str) -> dict[str, str | None]:
+    """Where this process would import each package the server at ``path`` imported from
+    (without importing it); the server lists them beside its socket."""
     from importlib.util import find_spec
 
+    try:
+        with open(f"{path}.packages", encoding="utf-8") as f:
+            names = json.load(f)
+    except (OSError, ValueError):
+        names = sorted({p.split(".")[0] for p in PACKAGES})
     files = {}
-    for name in sorted({p.split(".")[0] for p in PACKAGES}):
+    for name in names:
         try:
             spec = find_spec(name)
         except (ImportError, ValueError):
@@ -155,6 +202,7 @@ def _package_files() -> dict[str, str | None]:
 
 
 def _import_variables(env) -> dict[str, str]:
+    # PYTHONPATH is the job's own: its packages are compared by where they are found
     return {k: v for k, v in env.items() if k.startswith(IMPORT_VARIABLE_PREFIXES) and k != "PYTHONPATH"}
 
 
@@ -167,11 +215,13 @@ def _umask() -> int:
 # -- the server's side ----------------------------------------------------------------------
 
 
-def _compatible(req: dict) -> str | None:
-    """Why the server cannot run this request as the job's own process would (``None``: it can)."""
+def _compatible(req: dict, started_env: dict) -> str | None:
+    """Why the server cannot run this request as the job's own process would (``None``: it
+    can); ``started_env`` is the server's environment before it imported anything (OpenCV,
+    for one, changes ``LD_LIBRARY_PATH`` on import)."""
     if req.get("executable") != sys.executable:
         return f"the job's interpreter {req.get('executable')} is not the server's {sys.executable}"
-    theirs, ours = _import_variables(req["env"]), _import_variables(os.environ)
+    theirs, ours = _import_variables(req["env"]), _import_variables(started_env)
     for name in sorted(set(theirs) | set(ours)):
         if theirs.get(name) != ours.get(name):
             return f"the job's {name}={theirs.get(name)} is not the server's {ours.get(name)}"
@@ -207,10 +257,10 @@ def _child(req: dict, fds: list[int], conn: socket.socket, server_fds: list[int]
     run it itself), become the job's process, run the job, exit with its status."""
     code = 1
     try:
-        conn.sendall(f"started {os.getpid()}\n".encode())
         signal.set_wakeup_fd(-1)
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        conn.sendall(f"started {os.getpid()}\n".encode())
         for fd in server_fds:
             os.close(fd)
         for target, fd in enumerate(fds):
@@ -223,6 +273,8 @@ def _child(req: dict, fds: list[int], conn: socket.socket, server_fds: list[int]
         import tempfile
 
         tempfile.tempdir = None  # found again from the job's environment
+        if "numpy" in sys.modules:  # a fresh global random state, as a new process has
+            sys.modules["numpy"].random.seed()
         sys.path[:] = req["path"]
         for name in [m for m in sys.modules if m == "pipeline" or m.startswith("pipeline.")]:
             del sys.modules[name]
@@ -241,10 +293,13 @@ def _child(req: dict, fds: list[int], conn: socket.socket, server_fds: list[int]
 
         traceback.print_exc()
     finally:
-        # what the interpreter does when a process ends, then end without unwinding into the server
+        # what the interpreter does when a process ends (join the threads the job started, run
+        # the exit functions, flush), then end without unwinding into the server's code
         try:
             import atexit
+            import threading
 
+            threading._shutdown()
             atexit._run_exitfuncs()
             sys.stdout.flush()
             sys.stderr.flush()
@@ -258,6 +313,7 @@ def serve(path: str) -> None:
     then finish the running children and remove the socket."""
     t0 = time.perf_counter()
     parent = os.getppid()
+    started_env = dict(os.environ)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the jobs; Snakemake stops this
     os.close(os.pidfd_open(os.getpid()))  # the kernel must tell the server when a child ends (Linux 5.3)
     import importlib
@@ -273,6 +329,8 @@ def serve(path: str) -> None:
     os.set_blocking(wake_w, False)
     signal.set_wakeup_fd(wake_w)
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    with open(f"{path}.packages", "w", encoding="utf-8") as f:
+        json.dump(_imported_packages(), f)
     tmp = f"{path}.{os.getpid()}"
     listener.bind(tmp)
     listener.listen(64)
@@ -290,49 +348,61 @@ def serve(path: str) -> None:
                 listener.close()
                 os.unlink(path)
             for key, _ in sel.select(timeout=0.5):
-                what, pid = key.data
-                if what == "wake":
-                    os.read(wake_r, 512)
-                elif what == "accept":
-                    conn, _ = listener.accept()
-                    own = [listener.fileno(), sel.fileno(), wake_r, wake_w, conn.fileno()]
-                    own += [fd for c, p, _, _ in children.values() for fd in (c.fileno(), p)]
-                    started = _start(conn, own)
-                    if started is None:
+                try:
+                    what, pid = key.data
+                    if what == "wake":
+                        os.read(wake_r, 512)
+                    elif what == "accept":
+                        conn, _ = listener.accept()
+                        own = [listener.fileno(), sel.fileno(), wake_r, wake_w, conn.fileno()]
+                        own += [fd for c, p, _, _ in children.values() for fd in (c.fileno(), p)]
+                        started = _start(conn, own, started_env)
+                        if started is None:
+                            conn.close()
+                            continue
+                        pid, what = started
+                        served += 1
+                        pidfd = os.pidfd_open(pid)
+                        children[pid] = (conn, pidfd, what, time.perf_counter())
+                        sel.register(pidfd, selectors.EVENT_READ, ("ended", pid))
+                        sel.register(conn, selectors.EVENT_READ, ("gone", pid))
+                    elif what == "gone":  # the job's process closed its end: it was killed, so is its child
+                        if pid in children and key.fileobj.fileno() >= 0:
+                            sel.unregister(key.fileobj)
+                            os.kill(pid, signal.SIGTERM)
+                    else:  # "ended"
+                        conn, pidfd, what, t_start = children.pop(pid)
+                        _, status = os.waitpid(pid, 0)
+                        sel.unregister(pidfd)
+                        os.close(pidfd)
+                        if conn.fileno() in {k.fd for k in sel.get_map().values()}:
+                            sel.unregister(conn)
+                        code = f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else f"exit {os.waitstatus_to_exitcode(status)}"
+                        _log(f"{what} (process {pid}): {code} after {time.perf_counter() - t_start:.2f} s")
+                        try:
+                            conn.sendall(f"{code}\n".encode())
+                        except OSError:
+                            pass
                         conn.close()
-                        continue
-                    pid, what = started
-                    served += 1
-                    pidfd = os.pidfd_open(pid)
-                    children[pid] = (conn, pidfd, what, time.perf_counter())
-                    sel.register(pidfd, selectors.EVENT_READ, ("ended", pid))
-                    sel.register(conn, selectors.EVENT_READ, ("gone", pid))
-                elif what == "gone":  # the job's process closed its end: it was killed, so is its child
-                    sel.unregister(key.fileobj)
-                    os.kill(pid, signal.SIGTERM)
-                else:  # "ended"
-                    conn, pidfd, what, t_start = children.pop(pid)
-                    _, status = os.waitpid(pid, 0)
-                    sel.unregister(pidfd)
-                    os.close(pidfd)
-                    if conn.fileno() in {k.fd for k in sel.get_map().values()}:
-                        sel.unregister(conn)
-                    code = f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else f"exit {os.waitstatus_to_exitcode(status)}"
-                    _log(f"{what} (process {pid}): {code} after {time.perf_counter() - t_start:.2f} s")
-                    try:
-                        conn.sendall(f"{code}\n".encode())
-                    except OSError:
-                        pass
-                    conn.close()
+                except Exception as err:  # one event gone wrong must not end the server and its children
+                    _log(f"{key.data[0]} event failed: {err!r}")
     finally:
         if listener.fileno() >= 0:
             listener.close()
             if os.path.exists(path):
                 os.unlink(path)
+        if os.path.exists(f"{path}.packages"):
+            os.unlink(f"{path}.packages")
+        folder = os.path.dirname(path)
+        if os.path.basename(folder).startswith(FOLDER_PREFIX):  # start_server's, now empty
+            try:
+                os.rmdir(folder)
+            except OSError:
+                pass
         _log(f"stopped after {served} jobs")
 
 
-def _start(conn: socket.socket, server_fds: list[int]) -> tuple[int, str] | None:
+def _start(conn: socket.socket, server_fds: list[int], started_env: dict) -> tuple[int, str] | None:
     """Read a job from ``conn`` and fork its child; the child's pid and what it runs, or ``None``
     where the job was refused or its request was incomplete (it then runs in its own process)."""
     try:
@@ -340,7 +410,7 @@ def _start(conn: socket.socket, server_fds: list[int]) -> tuple[int, str] | None
     except (OSError, ValueError) as err:
         _log(f"dropped a request: {err}")
         return None
-    why = _compatible(req)
+    why = _compatible(req, started_env)
     if why is not None:
         for fd in fds:
             os.close(fd)
@@ -385,7 +455,7 @@ def start_server(base: str, log_path: str):
 
     if os.environ.get("FLOORE_WARM") == "0" or not sys.platform.startswith("linux"):
         return None
-    folder = tempfile.mkdtemp(prefix="floore-warm-")
+    folder = tempfile.mkdtemp(prefix=FOLDER_PREFIX)
     path = os.path.join(folder, "socket")
     env = dict(os.environ, **{name: "1" for name in THREAD_VARIABLES})
     env["PYTHONPATH"] = base + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
