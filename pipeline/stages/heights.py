@@ -107,7 +107,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(300, 60),
-    priority=1,  # the end of that chain, and longer than the short stages
+    priority=1,  # after the objects and the calibration, the end of their chain; longer than the short stages
 )
 
 COLUMNS = ("object", "centroid_x_px", "centroid_y_px", "height_m", "support_px", "spread_m", "parallax_px_per_cm", "note")

@@ -99,6 +99,11 @@ FOLDER_PREFIX = "floore-warm-"  # start_server's folder for the socket
 _HEADER = struct.Struct("!Q")  # the request's length, sent with the job's three standard streams
 
 
+def _enabled() -> bool:
+    """Warm starts are on: Linux, and ``FLOORE_WARM`` is not ``0``."""
+    return os.environ.get("FLOORE_WARM") != "0" and sys.platform.startswith("linux")
+
+
 def _log(msg: str) -> None:
     print(f"{time.strftime('%H:%M:%S')} warm start: {msg}", file=sys.stderr, flush=True)
 
@@ -111,7 +116,7 @@ def run_warm(argv: list[str]) -> int | None:
     exit status, or ``None`` where there is no server to run it (the caller runs the job itself).
     Nothing of the job has run when this returns ``None``."""
     path = os.environ.get(SOCKET_VARIABLE)
-    if not path or os.environ.get("FLOORE_WARM") == "0" or not sys.platform.startswith("linux"):
+    if not path or not _enabled():
         return None
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     try:
@@ -375,7 +380,7 @@ def serve(path: str) -> None:
                         _, status = os.waitpid(pid, 0)
                         sel.unregister(pidfd)
                         os.close(pidfd)
-                        if conn.fileno() in {k.fd for k in sel.get_map().values()}:
+                        if conn in sel.get_map():  # not after its "gone" event
                             sel.unregister(conn)
                         code = f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else f"exit {os.waitstatus_to_exitcode(status)}"
                         _log(f"{what} (process {pid}): {code} after {time.perf_counter() - t_start:.2f} s")
@@ -453,7 +458,7 @@ def start_server(base: str, log_path: str):
     import subprocess
     import tempfile
 
-    if os.environ.get("FLOORE_WARM") == "0" or not sys.platform.startswith("linux"):
+    if not _enabled():
         return None
     folder = tempfile.mkdtemp(prefix=FOLDER_PREFIX)
     path = os.path.join(folder, "socket")
