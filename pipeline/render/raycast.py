@@ -18,6 +18,7 @@ uint8 **RGB**.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable, Protocol
 
 import numpy as np
@@ -53,6 +54,10 @@ class TexturedPlane:
     extent: tuple[float, float, float, float] | None = None
 
     def _frame(self):
+        return self._axes
+
+    @cached_property
+    def _axes(self):
         o = np.asarray(self.origin, dtype=np.float64)
         u = np.asarray(self.u_axis, dtype=np.float64)
         v = np.asarray(self.v_axis, dtype=np.float64)
@@ -75,11 +80,9 @@ class TexturedPlane:
             u0, u1, v0, v1 = self.extent
             inside = (pu >= u0) & (pu <= u1) & (pv >= v0) & (pv <= v1)
             t = np.where(inside, t, np.inf)
-        normals = np.broadcast_to(n, dirs.shape)
-        # face the normal toward the ray
-        flip = (dirs @ n) > 0
-        normals = np.where(flip[:, None], -normals, normals)
-        return t, normals
+        # face the normal toward the ray (a sign of exactly 1 or -1: the same values as negating)
+        sign = np.where(denom > 0, -1.0, 1.0)
+        return t, sign[:, None] * n
 
     def albedo(self, points):
         pu, pv = self.plane_coords(points)
@@ -237,12 +240,17 @@ def shade(scene: Scene, origins: np.ndarray, dirs: np.ndarray, candidates=None) 
     hit = k >= 0
     if not np.any(hit):
         return out, k
+    if hit.all():  # every ray hits something (most chunks of a floor view): no copies
+        hit = slice(None)
     p = origins[hit] + t[hit, None] * dirs[hit]
     nrm = n[hit]
-    albedo = np.empty((len(p), 3))
     kh = k[hit]
+    albedo = np.empty((len(p), 3))
     for idx, prim in enumerate(scene.primitives):
         sel = kh == idx
+        if sel.all():  # one primitive takes every ray (the bare floor)
+            albedo[:] = prim.albedo(p)
+            break
         if np.any(sel):
             albedo[sel] = prim.albedo(p[sel])
     to_light = np.asarray(scene.light.position) - p
