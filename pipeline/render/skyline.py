@@ -17,7 +17,7 @@ from pipeline.common.camera import PinholeCamera, intrinsics
 from pipeline.common.colour import srgb_to_linear
 from pipeline.render.floore import ClickSet, RenderedScene
 from pipeline.render.raycast import SensorModel, expose
-from pipeline.render.texture import hash01, value_noise
+from pipeline.render.texture import hash01, lattice_hash01, value_noise
 from pipeline.render.world import REFERENCE, FloorWorld
 
 #: Vignetting of the phone that took the pair (the turn and exposures are the room's:
@@ -57,11 +57,11 @@ def skyline_radiance(dirs: np.ndarray, seed: int) -> np.ndarray:
     # buildings: azimuth slots of varying width, each with a height and a window grid
     slot_w = 1.3
     slot = np.floor(az / slot_w).astype(np.int64)
-    h_bld = 0.6 + 7.5 * hash01(slot, 0, seed, 52) ** 2.2
-    tower = hash01(slot, 1, seed, 53) > 0.9
+    h_bld = 0.6 + 7.5 * lattice_hash01(slot, 0, seed, 52) ** 2.2
+    tower = lattice_hash01(slot, 1, seed, 53) > 0.9
     h_bld = np.where(tower, h_bld + 6.0, h_bld)
     in_bld = (el < h_bld) & (el > -0.8)
-    base = srgb_to_linear((0.10, 0.08, 0.14)) * (0.8 + 0.4 * hash01(slot, 2, seed, 54))[:, None]
+    base = srgb_to_linear((0.10, 0.08, 0.14)) * (0.8 + 0.4 * lattice_hash01(slot, 2, seed, 54))[:, None]
     wx = np.floor((az - slot * slot_w) / 0.16).astype(np.int64)
     wy = np.floor(el / 0.22).astype(np.int64)
     frac_x = ((az - slot * slot_w) / 0.16) % 1.0

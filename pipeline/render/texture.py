@@ -35,6 +35,33 @@ def hash01(i, j, seed: int, channel: int = 0) -> np.ndarray:
     return (h >> np.uint64(11)).astype(np.float64) / float(2**53)
 
 
+def _lattice_table(i: np.ndarray, j: np.ndarray, pad: int, seed: int, channel: int):
+    """:func:`hash01` at every lattice point of the box spanning ``i`` and ``j`` (integer arrays
+    of one shape) widened by ``pad`` at the high ends, flattened, with each ``(i, j)``'s index in
+    it and the box's row length; ``None`` when the box has more points than ``i`` has elements
+    (far floor seen near the horizon), where hashing each point is cheaper. The values are the
+    hashes themselves: a texel is the same whichever way it is found."""
+    if i.size == 0:
+        return None
+    i_lo, j_lo = int(i.min()), int(j.min())
+    ni, nj = int(i.max()) - i_lo + 1 + pad, int(j.max()) - j_lo + 1 + pad
+    if ni * nj > i.size:
+        return None
+    table = hash01(np.arange(i_lo, i_lo + ni)[:, None], np.arange(j_lo, j_lo + nj)[None, :], seed, channel).ravel()
+    return table, (i - i_lo) * nj + (j - j_lo), nj
+
+
+def lattice_hash01(i, j, seed: int, channel: int = 0) -> np.ndarray:
+    """:func:`hash01` of integer arrays ``i``, ``j`` (broadcast together), hashing each lattice point of
+    their span once where that is cheaper (a few floor tiles under many samples)."""
+    i, j = np.broadcast_arrays(np.asarray(i, dtype=np.int64), np.asarray(j, dtype=np.int64))
+    found = _lattice_table(i, j, 0, seed, channel)
+    if found is None:
+        return hash01(i, j, seed, channel)
+    table, idx, _ = found
+    return table[idx]
+
+
 def value_noise(u: np.ndarray, v: np.ndarray, scale: float, seed: int, channel: int = 0) -> np.ndarray:
     """Smooth lattice noise in [0, 1) with feature size ``scale`` (same units as ``u``, ``v``)."""
     x = u / scale
@@ -47,15 +74,16 @@ def value_noise(u: np.ndarray, v: np.ndarray, scale: float, seed: int, channel: 
     fy = fy * fy * (3 - 2 * fy)
     i0 = i0.astype(np.int64)
     j0 = j0.astype(np.int64)
-    a = hash01(i0, j0, seed, channel)
-    b = hash01(i0 + 1, j0, seed, channel)
-    c = hash01(i0, j0 + 1, seed, channel)
-    d = hash01(i0 + 1, j0 + 1, seed, channel)
+    found = _lattice_table(i0, j0, 1, seed, channel)
+    if found is None:
+        a = hash01(i0, j0, seed, channel)
+        b = hash01(i0 + 1, j0, seed, channel)
+        c = hash01(i0, j0 + 1, seed, channel)
+        d = hash01(i0 + 1, j0 + 1, seed, channel)
+    else:  # the same hashes, each lattice point's once
+        table, idx, nj = found
+        a, b, c, d = table[idx], table[idx + nj], table[idx + 1], table[idx + nj + 1]
     return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
-
-
-
-
 
 
 @dataclass(frozen=True)
@@ -87,9 +115,9 @@ class TileFloor:
         jj = j.astype(np.int64)
         base = srgb_to_linear(self.base_srgb)
         tile = np.empty(u.shape + (3,))
-        lum = 1 + self.tile_variation * (2 * hash01(ii, jj, self.seed, 3) - 1)
+        lum = 1 + self.tile_variation * (2 * lattice_hash01(ii, jj, self.seed, 3) - 1)
         for c in range(3):
-            tint = 1 + 0.25 * self.tile_variation * (2 * hash01(ii, jj, self.seed, c) - 1)
+            tint = 1 + 0.25 * self.tile_variation * (2 * lattice_hash01(ii, jj, self.seed, c) - 1)
             tile[..., c] = base[c] * lum * tint
         fine = value_noise(u, v, self.mottle_scale_m, self.seed, 11) + 0.5 * value_noise(
             u, v, self.mottle_scale_m / 2.7, self.seed, 12
