@@ -5,7 +5,8 @@ Every job is its own process (``python -m pipeline.workflow.run JOB``), and befo
 anything it imports NumPy, OpenCV, rerun-sdk, SciPy, matplotlib, pydantic or python-control:
 0.3-3 s of CPU per job, paid again by every job of a run. So for a local run the Snakefile starts
 :func:`serve` when the first job is about to run (not for a dry run or a run with nothing to do).
-It imports :data:`PACKAGES` and then listens on a Unix socket, named to the jobs by
+It imports :data:`PACKAGES`, fills the caches a job's first config model and first figure would
+fill (:func:`_fill_caches`), and then listens on a Unix socket, named to the jobs by
 ``$FLOORE_WARM_SOCKET``. :func:`run_warm` sends the server the job's command line, working
 folder, environment, import path and standard streams; the server forks, and the child runs the
 job just as its own process would have:
@@ -312,6 +313,47 @@ def _child(req: dict, fds: list[int], conn: socket.socket, server_fds: list[int]
             os._exit(code)
 
 
+def _fill_caches() -> None:
+    """Do once what every job's first figure and first config model would do on their own: load
+    the modules pydantic imports when a model is first declared, and the font and the Agg and
+    PDF machinery matplotlib loads when a figure's text is first drawn (0.1-0.4 s a job). Caches
+    only: what a job computes does not change (the same bytes warm and cold,
+    ``tests/test_faults.py``). A failure here is logged, and the jobs load these themselves."""
+    try:
+        import io
+
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator, model_validator
+
+        class Probe(BaseModel):
+            model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+            value: float = Field(1.0, gt=0.0)
+
+            @field_validator("value")
+            @classmethod
+            def _same(cls, v):
+                return v
+
+            @model_validator(mode="after")
+            def _whole(self):
+                return self
+
+        create_model("ProbeOf", probe=(Probe, Probe())).model_validate({"probe": {"value": 2.0}})
+        fig = Figure(figsize=(2, 2), dpi=50)
+        FigureCanvasAgg(fig)
+        ax = fig.subplots()
+        ax.plot([0, 1], [0, 1], label="a")
+        ax.set_title("probe 0.5")
+        ax.set_xlabel("x (px)")
+        ax.legend()
+        fig.tight_layout()
+        fig.canvas.draw()
+        fig.savefig(io.BytesIO(), format="pdf")
+    except Exception as err:  # noqa: BLE001 - only time is lost
+        _log(f"caches not filled: {type(err).__name__}: {err}")
+
+
 def serve(path: str) -> None:
     """Import :data:`PACKAGES`, then listen on the Unix socket ``path`` and run each job sent to
     it in a forked child, until SIGTERM or until the process that started this one is gone;
@@ -328,6 +370,7 @@ def serve(path: str) -> None:
             importlib.import_module(name)
         except ImportError as err:  # the job that needs it will say so
             _log(f"{name} not imported: {err}")
+    _fill_caches()
     stopping: list[bool] = []
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
     wake_r, wake_w = os.pipe()  # a signal wakes the loop at once
