@@ -41,7 +41,7 @@ def _held_views(seed, camera, tile_size_m, sensor, spec, world):
     for k, pose in enumerate(world.held_poses, start=1):
         Rcb, tcb = held_pose_in_camera(spec, pose)
         Rwb, owb = pose_to_world(Rcb, tcb, camera.R, camera.t)
-        radiance, _ = render_over(floor, (board_plane(spec, Rwb, owb),))
+        radiance, _ = render_over(floor, (board_plane(spec, Rwb, owb),), edge_supersample=sensor.board_edge_supersample)
         images[f"check{k}"] = expose(radiance, sensor, np.random.default_rng([seed, 3000 + k]))
         poses[f"check{k}"] = {"R_cam_from_board": Rcb.tolist(), "t_cam_from_board_m": tcb.tolist()}
         first = radiance if first is None else first

@@ -220,7 +220,7 @@ def build_floore(
         if name == "floor6":
             floor6 = view
     ext_board = board_plane(board, world.ext_rotation(), world.ext_origin())
-    radiance, _ = render_over(floor6, (ext_board,))
+    radiance, _ = render_over(floor6, (ext_board,), edge_supersample=sensor.board_edge_supersample)
     out.images["check_ext"] = expose(radiance, sensor, np.random.default_rng([seed, 3100]))
 
     rng = np.random.default_rng([seed, 1])

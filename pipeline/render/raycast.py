@@ -124,10 +124,16 @@ class SensorModel:
     noise_sigma: float = 1.5
     supersample: int = 3
     #: pixels whose base samples disagree by more than ``edge_threshold`` (linear radiance) are
-    #: sampled again on an ``edge_supersample`` grid: edges (grout lines, board corners, object
-    #: outlines) get accurate coverage without paying for it on flat areas. 0 = off.
-    edge_supersample: int = 6
+    #: sampled again on an ``edge_supersample`` grid: edges (grout lines, object outlines) get
+    #: accurate coverage without paying for it on flat areas. 0 = off.
+    edge_supersample: int = 4
     edge_threshold: float = 0.02
+    #: the same for the pixels a calibration board changes (its squares, its shadow), rendered
+    #: over the view's backdrop: 6 x 6, because the calibration locates the board's corners to
+    #: a few hundredths of a pixel. At 4 x 4 its projection differed from the true camera's by
+    #: 1.25 px RMS against 0.64 px (benchmarks/README.md); the floor views' measurements did not
+    #: change, and they take a quarter less time at 4 x 4.
+    board_edge_supersample: int = 6
 
 
 def _nearest_hit(primitives, origins, dirs, candidates=None):
@@ -402,18 +408,18 @@ def render_backdrop(
     return Backdrop(scene, camera, radiance, labels, supersample, edge_supersample, edge_threshold)
 
 
-def render_over(backdrop: Backdrop, added: tuple) -> tuple[np.ndarray, np.ndarray]:
+def render_over(backdrop: Backdrop, added: tuple, *, edge_supersample: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`render_radiance` of the backdrop's scene with the primitives ``added`` (appended,
     so the backdrop's labels keep their indices): the backdrop's pixels, with those
-    :func:`changed_pixels` finds cast again in the whole scene."""
+    :func:`changed_pixels` finds cast again in the whole scene, their edges refined on an
+    ``edge_supersample`` grid (``None``: the backdrop's)."""
     base, cam = backdrop.scene, backdrop.camera
     scene = Scene(base.primitives + tuple(added), base.light, base.ambient, base.background_srgb, base.shadows)
     radiance = backdrop.radiance.reshape(-1, 3).copy()
     labels = backdrop.labels.reshape(-1).copy()
     pixels = np.flatnonzero(changed_pixels(base, cam, tuple(added), backdrop.supersample))
-    _render_pixels(
-        scene, cam, pixels, radiance, labels, backdrop.supersample, backdrop.edge_supersample, backdrop.edge_threshold
-    )
+    edge = backdrop.edge_supersample if edge_supersample is None else edge_supersample
+    _render_pixels(scene, cam, pixels, radiance, labels, backdrop.supersample, edge, backdrop.edge_threshold)
     return radiance.reshape(backdrop.radiance.shape), labels.reshape(backdrop.labels.shape)
 
 
