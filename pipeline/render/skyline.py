@@ -20,6 +20,10 @@ from pipeline.render.raycast import SensorModel, expose
 from pipeline.render.texture import hash01, lattice_hash01, value_noise
 from pipeline.render.world import REFERENCE, FloorWorld
 
+#: pixels whose directions are evaluated at a time: few enough for the arrays to stay in the
+#: processor's cache (the left view in 0.77 s of CPU against 0.89-1.08 s in 64-row chunks)
+CHUNK_PIXELS = 10_240
+
 #: Vignetting of the phone that took the pair (the turn and exposures are the room's:
 #: :class:`pipeline.render.world.FloorWorld`).
 VIGNETTING = 0.28
@@ -117,9 +121,10 @@ def render_directions(
             raise ValueError(f"known block {block.shape[1]} x {block.shape[0]} at ({x0}, {y0}) is not inside the {w} x {h} canvas")
         out[y0 : y0 + block.shape[0], x0 : x0 + block.shape[1]] = block
         todo[y0 : y0 + block.shape[0], x0 : x0 + block.shape[1]] = False
-    for r0 in range(0, h, 64):
-        gx, gy = np.meshgrid(np.arange(w), np.arange(r0, min(h, r0 + 64)))
-        sel = todo[r0 : r0 + 64].ravel()
+    rows = max(1, CHUNK_PIXELS // w)
+    for r0 in range(0, h, rows):
+        gx, gy = np.meshgrid(np.arange(w), np.arange(r0, min(h, r0 + rows)))
+        sel = todo[r0 : r0 + rows].ravel()
         xs, ys = gx.ravel()[sel], gy.ravel()[sel]
         if len(xs) == 0:
             continue
