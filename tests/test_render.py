@@ -109,3 +109,47 @@ def test_the_ideal_panorama_reuses_the_left_view_without_changing_a_pixel():
     reused = render_directions(cam, 3, 2, shape=shape, offset=offset, known=(left, (30, 6)))
     np.testing.assert_allclose(reused, whole, rtol=0, atol=1e-12)
     np.testing.assert_allclose(whole[6:42, 30:78], left, rtol=0, atol=1e-12)
+
+
+def test_lattice_hashing_gives_the_hashes_themselves():
+    """The texture's noise and per-tile hashes, gathered from a table of each lattice point's
+    hash, equal hash01 at every point: a small span (the table) and a span wider than the
+    samples (hashed point by point), with negative coordinates."""
+    from pipeline.render import texture
+
+    rng = np.random.default_rng(3)
+    for lo, hi in ((-3.0, 2.0), (-1e4, 1e4)):
+        u, v = rng.uniform(lo, hi, 5000), rng.uniform(lo, hi, 5000)
+        for scale in (0.02, 0.5):
+            x, y = u / scale, v / scale
+            i0, j0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+            fx, fy = x - np.floor(x), y - np.floor(y)
+            fx, fy = fx * fx * (3 - 2 * fx), fy * fy * (3 - 2 * fy)
+            h = lambda di, dj: texture.hash01(i0 + di, j0 + dj, 7, 11)  # noqa: E731
+            expected = (h(0, 0) * (1 - fx) + h(1, 0) * fx) * (1 - fy) + (h(0, 1) * (1 - fx) + h(1, 1) * fx) * fy
+            np.testing.assert_array_equal(texture.value_noise(u, v, scale, 7, 11), expected)
+            np.testing.assert_array_equal(texture.lattice_hash01(i0, j0, 7, 3), texture.hash01(i0, j0, 7, 3))
+    np.testing.assert_array_equal(texture.lattice_hash01(np.arange(-5, 5), 2, 1, 0), texture.hash01(np.arange(-5, 5), 2, 1, 0))
+    assert texture.value_noise(np.empty(0), np.empty(0), 0.1, 0).shape == (0,)
+
+
+def test_exposure_in_bands_is_the_whole_image_formula():
+    """expose works a band of rows at a time; the result is the camera response written for the
+    whole image at once (vignetting, sRGB curve, the noise drawn in one go, 8-bit rounding),
+    byte for byte, on an image taller than a band and one narrower than a row of a band."""
+    from pipeline.common.colour import linear_to_srgb
+    from pipeline.render import raycast
+
+    rng = np.random.default_rng(0)
+    for shape in ((300, 700, 3), (5, 3, 3)):
+        radiance = rng.uniform(0.0, 1.3, shape)
+        for sensor in (SensorModel(exposure=1.2, vignetting=0.1), SensorModel(noise_sigma=0.0, vignetting=0.28)):
+            h, w = shape[:2]
+            yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+            r2 = ((xx - (w - 1) / 2) ** 2 + (yy - (h - 1) / 2) ** 2) / (((w - 1) / 2) ** 2 + ((h - 1) / 2) ** 2)
+            srgb = linear_to_srgb(radiance * (sensor.exposure * (1.0 - sensor.vignetting * r2))[..., None]) * 255.0
+            if sensor.noise_sigma > 0:
+                srgb = srgb + np.random.default_rng(9).normal(0.0, sensor.noise_sigma, size=srgb.shape)
+            expected = np.clip(np.rint(srgb), 0, 255).astype(np.uint8)
+            assert 300 * 700 > raycast.EXPOSE_PIXELS
+            np.testing.assert_array_equal(raycast.expose(radiance, sensor, np.random.default_rng(9)), expected)

@@ -387,3 +387,27 @@ def test_a_board_frame_needs_the_marker_order():
     board = {"squares_x": 5, "squares_y": 7, "square_mm": 30.0, "winx": 5, "winy": 5, "detector": "sb", "corner_order": "opencv"}
     with pytest.raises(InputFileError, match=r"objects.world: board needs calibration.corner_order: marker \(got 'opencv'\)"):
         board_world_points("check_ext.jpg", board, (480, 640, 3))
+
+
+def test_a_board_over_a_backdrop_takes_its_own_edge_refinement():
+    """render_over's ``edge_supersample`` refines the board's pixels on its own grid (the
+    calibration board's 6 x 6 over a floor refined at 4 x 4): the pixels it casts again are the
+    whole scene's render at 6 x 6 (to the last digits, as above), the others the backdrop's."""
+    from pipeline.render import raycast
+    from pipeline.render.board import board_plane, held_pose_in_camera, pose_to_world
+    from pipeline.render.floore import floor_scene
+
+    w, h, f = 120, 90, 460.0 * 120 / 640
+    world = generate_world(5, width=w, height=h, focal_px=f, dist=DIST)
+    cam = world.camera("floor6", w, h, f, DIST)
+    floor = floor_scene(0.31, 5, world)
+    R, t = held_pose_in_camera(BoardSpec(), world.held_poses[1])
+    held = board_plane(BoardSpec(), *pose_to_world(R, t, cam.R, cam.t))
+    backdrop = raycast.render_backdrop(floor, cam, 2, edge_supersample=4)
+    rad, _ = raycast.render_over(backdrop, (held,), edge_supersample=6)
+    fine, _ = raycast.render_radiance(_with(floor, held), cam, 2, edge_supersample=6)
+    coarse, _ = raycast.render_radiance(_with(floor, held), cam, 2, edge_supersample=4)
+    changed = raycast.changed_pixels(floor, cam, (held,), 2).reshape(h, w)
+    np.testing.assert_allclose(rad[changed], fine[changed], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(rad[~changed], backdrop.radiance[~changed])
+    assert (np.abs(fine - coarse).max(axis=2)[changed] > 1e-6).sum() > 20  # the grids differ on the board's edges
