@@ -8,6 +8,9 @@ For each view: the share of pixels cast again, the time of :func:`render_over` a
 :func:`render_radiance` on the whole scene, run one after the other, and the largest difference
 of their radiance (linear units; 0 or a few units in the last place: the lens is inverted in
 other batches). The backdrop's own render is counted once per camera, as the stages pay it.
+Both sides refine edges on the floor's grid (``SensorModel.edge_supersample``); the stages
+refine the board's pixels on its finer grid (``board_edge_supersample``), which this script
+does not time.
 """
 
 from __future__ import annotations

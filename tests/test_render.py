@@ -131,6 +131,19 @@ def test_lattice_hashing_gives_the_hashes_themselves():
             np.testing.assert_array_equal(texture.lattice_hash01(i0, j0, 7, 3), texture.hash01(i0, j0, 7, 3))
     np.testing.assert_array_equal(texture.lattice_hash01(np.arange(-5, 5), 2, 1, 0), texture.hash01(np.arange(-5, 5), 2, 1, 0))
     assert texture.value_noise(np.empty(0), np.empty(0), 0.1, 0).shape == (0,)
+    assert texture.value_noise(np.array([0.5]), np.empty(0), 0.1, 0).shape == (0,)
+    top = np.array([2**63 - 1])  # a span reaching the top of int64 is hashed point by point
+    np.testing.assert_array_equal(texture.lattice_hash01(top, 0, 1, 0), texture.hash01(top, 0, 1, 0))
+    # a 2-D block of samples within a few lattice cells: the table's path
+    uu, vv = np.meshgrid(np.linspace(0.01, 0.09, 40), np.linspace(-0.05, 0.03, 30))
+    x, y = uu / 0.02, vv / 0.02
+    i0, j0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+    assert texture._lattice_table(i0, j0, 1, 7, 11) is not None
+    fx, fy = x - np.floor(x), y - np.floor(y)
+    fx, fy = fx * fx * (3 - 2 * fx), fy * fy * (3 - 2 * fy)
+    h = lambda di, dj: texture.hash01(i0 + di, j0 + dj, 7, 11)  # noqa: E731
+    expected = (h(0, 0) * (1 - fx) + h(1, 0) * fx) * (1 - fy) + (h(0, 1) * (1 - fx) + h(1, 1) * fx) * fy
+    np.testing.assert_array_equal(texture.value_noise(uu, vv, 0.02, 7, 11), expected)
 
 
 def test_exposure_in_bands_is_the_whole_image_formula():
@@ -141,7 +154,7 @@ def test_exposure_in_bands_is_the_whole_image_formula():
     from pipeline.render import raycast
 
     rng = np.random.default_rng(0)
-    for shape in ((300, 700, 3), (5, 3, 3)):
+    for shape in ((300, 700, 3), (5, 3, 3), (2, 70_000, 3), (4, 0, 3)):
         radiance = rng.uniform(0.0, 1.3, shape)
         for sensor in (SensorModel(exposure=1.2, vignetting=0.1), SensorModel(noise_sigma=0.0, vignetting=0.28)):
             h, w = shape[:2]
@@ -151,5 +164,19 @@ def test_exposure_in_bands_is_the_whole_image_formula():
             if sensor.noise_sigma > 0:
                 srgb = srgb + np.random.default_rng(9).normal(0.0, sensor.noise_sigma, size=srgb.shape)
             expected = np.clip(np.rint(srgb), 0, 255).astype(np.uint8)
-            assert 300 * 700 > raycast.EXPOSE_PIXELS
             np.testing.assert_array_equal(raycast.expose(radiance, sensor, np.random.default_rng(9)), expected)
+    assert 300 * 700 > raycast.EXPOSE_PIXELS and 70_000 > raycast.EXPOSE_PIXELS  # several bands; one row per band
+
+
+def test_the_skyline_does_not_depend_on_how_its_pixels_are_chunked(monkeypatch):
+    """render_directions evaluates CHUNK_PIXELS pixels at a time; with chunks of an odd few
+    pixels (less than a row) the radiance is the same to the last bit, known block included."""
+    from pipeline.render import skyline
+
+    cam = skyline.pano_camera("left", 64, 48, 46.0)
+    block = skyline.render_directions(cam, 0, 2)
+    canvas = skyline.render_directions(cam, 0, 2, shape=(60, 90), offset=(-10, -5), known=(block, (10, 5)))
+    monkeypatch.setattr(skyline, "CHUNK_PIXELS", 37)
+    np.testing.assert_array_equal(skyline.render_directions(cam, 0, 2), block)
+    again = skyline.render_directions(cam, 0, 2, shape=(60, 90), offset=(-10, -5), known=(block, (10, 5)))
+    np.testing.assert_array_equal(again, canvas)

@@ -137,7 +137,7 @@ def test_a_job_runs_in_a_child_of_the_server_as_in_its_own_process(server, probe
     assert warm_["cwd"] == str(work) and warm_["umask"] == 0o027
     assert warm_["pipeline"] == str(ROOT / "pipeline" / "__init__.py")
     # the server imported every package and filled the caches of a first model and figure
-    assert "not imported" not in log.read_text() and "caches not filled" not in log.read_text()
+    assert "not imported" not in log.read_text() and "caches filled" in log.read_text().splitlines()[0]
 
 
 def test_a_failing_job_ends_as_in_its_own_process(server, probe_path, tmp_path):

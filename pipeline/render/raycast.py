@@ -412,7 +412,9 @@ def render_over(backdrop: Backdrop, added: tuple, *, edge_supersample: int | Non
     """:func:`render_radiance` of the backdrop's scene with the primitives ``added`` (appended,
     so the backdrop's labels keep their indices): the backdrop's pixels, with those
     :func:`changed_pixels` finds cast again in the whole scene, their edges refined on an
-    ``edge_supersample`` grid (``None``: the backdrop's)."""
+    ``edge_supersample`` grid (``None``: the backdrop's, which gives the whole scene's render;
+    another grid gives those pixels the whole scene's render on that grid, and the others the
+    backdrop's)."""
     base, cam = backdrop.scene, backdrop.camera
     scene = Scene(base.primitives + tuple(added), base.light, base.ambient, base.background_srgb, base.shadows)
     radiance = backdrop.radiance.reshape(-1, 3).copy()
@@ -525,10 +527,10 @@ def expose(radiance: np.ndarray, sensor: SensorModel, rng: np.random.Generator) 
     band of rows at a time, the noise drawn band after band: the same stream, and so the same
     bytes, as drawing it for the whole image at once."""
     h, w = radiance.shape[:2]
-    out = np.empty((h, w, 3), dtype=np.uint8)
+    out = np.empty(radiance.shape, dtype=np.uint8)
     xx = np.arange(w, dtype=np.float64)[None, :]
     norm = ((w - 1) / 2) ** 2 + ((h - 1) / 2) ** 2
-    rows = max(1, EXPOSE_PIXELS // w)
+    rows = max(1, EXPOSE_PIXELS // max(w, 1))
     for r0 in range(0, h, rows):
         yy = np.arange(r0, min(h, r0 + rows), dtype=np.float64)[:, None]
         r2 = ((xx - (w - 1) / 2) ** 2 + (yy - (h - 1) / 2) ** 2) / norm

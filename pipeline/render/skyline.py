@@ -121,7 +121,7 @@ def render_directions(
             raise ValueError(f"known block {block.shape[1]} x {block.shape[0]} at ({x0}, {y0}) is not inside the {w} x {h} canvas")
         out[y0 : y0 + block.shape[0], x0 : x0 + block.shape[1]] = block
         todo[y0 : y0 + block.shape[0], x0 : x0 + block.shape[1]] = False
-    rows = max(1, CHUNK_PIXELS // w)
+    rows = max(1, CHUNK_PIXELS // max(w, 1))
     for r0 in range(0, h, rows):
         gx, gy = np.meshgrid(np.arange(w), np.arange(r0, min(h, r0 + rows)))
         sel = todo[r0 : r0 + rows].ravel()

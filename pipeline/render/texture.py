@@ -41,11 +41,11 @@ def _lattice_table(i: np.ndarray, j: np.ndarray, pad: int, seed: int, channel: i
     it and the box's row length; ``None`` when the box has more points than ``i`` has elements
     (far floor seen near the horizon), where hashing each point is cheaper. The values are the
     hashes themselves: a texel is the same whichever way it is found."""
-    if i.size == 0:
+    if i.size == 0 or j.size == 0:
         return None
     i_lo, j_lo = int(i.min()), int(j.min())
     ni, nj = int(i.max()) - i_lo + 1 + pad, int(j.max()) - j_lo + 1 + pad
-    if ni * nj > i.size:
+    if ni * nj > i.size or max(i_lo + ni, j_lo + nj) > np.iinfo(np.int64).max:
         return None
     table = hash01(np.arange(i_lo, i_lo + ni)[:, None], np.arange(j_lo, j_lo + nj)[None, :], seed, channel).ravel()
     return table, (i - i_lo) * nj + (j - j_lo), nj

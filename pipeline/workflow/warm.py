@@ -34,8 +34,10 @@ A job runs in its own process, as before, whenever there is no server to ask:
 What a child shares with the server and a process of its own would not: the hash seed of
 Python's ``str`` and ``bytes`` (the stages' outputs do not depend on it: they are the same bytes
 on every run), and what rerun-sdk set up on import (its runtime's threads and descriptors;
-rerun-sdk cleans up after a fork in the child, ``rerun.cleanup_if_forked_child``). Each child
-draws NumPy's global random state afresh, as a new process does.
+rerun-sdk cleans up after a fork in the child, ``rerun.cleanup_if_forked_child``), and the
+pydantic plugins found when the server declared its first model (the installed ones, from the
+server's import path; the job's other packages are compared). Each child draws NumPy's global
+random state afresh, as a new process does.
 
 The server stops when Snakemake's run ends, or when the process that started it is gone,
 after its running children finish. Its log is ``logs/warm_start.log``.
@@ -92,7 +94,7 @@ THREAD_VARIABLES = (
 #: variables of these prefixes differ from the server's is refused
 IMPORT_VARIABLE_PREFIXES = (
     "OMP_", "GOTO_", "OPENBLAS_", "MKL_", "VECLIB_", "NUMEXPR_", "NPY_", "SCIPY_", "MPL", "MATPLOTLIB", "OPENCV_",
-    "RERUN_", "PYTHON", "LD_", "LANG", "LC_", "XDG_", "HOME",
+    "RERUN_", "PYDANTIC_", "PYTHON", "LD_", "LANG", "LC_", "XDG_", "HOME",
 )  # fmt: skip
 
 SOCKET_VARIABLE = "FLOORE_WARM_SOCKET"
@@ -352,6 +354,8 @@ def _fill_caches() -> None:
         fig.savefig(io.BytesIO(), format="pdf")
     except Exception as err:  # noqa: BLE001 - only time is lost
         _log(f"caches not filled: {type(err).__name__}: {err}")
+        return
+    _log("caches filled")
 
 
 def serve(path: str) -> None:
