@@ -180,3 +180,80 @@ def test_the_skyline_does_not_depend_on_how_its_pixels_are_chunked(monkeypatch):
     np.testing.assert_array_equal(skyline.render_directions(cam, 0, 2), block)
     again = skyline.render_directions(cam, 0, 2, shape=(60, 90), offset=(-10, -5), known=(block, (10, 5)))
     np.testing.assert_array_equal(again, canvas)
+
+
+def test_the_renderers_reductions_are_numpys_to_the_last_bit():
+    """row_norms and sample_mean_spread add in NumPy's order: np.linalg.norm, mean and the
+    max-less-min spread give the same bits, for the sample counts the renderer uses (2 x 2 to
+    6 x 6), values of very different sizes, NaN and infinities among them."""
+    from pipeline.render import raycast
+
+    rng = np.random.default_rng(4)
+    v = rng.normal(size=(5000, 3)) * rng.choice([1e-8, 1.0, 1e8], size=(5000, 3))
+    v[:3] = [[np.nan, 1, 2], [np.inf, 0, 0], [0.0, -0.0, 0.0]]
+    np.testing.assert_array_equal(raycast.row_norms(v), np.linalg.norm(v, axis=1))
+    for ns in (1, 4, 9, 16, 36):
+        rad = rng.uniform(0.0, 2.0, (700, ns, 3)) * rng.choice([1e-6, 1.0, 1e3], size=(700, ns, 3))
+        rad[0, 0, 1] = np.inf
+        with np.errstate(invalid="ignore"):  # one sample: inf less inf, NaN on both sides
+            mean, spread = raycast.sample_mean_spread(rad)
+            np.testing.assert_array_equal(mean, rad.mean(axis=1))
+            np.testing.assert_array_equal(spread, (rad.max(axis=1) - rad.min(axis=1)).max(axis=1))
+
+
+def test_tile_hashes_of_several_channels_are_each_channels_hashes():
+    """lattice_hashes finds the span once for all channels; each channel's values are hash01's
+    (a span of a few tiles, one wider than the samples, and none)."""
+    from pipeline.render import texture
+
+    rng = np.random.default_rng(5)
+    for span in (3, 10**6):
+        i, j = rng.integers(-span, span, 2000), rng.integers(-span, span, 2000)
+        for c, got in zip((0, 1, 2, 3), texture.lattice_hashes(i, j, 9, (0, 1, 2, 3))):
+            np.testing.assert_array_equal(got, texture.hash01(i, j, 9, c))
+    assert [h.shape for h in texture.lattice_hashes(np.empty(0, int), np.empty(0, int), 9, (0, 1))] == [(0,), (0,)]
+
+
+def test_a_plane_hit_from_one_origin_gives_the_per_ray_values():
+    """Rays from one broadcast origin (a camera's) are intersected with a plane with its
+    distance computed once; the distances and normals agree with rays from a copied origin
+    (to rounding for a tilted plane, exactly for the floor), and the normals face the rays."""
+    from pipeline.render.raycast import TexturedPlane
+
+    rng = np.random.default_rng(6)
+    dirs = rng.normal(size=(3000, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    centre = np.array([0.3, -0.2, 0.4])
+    for u, v, exact in (((1, 0, 0), (0, 1, 0), True), ((0.6, 0.8, 0), (0, 0, 1), False)):
+        plane = TexturedPlane("p", (0.1, 0.2, 0.0), u, v, lambda a, b: np.zeros(a.shape + (3,)))
+        t_b, n_b = plane.intersect(np.broadcast_to(centre, dirs.shape), dirs)
+        t_c, n_c = plane.intersect(np.tile(centre, (len(dirs), 1)), dirs)
+        if exact:
+            np.testing.assert_array_equal(t_b, t_c)
+        else:
+            np.testing.assert_allclose(t_b, t_c, rtol=1e-13, atol=0)
+        np.testing.assert_array_equal(n_b, n_c)
+        assert np.all(np.einsum("ij,ij->i", n_b, dirs) <= 0)  # every normal faces its ray
+    # all rays from one side: the normals are one read-only row, the same values
+    down = np.tile([0.0, 0.0, -1.0], (5, 1))
+    _, n = TexturedPlane("f", (0, 0, 0), (1, 0, 0), (0, 1, 0), None).intersect(np.broadcast_to(centre, down.shape), down)
+    np.testing.assert_array_equal(n, np.tile([0.0, 0.0, 1.0], (5, 1)))
+
+
+def test_the_radial_factor_without_k3_is_the_full_polynomial():
+    """Without k3 the lens's r^6 term is skipped: the distorted points are the full polynomial's
+    to the last bit (the term adds zero), and undistorting them gives the points back."""
+    from pipeline.common import camera
+
+    rng = np.random.default_rng(7)
+    xy = rng.uniform(-0.8, 0.8, (4000, 2))
+    dist = np.array([-0.015, 0.003, 0.0004, -0.0003, 0.0])
+    k1, k2, p1, p2, k3 = dist
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    radial = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
+    expected = np.column_stack(
+        [x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x), y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y]
+    )
+    np.testing.assert_array_equal(camera.distort_normalized(xy, dist), expected)
+    np.testing.assert_allclose(camera.undistort_normalized(expected, dist), xy, rtol=0, atol=1e-14)

@@ -121,12 +121,19 @@ class PinholeCamera:
         return cls(K=d["K"], R=d["R"], t=d["t"], width=int(d["width"]), height=int(d["height"]), dist=d["dist"])
 
 
+def _radial(r2: np.ndarray, k1: float, k2: float, k3: float) -> np.ndarray:
+    """The radial factor ``1 + k1 r^2 + k2 r^4 + k3 r^6``; the last term, a power of each point
+    and the slowest, only where ``k3`` is not zero (adding zero leaves the sum as it is)."""
+    radial = 1 + k1 * r2 + k2 * r2**2
+    return radial + k3 * r2**3 if k3 else radial
+
+
 def distort_normalized(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
     """Apply OpenCV's radial-tangential model to normalised image points ``(N, 2)``."""
     k1, k2, p1, p2, k3 = dist
     x, y = xy[:, 0], xy[:, 1]
     r2 = x * x + y * y
-    radial = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
+    radial = _radial(r2, k1, k2, k3)
     xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
     yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
     return np.column_stack([xd, yd])
@@ -143,7 +150,7 @@ def undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iterations: int = 3
     x, y = xd.copy(), yd.copy()
     for _ in range(iterations):
         r2 = x * x + y * y
-        radial = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
+        radial = _radial(r2, k1, k2, k3)
         dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
         dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
         x_new = (xd - dx) / radial

@@ -71,8 +71,15 @@ class TexturedPlane:
     def intersect(self, origins, dirs):
         o, u, v, n = self._frame()
         denom = dirs @ n
+        if origins.ndim == 2 and origins.strides[0] == 0 and len(origins):
+            # one origin for every ray (a camera's, broadcast): its distance to the plane once,
+            # summed as NumPy sums a row of the broadcast array
+            d = o - origins[0]
+            num = np.full(len(origins), (d[0] * n[0] + d[1] * n[1]) + d[2] * n[2])
+        else:
+            num = (o - origins) @ n
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = ((o - origins) @ n) / denom
+            t = num / denom
         t = np.where((np.abs(denom) > 1e-12) & (t > _EPS), t, np.inf)
         if self.extent is not None:
             hit = origins + np.where(np.isfinite(t), t, 0.0)[:, None] * dirs
@@ -80,7 +87,12 @@ class TexturedPlane:
             u0, u1, v0, v1 = self.extent
             inside = (pu >= u0) & (pu <= u1) & (pv >= v0) & (pv <= v1)
             t = np.where(inside, t, np.inf)
-        # face the normal toward the ray (a sign of exactly 1 or -1: the same values as negating)
+        # face the normal toward the ray (a sign of exactly 1 or -1: the same values as negating);
+        # every ray from one side (a camera's, the floor's shadow rays) shares one read-only row
+        if len(denom) and denom.max() <= 0:
+            return t, np.broadcast_to(n, (len(denom), 3))
+        if len(denom) and denom.min() > 0:
+            return t, np.broadcast_to(-n, (len(denom), 3))
         sign = np.where(denom > 0, -1.0, 1.0)
         return t, sign[:, None] * n
 
@@ -155,7 +167,9 @@ def _nearest_hit(primitives, origins, dirs, candidates=None):
         idx = np.flatnonzero(mask)
         if len(idx) == 0:
             continue
-        t, n = prim.intersect(origins[idx], dirs[idx])
+        # rays from one origin (a camera's) stay a broadcast of it: nothing to gather
+        sub = np.broadcast_to(origins[0], (len(idx), 3)) if origins.strides[0] == 0 else origins[idx]
+        t, n = prim.intersect(sub, dirs[idx])
         closer = t < best_t[idx]
         hit = idx[closer]
         best_t[hit] = t[closer]
@@ -229,8 +243,11 @@ def shadow_candidates(primitives, light_position, points: np.ndarray) -> list:
             continue
         if q is None:
             below = points[:, 2] < L[2] - 1e-6
-            q = np.zeros((len(points), 2))
-            q[below] = to_floor(points[below])
+            if below.all():  # the usual case: every point below the light, no gathering
+                q = to_floor(points)
+            else:
+                q = np.zeros((len(points), 2))
+                q[below] = to_floor(points[below])
         qc = to_floor(c)
         pad = 1e-6 * (1.0 + np.abs(qc).max())
         out.append(~below | _inside_rect(q, qc, pad))
@@ -260,7 +277,7 @@ def shade(scene: Scene, origins: np.ndarray, dirs: np.ndarray, candidates=None) 
         if np.any(sel):
             albedo[sel] = prim.albedo(p[sel])
     to_light = np.asarray(scene.light.position) - p
-    dist = np.linalg.norm(to_light, axis=1)
+    dist = row_norms(to_light)
     ldir = to_light / dist[:, None]
     lambert = np.clip(np.einsum("ij,ij->i", nrm, ldir), 0.0, None)
     direct = scene.light.intensity * lambert / dist**2
@@ -270,6 +287,30 @@ def shade(scene: Scene, origins: np.ndarray, dirs: np.ndarray, candidates=None) 
         direct = np.where(st < dist, 0.0, direct)
     out[hit] = albedo * (scene.ambient + direct)[:, None]
     return out, k
+
+
+def row_norms(v: np.ndarray) -> np.ndarray:
+    """Euclidean norm of each row of ``v`` ``(N, 3)``: ``np.linalg.norm(v, axis=1)``'s values (the
+    same sums in the same order), without its temporaries of the whole array."""
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    return np.sqrt((x * x + y * y) + z * z)
+
+
+def sample_mean_spread(rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The mean over each pixel's samples of ``rad`` ``(pixels, samples, 3)``, and the largest
+    spread (maximum less minimum) of a channel over them. The same values as ``rad.mean(axis=1)``
+    and ``(rad.max(axis=1) - rad.min(axis=1)).max(axis=1)``, which add the samples in this order,
+    several times faster: NumPy reduces a short middle axis slowly."""
+    total = rad[:, 0].copy()
+    hi = rad[:, 0].copy()
+    lo = rad[:, 0].copy()
+    for s in range(1, rad.shape[1]):
+        np.add(total, rad[:, s], out=total)
+        np.maximum(hi, rad[:, s], out=hi)
+        np.minimum(lo, rad[:, s], out=lo)
+    total /= rad.shape[1]
+    np.subtract(hi, lo, out=hi)
+    return total, np.maximum(np.maximum(hi[:, 0], hi[:, 1]), hi[:, 2])
 
 
 def _sample_offsets(s: int) -> np.ndarray:
@@ -318,7 +359,7 @@ def _ideal_samples(camera: PinholeCamera, supersample: int) -> np.ndarray:
 def _cast(scene: Scene, camera: PinholeCamera, ideal: np.ndarray):
     d_cam = np.column_stack([ideal, np.ones(len(ideal))]) @ np.linalg.inv(camera.K).T
     dirs = d_cam @ camera.R
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    dirs /= row_norms(dirs)[:, None]
     candidates = primary_candidates(scene.primitives, camera, ideal)
     return shade(scene, np.broadcast_to(camera.center, dirs.shape), dirs, candidates)
 
@@ -367,8 +408,7 @@ def _render_pixels(scene, camera, pixels, radiance, labels, supersample, edge_su
         rad = rad.reshape(-1, ns, 3)
         k = k.reshape(-1, ns)
         lab = k[:, ns // 2]  # one sample decides the label: the centre sample for odd supersampling
-        spread = (rad.max(axis=1) - rad.min(axis=1)).max(axis=1)
-        rad = rad.mean(axis=1)
+        rad, spread = sample_mean_spread(rad)
         if edge_supersample > supersample:
             edge = np.flatnonzero(spread > edge_threshold)
             if len(edge):
@@ -376,7 +416,7 @@ def _render_pixels(scene, camera, pixels, radiance, labels, supersample, edge_su
                 pix = np.column_stack([px[edge] % w, px[edge] // w]).astype(np.float64)
                 samples = (pix[:, None, :] + hi[None, :, :]).reshape(-1, 2)
                 rad_hi, _ = _cast(scene, camera, undistort_pixels(camera, samples))
-                rad[edge] = rad_hi.reshape(len(edge), len(hi), 3).mean(axis=1)
+                rad[edge] = sample_mean_spread(rad_hi.reshape(len(edge), len(hi), 3))[0]
         radiance[px] = rad
         labels[px] = lab
 
@@ -593,7 +633,7 @@ def render_plane_by_homography(
             rad = rad * illumination(u, v)[:, None]
         rad[~front] = background
         n = len(rows)
-        out[r0 : r0 + n] = rad.reshape(n * width, len(offsets), 3).mean(axis=1).reshape(n, width, 3)
+        out[r0 : r0 + n] = sample_mean_spread(rad.reshape(n * width, len(offsets), 3))[0].reshape(n, width, 3)
     return out
 
 

@@ -35,31 +35,51 @@ def hash01(i, j, seed: int, channel: int = 0) -> np.ndarray:
     return (h >> np.uint64(11)).astype(np.float64) / float(2**53)
 
 
-def _lattice_table(i: np.ndarray, j: np.ndarray, pad: int, seed: int, channel: int):
-    """:func:`hash01` at every lattice point of the box spanning ``i`` and ``j`` (integer arrays
-    of one shape) widened by ``pad`` at the high ends, flattened, with each ``(i, j)``'s index in
-    it and the box's row length; ``None`` when the box has more points than ``i`` has elements
-    (far floor seen near the horizon), where hashing each point is cheaper. The values are the
-    hashes themselves: a texel is the same whichever way it is found."""
+def _lattice_box(i: np.ndarray, j: np.ndarray, pad: int):
+    """The box of lattice points spanning ``i`` and ``j`` (integer arrays of one shape) widened by
+    ``pad`` at the high ends: its low corner, its size and each ``(i, j)``'s index in it,
+    flattened; ``None`` when the box has more points than ``i`` has elements (far floor seen near
+    the horizon), where hashing each point is cheaper."""
     if i.size == 0 or j.size == 0:
         return None
     i_lo, j_lo = int(i.min()), int(j.min())
     ni, nj = int(i.max()) - i_lo + 1 + pad, int(j.max()) - j_lo + 1 + pad
     if ni * nj > i.size or max(i_lo + ni, j_lo + nj) > np.iinfo(np.int64).max:
         return None
-    table = hash01(np.arange(i_lo, i_lo + ni)[:, None], np.arange(j_lo, j_lo + nj)[None, :], seed, channel).ravel()
-    return table, (i - i_lo) * nj + (j - j_lo), nj
+    return (i_lo, j_lo), (ni, nj), (i - i_lo) * nj + (j - j_lo)
+
+
+def _box_hashes(box, seed: int, channel: int) -> np.ndarray:
+    """:func:`hash01` at every point of a :func:`_lattice_box` box, flattened."""
+    (i_lo, j_lo), (ni, nj), _ = box
+    return hash01(np.arange(i_lo, i_lo + ni)[:, None], np.arange(j_lo, j_lo + nj)[None, :], seed, channel).ravel()
+
+
+def _lattice_table(i: np.ndarray, j: np.ndarray, pad: int, seed: int, channel: int):
+    """:func:`hash01` at every lattice point of :func:`_lattice_box`'s box, flattened, with each
+    ``(i, j)``'s index in it and the box's row length; ``None`` where the box is refused. The
+    values are the hashes themselves: a texel is the same whichever way it is found."""
+    box = _lattice_box(i, j, pad)
+    if box is None:
+        return None
+    return _box_hashes(box, seed, channel), box[2], box[1][1]
+
+
+def lattice_hashes(i, j, seed: int, channels) -> list[np.ndarray]:
+    """:func:`hash01` of integer arrays ``i``, ``j`` (broadcast together) for each of ``channels``,
+    hashing each lattice point of their span once where that is cheaper (a few floor tiles under
+    many samples); the span and each point's place in it are found once for all the channels."""
+    i, j = np.broadcast_arrays(np.asarray(i, dtype=np.int64), np.asarray(j, dtype=np.int64))
+    box = _lattice_box(i, j, 0)
+    if box is None:
+        return [hash01(i, j, seed, c) for c in channels]
+    return [_box_hashes(box, seed, c)[box[2]] for c in channels]
 
 
 def lattice_hash01(i, j, seed: int, channel: int = 0) -> np.ndarray:
-    """:func:`hash01` of integer arrays ``i``, ``j`` (broadcast together), hashing each lattice point of
-    their span once where that is cheaper (a few floor tiles under many samples)."""
-    i, j = np.broadcast_arrays(np.asarray(i, dtype=np.int64), np.asarray(j, dtype=np.int64))
-    found = _lattice_table(i, j, 0, seed, channel)
-    if found is None:
-        return hash01(i, j, seed, channel)
-    table, idx, _ = found
-    return table[idx]
+    """:func:`hash01` of integer arrays ``i``, ``j`` (broadcast together), by
+    :func:`lattice_hashes`."""
+    return lattice_hashes(i, j, seed, (channel,))[0]
 
 
 def value_noise(u: np.ndarray, v: np.ndarray, scale: float, seed: int, channel: int = 0) -> np.ndarray:
@@ -115,9 +135,10 @@ class TileFloor:
         jj = j.astype(np.int64)
         base = srgb_to_linear(self.base_srgb)
         tile = np.empty(u.shape + (3,))
-        lum = 1 + self.tile_variation * (2 * lattice_hash01(ii, jj, self.seed, 3) - 1)
+        *tints, lum = lattice_hashes(ii, jj, self.seed, (0, 1, 2, 3))
+        lum = 1 + self.tile_variation * (2 * lum - 1)
         for c in range(3):
-            tint = 1 + 0.25 * self.tile_variation * (2 * lattice_hash01(ii, jj, self.seed, c) - 1)
+            tint = 1 + 0.25 * self.tile_variation * (2 * tints[c] - 1)
             tile[..., c] = base[c] * lum * tint
         fine = value_noise(u, v, self.mottle_scale_m, self.seed, 11) + 0.5 * value_noise(
             u, v, self.mottle_scale_m / 2.7, self.seed, 12
