@@ -257,3 +257,40 @@ def test_the_radial_factor_without_k3_is_the_full_polynomial():
     )
     np.testing.assert_array_equal(camera.distort_normalized(xy, dist), expected)
     np.testing.assert_allclose(camera.undistort_normalized(expected, dist), xy, rtol=0, atol=1e-14)
+
+
+def test_a_skyline_direction_has_its_radiance_whatever_is_evaluated_with_it(monkeypatch):
+    """skyline_radiance evaluates the sky, the buildings and the river each in its own
+    directions: a direction's radiance is the same evaluated alone, in a shuffled batch or in a
+    batch of one kind, for directions of all three kinds (the river's reflections included)."""
+    from pipeline.render import skyline
+
+    cam = skyline.pano_camera("left", 64, 48, 46.0)
+    gx, gy = np.meshgrid(np.arange(64.0), np.arange(48.0))
+    pix = np.column_stack([gx.ravel(), gy.ravel(), np.ones(gx.size)])
+    d = (pix @ np.linalg.inv(cam.K).T) @ cam.R
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    d = np.vstack([d, [[0.0, 1.0, -0.3], [0.1, 1.0, 0.02], [0.0, 0.2, 1.0]]])  # river, roofline, zenith
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    seen = {}
+
+    def counted(part):
+        f = getattr(skyline, part)
+
+        def g(az, *args):
+            seen[part] = seen.get(part, 0) + len(az)
+            return f(az, *args)
+
+        monkeypatch.setattr(skyline, part, g)
+
+    for part in ("_sky", "_buildings", "_river"):
+        counted(part)
+    whole = skyline.skyline_radiance(d, 2)
+    assert all(seen.get(part, 0) > 0 for part in ("_sky", "_buildings", "_river")), seen  # all three kinds
+    el = np.degrees(np.arcsin(d[:, 2]))
+    perm = np.random.default_rng(0).permutation(len(d))
+    np.testing.assert_array_equal(skyline.skyline_radiance(d[perm], 2), whole[perm])
+    for k in (0, len(d) - 3, len(d) - 2, len(d) - 1):
+        np.testing.assert_array_equal(skyline.skyline_radiance(d[k : k + 1], 2), whole[k : k + 1])
+    low = el < 3.0
+    np.testing.assert_array_equal(skyline.skyline_radiance(d[low], 2), whole[low])

@@ -16,7 +16,7 @@ import numpy as np
 from pipeline.common.camera import PinholeCamera, intrinsics
 from pipeline.common.colour import srgb_to_linear
 from pipeline.render.floore import ClickSet, RenderedScene
-from pipeline.render.raycast import SensorModel, expose
+from pipeline.render.raycast import SensorModel, expose, row_norms
 from pipeline.render.texture import hash01, lattice_hash01, value_noise
 from pipeline.render.world import REFERENCE, FloorWorld
 
@@ -40,35 +40,56 @@ def camera_rotation(yaw_deg: float, pitch_deg: float) -> np.ndarray:
 
 
 def skyline_radiance(dirs: np.ndarray, seed: int) -> np.ndarray:
-    """Linear radiance ``(N, 3)`` of the sunset skyline seen along unit directions ``(N, 3)``."""
+    """Linear radiance ``(N, 3)`` of the sunset skyline seen along unit directions ``(N, 3)``:
+    the buildings below their rooflines, the river below the waterline, the sky elsewhere; each
+    evaluated only in its own directions."""
     az = np.degrees(np.arctan2(dirs[:, 0], dirs[:, 1]))
     el = np.degrees(np.arctan2(dirs[:, 2], np.hypot(dirs[:, 0], dirs[:, 1])))
-    t = np.clip(el / 40.0, 0.0, 1.0)[:, None]
-    horizon = srgb_to_linear((0.98, 0.55, 0.25))
-    zenith = srgb_to_linear((0.12, 0.16, 0.38))
-    sky = horizon * (1 - t) ** 1.6 + zenith * (1 - (1 - t) ** 1.6)
-    sun_d = np.hypot(az - 8.0, el - 2.5)
-    sky = sky + (np.exp(-((sun_d / 1.2) ** 2)) * 6.0 + np.exp(-((sun_d / 8.0) ** 2)) * 0.5)[:, None] * srgb_to_linear(
-        (1.0, 0.8, 0.5)
-    )
-    # streaks of cloud lit from below by the sun: two octaves of noise, stretched along azimuth
-    clouds = 0.65 * value_noise(az / 6.0, el / 1.5, 1.0, seed, 51)
-    clouds = clouds + 0.35 * value_noise(az / 1.5, el / 0.4, 1.0, seed, 57)
-    cover = np.clip((clouds - 0.5) * 4.0, 0.0, 1.0)[:, None]
-    lit_cloud = srgb_to_linear((0.95, 0.45, 0.35)) * (0.5 + 0.5 * (1 - t))
-    sky = sky * (1 - 0.8 * cover) + lit_cloud * 0.8 * cover * (1 - t)
-
     # buildings: azimuth slots of varying width, each with a height and a window grid
-    slot_w = 1.3
-    slot = np.floor(az / slot_w).astype(np.int64)
+    slot = np.floor(az / SLOT_W).astype(np.int64)
     h_bld = 0.6 + 7.5 * lattice_hash01(slot, 0, seed, 52) ** 2.2
     tower = lattice_hash01(slot, 1, seed, 53) > 0.9
     h_bld = np.where(tower, h_bld + 6.0, h_bld)
     in_bld = (el < h_bld) & (el > -0.8)
+    water = el <= -0.8
+    sky = ~(in_bld | water)
+    out = np.empty((len(dirs), 3))
+    out[sky] = _sky(az[sky], el[sky], seed)
+    out[in_bld] = _buildings(az[in_bld], el[in_bld], slot[in_bld], seed)
+    if water.any():
+        out[water] = _river(az[water], el[water], seed)
+    return out
+
+
+#: the buildings' azimuth slots (degrees)
+SLOT_W = 1.3
+
+
+def _sky(az: np.ndarray, el: np.ndarray, seed: int) -> np.ndarray:
+    """The sky's gradient, the sun and its glow, and streaks of cloud lit from below by the sun
+    (two octaves of noise, stretched along azimuth), at azimuths and elevations in degrees."""
+    t = np.clip(el / 40.0, 0.0, 1.0)[:, None]
+    horizon = srgb_to_linear((0.98, 0.55, 0.25))
+    zenith = srgb_to_linear((0.12, 0.16, 0.38))
+    fade = (1 - t) ** 1.6
+    sky = horizon * fade + zenith * (1 - fade)
+    sun_d = np.hypot(az - 8.0, el - 2.5)
+    sky = sky + (np.exp(-((sun_d / 1.2) ** 2)) * 6.0 + np.exp(-((sun_d / 8.0) ** 2)) * 0.5)[:, None] * srgb_to_linear(
+        (1.0, 0.8, 0.5)
+    )
+    clouds = 0.65 * value_noise(az / 6.0, el / 1.5, 1.0, seed, 51)
+    clouds = clouds + 0.35 * value_noise(az / 1.5, el / 0.4, 1.0, seed, 57)
+    cover = np.clip((clouds - 0.5) * 4.0, 0.0, 1.0)[:, None]
+    lit_cloud = srgb_to_linear((0.95, 0.45, 0.35)) * (0.5 + 0.5 * (1 - t))
+    return sky * (1 - 0.8 * cover) + lit_cloud * 0.8 * cover * (1 - t)
+
+
+def _buildings(az: np.ndarray, el: np.ndarray, slot: np.ndarray, seed: int) -> np.ndarray:
+    """A building's wall, or one of its lit windows, in azimuth slot ``slot``."""
     base = srgb_to_linear((0.10, 0.08, 0.14)) * (0.8 + 0.4 * lattice_hash01(slot, 2, seed, 54))[:, None]
-    wx = np.floor((az - slot * slot_w) / 0.16).astype(np.int64)
+    wx = np.floor((az - slot * SLOT_W) / 0.16).astype(np.int64)
     wy = np.floor(el / 0.22).astype(np.int64)
-    frac_x = ((az - slot * slot_w) / 0.16) % 1.0
+    frac_x = ((az - slot * SLOT_W) / 0.16) % 1.0
     frac_y = (el / 0.22) % 1.0
     lit = (
         (hash01(slot * 97 + wx, wy, seed, 55) > 0.62)
@@ -78,24 +99,20 @@ def skyline_radiance(dirs: np.ndarray, seed: int) -> np.ndarray:
         & (frac_y < 0.8)
     )
     window = srgb_to_linear((1.0, 0.82, 0.45)) * 0.9
-    bld = np.where(lit[:, None], window, base)
+    return np.where(lit[:, None], window, base)
 
-    out = np.where(in_bld[:, None], bld, sky)
-    # the river below reflects the skyline: the mirrored direction, rippled along azimuth
-    # (a function of direction alone, so the views stay related by the rotation homography)
-    water = el <= -0.8
-    if water.any():
-        ripple = 0.25 * (value_noise(az[water] / 0.3, el[water] / 0.04, 1.0, seed, 56) - 0.5)
-        mirrored = np.maximum(-1.6 - el[water], -0.8 + 1e-6)  # about the waterline, never water again
-        az_r, el_r = np.radians(az[water] + ripple), np.radians(mirrored)
-        d_r = np.column_stack([np.sin(az_r) * np.cos(el_r), np.cos(az_r) * np.cos(el_r), np.sin(el_r)])
-        reflected = skyline_radiance(d_r, seed)
-        tint = srgb_to_linear((0.55, 0.45, 0.45))
-        out = out.copy()
-        out[water] = (
-            reflected * tint * (0.55 + 0.15 * value_noise(az[water] / 0.5, el[water] / 0.08, 1.0, seed, 58))[:, None]
-        )
-    return out
+
+def _river(az: np.ndarray, el: np.ndarray, seed: int) -> np.ndarray:
+    """The river below the waterline reflects the skyline: the mirrored direction, rippled along
+    azimuth (a function of direction alone, so the views stay related by the rotation
+    homography)."""
+    ripple = 0.25 * (value_noise(az / 0.3, el / 0.04, 1.0, seed, 56) - 0.5)
+    mirrored = np.maximum(-1.6 - el, -0.8 + 1e-6)  # about the waterline, never water again
+    az_r, el_r = np.radians(az + ripple), np.radians(mirrored)
+    d_r = np.column_stack([np.sin(az_r) * np.cos(el_r), np.cos(az_r) * np.cos(el_r), np.sin(el_r)])
+    reflected = skyline_radiance(d_r, seed)
+    tint = srgb_to_linear((0.55, 0.45, 0.45))
+    return reflected * tint * (0.55 + 0.15 * value_noise(az / 0.5, el / 0.08, 1.0, seed, 58))[:, None]
 
 
 def render_directions(
@@ -133,7 +150,7 @@ def render_directions(
             for dx in g:
                 pix = np.column_stack([xs + ox + dx, ys + oy + dy, np.ones(len(xs))])
                 d = (pix @ Kinv.T) @ camera.R
-                d /= np.linalg.norm(d, axis=1, keepdims=True)
+                d /= row_norms(d)[:, None]
                 acc += skyline_radiance(d, seed)
         out[ys, xs] = acc / supersample**2
     return out
