@@ -114,3 +114,10 @@ def _mem_mb(stage):
         return PLAN.mem_mb(stage, wildcards.scene)
 
     return mem_mb
+
+
+def _priority(stage):
+    def priority(wildcards):
+        return PLAN.priority(stage, wildcards.scene)
+
+    return priority

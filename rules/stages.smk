@@ -22,7 +22,7 @@ for _stage in PLAN.stages.values():
                 f"logs/{{scene}}/{_stage.name}.log",
             resources:
                 mem_mb=_mem_mb(_stage),
-            priority: _stage.priority
+            priority: _priority(_stage)
             conda:
                 "../envs/pipeline.yaml"
             shell:

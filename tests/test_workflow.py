@@ -749,3 +749,50 @@ def test_per_scene_settings_in_one_config(built, tmp_path):
     changed = write_config(tmp_path / "c2.yaml", data)
     proc = run_smk(flow, tmp_path, "-n", configfile=changed)
     assert _planned_scenes(proc) == {("mosaic", "pano_b"), ("metrics_table", "pano_b")}
+
+
+def _dry_run_jobs(text: str) -> dict[tuple[str, str], dict]:
+    """(rule, scene) -> the job's priority, input files and output files, from a dry run's job
+    blocks."""
+    jobs = {}
+    for block in re.split(r"\n(?=(?:local)?rule \w+:)", text):
+        rule = re.match(r"(?:local)?rule (\w+):", block)
+        scene = re.search(r"wildcards: scene=([\w-]+)", block)
+        if rule and scene:
+            files = {k: set(re.search(rf"\n +{k}: ([^\n]*)", block).group(1).split(", ")) for k in ("input", "output")}
+            prio = re.search(r"priority: ([\d.]+)", block)
+            jobs[(rule.group(1), scene.group(1))] = {"priority": float(prio.group(1)) if prio else 0.0, **files}
+    return jobs
+
+
+def test_each_jobs_priority_is_the_work_of_the_longest_chain_it_starts(built, tmp_path, monkeypatch):
+    """Snakemake receives, for every job, the expected CPU time of the longest chain of jobs that
+    starts with it: its own declared work plus the largest priority among the jobs that read its
+    outputs, checked on the files of Snakemake's own dry run (not the plan's) for the small
+    config's two scenes and a folder scene whose photographs' headers claim 12 MP."""
+    from pipeline.workflow.configfiles import read_config
+    from pipeline.workflow.plan import Plan
+    from tests.conftest import png_header_only
+
+    flow, work, cfg = built
+    photos = tmp_path / "photos"
+    shutil.copytree(work / "results" / "mini" / "scene", photos)
+    for image in photos.glob("*.jpg"):
+        png_header_only(image, 4000, 3000)
+    scenes = {**SMALL_CONFIG["scenes"], "big": {"source": "folder", "path": str(photos)}}
+    cfg2 = write_config(tmp_path / "cfg.yaml", {**SMALL_CONFIG, "scenes": scenes})
+    dry = run_smk(flow, work, "-n", "-F", configfile=cfg2)
+    jobs = _dry_run_jobs(dry.stdout + dry.stderr)
+    assert {s for _, s in jobs} == {"mini", "sheet", "big"} and len(jobs) > 30
+    monkeypatch.chdir(work)  # the plan reads the photographs' headers as Snakemake does, from there
+    plan = Plan(read_config([cfg2]), flow, work)
+    stage_of = {g.rule: st for st in plan.stages.values() for g in plan.rule_groups(st)}
+    for key, job in jobs.items():
+        after = [other["priority"] for other in jobs.values() if other is not job and job["output"] & other["input"]]
+        expected = plan.work_s(stage_of[key[0]], key[1]) + max(after, default=0.0)
+        assert job["priority"] == pytest.approx(expected, abs=2e-3), key
+    prio = {key: job["priority"] for key, job in jobs.items()}
+    # the 12 MP scene's mosaic, its longest job, is ranked before the short stages; at 320 x 240 not
+    assert prio[("mosaic", "big")] > prio[("theory", "big")] > prio[("warps", "big")]
+    assert prio[("mosaic", "mini")] < prio[("theory", "mini")]
+    assert max(prio, key=prio.get)[1] == "big"  # the scene with the most work starts first

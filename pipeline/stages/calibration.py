@@ -24,6 +24,7 @@ from pipeline.config import Section
 from pipeline.workflow.declare import (
     Memory,
     Stage,
+    Work,
     deliverable,
     inputs_from,
     metrics,
@@ -183,7 +184,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 60),
-    priority=2,  # with the objects beside it, the longest chain of a folder scene: then the heights
+    work=Work(2.0, 0.55),  # 2.1 s at 0.3 MP, 8.8 s at 12 MP (one core, benchmarks/README.md)
 )
 
 

@@ -19,6 +19,7 @@ from pipeline.stages.worksheet import ArmConfig, Point2, WorksheetConfig
 from pipeline.workflow.declare import (
     Memory,
     Stage,
+    Work,
     deliverable,
     metrics,
     recording,
@@ -101,7 +102,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(500),
-    priority=2,  # the worksheet's chain (render_worksheet -> worksheet -> control)
+    work=Work(4.0),  # 4.1 s: five simulations and their figures (one core, benchmarks/README.md)
 )
 
 

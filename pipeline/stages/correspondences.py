@@ -20,6 +20,7 @@ from pipeline.config import Section
 from pipeline.workflow.declare import (
     Memory,
     Stage,
+    Work,
     inputs_from,
     metrics,
     recording,
@@ -172,6 +173,7 @@ STAGE = Stage(
     },
     outputs={"points": work("correspondences.json"), "metrics": metrics(), "rrd": recording()},
     memory=Memory(350, 30),
+    work=Work(0.05, 0.02),  # 0.06 s at 0.3 MP, 0.3 s at 12 MP (one core, benchmarks/README.md)
 )
 
 

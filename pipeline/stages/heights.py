@@ -22,6 +22,7 @@ from pipeline.config import Section
 from pipeline.workflow.declare import (
     Memory,
     Stage,
+    Work,
     deliverable,
     metrics,
     recording,
@@ -107,7 +108,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(300, 60),
-    priority=1,  # after the objects and the calibration, the end of their chain; longer than the short stages
+    work=Work(1.0, 0.28),  # 1.0-1.2 s at 0.3 MP, 4.3 s at 12 MP (one core, benchmarks/README.md)
 )
 
 COLUMNS = ("object", "centroid_x_px", "centroid_y_px", "height_m", "support_px", "spread_m", "parallax_px_per_cm", "note")

@@ -16,6 +16,7 @@ from pipeline.config import JpegQuality, MaxOutputPixels, Section
 from pipeline.workflow.declare import (
     Memory,
     Stage,
+    Work,
     deliverable,
     metrics,
     recording,
@@ -56,6 +57,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 110),
+    work=Work(0.1, 0.27),  # 0.2 s at 0.3 MP, 3.2 s at 12 MP (one core, benchmarks/README.md)
 )
 
 

@@ -18,7 +18,7 @@ import logging
 
 from pipeline import layout
 from pipeline.stages.calibration import CalibrationConfig
-from pipeline.workflow.declare import Memory, Stage, metrics, recording, scene_file, truth, upstream
+from pipeline.workflow.declare import Memory, Stage, Work, metrics, recording, scene_file, truth, upstream
 
 log = logging.getLogger("pipeline")
 
@@ -39,6 +39,7 @@ STAGE = Stage(
     },
     outputs={"metrics": metrics(), "rrd": recording()},
     memory=Memory(300, 60),
+    work=Work(0.1, 0.05),  # 0.1 s at 0.3 MP, 0.7 s at 12 MP (one core, benchmarks/README.md)
     # the frame sec3_3.mat's H maps to (objects.world), for the truth's cross-check of the frames
     params=lambda ctx: {"world_frame": ctx.section("objects").world},
 )

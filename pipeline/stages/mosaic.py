@@ -19,6 +19,7 @@ from pipeline.stages.correspondences import CorrespondencesConfig
 from pipeline.workflow.declare import (
     Memory,
     Stage,
+    Work,
     deliverable,
     inputs_from,
     metrics,
@@ -86,6 +87,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(500, 560),  # 5.9 GB measured for a 12 MP pair (benchmarks/rule_memory.py)
+    work=Work(0.5, 0.45),  # 0.3-1.1 s at 0.3 MP, 5.8 s at 12 MP (one core, benchmarks/README.md)
 )
 
 

@@ -23,6 +23,7 @@ from pipeline.workflow.declare import (
     Input,
     Memory,
     Stage,
+    Work,
     deliverable,
     inputs_from,
     metrics,
@@ -185,7 +186,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 110),
-    priority=2,  # with the calibration beside it, the longest chain of a folder scene: then the heights
+    work=Work(1.0, 0.65),  # 1.1-1.3 s at 0.3 MP, 9.3 s at 12 MP (one core, benchmarks/README.md)
     params=_board_params,
 )
 

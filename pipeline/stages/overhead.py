@@ -15,6 +15,7 @@ from pipeline.config import JpegQuality, MaxOutputPixels, Section
 from pipeline.workflow.declare import (
     Memory,
     Stage,
+    Work,
     deliverable,
     metrics,
     recording,
@@ -54,6 +55,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 110),
+    work=Work(0.1, 0.015),  # 0.13 s at 0.3 MP, 0.3 s at 12 MP (one core, benchmarks/README.md)
 )
 
 

@@ -17,7 +17,7 @@ from pydantic import Field, field_validator
 
 from pipeline import layout
 from pipeline.config import JpegQuality, Section
-from pipeline.workflow.declare import Memory, Stage, recording, scene_output
+from pipeline.workflow.declare import Memory, Stage, Work, recording, scene_output
 
 log = logging.getLogger("pipeline")
 
@@ -110,7 +110,7 @@ STAGES = (
         scene_fields=("seed", "tile_size_m"),
         outputs={**_outputs(layout.RENDERED_FLOORE), "rrd": recording("scene.rrd")},
         memory=RENDER_MEMORY,
-        priority=5,  # the longest job of a clean build, and most of the scene's stages wait for it
+        work=Work(0.0, 6.7, of_render=True),  # 8.2 s for the default 1.2 million samples (one core)
     ),
     Stage(
         name="render_checks",
@@ -120,7 +120,7 @@ STAGES = (
         scene_fields=("seed", "tile_size_m"),
         outputs={**_outputs(layout.RENDERED_CHECKS), "rrd": recording("scene_checks.rrd")},
         memory=RENDER_MEMORY,
-        priority=4,  # the second longest job: started beside render_floore
+        work=Work(0.0, 5.4, of_render=True),  # 6.6 s for the default 1.2 million samples (one core)
     ),
     Stage(
         name="render_panorama",
@@ -130,7 +130,7 @@ STAGES = (
         scene_fields=("seed",),
         outputs={**_outputs(layout.RENDERED_PANORAMA), "rrd": recording("scene_panorama.rrd")},
         memory=RENDER_MEMORY,
-        priority=3,  # the third longest, and the mosaic waits for it: next when a core is free
+        work=Work(0.0, 3.8, of_render=True),  # 4.7 s for the default 1.2 million samples (one core)
     ),
     Stage(
         name="render_worksheet",
@@ -141,7 +141,7 @@ STAGES = (
         scene_fields=("seed",),
         outputs={**_outputs(layout.RENDERED_WORKSHEET), "rrd": recording("scene.rrd")},
         memory=RENDER_MEMORY,
-        priority=2,  # the worksheet's chain (render_worksheet -> worksheet -> control) before the short stages
+        work=Work(0.0, 0.4, of_render=True),  # 1.45 s for its 3.7 million samples (one core)
     ),
 )
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from pipeline.workflow.declare import Memory, Stage, inputs_from, metrics, recording
+from pipeline.workflow.declare import Memory, Stage, Work, inputs_from, metrics, recording
 
 ALL_KINDS = ("floore", "worksheet", "calibration", "panorama")
 
@@ -23,6 +23,7 @@ STAGES = (
         inputs={"metrics": inputs_from(_metrics_files)},
         outputs={"table": metrics("summary.tsv", caption="metrics.rst", section="metrics")},
         memory=Memory(300),
+        work=Work(0.05),
     ),
     Stage(
         name="blueprint",
@@ -32,6 +33,7 @@ STAGES = (
         outputs={"rbl": recording("blueprint.rbl")},
         params=lambda ctx: {"stages": ctx.plan.recorded_stages(ctx.name)},
         memory=Memory(300),
+        work=Work(0.05),
     ),
 )
 

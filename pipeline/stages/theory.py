@@ -19,6 +19,7 @@ from pipeline.config import Section
 from pipeline.workflow.declare import (
     Memory,
     Stage,
+    Work,
     deliverable,
     metrics,
     recording,
@@ -66,6 +67,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(300),
+    work=Work(1.4),  # 1.3-1.5 s: the PDF's formulas (one core, benchmarks/README.md)
 )
 
 

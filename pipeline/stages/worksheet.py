@@ -19,6 +19,7 @@ from pipeline.config import JpegQuality, Section
 from pipeline.workflow.declare import (
     Memory,
     Stage,
+    Work,
     deliverable,
     metrics,
     recording,
@@ -135,7 +136,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(450, 150),
-    priority=2,  # the worksheet's chain (render_worksheet -> worksheet -> control)
+    work=Work(0.6, 0.3),  # 0.9 s for the 0.9 MP worksheet (one core, benchmarks/README.md)
 )
 
 

@@ -37,6 +37,7 @@ __all__ = [
     "truth",
     "upstream",
     "work",
+    "Work",
 ]
 
 #: the names a path pattern may carry; ``{scene}`` stays a Snakemake wildcard
@@ -191,6 +192,21 @@ class Memory:
         return int(round(self.base_mb + self.per_mpx_mb * max(megapixels, 0.0)))
 
 
+@dataclass(frozen=True)
+class Work:
+    """A job's expected CPU time on one core: ``base_s`` plus ``per_mpx_s`` for every megapixel
+    of the largest image among its inputs, or (``of_render``) for every million samples the
+    renderer traces. It only ranks the jobs ready at one time (:meth:`Plan.priority`): an
+    estimate that is off costs time, never a result."""
+
+    base_s: float
+    per_mpx_s: float = 0.0
+    of_render: bool = False
+
+    def seconds(self, megapixels: float) -> float:
+        return self.base_s + self.per_mpx_s * max(megapixels, 0.0)
+
+
 # ------------------------------------------------------------------------------------------ stage
 
 
@@ -216,13 +232,11 @@ class Stage:
     scene_fields : tuple of str
         Fields of the scene's own entry the stage reads (``seed``, ``tile_size_m``).
     memory : Memory
-    priority : int
-        Snakemake's scheduling priority: of the jobs ready at the same time, the one with the
-        longest chain of work after it starts first (the renders, then the chain they feed), so
-        that both cores stay busy to the end. The values rank the stages by the chains of a
-        clean build: render_floore 5, render_checks 4, render_panorama 3 (then the mosaic), the
-        worksheet's chain and the objects and the calibration 2, the heights 1, the short
-        stages 0.
+    work : Work
+        Its expected CPU time. The job's scheduling priority is derived from it: the expected
+        time of the longest chain of the scene's jobs that starts with this one
+        (:meth:`~pipeline.workflow.plan.Plan.priority`), so that of the jobs ready at the same
+        time, the one that the most work waits for starts first.
     summary : bool
         A run-level stage (the metrics table, the blueprint) whose inputs are other stages'
         outputs of the same scene; it is not itself a part of the targets it collects.
@@ -237,7 +251,7 @@ class Stage:
     outputs: dict[str, Output] = field(default_factory=dict)
     scene_fields: tuple[str, ...] = ()
     memory: Memory = Memory(400)
-    priority: int = 0
+    work: Work = Work(0.2)
     summary: bool = False
     #: extra condition on the scene entry
     applies: Callable[[Any], bool] | None = None

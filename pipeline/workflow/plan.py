@@ -130,6 +130,7 @@ class Plan:
         self._inputs: dict[tuple[str, str], dict[str, list[str]]] = {}
         self._checked: set[str] = set()  # folder scenes whose files were checked
         self._sizes: dict[str, tuple[int, int] | None] = {}
+        self._chains: dict[str, dict[str, float]] = {}  # scene -> stage -> priority
 
     def image_size(self, path: str) -> tuple[int, int] | None:
         """A scene image's ``(width, height)`` from its header, read once per plan (the memory
@@ -242,12 +243,57 @@ class Plan:
     def _closure(self, module: str) -> list[str]:
         return import_closure(module, self.basedir)
 
-    def mem_mb(self, stage: Stage, scene: str) -> int:
+    def _megapixels(self, stage: Stage, scene: str, of_render: bool) -> float:
+        """What a job's memory and work scale with: the largest image among its inputs, or
+        (``of_render``) the samples the renderer traces, in millions."""
         ctx = self.contexts[scene]
-        if stage.memory.of_render:
-            return stage.memory.mb(ctx.render_megapixels())
+        if of_render:
+            return ctx.render_megapixels()
         images = [f for name, i in stage.inputs.items() if i.image for f in i.paths(ctx)]
-        return stage.memory.mb(ctx.megapixels(images) if images else 0.0)
+        return ctx.megapixels(images) if images else 0.0
+
+    def mem_mb(self, stage: Stage, scene: str) -> int:
+        return stage.memory.mb(self._megapixels(stage, scene, stage.memory.of_render))
+
+    def work_s(self, stage: Stage, scene: str) -> float:
+        """The job's expected CPU time (s), from its declared :class:`~pipeline.workflow.declare.Work`."""
+        return stage.work.seconds(self._megapixels(stage, scene, stage.work.of_render))
+
+    def priority(self, stage: Stage, scene: str) -> float:
+        """The job's scheduling priority: the expected CPU time (s) of the longest chain of
+        ``scene``'s jobs that starts with it and follows what reads its outputs. Of the jobs
+        ready at one time, Snakemake starts those with the highest first, so that the work that
+        waits longest for its inputs is started soonest and both cores stay busy to the end
+        (longest-path-first list scheduling). It follows the scene's image sizes: at 12 MP the
+        mosaic, the longest job, starts before the short stages; on the default world the
+        renders start first, then the chain each feeds."""
+        if scene not in self._chains:
+            self._chains[scene] = self._chain_lengths(scene)
+        return self._chains[scene][stage.name]
+
+    def _chain_lengths(self, scene: str) -> dict[str, float]:
+        ctx = self.contexts[scene]
+        applied = [st for st in self.stages.values() if st.applies_to(ctx.scene)]
+        producer = {
+            p.format(scene=scene): st.name for st in applied for ps in self.outputs(st, scene).values() for p in ps
+        }
+        readers: dict[str, set[str]] = {st.name: set() for st in applied}
+        for st in applied:
+            for i in st.inputs.values():
+                for f in i.paths(ctx):
+                    if f in producer and producer[f] != st.name:
+                        readers[producer[f]].add(st.name)
+        work = {st.name: self.work_s(st, scene) for st in applied}
+        chain: dict[str, float] = {}
+
+        def length(name: str) -> float:  # the stages' reads form a DAG (Snakemake checks it)
+            if name not in chain:
+                chain[name] = round(work[name] + max((length(r) for r in readers[name]), default=0.0), 3)
+            return chain[name]
+
+        for name in readers:
+            length(name)
+        return chain
 
     @cached_property
     def fingerprints(self) -> Fingerprints:
