@@ -182,10 +182,11 @@ def test_the_skyline_does_not_depend_on_how_its_pixels_are_chunked(monkeypatch):
     np.testing.assert_array_equal(again, canvas)
 
 
-def test_the_renderers_reductions_are_numpys_to_the_last_bit():
-    """row_norms and sample_mean_spread add in NumPy's order: np.linalg.norm, mean and the
-    max-less-min spread give the same bits, for the sample counts the renderer uses (2 x 2 to
-    6 x 6), values of very different sizes, NaN and infinities among them."""
+def test_the_renderers_reductions_give_numpys_values():
+    """row_norms and sample_mean_spread add in NumPy's order: they give np.linalg.norm's, the
+    mean's and the max-less-min spread's values, for the sample counts the renderer uses (2 x 2
+    to 6 x 6) on C-ordered arrays as it makes them, values of very different sizes, NaN and
+    infinities among them."""
     from pipeline.render import raycast
 
     rng = np.random.default_rng(4)

@@ -768,31 +768,35 @@ def _dry_run_jobs(text: str) -> dict[tuple[str, str], dict]:
 def test_each_jobs_priority_is_the_work_of_the_longest_chain_it_starts(built, tmp_path, monkeypatch):
     """Snakemake receives, for every job, the expected CPU time of the longest chain of jobs that
     starts with it: its own declared work plus the largest priority among the jobs that read its
-    outputs, checked on the files of Snakemake's own dry run (not the plan's) for the small
-    config's two scenes and a folder scene whose photographs' headers claim 12 MP."""
+    outputs, checked on the files of Snakemake's own dry run (not the plan's). The run holds the
+    small config's two scenes and a folder scene made of the rendered scene's own files, their
+    headers claiming 12 MP: its jobs wait for the renders, and their chains are the longest."""
     from pipeline.workflow.configfiles import read_config
     from pipeline.workflow.plan import Plan
     from tests.conftest import png_header_only
 
-    flow, work, cfg = built
-    photos = tmp_path / "photos"
-    shutil.copytree(work / "results" / "mini" / "scene", photos)
-    for image in photos.glob("*.jpg"):
+    flow, work, _ = built
+    copy = tmp_path / "work"
+    shutil.copytree(work / "results", copy / "results")
+    rendered = copy / "results" / "mini" / "scene"
+    for image in rendered.glob("*.jpg"):
         png_header_only(image, 4000, 3000)
-    scenes = {**SMALL_CONFIG["scenes"], "big": {"source": "folder", "path": str(photos)}}
-    cfg2 = write_config(tmp_path / "cfg.yaml", {**SMALL_CONFIG, "scenes": scenes})
-    dry = run_smk(flow, work, "-n", "-F", configfile=cfg2)
+    scenes = {**SMALL_CONFIG["scenes"], "big": {"source": "folder", "path": str(rendered)}}
+    cfg = write_config(tmp_path / "cfg.yaml", {**SMALL_CONFIG, "scenes": scenes})
+    dry = run_smk(flow, copy, "-n", "-F", configfile=cfg)
     jobs = _dry_run_jobs(dry.stdout + dry.stderr)
     assert {s for _, s in jobs} == {"mini", "sheet", "big"} and len(jobs) > 30
-    monkeypatch.chdir(work)  # the plan reads the photographs' headers as Snakemake does, from there
-    plan = Plan(read_config([cfg2]), flow, work)
+    # the renders of "mini" feed "big": the check below follows chains across scenes
+    assert any(jobs[("render_floore", "mini")]["output"] & job["input"] for (_, s), job in jobs.items() if s == "big")
+    monkeypatch.chdir(copy)  # the plan reads the photographs' headers as Snakemake does, from there
+    plan = Plan(read_config([cfg]), flow, copy)
     stage_of = {g.rule: st for st in plan.stages.values() for g in plan.rule_groups(st)}
     for key, job in jobs.items():
         after = [other["priority"] for other in jobs.values() if other is not job and job["output"] & other["input"]]
         expected = plan.work_s(stage_of[key[0]], key[1]) + max(after, default=0.0)
         assert job["priority"] == pytest.approx(expected, abs=2e-3), key
     prio = {key: job["priority"] for key, job in jobs.items()}
-    # the 12 MP scene's mosaic, its longest job, is ranked before the short stages; at 320 x 240 not
+    # the 12 MP scene's mosaic is ranked before the short stages; at 320 x 240 not
     assert prio[("mosaic", "big")] > prio[("theory", "big")] > prio[("warps", "big")]
     assert prio[("mosaic", "mini")] < prio[("theory", "mini")]
-    assert max(prio, key=prio.get)[1] == "big"  # the scene with the most work starts first
+    assert prio[("render_floore", "mini")] > prio[("objects", "big")] > prio[("objects", "mini")]

@@ -123,7 +123,8 @@ class PinholeCamera:
 
 def _radial(r2: np.ndarray, k1: float, k2: float, k3: float) -> np.ndarray:
     """The radial factor ``1 + k1 r^2 + k2 r^4 + k3 r^6``; the last term, a power of each point
-    and the slowest, only where ``k3`` is not zero (adding zero leaves the sum as it is)."""
+    and the slowest, only where ``k3`` is not zero. Adding zero leaves the sum as it is wherever
+    ``r^6`` is finite (``|x|`` below about 1e51 in normalised units: any point of an image)."""
     radial = 1 + k1 * r2 + k2 * r2**2
     return radial + k3 * r2**3 if k3 else radial
 

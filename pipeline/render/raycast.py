@@ -32,7 +32,10 @@ _EPS = 1e-7
 class Primitive(Protocol):
     name: str
 
-    def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distances ``(N,)`` (``inf`` on a miss) and normals ``(N, 3)`` facing the rays; the
+        normals may be a read-only broadcast of one row."""
+        ...
 
     def albedo(self, points: np.ndarray) -> np.ndarray: ...
 
@@ -72,8 +75,9 @@ class TexturedPlane:
         o, u, v, n = self._frame()
         denom = dirs @ n
         if origins.ndim == 2 and origins.strides[0] == 0 and len(origins):
-            # one origin for every ray (a camera's, broadcast): its distance to the plane once,
-            # summed as NumPy sums a row of the broadcast array
+            # one origin for every ray (a camera's, broadcast): its distance to the plane once
+            # (exact for an axis-aligned plane; for a tilted one within the last bit of the
+            # matrix product it replaces)
             d = o - origins[0]
             num = np.full(len(origins), (d[0] * n[0] + d[1] * n[1]) + d[2] * n[2])
         else:
@@ -298,9 +302,11 @@ def row_norms(v: np.ndarray) -> np.ndarray:
 
 def sample_mean_spread(rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The mean over each pixel's samples of ``rad`` ``(pixels, samples, 3)``, and the largest
-    spread (maximum less minimum) of a channel over them. The same values as ``rad.mean(axis=1)``
-    and ``(rad.max(axis=1) - rad.min(axis=1)).max(axis=1)``, which add the samples in this order,
-    several times faster: NumPy reduces a short middle axis slowly."""
+    spread (maximum less minimum) of a channel over them. For the C-ordered arrays the renderer
+    makes, the same values as ``rad.mean(axis=1)`` and ``(rad.max(axis=1) -
+    rad.min(axis=1)).max(axis=1)``, which add the samples in this order (NumPy sums pairwise
+    where the sample axis is the contiguous one, and its sum of zeros is +0), several times
+    faster: NumPy reduces a short middle axis slowly."""
     total = rad[:, 0].copy()
     hi = rad[:, 0].copy()
     lo = rad[:, 0].copy()

@@ -130,7 +130,7 @@ class Plan:
         self._inputs: dict[tuple[str, str], dict[str, list[str]]] = {}
         self._checked: set[str] = set()  # folder scenes whose files were checked
         self._sizes: dict[str, tuple[int, int] | None] = {}
-        self._chains: dict[str, dict[str, float]] = {}  # scene -> stage -> priority
+        self._chains: dict[tuple[str, str], float] | None = None  # (stage, scene) -> priority
 
     def image_size(self, path: str) -> tuple[int, int] | None:
         """A scene image's ``(width, height)`` from its header, read once per plan (the memory
@@ -260,39 +260,45 @@ class Plan:
         return stage.work.seconds(self._megapixels(stage, scene, stage.work.of_render))
 
     def priority(self, stage: Stage, scene: str) -> float:
-        """The job's scheduling priority: the expected CPU time (s) of the longest chain of
-        ``scene``'s jobs that starts with it and follows what reads its outputs. Of the jobs
-        ready at one time, Snakemake starts those with the highest first, so that the work that
-        waits longest for its inputs is started soonest and both cores stay busy to the end
-        (longest-path-first list scheduling). It follows the scene's image sizes: at 12 MP the
-        mosaic, the longest job, starts before the short stages; on the default world the
-        renders start first, then the chain each feeds."""
-        if scene not in self._chains:
-            self._chains[scene] = self._chain_lengths(scene)
-        return self._chains[scene][stage.name]
+        """The job's scheduling priority: the expected CPU time (s) of the longest chain of jobs
+        that starts with it and follows what reads its outputs (in its own scene, or in a folder
+        scene made of its rendered files). Of the jobs ready at one time, Snakemake starts those
+        with the highest first, so that the work that waits longest for its inputs is started
+        soonest and both cores stay busy to the end (longest-path-first list scheduling). It
+        follows the scenes' image sizes: at 12 MP the objects and the calibration start first,
+        then the mosaic, before the short stages; on the default world the renders, then the
+        chain each feeds."""
+        if self._chains is None:
+            self._chains = self._chain_lengths()
+        return self._chains[(stage.name, scene)]
 
-    def _chain_lengths(self, scene: str) -> dict[str, float]:
-        ctx = self.contexts[scene]
-        applied = [st for st in self.stages.values() if st.applies_to(ctx.scene)]
+    def _chain_lengths(self) -> dict[tuple[str, str], float]:
+        """:meth:`priority` of every job of the run, ``(stage, scene)`` -> seconds."""
+        jobs = [(st, name) for name, ctx in self.contexts.items() for st in self.stages.values() if st.applies_to(ctx.scene)]
         producer = {
-            p.format(scene=scene): st.name for st in applied for ps in self.outputs(st, scene).values() for p in ps
+            p.format(scene=scene): (st.name, scene)
+            for st, scene in jobs
+            for ps in self.outputs(st, scene).values()
+            for p in ps
         }
-        readers: dict[str, set[str]] = {st.name: set() for st in applied}
-        for st in applied:
+        readers: dict[tuple[str, str], set[tuple[str, str]]] = {(st.name, scene): set() for st, scene in jobs}
+        for st, scene in jobs:
+            ctx = self.contexts[scene]
             for i in st.inputs.values():
                 for f in i.paths(ctx):
-                    if f in producer and producer[f] != st.name:
-                        readers[producer[f]].add(st.name)
-        work = {st.name: self.work_s(st, scene) for st in applied}
-        chain: dict[str, float] = {}
+                    made_by = producer.get(f)
+                    if made_by is not None and made_by != (st.name, scene):
+                        readers[made_by].add((st.name, scene))
+        work = {(st.name, scene): self.work_s(st, scene) for st, scene in jobs}
+        chain: dict[tuple[str, str], float] = {}
 
-        def length(name: str) -> float:  # the stages' reads form a DAG (Snakemake checks it)
-            if name not in chain:
-                chain[name] = round(work[name] + max((length(r) for r in readers[name]), default=0.0), 3)
-            return chain[name]
+        def length(job: tuple[str, str]) -> float:  # the reads form a DAG (Snakemake checks it)
+            if job not in chain:
+                chain[job] = round(work[job] + max((length(r) for r in readers[job]), default=0.0), 3)
+            return chain[job]
 
-        for name in readers:
-            length(name)
+        for job in readers:
+            length(job)
         return chain
 
     @cached_property
