@@ -279,3 +279,47 @@ def test_the_threads_a_job_starts_finish_before_its_child_ends(server, probe_pat
     done = run_job(job("threaded", out), tmp_path, client_env(probe_path, path))
     assert done.returncode == 0, done.stderr
     assert out.read_text() == "written by a thread"
+
+
+def test_a_job_started_before_the_server_is_ready_waits_for_it(tmp_path, probe_path, monkeypatch):
+    """The first jobs of a run find the server still importing: they wait for it and run in its
+    children, instead of importing the same packages beside it."""
+    log = tmp_path / "warm.log"
+    monkeypatch.delenv("FLOORE_WARM", raising=False)
+    proc = warm.start_server(str(ROOT), str(log))
+    path = os.environ[warm.SOCKET_VARIABLE]
+    try:
+        assert not os.path.exists(path) and warm._starting(path)  # importing: seconds, not ready
+        out = tmp_path / "o.json"
+        done = run_job(job("probe", out), tmp_path, client_env(probe_path, path))
+        assert done.returncode == 0, done.stderr
+        assert json.loads(out.read_text())["ppid"] == proc.pid  # run by the server's child
+        assert not warm._starting(path)  # ready: the lock is released
+    finally:
+        warm.stop_server(proc)
+
+
+def test_a_job_whose_server_dies_while_starting_runs_in_its_own_process(tmp_path, probe_path, monkeypatch):
+    """A server that dies before it is ready releases its lock with it: a job waiting for it, or
+    starting after, runs in its own process at once rather than after the wait's limit."""
+    log = tmp_path / "warm.log"
+    monkeypatch.delenv("FLOORE_WARM", raising=False)
+    proc = warm.start_server(str(ROOT), str(log))
+    path = os.environ[warm.SOCKET_VARIABLE]
+    try:
+        out = tmp_path / "o.json"
+        cmd = [sys.executable, "-m", "pipeline.workflow.run", job("probe", out)]
+        client = subprocess.Popen(cmd, cwd=tmp_path, env=client_env(probe_path, path), stderr=subprocess.PIPE, text=True)
+        time.sleep(0.3)
+        proc.kill()
+        proc.wait()
+        t0 = time.monotonic()
+        _, err = client.communicate(timeout=60)
+        assert client.returncode == 0, err
+        assert time.monotonic() - t0 < warm.WAIT_S / 2
+        assert json.loads(out.read_text())["pid"] == client.pid  # the job's own process ran it
+        assert not warm._starting(path)
+        again = run_job(job("probe", tmp_path / "o2.json"), tmp_path, client_env(probe_path, path))
+        assert again.returncode == 0 and json.loads((tmp_path / "o2.json").read_text())["ppid"] != proc.pid
+    finally:
+        warm.stop_server(proc)

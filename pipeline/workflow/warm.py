@@ -20,9 +20,14 @@ job just as its own process would have:
 The job's own process waits for the child and exits with its status. If the job's process is
 killed (Snakemake cancelling the run), the server kills the child.
 
+A job that finds the server still importing waits for it (at most :data:`WAIT_S`): the
+server holds a lock on the file beside its socket until it is ready, which the kernel releases
+at once if the server dies. The first jobs of a run would otherwise import the same packages
+beside it, on the same cores: a folder scene took a quarter more CPU that way.
+
 A job runs in its own process, as before, whenever there is no server to ask:
 
-- the server is not running, or not ready yet (the first jobs of a run);
+- the server is not running, or it did not become ready within :data:`WAIT_S`;
 - the job runs elsewhere (a cluster job) or by hand;
 - ``FLOORE_WARM=0`` is set;
 - the platform is not Linux;
@@ -54,7 +59,7 @@ import struct
 import sys
 import time
 
-__all__ = ["PACKAGES", "THREAD_VARIABLES", "run_warm", "serve", "start_server", "stop_server"]
+__all__ = ["PACKAGES", "THREAD_VARIABLES", "WAIT_S", "run_warm", "serve", "start_server", "stop_server"]
 
 #: what the server imports: the third-party packages (and the modules of them) that the stages
 #: import. One left out costs only its import in the jobs that need it.
@@ -98,6 +103,10 @@ IMPORT_VARIABLE_PREFIXES = (
 )  # fmt: skip
 
 SOCKET_VARIABLE = "FLOORE_WARM_SOCKET"
+#: how long a job waits for a server that is still importing before it runs in its own process
+#: (the server was ready 2.4-6 s into a run on 2 cores)
+WAIT_S = 30.0
+STARTING_SUFFIX = ".starting"  # beside the socket: locked by the server until it is ready
 FOLDER_PREFIX = "floore-warm-"  # start_server's folder for the socket
 _HEADER = struct.Struct("!Q")  # the request's length, sent with the job's three standard streams
 
@@ -121,11 +130,8 @@ def run_warm(argv: list[str]) -> int | None:
     path = os.environ.get(SOCKET_VARIABLE)
     if not path or not _enabled():
         return None
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    try:
-        sock.connect(path)
-    except OSError:  # no server (yet), or it has stopped
-        sock.close()
+    sock = _connect(path)
+    if sock is None:
         return None
     with sock:
         request = json.dumps(
@@ -166,6 +172,42 @@ def run_warm(argv: list[str]) -> int | None:
     _wait_for(child)  # not to end while the job still writes
     print("ERROR: the warm-start server stopped while it ran this job; its outcome is unknown", file=sys.stderr)
     return 1
+
+
+def _connect(path: str) -> socket.socket | None:
+    """A connection to the server at ``path``; while the server is still importing, wait for it
+    (at most :data:`WAIT_S`); ``None`` where there is no server, or it did not become ready."""
+    deadline = time.monotonic() + WAIT_S
+    while True:
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            sock.connect(path)
+            return sock
+        except OSError:  # not ready yet, stopped, or never started
+            sock.close()
+        if time.monotonic() > deadline or not _starting(path):
+            return None
+        time.sleep(0.02)
+
+
+def _starting(path: str) -> bool:
+    """The server of ``path`` is alive and still importing: it holds the lock beside the socket
+    (taken before it was started, released once it listens or when it dies)."""
+    import fcntl
+
+    try:
+        fd = os.open(path + STARTING_SUFFIX, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:
+        return False
+    finally:
+        os.close(fd)  # also drops the shared lock where it was taken
+    return False
 
 
 def _wait_for(pid: int) -> None:
@@ -358,10 +400,12 @@ def _fill_caches() -> None:
     _log("caches filled")
 
 
-def serve(path: str) -> None:
+def serve(path: str, starting_fd: int | None = None) -> None:
     """Import :data:`PACKAGES`, then listen on the Unix socket ``path`` and run each job sent to
     it in a forked child, until SIGTERM or until the process that started this one is gone;
-    then finish the running children and remove the socket."""
+    then finish the running children and remove the socket. ``starting_fd``: the locked file
+    beside the socket that tells jobs the server is starting (:func:`start_server`), closed,
+    and so unlocked, once the socket listens."""
     t0 = time.perf_counter()
     parent = os.getppid()
     started_env = dict(os.environ)
@@ -387,6 +431,8 @@ def serve(path: str) -> None:
     listener.bind(tmp)
     listener.listen(64)
     os.rename(tmp, path)  # the socket appears only when the server is ready
+    if starting_fd is not None:
+        os.close(starting_fd)  # the jobs waiting for the server connect now
     _log(f"ready in {time.perf_counter() - t0:.2f} s (process {os.getpid()})")
     sel = selectors.DefaultSelector()
     sel.register(listener, selectors.EVENT_READ, ("accept", None))
@@ -443,8 +489,9 @@ def serve(path: str) -> None:
             listener.close()
             if os.path.exists(path):
                 os.unlink(path)
-        if os.path.exists(f"{path}.packages"):
-            os.unlink(f"{path}.packages")
+        for extra in (f"{path}.packages", path + STARTING_SUFFIX):
+            if os.path.exists(extra):
+                os.unlink(extra)
         folder = os.path.dirname(path)
         if os.path.basename(folder).startswith(FOLDER_PREFIX):  # start_server's, now empty
             try:
@@ -512,10 +559,20 @@ def start_server(base: str, log_path: str):
     env = dict(os.environ, **{name: "1" for name in THREAD_VARIABLES})
     env["PYTHONPATH"] = base + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     os.makedirs(os.path.dirname(log_path) or ".", exist_ok=True)
-    with open(log_path, "w", encoding="utf-8") as log:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "pipeline.workflow.warm", path], env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=log
-        )
+    import fcntl
+
+    # the lock that tells jobs the server is starting: taken here, before any job can look, and
+    # held by the server alone once this process closes its descriptor
+    starting = os.open(path + STARTING_SUFFIX, os.O_WRONLY | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(starting, fcntl.LOCK_EX)
+        with open(log_path, "w", encoding="utf-8") as log:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "pipeline.workflow.warm", path, str(starting)],
+                env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=log, pass_fds=(starting,),
+            )  # fmt: skip
+    finally:
+        os.close(starting)
     proc.socket_folder = folder
     os.environ[SOCKET_VARIABLE] = path
     return proc
@@ -536,9 +593,9 @@ def stop_server(proc) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
-        raise SystemExit("usage: python -m pipeline.workflow.warm SOCKET_PATH")
-    serve(sys.argv[1])
+    if len(sys.argv) not in (2, 3):
+        raise SystemExit("usage: python -m pipeline.workflow.warm SOCKET_PATH [STARTING_FD]")
+    serve(sys.argv[1], int(sys.argv[2]) if len(sys.argv) == 3 else None)
     # the run waits for this process: skip tearing down the packages it imported (0.8 s)
     sys.stderr.flush()
     os._exit(0)
