@@ -51,7 +51,7 @@ onstart:
     if workflow.local_exec:
         from pipeline.workflow.warm import start_server
 
-        WARM.append(start_server(str(BASE), "logs/warm_start.log"))
+        WARM.append(start_server(str(BASE), "logs/warm_start.log", PLAN.imported_packages()))
 
 
 WARM = []  # the warm-start server of this run, once it is started

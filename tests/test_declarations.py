@@ -11,7 +11,7 @@ import tomllib
 import pytest
 import yaml
 
-from pipeline.workflow.closure import import_closure
+from pipeline.workflow.closure import external_imports, import_closure
 from pipeline.workflow.registry import config_model, load_config, sections, stages
 from tests.conftest import ROOT
 
@@ -102,6 +102,34 @@ def test_closure_follows_nested_and_package_imports(tmp_path):
         "pipeline/sub/b.py",
         "pipeline/sub/c.py",
     ]
+
+
+def test_external_imports_are_those_of_the_whole_closure(tmp_path):
+    """What a module's closure imports from outside the package, top-level names only: nested
+    and relative imports followed, modules outside the closure left out."""
+    pkg = tmp_path / "pipeline"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("import json\n")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("def f():\n    from pipeline.sub import b\n    import cv2\n")
+    (pkg / "sub" / "b.py").write_text("from . import c\nfrom scipy.optimize import least_squares\n")
+    (pkg / "sub" / "c.py").write_text("import skimage.morphology as morph\n")
+    (pkg / "unused.py").write_text("import control\n")
+    assert external_imports("pipeline.a", tmp_path) == {"json", "cv2", "scipy", "skimage"}
+
+
+def test_the_runs_jobs_import_only_what_their_stages_need():
+    """The warm-start server imports the packages the run's stages import: python-control for
+    the shipped config (its worksheet scene drives the arm), not for a folder scene alone."""
+    from pipeline.workflow.configfiles import read_config
+    from pipeline.workflow.plan import Plan
+
+    shipped = Plan(read_config([ROOT / "config.yaml"]), ROOT, ROOT)
+    assert {"numpy", "cv2", "rerun", "control", "matplotlib", "scipy", "skimage"} <= shipped.imported_packages()
+    raw = yaml.safe_load((ROOT / "config.yaml").read_text())
+    raw["scenes"] = {"own": {"source": "folder", "path": str(ROOT / "tests")}}  # no file is read
+    only_floor = Plan(load_config(raw, "config"), ROOT, ROOT).imported_packages()
+    assert "control" not in only_floor and {"numpy", "cv2", "rerun", "skimage", "matplotlib"} <= only_floor
 
 
 def test_the_import_scan_finds_what_pythons_parser_finds_in_every_module():

@@ -323,3 +323,25 @@ def test_a_job_whose_server_dies_while_starting_runs_in_its_own_process(tmp_path
         assert again.returncode == 0 and json.loads((tmp_path / "o2.json").read_text())["ppid"] != proc.pid
     finally:
         warm.stop_server(proc)
+
+
+def test_a_server_imports_only_the_packages_of_its_run(tmp_path, probe_path, monkeypatch):
+    """A server started for a run whose jobs import only NumPy and pydantic imports those of its
+    list and not the others (python-control, OpenCV), and still runs a job as its own process
+    would."""
+    log = tmp_path / "warm.log"
+    monkeypatch.delenv("FLOORE_WARM", raising=False)
+    proc = warm.start_server(str(ROOT), str(log), {"numpy", "pydantic"})
+    path = os.environ[warm.SOCKET_VARIABLE]
+    try:
+        deadline = time.time() + 120
+        while not os.path.exists(path) and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.05)
+        imported = set(json.loads(Path(f"{path}.packages").read_text()))
+        assert {"numpy", "pydantic"} <= imported and not {"control", "cv2", "skimage"} & imported
+        out = tmp_path / "o.json"
+        done = run_job(job("probe", out), tmp_path, client_env(probe_path, path))
+        assert done.returncode == 0, done.stderr
+        assert json.loads(out.read_text())["ppid"] == proc.pid
+    finally:
+        warm.stop_server(proc)

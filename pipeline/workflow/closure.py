@@ -21,7 +21,7 @@ import re
 from functools import cache
 from pathlib import Path
 
-__all__ = ["import_closure", "import_statements", "module_file"]
+__all__ = ["external_imports", "import_closure", "import_statements", "module_file"]
 
 PACKAGE = "pipeline"
 
@@ -119,3 +119,15 @@ def import_closure(module: str, root: Path) -> list[str]:
         todo.extend(_parents(name))
         todo.extend(_direct_imports(path.resolve(), name))
     return sorted(files)
+
+
+def external_imports(module: str, root: Path) -> set[str]:
+    """The top-level names of what ``module``'s import closure imports from outside the package
+    (third-party packages and the standard library), read as the closure is."""
+    names: set[str] = set()
+    for rel in import_closure(module, root):
+        path = Path(root, rel)
+        parts = list(Path(rel).with_suffix("").parts)
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        names |= {n.split(".")[0] for n in _direct_imports(path.resolve(), name)}
+    return {n for n in names if n and n != PACKAGE}

@@ -18,7 +18,7 @@ from pipeline.config import canonical_json
 from pipeline.errors import InputFileError
 from pipeline.headers import image_size
 from pipeline.workflow import registry
-from pipeline.workflow.closure import import_closure
+from pipeline.workflow.closure import external_imports, import_closure
 from pipeline.workflow.declare import Stage
 from pipeline.workflow.fingerprints import Fingerprints
 
@@ -242,6 +242,13 @@ class Plan:
 
     def _closure(self, module: str) -> list[str]:
         return import_closure(module, self.basedir)
+
+    def imported_packages(self) -> set[str]:
+        """The top-level packages from outside ``pipeline`` that the code of this run's jobs
+        imports (the runner's and the import closures of the stages with a scene): what the
+        warm-start server needs to import for them."""
+        modules = {RUNNER} | {st.module for st in self.stages.values() if self.scenes_of(st)}
+        return set().union(*(external_imports(m, self.basedir) for m in modules))
 
     def _megapixels(self, stage: Stage, scene: str, of_render: bool) -> float:
         """What a job's memory and work scale with: the largest image among its inputs, or

@@ -5,8 +5,9 @@ Every job is its own process (``python -m pipeline.workflow.run JOB``), and befo
 anything it imports NumPy, OpenCV, rerun-sdk, SciPy, matplotlib, pydantic or python-control:
 0.3-3 s of CPU per job, paid again by every job of a run. So for a local run the Snakefile starts
 :func:`serve` when the first job is about to run (not for a dry run or a run with nothing to do).
-It imports :data:`PACKAGES`, fills the caches a job's first config model and first figure would
-fill (:func:`_fill_caches`), and then listens on a Unix socket, named to the jobs by
+It imports those of :data:`PACKAGES` that the run's stages import (``Plan.imported_packages``),
+fills the caches a job's first config model and first figure would fill (:func:`_fill_caches`),
+and then listens on a Unix socket, named to the jobs by
 ``$FLOORE_WARM_SOCKET``. :func:`run_warm` sends the server the job's command line, working
 folder, environment, import path and standard streams; the server forks, and the child runs the
 job just as its own process would have:
@@ -400,8 +401,8 @@ def _fill_caches() -> None:
     _log("caches filled")
 
 
-def serve(path: str, starting_fd: int | None = None) -> None:
-    """Import :data:`PACKAGES`, then listen on the Unix socket ``path`` and run each job sent to
+def serve(path: str, starting_fd: int | None = None, packages: tuple[str, ...] = PACKAGES) -> None:
+    """Import ``packages`` (by default :data:`PACKAGES`), then listen on the Unix socket ``path`` and run each job sent to
     it in a forked child, until SIGTERM or until the process that started this one is gone;
     then finish the running children and remove the socket. ``starting_fd``: the locked file
     beside the socket that tells jobs the server is starting (:func:`start_server`), closed,
@@ -413,7 +414,7 @@ def serve(path: str, starting_fd: int | None = None) -> None:
     os.close(os.pidfd_open(os.getpid()))  # the kernel must tell the server when a child ends (Linux 5.3)
     import importlib
 
-    for name in PACKAGES:  # a SIGTERM now ends the server at once: it has no children yet
+    for name in packages:  # a SIGTERM now ends the server at once: it has no children yet
         try:
             importlib.import_module(name)
         except ImportError as err:  # the job that needs it will say so
@@ -544,16 +545,20 @@ def _what(req: dict) -> str:
 # -- the run's side (the Snakefile) ---------------------------------------------------------
 
 
-def start_server(base: str, log_path: str):
+def start_server(base: str, log_path: str, packages=None):
     """Start :func:`serve` for this run's jobs (``base``: the folder holding ``pipeline/``), with
     one thread for each numerical library (the rules' ``threads``); set
-    ``$FLOORE_WARM_SOCKET`` for the jobs this process starts. The server process, or ``None``
-    where warm starts are off (``FLOORE_WARM=0``, not Linux)."""
+    ``$FLOORE_WARM_SOCKET`` for the jobs this process starts. ``packages``: the top-level
+    packages the run's jobs import (:meth:`~pipeline.workflow.plan.Plan.imported_packages`);
+    the server imports those of :data:`PACKAGES` (``None``: all of them), so that a run
+    without the arm's control does not wait for python-control. The server process, or
+    ``None`` where warm starts are off (``FLOORE_WARM=0``, not Linux)."""
     import subprocess
     import tempfile
 
     if not _enabled():
         return None
+    chosen = [p for p in PACKAGES if packages is None or p.split(".")[0] in packages]
     folder = tempfile.mkdtemp(prefix=FOLDER_PREFIX)
     path = os.path.join(folder, "socket")
     env = dict(os.environ, **{name: "1" for name in THREAD_VARIABLES})
@@ -568,7 +573,7 @@ def start_server(base: str, log_path: str):
         fcntl.flock(starting, fcntl.LOCK_EX)
         with open(log_path, "w", encoding="utf-8") as log:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "pipeline.workflow.warm", path, str(starting)],
+                [sys.executable, "-m", "pipeline.workflow.warm", path, str(starting), ",".join(chosen)],
                 env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=log, pass_fds=(starting,),
             )  # fmt: skip
     finally:
@@ -593,9 +598,10 @@ def stop_server(proc) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) not in (2, 3):
-        raise SystemExit("usage: python -m pipeline.workflow.warm SOCKET_PATH [STARTING_FD]")
-    serve(sys.argv[1], int(sys.argv[2]) if len(sys.argv) == 3 else None)
+    if len(sys.argv) not in (2, 3, 4):
+        raise SystemExit("usage: python -m pipeline.workflow.warm SOCKET_PATH [STARTING_FD [PACKAGE,...]]")
+    chosen = tuple(filter(None, sys.argv[3].split(","))) if len(sys.argv) == 4 else PACKAGES
+    serve(sys.argv[1], int(sys.argv[2]) if len(sys.argv) >= 3 else None, chosen)
     # the run waits for this process: skip tearing down the packages it imported (0.8 s)
     sys.stderr.flush()
     os._exit(0)
