@@ -184,7 +184,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 60),
-    work=Work(2.0, 0.55),  # 2.1 s at 0.3 MP, 8.8 s at 12 MP (one core, benchmarks/README.md)
+    work=Work(2.0, 0.55),  # 1.8 s at 0.3 MP, 6.5-8.8 s at 11 MP (benchmarks/README.md)
 )
 
 

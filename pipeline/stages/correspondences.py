@@ -173,7 +173,7 @@ STAGE = Stage(
     },
     outputs={"points": work("correspondences.json"), "metrics": metrics(), "rrd": recording()},
     memory=Memory(350, 30),
-    work=Work(0.05, 0.02),  # 0.06 s at 0.3 MP, 0.3 s at 12 MP (one core, benchmarks/README.md)
+    work=Work(0.05, 0.02),  # 0.06-0.08 s at 0.3 MP, 0.3 s at 11 MP (benchmarks/README.md)
 )
 
 

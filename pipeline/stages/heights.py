@@ -108,7 +108,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(300, 60),
-    work=Work(1.0, 0.28),  # 1.0-1.2 s at 0.3 MP, 4.3 s at 12 MP (one core, benchmarks/README.md)
+    work=Work(1.0, 0.28),  # 1.0 s at 0.3 MP, 3.9-4.3 s at 11 MP (benchmarks/README.md)
 )
 
 COLUMNS = ("object", "centroid_x_px", "centroid_y_px", "height_m", "support_px", "spread_m", "parallax_px_per_cm", "note")

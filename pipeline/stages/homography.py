@@ -57,7 +57,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 110),
-    work=Work(0.1, 0.27),  # 0.2 s at 0.3 MP, 3.2 s at 12 MP (one core, benchmarks/README.md)
+    work=Work(0.1, 0.27),  # 0.2 s at 0.3 MP, 1.2-3.2 s at 11 MP (benchmarks/README.md)
 )
 
 

@@ -39,7 +39,7 @@ STAGE = Stage(
     },
     outputs={"metrics": metrics(), "rrd": recording()},
     memory=Memory(300, 60),
-    work=Work(0.1, 0.05),  # 0.1 s at 0.3 MP, 0.7 s at 12 MP (one core, benchmarks/README.md)
+    work=Work(0.1, 0.05),  # 0.07 s at 0.3 MP, 0.5-0.7 s at 11 MP (benchmarks/README.md)
     # the frame sec3_3.mat's H maps to (objects.world), for the truth's cross-check of the frames
     params=lambda ctx: {"world_frame": ctx.section("objects").world},
 )

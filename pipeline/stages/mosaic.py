@@ -87,7 +87,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(500, 560),  # 5.9 GB measured for a 12 MP pair (benchmarks/rule_memory.py)
-    work=Work(0.5, 0.45),  # 0.3-1.1 s at 0.3 MP, 5.8 s at 12 MP (one core, benchmarks/README.md)
+    work=Work(0.5, 0.45),  # 0.3-0.9 s at 0.3 MP, 5.3-5.8 s at 11 MP (benchmarks/README.md)
 )
 
 

@@ -186,7 +186,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 110),
-    work=Work(1.0, 0.65),  # 1.1-1.3 s at 0.3 MP, 9.3 s at 12 MP (one core, benchmarks/README.md)
+    work=Work(1.0, 0.65),  # 1.0-1.1 s at 0.3 MP, 7.7-9.3 s at 11 MP (benchmarks/README.md)
     params=_board_params,
 )
 

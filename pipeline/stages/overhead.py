@@ -55,7 +55,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(400, 110),
-    work=Work(0.1, 0.015),  # 0.13 s at 0.3 MP, 0.3 s at 12 MP (one core, benchmarks/README.md)
+    work=Work(0.1, 0.015),  # 0.1 s at 0.3 MP, 0.3 s at 11 MP (benchmarks/README.md)
 )
 
 

@@ -110,7 +110,7 @@ STAGES = (
         scene_fields=("seed", "tile_size_m"),
         outputs={**_outputs(layout.RENDERED_FLOORE), "rrd": recording("scene.rrd")},
         memory=RENDER_MEMORY,
-        work=Work(0.0, 6.7, of_render=True),  # 8.2 s for the default 1.2 million samples (one core)
+        work=Work(0.0, 6.1, of_render=True),  # 7.5 s for the default 1.2 million samples (benchmarks/README.md)
     ),
     Stage(
         name="render_checks",
@@ -120,7 +120,7 @@ STAGES = (
         scene_fields=("seed", "tile_size_m"),
         outputs={**_outputs(layout.RENDERED_CHECKS), "rrd": recording("scene_checks.rrd")},
         memory=RENDER_MEMORY,
-        work=Work(0.0, 5.4, of_render=True),  # 6.6 s for the default 1.2 million samples (one core)
+        work=Work(0.0, 5.5, of_render=True),  # 6.8 s for the default 1.2 million samples (benchmarks/README.md)
     ),
     Stage(
         name="render_panorama",
@@ -130,7 +130,7 @@ STAGES = (
         scene_fields=("seed",),
         outputs={**_outputs(layout.RENDERED_PANORAMA), "rrd": recording("scene_panorama.rrd")},
         memory=RENDER_MEMORY,
-        work=Work(0.0, 3.8, of_render=True),  # 4.7 s for the default 1.2 million samples (one core)
+        work=Work(0.0, 3.0, of_render=True),  # 3.7 s for the default 1.2 million samples (benchmarks/README.md)
     ),
     Stage(
         name="render_worksheet",
@@ -141,7 +141,7 @@ STAGES = (
         scene_fields=("seed",),
         outputs={**_outputs(layout.RENDERED_WORKSHEET), "rrd": recording("scene.rrd")},
         memory=RENDER_MEMORY,
-        work=Work(0.0, 0.4, of_render=True),  # 1.45 s for its 3.7 million samples (one core)
+        work=Work(0.0, 0.33, of_render=True),  # 1.2 s for its 3.7 million samples (benchmarks/README.md)
     ),
 )
 

@@ -67,7 +67,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(300),
-    work=Work(1.4),  # 1.3-1.5 s: the PDF's formulas (one core, benchmarks/README.md)
+    work=Work(1.2),  # 1.0-1.3 s: the PDF's formulas (benchmarks/README.md)
 )
 
 

@@ -68,7 +68,7 @@ STAGE = Stage(
     inputs={"floor1": scene_file(layout.FLOOR1)},
     outputs={**{n: _warp(n) for n in NAMES}, "metrics": metrics(), "rrd": recording()},
     memory=Memory(350, 150),
-    work=Work(0.05, 0.07),  # 0.1 s at 0.3 MP, 0.9 s at 12 MP (one core, benchmarks/README.md)
+    work=Work(0.05, 0.07),  # 0.1 s at 0.3 MP, 0.8-0.9 s at 11 MP (benchmarks/README.md)
 )
 
 

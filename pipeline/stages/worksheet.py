@@ -136,7 +136,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(450, 150),
-    work=Work(0.6, 0.3),  # 0.9 s for the 0.9 MP worksheet (one core, benchmarks/README.md)
+    work=Work(0.3, 0.25),  # 0.5 s for the 0.9 MP worksheet (benchmarks/README.md)
 )
 
 
