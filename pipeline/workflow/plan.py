@@ -281,7 +281,9 @@ class Plan:
 
     def _chain_lengths(self) -> dict[tuple[str, str], float]:
         """:meth:`priority` of every job of the run, ``(stage, scene)`` -> seconds."""
-        jobs = [(st, name) for name, ctx in self.contexts.items() for st in self.stages.values() if st.applies_to(ctx.scene)]
+        jobs = [
+            (st, name) for name, ctx in self.contexts.items() for st in self.stages.values() if st.applies_to(ctx.scene)
+        ]
         producer = {
             p.format(scene=scene): (st.name, scene)
             for st, scene in jobs

@@ -105,7 +105,7 @@ IMPORT_VARIABLE_PREFIXES = (
 
 SOCKET_VARIABLE = "FLOORE_WARM_SOCKET"
 #: how long a job waits for a server that is still importing before it runs in its own process
-#: (the server was ready 2.4-6 s into a run on 2 cores)
+#: (on 2 cores the server was ready 1.5-6 s after it started)
 WAIT_S = 30.0
 STARTING_SUFFIX = ".starting"  # beside the socket: locked by the server until it is ready
 FOLDER_PREFIX = "floore-warm-"  # start_server's folder for the socket
@@ -402,11 +402,11 @@ def _fill_caches() -> None:
 
 
 def serve(path: str, starting_fd: int | None = None, packages: tuple[str, ...] = PACKAGES) -> None:
-    """Import ``packages`` (by default :data:`PACKAGES`), then listen on the Unix socket ``path`` and run each job sent to
-    it in a forked child, until SIGTERM or until the process that started this one is gone;
-    then finish the running children and remove the socket. ``starting_fd``: the locked file
-    beside the socket that tells jobs the server is starting (:func:`start_server`), closed,
-    and so unlocked, once the socket listens."""
+    """Import ``packages`` (by default :data:`PACKAGES`), then listen on the Unix socket ``path``
+    and run each job sent to it in a forked child, until SIGTERM or until the process that
+    started this one is gone; then finish the running children and remove the socket.
+    ``starting_fd``: the locked file beside the socket that tells jobs the server is starting
+    (:func:`start_server`), closed, and so unlocked, once the socket listens."""
     t0 = time.perf_counter()
     parent = os.getppid()
     started_env = dict(os.environ)
