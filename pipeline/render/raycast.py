@@ -56,23 +56,21 @@ class TexturedPlane:
     texture: Callable[[np.ndarray, np.ndarray], np.ndarray]
     extent: tuple[float, float, float, float] | None = None
 
-    def _frame(self):
-        return self._axes
-
     @cached_property
     def _axes(self):
+        """Origin, axes and normal ``u x v`` as float arrays, computed once (read, never written)."""
         o = np.asarray(self.origin, dtype=np.float64)
         u = np.asarray(self.u_axis, dtype=np.float64)
         v = np.asarray(self.v_axis, dtype=np.float64)
         return o, u, v, np.cross(u, v)
 
     def plane_coords(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        o, u, v, _ = self._frame()
+        o, u, v, _ = self._axes
         d = points - o
         return d @ u, d @ v
 
     def intersect(self, origins, dirs):
-        o, u, v, n = self._frame()
+        o, u, v, n = self._axes
         denom = dirs @ n
         if origins.ndim == 2 and origins.strides[0] == 0 and len(origins):
             # one origin for every ray (a camera's, broadcast): its distance to the plane once
@@ -108,7 +106,7 @@ class TexturedPlane:
         """The four corners of a bounded plane ``(4, 3)``; ``None`` for an infinite one."""
         if self.extent is None:
             return None
-        o, u, v, _ = self._frame()
+        o, u, v, _ = self._axes
         u0, u1, v0, v1 = self.extent
         return np.array([o + a * u + b * v for a in (u0, u1) for b in (v0, v1)])
 
@@ -239,7 +237,7 @@ def shadow_candidates(primitives, light_position, points: np.ndarray) -> list:
             # an unbounded plane lies between a point and the light only where they are on
             # opposite sides of it (a ray leaving the light's side crosses it beyond the light,
             # which shadows nothing)
-            o, _, _, n = prim._frame()
+            o, _, _, n = prim._axes
             out.append(((points - o) @ n) * float((L - o) @ n) <= 0)
             continue
         if c is None or np.any(c[:, 2] >= L[2] - 1e-3):
@@ -555,7 +553,7 @@ def _height_span(primitives) -> tuple[float, float] | None:
             continue
         if not isinstance(prim, TexturedPlane):
             return None
-        o, _, _, n = prim._frame()
+        o, _, _, n = prim._axes
         if abs(n[2]) < 1 - 1e-12:
             return None
         zs.append(o[2])
