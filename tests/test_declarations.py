@@ -86,15 +86,19 @@ def test_a_stage_module_imports_nothing_heavy_at_its_top():
     assert not bad, bad
 
 
+def _package(root, files: dict[str, str]) -> None:
+    """A ``pipeline`` package under ``root``: its files (relative to the package) and sources."""
+    for rel, text in files.items():
+        path = root / "pipeline" / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+
+
 def test_closure_follows_nested_and_package_imports(tmp_path):
-    pkg = tmp_path / "pipeline"
-    (pkg / "sub").mkdir(parents=True)
-    (pkg / "__init__.py").write_text("")
-    (pkg / "sub" / "__init__.py").write_text("")
-    (pkg / "a.py").write_text("def f():\n    from pipeline.sub import b\n")
-    (pkg / "sub" / "b.py").write_text("from . import c\nimport numpy\n")
-    (pkg / "sub" / "c.py").write_text("")
-    (pkg / "unused.py").write_text("")
+    _package(tmp_path, {
+        "__init__.py": "", "sub/__init__.py": "", "a.py": "def f():\n    from pipeline.sub import b\n",
+        "sub/b.py": "from . import c\nimport numpy\n", "sub/c.py": "", "unused.py": "",
+    })  # fmt: skip
     assert import_closure("pipeline.a", tmp_path) == [
         "pipeline/__init__.py",
         "pipeline/a.py",
@@ -107,15 +111,14 @@ def test_closure_follows_nested_and_package_imports(tmp_path):
 def test_external_imports_are_those_of_the_whole_closure(tmp_path):
     """What a module's closure imports from outside the package, top-level names only: nested
     and relative imports followed, modules outside the closure left out."""
-    pkg = tmp_path / "pipeline"
-    (pkg / "sub").mkdir(parents=True)
-    (pkg / "__init__.py").write_text("import json\n")
-    (pkg / "sub" / "__init__.py").write_text("")
-    (pkg / "a.py").write_text("def f():\n    from pipeline.sub import b\n    import cv2\n")
-    (pkg / "sub" / "b.py").write_text("from . import c\nfrom scipy.optimize import least_squares\n")
-    (pkg / "sub" / "c.py").write_text("import skimage.morphology as morph\n")
-    (pkg / "unused.py").write_text("import control\n")
-    assert external_imports("pipeline.a", tmp_path) == {"json", "cv2", "scipy", "skimage"}
+    _package(tmp_path, {
+        "__init__.py": "import json\n", "sub/__init__.py": "",
+        "a.py": "def f():\n    from pipeline.sub import b\n    import cv2\n",
+        "sub/b.py": "from . import c\nfrom scipy.optimize import least_squares\n",
+        "sub/c.py": "import skimage.morphology as morph\n", "unused.py": "import control\n",
+    })  # fmt: skip
+    closure = import_closure("pipeline.a", tmp_path)
+    assert external_imports(closure, tmp_path) == {"json", "cv2", "scipy", "skimage"}
 
 
 def test_the_runs_jobs_import_only_what_their_stages_need():

@@ -121,13 +121,13 @@ def import_closure(module: str, root: Path) -> list[str]:
     return sorted(files)
 
 
-def external_imports(module: str, root: Path) -> set[str]:
-    """The top-level names of what ``module``'s import closure imports from outside the package
-    (third-party packages and the standard library), read as the closure is."""
+def external_imports(files: list[str], root: Path) -> set[str]:
+    """The top-level names of what the package files ``files`` (relative to ``root``, POSIX, as
+    :func:`import_closure` gives them) import from outside the package: third-party packages
+    and the standard library."""
     names: set[str] = set()
-    for rel in import_closure(module, root):
-        path = Path(root, rel)
+    for rel in files:
         parts = list(Path(rel).with_suffix("").parts)
         name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-        names |= {n.split(".")[0] for n in _direct_imports(path.resolve(), name)}
+        names |= {n.split(".")[0] for n in _direct_imports(Path(root, rel).resolve(), name)}
     return {n for n in names if n and n != PACKAGE}

@@ -131,6 +131,7 @@ class Plan:
         self._checked: set[str] = set()  # folder scenes whose files were checked
         self._sizes: dict[str, tuple[int, int] | None] = {}
         self._chains: dict[tuple[str, str], float] | None = None  # (stage, scene) -> priority
+        self._closures: dict[str, list[str]] = {}  # module -> its import closure
 
     def image_size(self, path: str) -> tuple[int, int] | None:
         """A scene image's ``(width, height)`` from its header, read once per plan (the memory
@@ -241,14 +242,18 @@ class Plan:
         return [self.relative(self.basedir / f) for f in files]
 
     def _closure(self, module: str) -> list[str]:
-        return import_closure(module, self.basedir)
+        """``module``'s import closure, found once per plan (every rule's code inputs hold the
+        runner's, and the warm-start server's packages are read from them all)."""
+        if module not in self._closures:
+            self._closures[module] = import_closure(module, self.basedir)
+        return self._closures[module]
 
     def imported_packages(self) -> set[str]:
         """The top-level packages from outside ``pipeline`` that the code of this run's jobs
         imports (the runner's and the import closures of the stages with a scene): what the
         warm-start server needs to import for them."""
         modules = {RUNNER} | {st.module for st in self.stages.values() if self.scenes_of(st)}
-        return set().union(*(external_imports(m, self.basedir) for m in modules))
+        return external_imports(sorted(set().union(*(self._closure(m) for m in modules))), self.basedir)
 
     def _megapixels(self, stage: Stage, scene: str, of_render: bool) -> float:
         """What a job's memory and work scale with: the largest image among its inputs, or
