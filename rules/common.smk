@@ -57,19 +57,24 @@ onstart:
 WARM = []  # the warm-start server of this run, once it is started
 
 
-def stop_warm():
+def end_run():
+    # the run is over: stop the warm-start server, and let this process exit now rather than
+    # after the scheduler's last timer (pipeline/workflow/ending.py)
     if WARM:
         from pipeline.workflow.warm import stop_server
 
         stop_server(WARM.pop())
+    from pipeline.workflow.ending import cancel_schedule_timers
+
+    cancel_schedule_timers()
 
 
 onsuccess:
-    stop_warm()
+    end_run()
 
 
 onerror:
-    stop_warm()
+    end_run()
 
 NONE_MATCHES = "(?!x)x"
 

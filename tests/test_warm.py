@@ -218,6 +218,47 @@ def test_the_server_stops_when_the_run_that_started_it_is_gone(tmp_path):
     assert not os.path.exists(path)
 
 
+def test_a_stopped_server_without_jobs_ends_without_waiting_again(tmp_path):
+    # the run waits for the server to end: once SIGTERM has come and no child runs, the server
+    # must not enter its event wait again (each wait lasts up to half a second)
+    log = tmp_path / "warm.log"
+    sock = tmp_path / "socket"
+    script = textwrap.dedent(f"""
+        import selectors, signal, sys
+        sys.path.insert(0, {str(ROOT)!r})
+        stopped, waits_after = [], []
+        _signal = signal.signal
+        def signal_(num, handler):  # the server's SIGTERM handler, seen to have run
+            if num == signal.SIGTERM and callable(handler):
+                inner = handler
+                def handler(*a):
+                    stopped.append(True)
+                    inner(*a)
+            return _signal(num, handler)
+        signal.signal = signal_
+        class Selector(selectors.DefaultSelector):
+            def select(self, timeout=None):
+                if stopped:
+                    waits_after.append(timeout)
+                return super().select(timeout)
+        selectors.DefaultSelector = Selector
+        from pipeline.workflow import warm
+        warm.serve({str(sock)!r}, None, ("numpy",))
+        print("waits after the stop:", len(waits_after), flush=True)
+    """)
+    with open(log, "w") as err:
+        proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=err, text=True)
+        deadline = time.time() + 120
+        while not sock.exists() and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.05)
+        assert sock.exists(), log.read_text()
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=60)
+    assert "stopped after 0 jobs" in log.read_text()
+    assert out.strip() == "waits after the stop: 0"
+    assert not sock.exists()
+
+
 def test_a_job_that_would_import_another_copy_of_a_package_runs_in_its_own_process(server, probe_path, tmp_path):
     proc, path, log = server
     other = tmp_path / "other"

@@ -441,11 +441,13 @@ def serve(path: str, starting_fd: int | None = None, packages: tuple[str, ...] =
     children: dict[int, tuple[socket.socket, int, str, float]] = {}  # pid -> (connection, pidfd, job, start)
     served = 0
     try:
-        while listener.fileno() >= 0 or children:
+        while True:
             if listener.fileno() >= 0 and (stopping or os.getppid() != parent):
                 sel.unregister(listener)
                 listener.close()
                 os.unlink(path)
+            if listener.fileno() < 0 and not children:
+                break  # not one more wait in select: the run waits for this process to end
             for key, _ in sel.select(timeout=0.5):
                 try:
                     what, pid = key.data

@@ -1,0 +1,31 @@
+"""The end of a run: Snakemake's process exits as soon as its last job has ended.
+
+Snakemake's job scheduler starts a ``threading.Timer`` after each of its passes over the jobs,
+which wakes it again after the timespan of ``--max-jobs-per-timespan`` (1 s by default) to see
+whether the rate limit lets more jobs start. These timers are not daemon threads, so Python
+waits for the last of them before the process exits: up to a second after the last job, on
+every run. :func:`cancel_schedule_timers`, called once the run is over (``onsuccess``,
+``onerror``), cancels them; no pass of the scheduler is left to wake.
+"""
+
+from __future__ import annotations
+
+import threading
+
+__all__ = ["cancel_schedule_timers"]
+
+# the qualified name of the function Snakemake 9's timers call (JobScheduler._schedule_reevalutation,
+# spelled so); a Snakemake that names it otherwise has its timers left alone, and only waits
+_SCHEDULER_TIMER = "JobScheduler._schedule_reevalutation.<locals>."
+
+
+def cancel_schedule_timers() -> int:
+    """Cancel the pending timers of Snakemake's job scheduler in this process, and no other
+    thread; the number cancelled."""
+    cancelled = 0
+    for thread in threading.enumerate():
+        function = getattr(thread, "function", None) if isinstance(thread, threading.Timer) else None
+        if getattr(function, "__qualname__", "").startswith(_SCHEDULER_TIMER):
+            thread.cancel()
+            cancelled += 1
+    return cancelled
