@@ -13,6 +13,7 @@ from pipeline.workflow.ending import cancel_schedule_timers
 
 
 def test_the_schedulers_timers_are_cancelled_and_no_other_thread():
+    before = set(threading.enumerate())
     scheduler = SimpleNamespace(_open_jobs=threading.Semaphore(0))
     JobScheduler._schedule_reevalutation(scheduler, 60)  # the timer Snakemake starts after each pass
     JobScheduler._schedule_reevalutation(scheduler, 60)
@@ -20,7 +21,7 @@ def test_the_schedulers_timers_are_cancelled_and_no_other_thread():
     other = threading.Timer(60, fired.set)
     other.start()
     try:
-        ours = [t for t in threading.enumerate() if isinstance(t, threading.Timer) and t is not other]
+        ours = [t for t in set(threading.enumerate()) - before if t is not other]
         assert len(ours) == 2 and all(t.is_alive() for t in ours)
         assert cancel_schedule_timers() == 2
         for t in ours:
