@@ -25,5 +25,8 @@ for _stage in PLAN.stages.values():
             priority: _priority(_stage)
             conda:
                 "../envs/pipeline.yaml"
+            # a failed job also shows its ERROR line (or, without one, its log's end) where
+            # Snakemake reports the failure, not only in its log
             shell:
-                '"$FLOORE_PYTHON" -m pipeline.workflow.run {params.job:q} 2> {log:q}'
+                '"$FLOORE_PYTHON" -m pipeline.workflow.run {params.job:q} 2> {log:q} '
+                '|| {{ status=$?; grep "^ERROR " {log:q} >&2 || tail -n 5 {log:q} >&2; exit $status; }}'

@@ -391,6 +391,7 @@ def test_bad_input_fails_cleanly(good_scene, tmp_path, name, mutate, targets, fr
         lines = (tmp_path / "logs" / scene_name / f"{rule_log}.log").read_text().strip().splitlines()
         text = lines[-1]
         assert text.startswith(f"ERROR {rule_log}:"), text
+        assert text in proc.stderr, proc.stderr[-600:]  # shown where Snakemake reports the failure too
     for fragment in fragments:
         assert fragment in text, (fragment, text[-600:])
     for t in targets:
