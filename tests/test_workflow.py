@@ -351,6 +351,47 @@ def test_the_world_frame_from_the_board_needs_no_clicked_world_points(built, tmp
     assert near.any() and gap[near].max() < 0.03 and gap.max() < 0.15, (gap, near)
 
 
+def _board_world_scene(built, tmp_path, calibration=None, move_check_ext=False):
+    """The mini scene as a folder scene with objects.world: board, its objects stage run."""
+    flow, work, _ = built
+    folder = tmp_path / "board_world"
+    shutil.copytree(work / "results" / "mini" / "scene", folder, ignore=shutil.ignore_patterns("truth", "floor6_world.csv"))
+    if move_check_ext:  # the camera stepped forward and sideways before check_ext (2 %, 3 px)
+        img = io.read_image(folder / "check_ext.jpg")
+        moved = cv2.warpAffine(img, np.float32([[1.02, 0, -3], [0, 1.02, -2.5]]), (img.shape[1], img.shape[0]), borderMode=cv2.BORDER_REFLECT)
+        io.write_image(folder / "check_ext.jpg", moved)
+    cfg = {"scenes": {"mine": {"source": "folder", "path": str(folder), "tile_size_m": 0.31}}, "objects": {"world": "board"}}
+    if calibration:
+        cfg["calibration"] = calibration
+    proc = run_smk(flow, tmp_path, "results/mine/metrics/objects.json", configfile=write_config(tmp_path / "board.yaml", cfg), check=False)
+    return proc, tmp_path / "results" / "mine"
+
+
+def test_a_board_whose_squares_disagree_with_the_tiles_is_refused(built, tmp_path):
+    """objects.world: board with calibration.square_mm 25 for the rendered board's 30 mm: every
+    position would shrink by a sixth. The tiles, measured by the board, are 0.31 x 25 / 30 m
+    against the scene's 0.31 (the renderer's): refused, naming both sizes and the tolerance."""
+    proc, res = _board_world_scene(built, tmp_path, calibration={"square_mm": 25.0})
+    assert proc.returncode != 0
+    line = next(ln for ln in proc.stderr.splitlines() if ln.startswith("ERROR objects:"))
+    for fragment in ("check_ext.jpg", "calibration.square_mm", "tile_size_m is 0.31 m", "objects.tile_scale_tol"):
+        assert fragment in line, (fragment, line)
+    measured = float(re.search(r"tiles are ([0-9.]+) m", line).group(1))
+    assert abs(measured - 0.31 * 25 / 30) < 0.31 * 25 / 30 * 0.03
+    assert not (res / "deliverables" / "sec3_3.mat").exists() and not (res / "metrics" / "objects.json").exists()
+
+
+def test_a_check_ext_from_another_position_is_refused_as_the_board_frame(built, tmp_path):
+    """objects.world: board needs check_ext from floor6's camera position: taken after the
+    camera moved, its board lies where floor6 does not see the floor, and every position
+    would be off; refused (as the heights refuse it), naming the file and the key."""
+    proc, res = _board_world_scene(built, tmp_path, move_check_ext=True)
+    assert proc.returncode != 0
+    line = next(ln for ln in proc.stderr.splitlines() if ln.startswith("ERROR objects:"))
+    assert "check_ext.jpg" in line and "objects.max_position_shift_px" in line, line
+    assert not (res / "deliverables" / "sec3_3.mat").exists()
+
+
 def test_folder_scene_missing_files_are_listed(built, tmp_path):
     flow = built[0]
     folder = tmp_path / "empty_scene"

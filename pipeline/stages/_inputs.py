@@ -1,7 +1,9 @@
-"""Loading of the clicked-point tables shared by several stages (read, then validate)."""
+"""Loading of the clicked-point tables shared by several stages (read, then validate), and the
+check that check_ext was taken from floor6's camera position."""
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +15,8 @@ from pipeline.vision.correspondences import (
     check_pairs,
     check_point_set,
 )
+
+log = logging.getLogger("pipeline")
 
 
 def load_pairs(path: Path, shape1, shape2, cfg) -> tuple[np.ndarray, np.ndarray]:
@@ -51,3 +55,36 @@ def load_tile_corners(path: Path, shape, cfg) -> tuple[np.ndarray, np.ndarray]:
         bad = int(np.argmax(np.any(off, axis=1)))
         raise ValueError(f"{path}: line {bad + 2}: tile-corner indices i, j must be integers, got {ij[bad].tolist()}")
     return xy, np.round(ij).astype(int)
+
+
+def same_position(floor6_path, img6, ext_path, max_px: float, key: str) -> float | None:
+    """The RMS distance (px) of the homography between floor6 and check_ext (SIFT matches of
+    their floor) from the identity; refused above ``max_px`` (the setting ``key``), ``None``
+    (logged) where the views share too little texture to tell. check_ext's board places
+    floor6's camera (the heights) or floor6's floor (objects.world: board) only if both were
+    taken from one camera position."""
+    import numpy as np
+
+    from pipeline import io
+    from pipeline.errors import DegenerateGeometryError, InputFileError
+    from pipeline.vision.detection import score_floor_homography
+    from pipeline.vision.matching import MatchingError, match_plane
+
+    ext = io.read_image(ext_path)
+    if ext.shape != img6.shape:
+        raise InputFileError(f"{ext_path}: {ext.shape[1]} x {ext.shape[0]} px, but {floor6_path.name} is {img6.shape[1]} x {img6.shape[0]} px")
+    try:
+        H, _ = match_plane(img6, ext, detector="sift", ratio=0.8, contrast_threshold=0.01, max_pixels=1_000_000,
+                           method="usac_magsac", threshold_px=1.5, min_matches=30, min_inliers=20, section=key.split(".")[0])  # fmt: skip
+    except (MatchingError, DegenerateGeometryError) as e:
+        log.info("whether %s was taken from %s's position could not be checked: %s", ext_path.name, floor6_path.name, e)
+        return None
+    shift = score_floor_homography(H, np.eye(3), img6.shape)
+    if shift > max_px:
+        raise DegenerateGeometryError(
+            f"{ext_path}: the floor is {shift:.1f} px (RMS) away from where {floor6_path.name} shows it, more than "
+            f"{key} = {max_px:g}: check_ext was not taken from floor6's camera position, so its "
+            "board does not place floor6's camera or floor (the robot moved, or the camera was turned)"
+        )
+    log.info("%s taken from %s's position: the floor within %.2f px", ext_path.name, floor6_path.name, shift)
+    return shift

@@ -120,6 +120,7 @@ def run(job) -> None:
     from pipeline import io
     from pipeline.common.camera import px_scale
     from pipeline.errors import DegenerateGeometryError, InputFileError
+    from pipeline.stages._inputs import same_position
     from pipeline.vision.detection import label_pixels
     from pipeline.vision.heights import camera_height, estimate_heights, second_view_pose
     from pipeline.vision.object_figures import heights_figure
@@ -139,7 +140,7 @@ def run(job) -> None:
         )
     R6, t6 = np.asarray(cam["floor6_pose"]["R"]), np.asarray(cam["floor6_pose"]["t_m"])
     scale = px_scale(img6.shape[1])
-    shift = same_position(i.floor6, img6, i.ext, cfg.max_position_shift_px * scale)
+    shift = same_position(i.floor6, img6, i.ext, cfg.max_position_shift_px * scale, "heights.max_position_shift_px")
     pairs = io.read_csv_table(i.pairs, ("x1", "y1", "x2", "y2"))
     try:
         R7, t7, pose_rms = second_view_pose(pairs[:, :2], pairs[:, 2:], K, dist, R6, t6)
@@ -193,37 +194,6 @@ def run(job) -> None:
     io.write_image(o.figure, heights_figure(res, rows, truth_m))
     io.write_json(o.metrics, metrics)
     _record(job, res, rows)
-
-
-def same_position(floor6_path, img6, ext_path, max_px: float) -> float | None:
-    """The RMS distance (px) of the homography between floor6 and check_ext (SIFT matches of
-    their floor) from the identity; refused above ``max_px``, ``None`` (logged) where the views
-    share too little texture to tell."""
-    import numpy as np
-
-    from pipeline import io
-    from pipeline.errors import DegenerateGeometryError, InputFileError
-    from pipeline.vision.detection import score_floor_homography
-    from pipeline.vision.matching import MatchingError, match_plane
-
-    ext = io.read_image(ext_path)
-    if ext.shape != img6.shape:
-        raise InputFileError(f"{ext_path}: {ext.shape[1]} x {ext.shape[0]} px, but {floor6_path.name} is {img6.shape[1]} x {img6.shape[0]} px")
-    try:
-        H, _ = match_plane(img6, ext, detector="sift", ratio=0.8, contrast_threshold=0.01, max_pixels=1_000_000,
-                           method="usac_magsac", threshold_px=1.5, min_matches=30, min_inliers=20, section="heights")  # fmt: skip
-    except (MatchingError, DegenerateGeometryError) as e:
-        log.info("whether %s was taken from %s's position could not be checked: %s", ext_path.name, floor6_path.name, e)
-        return None
-    shift = score_floor_homography(H, np.eye(3), img6.shape)
-    if shift > max_px:
-        raise DegenerateGeometryError(
-            f"{ext_path}: the floor is {shift:.1f} px (RMS) away from where {floor6_path.name} shows it, more than "
-            f"heights.max_position_shift_px = {max_px:g}: check_ext was not taken from floor6's camera position, so its "
-            "board does not place floor6's camera (the robot moved, or the camera was turned)"
-        )
-    log.info("%s taken from %s's position: the floor within %.2f px", ext_path.name, floor6_path.name, shift)
-    return shift
 
 
 def score_heights(rows: list[dict], labels, truth: dict, masks: dict) -> dict:

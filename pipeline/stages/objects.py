@@ -116,11 +116,21 @@ class ObjectsConfig(Section):
     #: the similarity must put the board's corners within this RMS (m) of their board positions
     #: (the default world: 0.3 mm); farther, the lattice is not the floor the board lies on
     board_lattice_tol_m: float = Field(0.005, gt=0.0, le=1.0)
+    #: with ``world: board`` and a tile lattice, the tiles' size measured by the board's squares
+    #: (``calibration.square_mm``) must be the scene's ``tile_size_m`` within this fraction
+    #: (the default world: 0.03 %): farther, one of the two sizes is wrong, and every position
+    #: and height with it
+    tile_scale_tol: float = Field(0.03, gt=0.0, le=1.0)
+    #: with ``world: board``, check_ext must show the floor where floor6 does, within this RMS
+    #: (px at 640 wide), as for the heights (heights.max_position_shift_px): else its board does
+    #: not lie where floor6 sees the floor
+    max_position_shift_px: float = Field(1.5, gt=0.0, le=100.0)
 
     def detection_settings(self) -> dict:
         """The keyword arguments of :func:`pipeline.vision.detection.detect_objects`."""
         return self.model_dump(exclude={"refine", "max_output_pixels", "jpeg_quality", "parallax_step_m", "world",
-                                        "board_lattice", "board_lattice_tol_m"})  # fmt: skip
+                                        "board_lattice", "board_lattice_tol_m", "tile_scale_tol",
+                                        "max_position_shift_px"})  # fmt: skip
     max_output_pixels: MaxOutputPixels = 40_000_000
     jpeg_quality: JpegQuality = 95
 
@@ -155,7 +165,8 @@ STAGE = Stage(
     name="objects",
     run="pipeline.stages.objects:run",
     config={"objects": ObjectsConfig, "correspondences": CorrespondencesConfig},
-    # the tile grid of the top-down map
+    # the tile grid of the top-down map; with world: board, the size the board's squares measure
+    # the tiles at must be this one
     scene_fields=("tile_size_m",),
     inputs={
         "floor6": scene_file(layout.FLOOR6),
@@ -257,10 +268,11 @@ def world_from_board_truth(cal_truth: dict, truth: dict):
     return T
 
 
-def _board_on_lattice(img6, imgpts, worldpts, wfit, corr, tol_m: float):
+def _board_on_lattice(img6, imgpts, worldpts, wfit, corr, tol_m: float, tile_size_m: float, scale_tol: float, source: str):
     """``(estimate, method)``: floor6 -> board frame as floor6's tile lattice followed by the
     similarity that puts the board's corners where the board says, where floor6 has a lattice
-    and the similarity fits; otherwise the board corners' own fit (and why, logged)."""
+    and the similarity fits; otherwise the board corners' own fit (and why, logged). Refused
+    where the tiles, measured by the board, are not ``tile_size_m`` within ``scale_tol``."""
     from dataclasses import replace
 
     import numpy as np
@@ -284,7 +296,24 @@ def _board_on_lattice(img6, imgpts, worldpts, wfit, corr, tol_m: float):
     tile = float(np.sqrt(abs(np.linalg.det(S[:2, :2]))))
     log.info("world frame: floor6's tile lattice (%d and %d lines) placed by the board's corners (RMS %.4f m); tiles of %.4f m",
              *lat.n_lines, res, tile)  # fmt: skip
+    check_tile_scale(tile, tile_size_m, scale_tol, source)
     return replace(wfit, H=H, residuals_px=transfer_errors(H, imgpts, worldpts), method="board+tile lattice"), "board + tile lattice"
+
+
+def check_tile_scale(measured_m: float, tile_size_m: float, tol: float, source: str) -> None:
+    """Refuse a board whose squares and the scene's tiles disagree in size: ``measured_m``, the
+    tiles' size in the board's units (its squares of ``calibration.square_mm``), against the
+    scene's ``tile_size_m``. Either size may be the wrong one; both scale every position."""
+    from pipeline.errors import DegenerateGeometryError
+
+    off = measured_m / tile_size_m - 1.0
+    if abs(off) > tol:
+        raise DegenerateGeometryError(
+            f"{source}: measured by the board's squares (calibration.square_mm), floor6's tiles are {measured_m:.4f} m, "
+            f"but the scene's tile_size_m is {tile_size_m:g} m ({100 * off:+.1f} %, more than objects.tile_scale_tol = "
+            f"{100 * tol:g} %): one of the two sizes is wrong, and every position and height with it; measure the board's "
+            "squares and the tiles' pitch, and set calibration.square_mm and the scene's tile_size_m"
+        )
 
 
 def _fit(p1, p2, source, refine: bool):
@@ -342,13 +371,19 @@ def run(job) -> None:
     img6, img7, (p6, p7), world = load_views(i, job.config["correspondences"])
     imgpts, worldpts = world if world is not None else board_world_points(i.board, job.params["board"], img6.shape)
     world_source = str(i.world) if world is not None else f"the board's corners in {i.board}"
+    if world is None:  # the board's frame is floor6's floor only if check_ext was taken from floor6's position
+        from pipeline.common.camera import px_scale
+        from pipeline.stages._inputs import same_position
+
+        same_position(i.floor6, img6, i.board, cfg.max_position_shift_px * px_scale(img6.shape[1]), "objects.max_position_shift_px")
     est, pairs_stats = _floor_homography(i, img6, img7, p6, p7, job.config["correspondences"], cfg.refine)
     p6, p7 = pairs_stats.pop("points")
     log.info("floor homography floor6 -> floor7 from %d floor points, transfer RMS %.3f px", est.n_points, rms(est.residuals_px))
     wfit = _fit(imgpts, worldpts, world_source, cfg.refine)
     world_method = "clicks" if world is not None else "board corners"
     if world is None and cfg.board_lattice:
-        wfit, world_method = _board_on_lattice(img6, imgpts, worldpts, wfit, job.config["correspondences"], cfg.board_lattice_tol_m)
+        wfit, world_method = _board_on_lattice(img6, imgpts, worldpts, wfit, job.config["correspondences"], cfg.board_lattice_tol_m,
+                                               float(job.scene_fields.get("tile_size_m", 0.31)), cfg.tile_scale_tol, str(i.board))  # fmt: skip
     log.info("world frame from %s (%s): %d points, residual RMS %.4f m", world_source, world_method, wfit.n_points, rms(wfit.residuals_px))
     det = detect_objects(img6, img7, est.H, wfit.H, **cfg.detection_settings())
     log.info("%d blobs after clean-up, %d ghosts dropped, %d objects", len(det.raw_blobs), len(det.ghosts), len(det.blobs))
