@@ -673,3 +673,23 @@ def test_a_caption_reads_at_the_same_size_on_a_large_photograph():
     ink_a = (a[:band_a].max(axis=2) > 128).mean()
     ink_b = (b[:band_b].max(axis=2) > 128).mean()
     assert 0.6 < ink_b / ink_a < 1.6, (ink_a, ink_b)
+
+
+def test_a_caption_wider_than_the_image_is_broken_into_lines_that_fit():
+    """A long caption (a refused target's reason) is written on as many lines as it needs,
+    none running off the image, the band one line taller for each; a short one is unchanged."""
+    from pipeline.common.draw import caption
+
+    img = np.zeros((480, 640, 3), np.uint8)
+    text = "red_rectangle: refused, the target (20.1, 15.6) cm is 25.6 cm from the base, beyond the arm's reach of 24 cm"
+    out = caption(img, text)
+    band = int(np.any(out[:, 0] > 0, axis=1).sum())
+    width = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.65, 1)[0][0]
+    lines = -(-width // 620)  # at least this many lines of at most 620 px
+    assert band >= 35 + 26 * (lines - 1)
+    ink = out[:band].max(axis=2) > 128
+    assert not ink[:, -5:].any()  # no text reaches the right edge
+    rows = np.flatnonzero(ink.any(axis=1))
+    assert rows.max() - rows.min() > 26 * (lines - 1)  # text on more than one line
+    short = caption(img, "no objects detected")
+    assert int(np.any(short[:, 0] > 0, axis=1).sum()) == 35

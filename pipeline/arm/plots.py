@@ -42,5 +42,5 @@ def message_figure(title: str, text: str) -> np.ndarray:
     """A figure that says why a scenario has no response (a refused target)."""
     fig = _figure(figsize=(10, 2), dpi=100)
     fig.text(0.02, 0.6, title, fontsize=14)
-    fig.text(0.02, 0.3, text, fontsize=10)
+    fig.text(0.02, 0.45, text, fontsize=10, va="top", wrap=True)  # a long reason on several lines
     return _to_rgb(fig)

@@ -30,14 +30,34 @@ def draw_labelled_points(image: np.ndarray, pts: np.ndarray, labels: list[str], 
     return out
 
 
+def _caption_lines(text: str, width_px: int, scale: float, thickness: int) -> list[str]:
+    """``text`` broken at spaces into lines no wider than ``width_px`` (a word wider than that
+    stays on a line of its own)."""
+    lines: list[str] = []
+    for word in text.split(" "):
+        joined = f"{lines[-1]} {word}" if lines else word
+        if lines and cv2.getTextSize(joined, cv2.FONT_HERSHEY_SIMPLEX, scale, thickness)[0][0] <= width_px:
+            lines[-1] = joined
+        else:
+            lines.append(word)
+    return lines
+
+
 def caption(image: np.ndarray, text: str) -> np.ndarray:
     """``image`` with ``text`` written along its top edge on a dark band (sized for 640 px wide,
-    and grown with a wider image so that it reads at the same size)."""
+    and grown with a wider image so that it reads at the same size); a text wider than the
+    image is broken into lines, the band taller by one line each."""
     out = np.ascontiguousarray(image.copy())
     g = px_scale(out.shape[1])
-    cv2.rectangle(out, (0, 0), (out.shape[1], round(34 * g)), (30, 30, 30), -1)
-    cv2.putText(out, text, (round(10 * g), round(24 * g)), cv2.FONT_HERSHEY_SIMPLEX, 0.65 * g, (255, 255, 255),
-                max(1, round(g)), cv2.LINE_AA)  # fmt: skip
+    scale, thickness = 0.65 * g, max(1, round(g))
+    lines = [text]
+    if cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thickness)[0][0] > out.shape[1] - round(20 * g):
+        lines = _caption_lines(text, out.shape[1] - round(20 * g), scale, thickness)
+    step = round(26 * g)
+    cv2.rectangle(out, (0, 0), (out.shape[1], round(34 * g) + step * (len(lines) - 1)), (30, 30, 30), -1)
+    for k, line in enumerate(lines):
+        cv2.putText(out, line, (round(10 * g), round(24 * g) + step * k), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255),
+                    thickness, cv2.LINE_AA)  # fmt: skip
     return out
 
 
