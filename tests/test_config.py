@@ -39,6 +39,11 @@ def test_shipped_config_validates():
         ({"scenes": {"s": {"source": "tape"}}}, "scenes.s", "tag"),
         ({"scenes": {}}, "scenes", "at least 1"),
         ({"scenes": {"bad name": {"source": "synthetic"}}}, "scenes", "scene name"),
+        # the sheet's axes in the photograph: a direction, and two that are not one line
+        ({"worksheet": {"x_dir_px": [0, 0]}}, "worksheet.x_dir_px", "no direction"),
+        ({"worksheet": {"y_dir_px": [-1, 0.2]}}, "worksheet.y_dir_px", "at least 30 degrees apart"),
+        ({"worksheet": {"reference_circles_cm": [[1.0, 1.3]] * 2 + [[4.0 * k, 12.0] for k in range(7)]}},
+         "worksheet.reference_circles_cm", "at least 1 cm apart"),
         # a barrel this strong folds back inside the image at 200 px focal length: it has no inverse there
         ({"render": {"distortion": [-0.25, 0, 0, 0, 0], "focal_px": 200.0}}, "render.distortion", "cannot be inverted"),
     ],

@@ -10,6 +10,7 @@ seed's figures 7, 9 and 11) and ``paper_comparison.md`` (the seed's printed valu
 from __future__ import annotations
 
 import logging
+import math
 from typing import Literal
 
 from pydantic import Field, field_validator
@@ -93,6 +94,30 @@ class WorksheetConfig(Section):
     max_target_offset_cm: float = Field(2.0, gt=0.0, le=50.0)
     targets: tuple[TargetConfig, ...] = SEED_TARGETS
     jpeg_quality: JpegQuality = 95
+
+    @field_validator("reference_circles_cm")
+    @classmethod
+    def _distinct_circles(cls, refs):
+        # printed circles 1.6 cm across: two centres closer than 1 cm are one circle given twice
+        close = [(a, b) for k, a in enumerate(refs) for b in refs[k + 1 :] if math.dist(a, b) < 1.0]
+        if close:
+            raise ValueError(f"the nine ruler positions must be distinct circles, at least 1 cm apart; {close[0][0]} and {close[0][1]} are not")
+        return refs
+
+    @field_validator("x_dir_px", "y_dir_px")
+    @classmethod
+    def _a_direction(cls, d, info):
+        if math.hypot(*d) == 0.0:
+            raise ValueError(f"{list(d)} is no direction: give the image direction of the sheet's axis, such as [1, 0] for right")
+        other = info.data.get("x_dir_px") if info.field_name == "y_dir_px" else None
+        if other is not None and math.hypot(*other) > 0.0:
+            sin = abs(other[0] * d[1] - other[1] * d[0]) / (math.hypot(*other) * math.hypot(*d))
+            if sin < 0.5:
+                raise ValueError(
+                    f"{list(d)} lies {math.degrees(math.asin(min(sin, 1.0))):.0f} degrees from the line of x_dir_px {list(other)}: the sheet's "
+                    "x and y axes must be at least 30 degrees apart in the photograph (for the seed's webcam: [1, 0] and [0, -1])"
+                )
+        return d
 
     @field_validator("targets")
     @classmethod
