@@ -311,6 +311,13 @@ CASES = [
         "mosaic",
     ),
     (
+        "mosaic rotation model on shots of two sizes",
+        lambda folder, cfg: (_shrink(folder / "right.jpg"), cfg.setdefault("mosaic", {}).update(model="rotation")),
+        [f"{D}/pittsburgh_panorama.jpg"],
+        ["right.jpg", "mosaic.model: rotation", "one K for both shots"],
+        "mosaic",
+    ),
+    (
         "mosaic auto on a featureless pair",
         lambda folder, cfg: (
             _blank(folder / "left.jpg"),

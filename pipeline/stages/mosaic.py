@@ -125,6 +125,14 @@ def run(job) -> None:
     cfg: MosaicConfig = job.config["mosaic"]
     i = job.inputs
     left, right = io.read_image(i.left), io.read_image(i.right)
+    if cfg.model == "rotation" and left.shape[:2] != right.shape[:2]:
+        from pipeline.errors import InputFileError
+
+        raise InputFileError(
+            f"{i.right}: {right.shape[1]} x {right.shape[0]} px, but {i.left.name} is {left.shape[1]} x {left.shape[0]} px; "
+            "mosaic.model: rotation is one camera turned on the spot (one K for both shots): take both at one size, "
+            "or use mosaic.model: homography"
+        )
     H, stats, matches = pair_homography(cfg, job.config["correspondences"], i.clicks, left, right)
     log.info(
         "H right -> left from %s: %d matches, %d inliers, RMS %.3f px",
