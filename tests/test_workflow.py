@@ -404,6 +404,8 @@ def test_folder_scene_missing_files_are_listed(built, tmp_path):
     assert re.search(r"scene 'e': \d+ file\(s\) missing from [^\n]*empty_scene", text)
     for name in ("floor1.jpg", "floor7.jpg", "correspondences/floor6_world.csv", "check_ext.jpg", "left.jpg"):
         assert f"  {name}" in text, name
+    # a clicked file whose folder is missing too still says which setting replaces it
+    assert re.search(r"correspondences/floor2_floor3\.csv \(its folder [^\n]* does not exist; or set correspondences\.floor2_floor3: auto\)", text)
 
 
 def test_bad_correspondences_fail_the_stage_with_one_line_and_no_outputs(built, tmp_path):

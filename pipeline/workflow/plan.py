@@ -42,7 +42,7 @@ def _missing_hint(path: Path, folder: Path, instead: str | None = None) -> str:
     try:
         there = sorted(p.name for p in path.parent.iterdir())
     except OSError:
-        return f"{name} (its folder {path.parent} does not exist)"
+        return f"{name} (its folder {path.parent} does not exist" + (f"; or set {instead})" if instead else ")")
     same_case = [n for n in there if n.lower() == path.name.lower()]
     if same_case:
         return f"{name} (there is {same_case[0]}: file names are case-sensitive)"
