@@ -693,3 +693,23 @@ def test_a_caption_wider_than_the_image_is_broken_into_lines_that_fit():
     assert rows.max() - rows.min() > 26 * (lines - 1)  # text on more than one line
     short = caption(img, "no objects detected")
     assert int(np.any(short[:, 0] > 0, axis=1).sum()) == 35
+
+
+def test_a_views_roll_is_read_from_its_floor_horizon():
+    """floor_roll_deg of a camera rolled about its optical axis by r is r (the horizon turns with
+    the image): 0 upright, 90 turned a quarter, 180 upside down; None looking straight down."""
+    from pipeline.common.camera import PinholeCamera, homography_image_from_plane, intrinsics, look_at
+    from pipeline.vision.detection import floor_roll_deg
+
+    K = intrinsics(500.0, 500.0, 319.5, 239.5)
+    R, t = look_at((0.3, -0.2, 1.0), (0.5, 2.0, 0.0))
+    for roll in (0.0, 12.0, -35.0, 90.0, -90.0, 180.0):
+        a = np.radians(roll)
+        # turning the image by +roll (towards +x from +y) turns the camera's axes by -roll
+        Rz = np.array([[np.cos(a), np.sin(a), 0.0], [-np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+        cam = PinholeCamera(K=K, R=Rz @ R, t=Rz @ t, width=640, height=480)
+        got = floor_roll_deg(np.linalg.inv(homography_image_from_plane(cam)), (480, 640))
+        assert got is not None and abs((got - roll + 180.0) % 360.0 - 180.0) < 1e-6, (roll, got)
+    R, t = look_at((0.0, 0.0, 1.0), (0.0, 1e-7, 0.0), up=(0.0, 1.0, 0.0))  # straight down
+    cam = PinholeCamera(K=K, R=R, t=t, width=640, height=480)
+    assert floor_roll_deg(np.linalg.inv(homography_image_from_plane(cam)), (480, 640)) is None

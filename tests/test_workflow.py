@@ -351,11 +351,19 @@ def test_the_world_frame_from_the_board_needs_no_clicked_world_points(built, tmp
     assert near.any() and gap[near].max() < 0.03 and gap.max() < 0.15, (gap, near)
 
 
-def _board_world_scene(built, tmp_path, calibration=None, move_check_ext=False):
+def _board_world_scene(built, tmp_path, calibration=None, move_check_ext=False, turn=False):
     """The mini scene as a folder scene with objects.world: board, its objects stage run."""
     flow, work, _ = built
     folder = tmp_path / "board_world"
     shutil.copytree(work / "results" / "mini" / "scene", folder, ignore=shutil.ignore_patterns("truth", "floor6_world.csv"))
+    if turn:  # every view turned a quarter clockwise (a phone's photograph without its EXIF tag), the clicks with them
+        rows = io.read_image(folder / "floor6.jpg").shape[0]
+        for name in ("floor6.jpg", "floor7.jpg", "check_ext.jpg"):
+            io.write_image(folder / name, np.ascontiguousarray(np.rot90(io.read_image(folder / name), -1)))
+        csv = folder / "correspondences" / "floor6_floor7.csv"
+        xy = io.read_csv_table(csv, ("x1", "y1", "x2", "y2"))
+        turned = np.column_stack([rows - 1 - xy[:, 1], xy[:, 0], rows - 1 - xy[:, 3], xy[:, 2]])  # (x, y) -> (rows - 1 - y, x)
+        io.write_csv(csv, ("x1", "y1", "x2", "y2"), turned.tolist())
     if move_check_ext:  # the camera stepped forward and sideways before check_ext (2 %, 3 px)
         img = io.read_image(folder / "check_ext.jpg")
         moved = cv2.warpAffine(img, np.float32([[1.02, 0, -3], [0, 1.02, -2.5]]), (img.shape[1], img.shape[0]), borderMode=cv2.BORDER_REFLECT)
@@ -390,6 +398,23 @@ def test_a_check_ext_from_another_position_is_refused_as_the_board_frame(built, 
     line = next(ln for ln in proc.stderr.splitlines() if ln.startswith("ERROR objects:"))
     assert "check_ext.jpg" in line and "objects.max_position_shift_px" in line, line
     assert not (res / "deliverables" / "sec3_3.mat").exists()
+
+
+def test_views_turned_a_quarter_are_refused_by_the_floors_horizon(built, tmp_path):
+    """Every view turned 90 degrees clockwise: the objects' lowest image rows are then their
+    left sides, not where they meet the floor. The floor's horizon shows the turn (-90
+    degrees: the floor nearest the camera at the image's left), and the stage refuses,
+    naming floor6 and the key; upright, the same scene reads within 5 degrees of 0 (the log)."""
+    proc, res = _board_world_scene(built, tmp_path, turn=True)
+    assert proc.returncode != 0
+    line = next(ln for ln in proc.stderr.splitlines() if ln.startswith("ERROR objects:"))
+    assert "floor6.jpg" in line and "objects.max_roll_deg" in line and "at the image's left" in line, line
+    # the horizon from the board's corners alone, 30 px wide at 320 x 240: within 15 degrees
+    assert abs(float(re.search(r"turned (-?[0-9]+) degrees", line).group(1)) + 90.0) < 15.0, line
+    assert not (res / "deliverables" / "sec3_3.mat").exists()
+    log = (built[1] / "logs" / "mini" / "objects.log").read_text()
+    roll = float(re.search(r"floor6\.jpg is turned (-?[0-9.]+) degrees from upright", log).group(1))
+    assert abs(roll) < 5.0
 
 
 def test_folder_scene_missing_files_are_listed(built, tmp_path):

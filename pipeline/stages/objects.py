@@ -125,12 +125,16 @@ class ObjectsConfig(Section):
     #: (px at 640 wide), as for the heights (heights.max_position_shift_px): else its board does
     #: not lie where floor6 sees the floor
     max_position_shift_px: float = Field(1.5, gt=0.0, le=100.0)
+    #: floor6 may be turned from upright by at most this (degrees; read from the floor's horizon
+    #: in the world frame's homography): an object's contact, and the heights stage's base, are
+    #: its lowest image rows, which are the floor nearest the camera only in an upright view
+    max_roll_deg: float = Field(30.0, gt=0.0, le=180.0)
 
     def detection_settings(self) -> dict:
         """The keyword arguments of :func:`pipeline.vision.detection.detect_objects`."""
         return self.model_dump(exclude={"refine", "max_output_pixels", "jpeg_quality", "parallax_step_m", "world",
                                         "board_lattice", "board_lattice_tol_m", "tile_scale_tol",
-                                        "max_position_shift_px"})  # fmt: skip
+                                        "max_position_shift_px", "max_roll_deg"})  # fmt: skip
     max_output_pixels: MaxOutputPixels = 40_000_000
     jpeg_quality: JpegQuality = 95
 
@@ -300,6 +304,28 @@ def _board_on_lattice(img6, imgpts, worldpts, wfit, corr, tol_m: float, tile_siz
     return replace(wfit, H=H, residuals_px=transfer_errors(H, imgpts, worldpts), method="board+tile lattice"), "board + tile lattice"
 
 
+def check_upright(H_world_from_6, shape, max_roll_deg: float, floor6, world_source: str) -> float | None:
+    """floor6's roll from upright (:func:`pipeline.vision.detection.floor_roll_deg`), logged;
+    refused beyond ``max_roll_deg``."""
+    from pipeline.errors import DegenerateGeometryError
+    from pipeline.vision.detection import floor_roll_deg
+
+    roll = floor_roll_deg(H_world_from_6, shape)
+    if roll is None:
+        log.info("%s looks almost straight down: no side of it is nearest the camera", floor6.name)
+        return None
+    if abs(roll) > max_roll_deg:
+        side = "right" if 45 < roll < 135 else "left" if -135 < roll < -45 else "top" if abs(roll) >= 135 else "bottom"
+        raise DegenerateGeometryError(
+            f"{floor6}: the floor's horizon (from {world_source}) says this view is turned {roll:.0f} degrees from upright "
+            f"(the floor nearest the camera is at the image's {side}), more than objects.max_roll_deg = {max_roll_deg:g}: "
+            "an object's contact and base are taken at its lowest image rows, which is the floor nearest the camera only "
+            "in an upright view; turn floor6 and floor7 upright (or keep the EXIF orientation the camera wrote)"
+        )
+    log.info("%s is turned %.1f degrees from upright (the floor's horizon)", floor6.name, roll)
+    return roll
+
+
 def check_tile_scale(measured_m: float, tile_size_m: float, tol: float, source: str) -> None:
     """Refuse a board whose squares and the scene's tiles disagree in size: ``measured_m``, the
     tiles' size in the board's units (its squares of ``calibration.square_mm``), against the
@@ -385,6 +411,7 @@ def run(job) -> None:
         wfit, world_method = _board_on_lattice(img6, imgpts, worldpts, wfit, job.config["correspondences"], cfg.board_lattice_tol_m,
                                                float(job.scene_fields.get("tile_size_m", 0.31)), cfg.tile_scale_tol, str(i.board))  # fmt: skip
     log.info("world frame from %s (%s): %d points, residual RMS %.4f m", world_source, world_method, wfit.n_points, rms(wfit.residuals_px))
+    check_upright(wfit.H, img6.shape, cfg.max_roll_deg, i.floor6, world_source)
     det = detect_objects(img6, img7, est.H, wfit.H, **cfg.detection_settings())
     log.info("%d blobs after clean-up, %d ghosts dropped, %d objects", len(det.raw_blobs), len(det.ghosts), len(det.blobs))
 

@@ -706,6 +706,26 @@ def score_objects(blobs, lab, H_world, truth: dict, masks: dict) -> dict:
     }
 
 
+def floor_roll_deg(H_world_from_img: np.ndarray, shape) -> float | None:
+    """How far a view of the floor is turned from upright, in degrees in (-180, 180]: the angle
+    from the image's +y (down) to the direction in which the floor comes nearer the camera,
+    which is away from the floor's horizon (the image of the floor's line at infinity, the
+    line ``H[2] . (x, y, 1) = 0`` of ``H`` mapping image to floor). 0 for a camera held
+    upright, looking down and forward; positive turned towards +x (the floor nearest the
+    camera on the image's right). ``None`` where the horizon lies more than 50 image diagonals
+    from the image's centre (a view almost straight down, where no side is nearest).
+
+    The lowest image point of an object is where it meets the floor only for a roll near 0."""
+    h = np.asarray(H_world_from_img, dtype=np.float64)[2]
+    rows, cols = shape[:2]
+    grad = float(np.hypot(h[0], h[1]))
+    w_centre = h[0] * (cols - 1) / 2.0 + h[1] * (rows - 1) / 2.0 + h[2]
+    if grad == 0.0 or abs(w_centre) / grad > 50.0 * np.hypot(rows, cols):
+        return None
+    down = np.sign(w_centre) * h[:2] / grad  # |w| grows away from the horizon, towards the camera
+    return float(np.degrees(np.arctan2(down[0], down[1])))
+
+
 def score_floor_homography(H: np.ndarray, H_true: np.ndarray, shape, step: int = 16) -> float:
     """RMS transfer distance (px) of ``H`` from the true floor homography over a ``step``-pixel
     grid of the source image."""
