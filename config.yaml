@@ -127,6 +127,9 @@ objects:
   world: clicks            # or board: the world frame from check_ext.jpg's board (no floor6_world.csv needed)
   board_lattice: true      # with board: the floor's perspective from floor6's tile lattice, the frame from the board
   board_lattice_tol_m: 0.005   # the lattice must put the board's corners within this RMS of their places
+  tile_scale_tol: 0.03     # with board: the tiles, measured by the board's squares, within 3 % of the scene's tile_size_m
+  max_position_shift_px: 1.5   # with board: check_ext must show the floor where floor6 does (same camera position)
+  max_roll_deg: 30.0       # floor6 turned from upright by at most this (contacts are the lowest image rows)
   max_output_pixels: 40000000
   jpeg_quality: 95
 

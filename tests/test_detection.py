@@ -697,19 +697,31 @@ def test_a_caption_wider_than_the_image_is_broken_into_lines_that_fit():
 
 def test_a_views_roll_is_read_from_its_floor_horizon():
     """floor_roll_deg of a camera rolled about its optical axis by r is r (the horizon turns with
-    the image): 0 upright, 90 turned a quarter, 180 upside down; None looking straight down."""
-    from pipeline.common.camera import PinholeCamera, homography_image_from_plane, intrinsics, look_at
+    the image): 0 upright, 90 turned a quarter, 180 upside down, also for a camera held level
+    (the image's centre on the horizon) or with its principal point below the centre; None
+    looking straight down (mathematical identities of the pinhole model)."""
+    from pipeline.common.camera import PinholeCamera, homography_image_from_plane, intrinsics, look_at, project_points
     from pipeline.vision.detection import floor_roll_deg
 
-    K = intrinsics(500.0, 500.0, 319.5, 239.5)
-    R, t = look_at((0.3, -0.2, 1.0), (0.5, 2.0, 0.0))
-    for roll in (0.0, 12.0, -35.0, 90.0, -90.0, 180.0):
+    def roll_of(K, eye, target, roll, up=(0.0, 0.0, 1.0)):
+        R, t = look_at(eye, target, up=up)
         a = np.radians(roll)
         # turning the image by +roll (towards +x from +y) turns the camera's axes by -roll
         Rz = np.array([[np.cos(a), np.sin(a), 0.0], [-np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
         cam = PinholeCamera(K=K, R=Rz @ R, t=Rz @ t, width=640, height=480)
-        got = floor_roll_deg(np.linalg.inv(homography_image_from_plane(cam)), (480, 640))
-        assert got is not None and abs((got - roll + 180.0) % 360.0 - 180.0) < 1e-6, (roll, got)
-    R, t = look_at((0.0, 0.0, 1.0), (0.0, 1e-7, 0.0), up=(0.0, 1.0, 0.0))  # straight down
-    cam = PinholeCamera(K=K, R=R, t=t, width=640, height=480)
-    assert floor_roll_deg(np.linalg.inv(homography_image_from_plane(cam)), (480, 640)) is None
+        g = np.stack(np.meshgrid(np.linspace(-3, 3, 31), np.linspace(-3, 6, 46)), -1).reshape(-1, 2)
+        xy = project_points(cam, np.column_stack([g, np.zeros(len(g))]))
+        seen = np.all(np.isfinite(xy), axis=1) & (xy[:, 0] >= 0) & (xy[:, 0] < 640) & (xy[:, 1] >= 0) & (xy[:, 1] < 480)
+        assert seen.sum() > 20
+        return floor_roll_deg(np.linalg.inv(homography_image_from_plane(cam)), xy[seen], (480, 640))
+
+    K = intrinsics(500.0, 500.0, 319.5, 239.5)
+    low = intrinsics(500.0, 500.0, 319.5, 300.0)  # principal point 60 px below the centre
+    for K_, eye, target in ((K, (0.3, -0.2, 1.0), (0.5, 2.0, 0.0)),  # looking down and forward
+                            (K, (0.0, 0.0, 0.5), (0.0, 5.0, 0.5)),  # level: the horizon through the centre
+                            (low, (0.0, 0.0, 0.5), (0.0, 5.0, 0.5 - 5.0 * np.tan(np.radians(3.0))))):  # 3 degrees down
+        for roll in (0.0, 12.0, -35.0, 90.0, -90.0, 180.0):
+            got = roll_of(K_, eye, target, roll)
+            assert got is not None and abs((got - roll + 180.0) % 360.0 - 180.0) < 1e-6, (eye, target, roll, got)
+    # 2 degrees from straight down: the horizon 28 diagonals away, no side nearest
+    assert roll_of(K, (0.0, 0.0, 1.0), (0.0, np.tan(np.radians(2.0)), 0.0), 0.0) is None

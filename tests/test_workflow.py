@@ -351,7 +351,7 @@ def test_the_world_frame_from_the_board_needs_no_clicked_world_points(built, tmp
     assert near.any() and gap[near].max() < 0.03 and gap.max() < 0.15, (gap, near)
 
 
-def _board_world_scene(built, tmp_path, calibration=None, move_check_ext=False, turn=False):
+def _board_world_scene(built, tmp_path, calibration=None, move_check_ext=False, turn=False, tile_size_m=0.31):
     """The mini scene as a folder scene with objects.world: board, its objects stage run."""
     flow, work, _ = built
     folder = tmp_path / "board_world"
@@ -368,7 +368,8 @@ def _board_world_scene(built, tmp_path, calibration=None, move_check_ext=False, 
         img = io.read_image(folder / "check_ext.jpg")
         moved = cv2.warpAffine(img, np.float32([[1.02, 0, -3], [0, 1.02, -2.5]]), (img.shape[1], img.shape[0]), borderMode=cv2.BORDER_REFLECT)
         io.write_image(folder / "check_ext.jpg", moved)
-    cfg = {"scenes": {"mine": {"source": "folder", "path": str(folder), "tile_size_m": 0.31}}, "objects": {"world": "board"}}
+    scene = {"source": "folder", "path": str(folder)} | ({} if tile_size_m is None else {"tile_size_m": tile_size_m})
+    cfg = {"scenes": {"mine": scene}, "objects": {"world": "board"}}
     if calibration:
         cfg["calibration"] = calibration
     proc = run_smk(flow, tmp_path, "results/mine/metrics/objects.json", configfile=write_config(tmp_path / "board.yaml", cfg), check=False)
@@ -387,6 +388,13 @@ def test_a_board_whose_squares_disagree_with_the_tiles_is_refused(built, tmp_pat
     measured = float(re.search(r"tiles are ([0-9.]+) m", line).group(1))
     assert abs(measured - 0.31 * 25 / 30) < 0.31 * 25 / 30 * 0.03
     assert not (res / "deliverables" / "sec3_3.mat").exists() and not (res / "metrics" / "objects.json").exists()
+    # a folder scene that gives no tile_size_m has nothing to check the board against (the
+    # default 0.31 m says nothing of the user's floor): built, and the log says so
+    other = tmp_path / "no_tile_size"
+    other.mkdir()
+    proc, res = _board_world_scene(built, other, calibration={"square_mm": 25.0}, tile_size_m=None)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "gives no tile_size_m to check" in (other / "logs" / "mine" / "objects.log").read_text()
 
 
 def test_a_check_ext_from_another_position_is_refused_as_the_board_frame(built, tmp_path):

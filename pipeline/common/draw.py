@@ -46,7 +46,8 @@ def _caption_lines(text: str, width_px: int, scale: float, thickness: int) -> li
 def caption(image: np.ndarray, text: str) -> np.ndarray:
     """``image`` with ``text`` written along its top edge on a dark band (sized for 640 px wide,
     and grown with a wider image so that it reads at the same size); a text wider than the
-    image is broken into lines, the band taller by one line each."""
+    image less its margins (10 px each side at 640 wide) is broken into lines, the band taller
+    by one line each."""
     out = np.ascontiguousarray(image.copy())
     g = px_scale(out.shape[1])
     scale, thickness = 0.65 * g, max(1, round(g))

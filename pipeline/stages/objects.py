@@ -118,8 +118,8 @@ class ObjectsConfig(Section):
     board_lattice_tol_m: float = Field(0.005, gt=0.0, le=1.0)
     #: with ``world: board`` and a tile lattice, the tiles' size measured by the board's squares
     #: (``calibration.square_mm``) must be the scene's ``tile_size_m`` within this fraction
-    #: (the default world: 0.03 %): farther, one of the two sizes is wrong, and every position
-    #: and height with it
+    #: (the default world: 0.03 %), where the scene gives one (a rendered scene, or a folder
+    #: scene's entry): farther, one of the two is wrong
     tile_scale_tol: float = Field(0.03, gt=0.0, le=1.0)
     #: with ``world: board``, check_ext must show the floor where floor6 does, within this RMS
     #: (px at 640 wide), as for the heights (heights.max_position_shift_px): else its board does
@@ -154,11 +154,14 @@ def _when(cond, name: str):
 
 def _board_params(ctx) -> dict:
     """The board's description from the calibration section, for objects.world: board only (so
-    that other calibration settings do not rerun this stage)."""
+    that other calibration settings do not rerun this stage), and the tiles' size to check the
+    board's squares against: a rendered scene's, or a folder scene's where its entry gives
+    ``tile_size_m`` (the default 0.31 m is no evidence of the user's tiles)."""
     if not _world_is("board")(ctx):
         return {}
     cal = ctx.section("calibration").model_dump(mode="json")
-    return {"board": {k: cal[k] for k in BOARD_KEYS}}
+    given = ctx.synthetic or "tile_size_m" in ctx.scene.model_fields_set
+    return {"board": {k: cal[k] for k in BOARD_KEYS}, "check_tile_size_m": ctx.scene.tile_size_m if given else None}
 
 
 def _shown(name: str):
@@ -300,22 +303,29 @@ def _board_on_lattice(img6, imgpts, worldpts, wfit, corr, tol_m: float, tile_siz
     tile = float(np.sqrt(abs(np.linalg.det(S[:2, :2]))))
     log.info("world frame: floor6's tile lattice (%d and %d lines) placed by the board's corners (RMS %.4f m); tiles of %.4f m",
              *lat.n_lines, res, tile)  # fmt: skip
-    check_tile_scale(tile, tile_size_m, scale_tol, source)
+    if tile_size_m is None:
+        log.info("the scene gives no tile_size_m to check the board's squares (calibration.square_mm) against")
+    else:
+        check_tile_scale(tile, tile_size_m, scale_tol, source)
     return replace(wfit, H=H, residuals_px=transfer_errors(H, imgpts, worldpts), method="board+tile lattice"), "board + tile lattice"
 
 
-def check_upright(H_world_from_6, shape, max_roll_deg: float, floor6, world_source: str) -> float | None:
-    """floor6's roll from upright (:func:`pipeline.vision.detection.floor_roll_deg`), logged;
-    refused beyond ``max_roll_deg``."""
+#: the image's side nearest the camera, by the roll (sectors of 45 degrees from the bottom)
+_SIDES = ("bottom", "bottom right", "right", "top right", "top", "top left", "left", "bottom left")
+
+
+def check_upright(H_world_from_6, floor_xy, shape, max_roll_deg: float, floor6, world_source: str) -> float | None:
+    """floor6's roll from upright (:func:`pipeline.vision.detection.floor_roll_deg`, from the
+    world fit's homography and its floor points), logged; refused beyond ``max_roll_deg``."""
     from pipeline.errors import DegenerateGeometryError
     from pipeline.vision.detection import floor_roll_deg
 
-    roll = floor_roll_deg(H_world_from_6, shape)
+    roll = floor_roll_deg(H_world_from_6, floor_xy, shape)
     if roll is None:
-        log.info("%s looks almost straight down: no side of it is nearest the camera", floor6.name)
+        log.info("%s looks almost straight down: no side of it is much nearer the camera", floor6.name)
         return None
     if abs(roll) > max_roll_deg:
-        side = "right" if 45 < roll < 135 else "left" if -135 < roll < -45 else "top" if abs(roll) >= 135 else "bottom"
+        side = _SIDES[round((roll % 360.0) / 45.0) % 8]
         raise DegenerateGeometryError(
             f"{floor6}: the floor's horizon (from {world_source}) says this view is turned {roll:.0f} degrees from upright "
             f"(the floor nearest the camera is at the image's {side}), more than objects.max_roll_deg = {max_roll_deg:g}: "
@@ -329,7 +339,8 @@ def check_upright(H_world_from_6, shape, max_roll_deg: float, floor6, world_sour
 def check_tile_scale(measured_m: float, tile_size_m: float, tol: float, source: str) -> None:
     """Refuse a board whose squares and the scene's tiles disagree in size: ``measured_m``, the
     tiles' size in the board's units (its squares of ``calibration.square_mm``), against the
-    scene's ``tile_size_m``. Either size may be the wrong one; both scale every position."""
+    scene's ``tile_size_m``. Either may be the wrong one: ``square_mm`` scales every position
+    and height of the board frame, ``tile_size_m`` the overhead view."""
     from pipeline.errors import DegenerateGeometryError
 
     off = measured_m / tile_size_m - 1.0
@@ -337,8 +348,8 @@ def check_tile_scale(measured_m: float, tile_size_m: float, tol: float, source: 
         raise DegenerateGeometryError(
             f"{source}: measured by the board's squares (calibration.square_mm), floor6's tiles are {measured_m:.4f} m, "
             f"but the scene's tile_size_m is {tile_size_m:g} m ({100 * off:+.1f} %, more than objects.tile_scale_tol = "
-            f"{100 * tol:g} %): one of the two sizes is wrong, and every position and height with it; measure the board's "
-            "squares and the tiles' pitch, and set calibration.square_mm and the scene's tile_size_m"
+            f"{100 * tol:g} %): one of the two is wrong (a wrong square_mm scales every position and height, a wrong "
+            "tile_size_m the overhead view); measure the board's squares and the tiles' pitch, and set both"
         )
 
 
@@ -409,9 +420,9 @@ def run(job) -> None:
     world_method = "clicks" if world is not None else "board corners"
     if world is None and cfg.board_lattice:
         wfit, world_method = _board_on_lattice(img6, imgpts, worldpts, wfit, job.config["correspondences"], cfg.board_lattice_tol_m,
-                                               float(job.scene_fields.get("tile_size_m", 0.31)), cfg.tile_scale_tol, str(i.board))  # fmt: skip
+                                               job.params["check_tile_size_m"], cfg.tile_scale_tol, str(i.board))  # fmt: skip
     log.info("world frame from %s (%s): %d points, residual RMS %.4f m", world_source, world_method, wfit.n_points, rms(wfit.residuals_px))
-    check_upright(wfit.H, img6.shape, cfg.max_roll_deg, i.floor6, world_source)
+    check_upright(wfit.H, imgpts, img6.shape, cfg.max_roll_deg, i.floor6, world_source)
     det = detect_objects(img6, img7, est.H, wfit.H, **cfg.detection_settings())
     log.info("%d blobs after clean-up, %d ghosts dropped, %d objects", len(det.raw_blobs), len(det.ghosts), len(det.blobs))
 

@@ -706,23 +706,29 @@ def score_objects(blobs, lab, H_world, truth: dict, masks: dict) -> dict:
     }
 
 
-def floor_roll_deg(H_world_from_img: np.ndarray, shape) -> float | None:
+def floor_roll_deg(H_world_from_img: np.ndarray, floor_xy: np.ndarray, shape) -> float | None:
     """How far a view of the floor is turned from upright, in degrees in (-180, 180]: the angle
     from the image's +y (down) to the direction in which the floor comes nearer the camera,
     which is away from the floor's horizon (the image of the floor's line at infinity, the
     line ``H[2] . (x, y, 1) = 0`` of ``H`` mapping image to floor). 0 for a camera held
-    upright, looking down and forward; positive turned towards +x (the floor nearest the
-    camera on the image's right). ``None`` where the horizon lies more than 50 image diagonals
-    from the image's centre (a view almost straight down, where no side is nearest).
+    upright, looking down and forward or level; positive turned towards +x (the floor nearest
+    the camera on the image's right).
+
+    ``floor_xy`` (``(N, 2)``): image points known to be on the floor (the fit's own points),
+    which tell the floor's side of the horizon (the image's centre may lie beyond it, in a
+    level view). ``None`` where the horizon lies more than 5 image diagonals from them: a view
+    within a few degrees of straight down (5 diagonals is 7 degrees at a 640-px focal length
+    for 640 x 480), where no side of the image is much nearer the camera and the horizon's
+    direction is poorly determined.
 
     The lowest image point of an object is where it meets the floor only for a roll near 0."""
     h = np.asarray(H_world_from_img, dtype=np.float64)[2]
-    rows, cols = shape[:2]
     grad = float(np.hypot(h[0], h[1]))
-    w_centre = h[0] * (cols - 1) / 2.0 + h[1] * (rows - 1) / 2.0 + h[2]
-    if grad == 0.0 or abs(w_centre) / grad > 50.0 * np.hypot(rows, cols):
+    w = np.asarray(floor_xy, dtype=np.float64) @ h[:2] + h[2]
+    w_mid = float(np.median(w))
+    if grad == 0.0 or w_mid == 0.0 or abs(w_mid) / grad > 5.0 * float(np.hypot(*shape[:2])):
         return None
-    down = np.sign(w_centre) * h[:2] / grad  # |w| grows away from the horizon, towards the camera
+    down = np.sign(w_mid) * h[:2] / grad  # |w| grows away from the horizon, towards the camera
     return float(np.degrees(np.arctan2(down[0], down[1])))
 
 
