@@ -275,11 +275,12 @@ def world_from_board_truth(cal_truth: dict, truth: dict):
     return T
 
 
-def _board_on_lattice(img6, imgpts, worldpts, wfit, corr, tol_m: float, tile_size_m: float, scale_tol: float, source: str):
+def _board_on_lattice(img6, imgpts, worldpts, wfit, corr, tol_m: float, tile_size_m: float | None, scale_tol: float, source: str):
     """``(estimate, method)``: floor6 -> board frame as floor6's tile lattice followed by the
     similarity that puts the board's corners where the board says, where floor6 has a lattice
     and the similarity fits; otherwise the board corners' own fit (and why, logged). Refused
-    where the tiles, measured by the board, are not ``tile_size_m`` within ``scale_tol``."""
+    where the tiles, measured by the board, are not ``tile_size_m`` within ``scale_tol``
+    (``None``: the scene gives no tile size, nothing to check)."""
     from dataclasses import replace
 
     import numpy as np
