@@ -325,7 +325,7 @@ CASES = [
             cfg.setdefault("mosaic", {}).update(correspondences="auto"),
         ),
         [f"{D}/pittsburgh_panorama.jpg"],
-        ["0 SIFT matches", "mosaic.min_matches = 20"],
+        ["right.jpg onto", "left.jpg: 0 SIFT matches", "mosaic.min_matches = 20"],
         "mosaic",
     ),
     (

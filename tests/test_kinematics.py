@@ -67,3 +67,27 @@ def test_inner_hole_of_unequal_links():
 def test_bad_lengths_raise():
     with pytest.raises(ValueError, match="positive"):
         inverse_kinematics(1.0, 1.0, 0.0, 1.0)
+
+
+def test_a_target_not_found_or_out_of_reach_is_a_refused_row_and_logged(caplog):
+    """solve_targets: a target with no shape of its colour within the offset, and one beyond
+    the arm's reach (|(30, 1)| = 30.0 cm > L1 + L2 = 24 cm), each give a refused row with the
+    reason, and the log says so for both; a reachable one is solved."""
+    import logging
+    from types import SimpleNamespace
+
+    from pipeline.arm.targets import solve_targets
+    from pipeline.vision.worksheet import Shape
+
+    shapes = [Shape("red", "circle", (10.0, 10.0), 500, 0.95), Shape("green", "circle", (20.0, 20.0), 500, 0.95)]
+    sheet_cm = np.array([[10.0, 10.0], [30.0, 1.0]])
+    targets = [SimpleNamespace(name="near", color="red", kind="circle", ruler_cm=(10.5, 10.0)),
+               SimpleNamespace(name="absent", color="green", kind="circle", ruler_cm=(5.0, 5.0)),
+               SimpleNamespace(name="far", color="green", kind="circle", ruler_cm=(30.0, 1.0))]  # fmt: skip
+    with caplog.at_level(logging.INFO, logger="pipeline"):
+        rows = solve_targets(shapes, sheet_cm, targets, max_offset_cm=2.0, L1=12.0, L2=12.0, elbow="plus", rim_tol=0.5)
+    status = {r["target"]: r["status"] for r in rows}
+    assert status == {"near": "ok", "absent": "refused", "far": "refused"}
+    logged = caplog.text
+    for r in rows[1:]:
+        assert f"target {r['target']}: refused, {r['reason']}" in logged, logged

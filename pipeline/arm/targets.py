@@ -33,6 +33,7 @@ def solve_targets(shapes, sheet_cm, targets, *, max_offset_cm: float, L1: float,
         if not match:
             row.update(status="refused", reason=match.reason)
             rows.append(row)
+            log.info("target %s: refused, %s", t.name, match.reason)
             continue
         x, y = match.sheet_cm
         sol = inverse_kinematics(x, y, L1, L2, elbow=elbow, rim_tol=rim_tol)
@@ -49,7 +50,7 @@ def solve_targets(shapes, sheet_cm, targets, *, max_offset_cm: float, L1: float,
                 q=sol.q.tolist(),
             )
         rows.append(row)
-        log.info("target %s: %s", t.name, row["reason"] if row["status"] != "ok" else f"({x:.3f}, {y:.3f}) cm")
+        log.info("target %s: %s", t.name, f"refused, {row['reason']}" if row["status"] != "ok" else f"({x:.3f}, {y:.3f}) cm")
     return rows
 
 

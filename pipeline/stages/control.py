@@ -106,6 +106,11 @@ STAGE = Stage(
 )
 
 
+def _settles(t_s: float | None) -> str:
+    """A settling time for the log: ``0.414 s``, or ``never`` (outside the band at the end)."""
+    return "never (outside the band at the end)" if t_s is None else f"{t_s:.4g} s"
+
+
 def run(job) -> None:
     import numpy as np
 
@@ -159,8 +164,8 @@ def run(job) -> None:
         }
         x, y = axes["x"], axes["y"]
         log.info(
-            "%s: x settles %s s (overshoot %.2f%%), y settles %s s (overshoot %.2f%%)",
-            name, x["settling_time_s"], x["overshoot_pct"], y["settling_time_s"], y["overshoot_pct"],
+            "%s: x settles %s (overshoot %.2f%%), y settles %s (overshoot %.2f%%)",
+            name, _settles(x["settling_time_s"]), x["overshoot_pct"], _settles(y["settling_time_s"]), y["overshoot_pct"],
         )  # fmt: skip
         sim = res["sim"]
         xy = forward_kinematics(sim.q, p.L1, p.L2) * p.cm_per_unit

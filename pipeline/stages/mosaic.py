@@ -91,14 +91,16 @@ STAGE = Stage(
 )
 
 
-def pair_homography(cfg: MosaicConfig, corr: CorrespondencesConfig, clicks, left, right):
+def pair_homography(cfg: MosaicConfig, corr: CorrespondencesConfig, clicks, left, right, names: tuple[str, str] | None = None):
     """``H`` (right -> left), its fit statistics and the matched points ``(src, dst, inliers)``,
-    from the clicks file (``manual``) or from feature matches (``auto``)."""
+    from the clicks file (``manual``) or from feature matches (``auto``; a refusal names the
+    two photographs, ``names``: left's and right's)."""
     import numpy as np
 
     from pipeline.common.projective import rms
     from pipeline.errors import DegenerateGeometryError
     from pipeline.stages._inputs import load_pairs
+    from pipeline.vision.matching import MatchingError
     from pipeline.vision.mosaic import auto_homography, fit_model
 
     if cfg.correspondences == "manual":
@@ -109,11 +111,16 @@ def pair_homography(cfg: MosaicConfig, corr: CorrespondencesConfig, clicks, left
             raise DegenerateGeometryError(f"{clicks}: {err}") from None
         stats = {"n_matches": len(pl), "n_inliers": len(pl), "inlier_rms_px": rms(res)}
         return H, stats, (pr, pl, np.ones(len(pl), bool))
-    m = auto_homography(
-        right, left, ratio=cfg.ratio, threshold_px=cfg.ransac_threshold_px, method=cfg.robust_method,
-        min_matches=cfg.min_matches, min_inliers=cfg.min_inliers, refine=cfg.refine, model=cfg.model,
-        detector=cfg.detector,
-    )  # fmt: skip
+    try:
+        m = auto_homography(
+            right, left, ratio=cfg.ratio, threshold_px=cfg.ransac_threshold_px, method=cfg.robust_method,
+            min_matches=cfg.min_matches, min_inliers=cfg.min_inliers, refine=cfg.refine, model=cfg.model,
+            detector=cfg.detector,
+        )  # fmt: skip
+    except (MatchingError, DegenerateGeometryError) as err:
+        if names is None:
+            raise
+        raise type(err)(f"{names[1]} onto {names[0]}: {err}") from None
     stats = {"n_matches": int(len(m.pts_src)), "n_inliers": int(m.inliers.sum()), "inlier_rms_px": m.inlier_rms_px}
     return m.H, stats, (m.pts_src, m.pts_dst, m.inliers)
 
@@ -133,7 +140,7 @@ def run(job) -> None:
             "mosaic.model: rotation is one camera turned on the spot (one K for both shots): take both at one size, "
             "or use mosaic.model: homography"
         )
-    H, stats, matches = pair_homography(cfg, job.config["correspondences"], i.clicks, left, right)
+    H, stats, matches = pair_homography(cfg, job.config["correspondences"], i.clicks, left, right, (str(i.left), str(i.right)))
     log.info(
         "H right -> left from %s: %d matches, %d inliers, RMS %.3f px",
         cfg.correspondences, stats["n_matches"], stats["n_inliers"], stats["inlier_rms_px"],

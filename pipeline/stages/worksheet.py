@@ -90,7 +90,8 @@ class WorksheetConfig(Section):
     y_dir_px: Point2 = (0.0, -1.0)
     #: a reference circle further than this from the fitted homography stops the stage
     max_reference_residual_cm: float = Field(0.6, gt=0.0, le=10.0)
-    #: a target's detected shape must lie within this of its ruler position
+    #: a target's detected shape must lie within this of its ruler position; farther (or none of
+    #: its colour and kind), the target is refused in joint_angles.csv, with the reason, not an error
     max_target_offset_cm: float = Field(2.0, gt=0.0, le=50.0)
     targets: tuple[TargetConfig, ...] = SEED_TARGETS
     jpeg_quality: JpegQuality = 95
