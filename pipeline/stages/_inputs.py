@@ -57,15 +57,13 @@ def load_tile_corners(path: Path, shape, cfg) -> tuple[np.ndarray, np.ndarray]:
     return xy, np.round(ij).astype(int)
 
 
-def same_position(floor6_path, img6, ext_path, max_px: float, key: str) -> float | None:
+def same_position(floor6_path, img6, ext_path, max_px_640: float, key: str) -> float | None:
     """The RMS distance (px) of the homography between floor6 and check_ext (SIFT matches of
-    their floor) from the identity; refused above ``max_px`` (the setting ``key``), ``None``
-    (logged) where the views share too little texture to tell. check_ext's board places
-    floor6's camera (the heights) or floor6's floor (objects.world: board) only if both were
-    taken from one camera position."""
-    import numpy as np
-
-    from pipeline import io
+    their floor) from the identity; refused above ``max_px_640`` (the setting ``key``, stated
+    at 640 px wide and grown with floor6's width), ``None`` (logged) where the views share too
+    little texture to tell. check_ext's board places floor6's camera (the heights) or floor6's
+    floor (objects.world: board) only if both were taken from one camera position."""
+    from pipeline.common.camera import px_scale
     from pipeline.errors import DegenerateGeometryError, InputFileError
     from pipeline.vision.detection import score_floor_homography
     from pipeline.vision.matching import MatchingError, match_plane
@@ -80,6 +78,7 @@ def same_position(floor6_path, img6, ext_path, max_px: float, key: str) -> float
         log.info("whether %s was taken from %s's position could not be checked: %s", ext_path.name, floor6_path.name, e)
         return None
     shift = score_floor_homography(H, np.eye(3), img6.shape)
+    max_px = max_px_640 * px_scale(img6.shape[1])
     if shift > max_px:
         raise DegenerateGeometryError(
             f"{ext_path}: the floor is {shift:.1f} px (RMS) away from where {floor6_path.name} shows it, more than "

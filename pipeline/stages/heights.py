@@ -140,7 +140,7 @@ def run(job) -> None:
         )
     R6, t6 = np.asarray(cam["floor6_pose"]["R"]), np.asarray(cam["floor6_pose"]["t_m"])
     scale = px_scale(img6.shape[1])
-    shift = same_position(i.floor6, img6, i.ext, cfg.max_position_shift_px * scale, "heights.max_position_shift_px")
+    shift = same_position(i.floor6, img6, i.ext, cfg.max_position_shift_px, "heights.max_position_shift_px")
     pairs = io.read_csv_table(i.pairs, ("x1", "y1", "x2", "y2"))
     try:
         R7, t7, pose_rms = second_view_pose(pairs[:, :2], pairs[:, 2:], K, dist, R6, t6)

@@ -410,10 +410,9 @@ def run(job) -> None:
     imgpts, worldpts = world if world is not None else board_world_points(i.board, job.params["board"], img6.shape)
     world_source = str(i.world) if world is not None else f"the board's corners in {i.board}"
     if world is None:  # the board's frame is floor6's floor only if check_ext was taken from floor6's position
-        from pipeline.common.camera import px_scale
         from pipeline.stages._inputs import same_position
 
-        same_position(i.floor6, img6, i.board, cfg.max_position_shift_px * px_scale(img6.shape[1]), "objects.max_position_shift_px")
+        same_position(i.floor6, img6, i.board, cfg.max_position_shift_px, "objects.max_position_shift_px")
     est, pairs_stats = _floor_homography(i, img6, img7, p6, p7, job.config["correspondences"], cfg.refine)
     p6, p7 = pairs_stats.pop("points")
     log.info("floor homography floor6 -> floor7 from %d floor points, transfer RMS %.3f px", est.n_points, rms(est.residuals_px))
