@@ -10,6 +10,7 @@ sys.path.insert(0, str(BASE))
 
 from pipeline.errors import ConfigError, FolderBusyError, InputFileError
 from pipeline.workflow.configfiles import read_config
+from pipeline.workflow.ending import freeze_at_exit
 from pipeline.workflow.lock import hold_folder
 from pipeline.workflow.plan import Plan
 
@@ -37,6 +38,9 @@ def _load():
 
 CFG = _load()
 PLAN = Plan(CFG, BASE)
+# however the run ends (a no-op, a dry run, a failure), the process then exits without a last
+# garbage collection of Snakemake's objects (pipeline/workflow/ending.py)
+freeze_at_exit()
 
 
 onstart:

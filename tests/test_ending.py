@@ -1,15 +1,22 @@
 """The end of a run (pipeline/workflow/ending.py): Snakemake's scheduler timers are cancelled,
-and no other thread is touched. The timers are made by Snakemake's own scheduler code, so a
+and no other thread is touched; Snakemake's own process skips its last garbage collections. The timers are made by Snakemake's own scheduler code, so a
 Snakemake that changes them fails here rather than in every run's last second."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import threading
+from pathlib import Path
 from types import SimpleNamespace
 
+import pytest
 from snakemake.scheduling.job_scheduler import JobScheduler
 
 from pipeline.workflow.ending import cancel_schedule_timers
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_schedulers_timers_are_cancelled_and_no_other_thread():
@@ -32,3 +39,53 @@ def test_the_schedulers_timers_are_cancelled_and_no_other_thread():
         assert cancel_schedule_timers() == 0
     finally:
         other.cancel()
+
+
+# the last exit function to run reports whether the objects were frozen by then (exit
+# functions run last registered first, so this one, registered before, runs after ours)
+FREEZE_SNAKEFILE = """
+import atexit, gc
+atexit.register(lambda: print(f"frozen at exit: {gc.get_freeze_count() > 0}", flush=True))
+from pipeline.workflow.ending import freeze_at_exit
+freeze_at_exit()
+freeze_at_exit()
+
+rule all:
+    output: "done.txt"
+    shell: "echo done > {output}"
+"""
+
+
+@pytest.mark.parametrize("command", ["console script", "python -m"])
+def test_snakemakes_process_is_frozen_when_it_exits(tmp_path, command):
+    """A run, then its no-op rerun, each exit with Snakemake's objects frozen (either way of
+    starting Snakemake)."""
+    (tmp_path / "Snakefile").write_text(FREEZE_SNAKEFILE)
+    script = Path(sys.executable).with_name("snakemake")
+    if command == "console script" and not script.exists():
+        pytest.skip(f"no console script beside {sys.executable}")
+    cmd = [str(script)] if command == "console script" else [sys.executable, "-m", "snakemake"]
+    env = dict(os.environ, CI="1", PYTHONPATH=str(ROOT))
+    for _ in ("run", "no-op"):
+        done = subprocess.run([*cmd, "--cores", "1"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        assert "frozen at exit: True" in done.stdout
+        assert (tmp_path / "done.txt").read_text() == "done\n"
+
+
+def test_freezing_waits_for_the_exit_and_is_registered_once():
+    """Nothing is frozen while the process goes on (a program calling Snakemake's API keeps its
+    collections until it ends); gc.freeze is registered once, however often it is asked."""
+    code = (
+        "import atexit, gc\n"
+        "from pipeline.workflow import ending\n"
+        "ending.freeze_at_exit(); ending.freeze_at_exit()\n"
+        "print(gc.get_freeze_count(), atexit._ncallbacks())\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    frozen, callbacks = done.stdout.split()
+    assert frozen == "0"
+    base = subprocess.run([sys.executable, "-c", "import atexit, gc; from pipeline.workflow import ending; print(atexit._ncallbacks())"],
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True)  # fmt: skip
+    assert int(callbacks) == int(base.stdout) + 1

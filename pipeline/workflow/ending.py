@@ -6,13 +6,23 @@ whether the rate limit lets more jobs start. These timers are not daemon threads
 waits for the last of them before the process exits: up to a second after the last job, on
 every run. :func:`cancel_schedule_timers`, called once the run is over (``onsuccess``,
 ``onerror``), cancels them; no pass of the scheduler is left to wake.
+
+Then the interpreter's own end: before it exits, Python runs its garbage collector over every
+object still alive, and Snakemake's (the DAG, its jobs, their files) are many: 0.15-0.2 s of
+every run, a no-op rerun's included. :func:`freeze_at_exit`, called when the Snakefile is read,
+has the process freeze them when it exits (:func:`gc.freeze` as an exit function, which runs
+before those collections), so that the collections pass them over; the memory goes back to the
+system with the process. Files are closed by what opened them, not by the collector: Snakemake's
+log ends complete, as it does without.
 """
 
 from __future__ import annotations
 
+import atexit
+import gc
 import threading
 
-__all__ = ["cancel_schedule_timers"]
+__all__ = ["cancel_schedule_timers", "freeze_at_exit"]
 
 # the qualified name of the function Snakemake 9's timers call (JobScheduler._schedule_reevalutation,
 # spelled so); a Snakemake that names it otherwise has its timers left alone, and only waits
@@ -29,3 +39,14 @@ def cancel_schedule_timers() -> int:
             thread.cancel()
             cancelled += 1
     return cancelled
+
+
+_FREEZING: list[bool] = []  # whether freeze_at_exit has registered gc.freeze in this process
+
+
+def freeze_at_exit() -> None:
+    """Have this process freeze the objects alive when it exits, before the interpreter's last
+    garbage collections (an exit function; registered once however often this is called)."""
+    if not _FREEZING:
+        atexit.register(gc.freeze)
+        _FREEZING.append(True)
