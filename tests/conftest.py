@@ -78,7 +78,7 @@ def run_stage(stage: str, inputs: dict, outputs: dict, *, config: dict | None = 
     """Run one declared stage by hand through the rules' own entry point (its job built from
     the declaration); returns the finished process (check=True: a failure raises with its log)."""
     from pipeline.workflow.registry import stages
-    from pipeline.workflow.run import make_job
+    from pipeline.workflow.job import make_job
 
     job = make_job(stages()[stage], scene, inputs, outputs, config=config, **kw)
     cmd = [sys.executable, "-m", "pipeline.workflow.run", job]

@@ -221,7 +221,7 @@ def test_default_world_heights_csv_matches_the_metrics(default_world):
 
 def _run_failing(stage: str, inputs: dict, outputs: dict) -> subprocess.CompletedProcess:
     from pipeline.workflow.registry import stages
-    from pipeline.workflow.run import make_job
+    from pipeline.workflow.job import make_job
 
     job = make_job(stages()[stage], "t", inputs, outputs)
     proc = subprocess.run([sys.executable, "-m", "pipeline.workflow.run", job], capture_output=True, text=True,

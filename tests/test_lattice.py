@@ -176,7 +176,7 @@ def test_stage_without_a_lattice_names_the_photograph(tmp_path, rng):
     file, what was found and what to do instead, and writes nothing."""
     from pipeline import io
     from pipeline.workflow.registry import stages
-    from pipeline.workflow.run import make_job
+    from pipeline.workflow.job import make_job
 
     plain = np.clip(rng.normal(150, 3, (240, 320, 3)), 0, 255).astype(np.uint8)
     io.write_image(tmp_path / "floor2.jpg", plain)

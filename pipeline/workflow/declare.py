@@ -220,7 +220,7 @@ class Stage:
         The rule's name, the log's name (``logs/<scene>/<name>.log``) and the one-line
         failure's prefix.
     run : str
-        ``"module:function"`` called with the :class:`~pipeline.workflow.run.Job`.
+        ``"module:function"`` called with the :class:`~pipeline.workflow.job.Job`.
     config : dict
         Config sections the stage reads, name -> model; the first is its own. A section may be
         read by several stages (``arm``); every reader names the same model.

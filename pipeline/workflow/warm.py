@@ -329,10 +329,10 @@ def _child(req: dict, fds: list[int], conn: socket.socket, server_fds: list[int]
         sys.path[:] = req["path"]
         for name in [m for m in sys.modules if m == "pipeline" or m.startswith("pipeline.")]:
             del sys.modules[name]
-        from pipeline.workflow import run
+        from pipeline.workflow import job, run
 
         sys.argv = [run.__file__, *req["argv"]]
-        run.run_here(req["argv"])
+        job.run_here(req["argv"])
         code = 0
     except SystemExit as err:
         if err.code is None or isinstance(err.code, int):
