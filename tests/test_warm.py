@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 from pathlib import Path
@@ -386,3 +388,81 @@ def test_a_server_imports_only_the_packages_of_its_run(tmp_path, probe_path, mon
         assert json.loads(out.read_text())["ppid"] == proc.pid
     finally:
         warm.stop_server(proc)
+
+
+@pytest.fixture
+def short_tmp(tmp_path, monkeypatch):
+    """A temporary folder of a short path (a Unix socket's path has at most 107 bytes), where
+    start_server makes its folders (made after tmp_path, which stays where pytest keeps it)."""
+    parent = tempfile.mkdtemp(prefix="fw")
+    monkeypatch.setattr(tempfile, "tempdir", parent)
+    yield parent
+    shutil.rmtree(parent, ignore_errors=True)
+
+
+def _ready(proc, path: str, log: Path) -> None:
+    deadline = time.time() + 120
+    while not os.path.exists(path) and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert os.path.exists(path), f"the server never became ready: {log.read_text()}"
+
+
+def test_the_folder_of_a_killed_server_is_removed_by_the_next_start(short_tmp, tmp_path, probe_path, monkeypatch):
+    """A server killed with SIGKILL (a killed run) leaves its socket's folder; the next
+    start_server removes it, and not the folder of a server that lives, ready or starting, or
+    of a child that still runs a job after its server was killed."""
+    monkeypatch.delenv("FLOORE_WARM", raising=False)
+    killed = warm.start_server(str(ROOT), str(tmp_path / "killed.log"))
+    _ready(killed, os.environ[warm.SOCKET_VARIABLE], tmp_path / "killed.log")
+    killed.kill()
+    killed.wait()
+    lost = warm.start_server(str(ROOT), str(tmp_path / "lost.log"))  # killed while its child runs a job
+    lost_path = os.environ[warm.SOCKET_VARIABLE]
+    _ready(lost, lost_path, tmp_path / "lost.log")
+    out = tmp_path / "pid.txt"
+    cmd = [sys.executable, "-m", "pipeline.workflow.run", job("nap", out)]
+    client = subprocess.Popen(cmd, cwd=tmp_path, env=client_env(probe_path, lost_path), stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while not (out.exists() and out.read_text()) and time.time() < deadline:
+        time.sleep(0.02)
+    lost.kill()
+    lost.wait()
+    ready = warm.start_server(str(ROOT), str(tmp_path / "ready.log"))
+    _ready(ready, os.environ[warm.SOCKET_VARIABLE], tmp_path / "ready.log")
+    starting = warm.start_server(str(ROOT), str(tmp_path / "starting.log"))  # removes the killed one's folder
+    try:
+        assert not os.path.exists(killed.socket_folder)
+        for proc in (lost, ready, starting):
+            assert os.path.isdir(proc.socket_folder)
+        client.communicate(timeout=60)  # the lost server's child ends: its folder is abandoned now
+        assert warm.remove_abandoned_folders(short_tmp) == [lost.socket_folder]
+        assert os.path.isdir(ready.socket_folder) and os.path.isdir(starting.socket_folder)
+    finally:
+        for proc in (ready, starting):
+            warm.stop_server(proc)
+    assert os.listdir(short_tmp) == []
+
+
+def test_a_folder_without_its_lock_file_is_removed_only_once_it_is_old(short_tmp):
+    """A folder of the right name without the lock file that says whether its server lives (a
+    server of an older version, or one whose maker has not locked it yet) is left for
+    ABANDONED_AFTER_S, then removed; another user's folder, or a file, is never touched."""
+    folder = Path(short_tmp, warm.FOLDER_PREFIX + "old")
+    folder.mkdir()
+    (folder / "socket.packages").write_text("[]")
+    (Path(short_tmp) / (warm.FOLDER_PREFIX + "file")).write_text("not a folder")
+    kept = [warm.FOLDER_PREFIX + "file"]
+    theirs = Path(short_tmp, warm.FOLDER_PREFIX + "theirs")
+    theirs.mkdir()
+    try:
+        os.chown(theirs, os.getuid() + 1, -1)  # only where this user may (as root)
+        kept.append(theirs.name)
+    except PermissionError:
+        theirs.rmdir()
+    assert warm.remove_abandoned_folders(short_tmp) == []
+    past = time.time() - warm.ABANDONED_AFTER_S - 5
+    for f in (folder, theirs):
+        if f.exists():
+            os.utime(f, (past, past))
+    assert warm.remove_abandoned_folders(short_tmp) == [str(folder)]
+    assert sorted(os.listdir(short_tmp)) == sorted(kept)

@@ -46,7 +46,10 @@ server's import path; the job's other packages are compared). Each child draws N
 random state afresh, as a new process does.
 
 The server stops when Snakemake's run ends, or when the process that started it is gone,
-after its running children finish. Its log is ``logs/warm_start.log``.
+after its running children finish. Its log is ``logs/warm_start.log``. Its socket is in a
+folder of its own in the temporary folder, which it removes when it stops; where a run was
+killed with SIGKILL and the folder stayed, the next run's :func:`start_server` removes it
+(:func:`remove_abandoned_folders`).
 """
 
 from __future__ import annotations
@@ -60,7 +63,9 @@ import struct
 import sys
 import time
 
-__all__ = ["PACKAGES", "THREAD_VARIABLES", "WAIT_S", "run_warm", "serve", "start_server", "stop_server"]
+__all__ = [
+    "PACKAGES", "THREAD_VARIABLES", "WAIT_S", "remove_abandoned_folders", "run_warm", "serve", "start_server", "stop_server",
+]  # fmt: skip
 
 #: what the server imports: the third-party packages (and the modules of them) that the stages
 #: import. One left out costs only its import in the jobs that need it.
@@ -108,7 +113,11 @@ SOCKET_VARIABLE = "FLOORE_WARM_SOCKET"
 #: (on 2 cores the server was ready 1.5-6 s after it started)
 WAIT_S = 30.0
 STARTING_SUFFIX = ".starting"  # beside the socket: locked by the server until it is ready
+ALIVE_SUFFIX = ".alive"  # beside the socket: share-locked by the server (and its children) while they live
 FOLDER_PREFIX = "floore-warm-"  # start_server's folder for the socket
+#: a folder of start_server's without a lock that says whether its server lives is left alone
+#: for this long after it was made (its maker is about to lock it)
+ABANDONED_AFTER_S = 60.0
 _HEADER = struct.Struct("!Q")  # the request's length, sent with the job's three standard streams
 
 
@@ -492,7 +501,7 @@ def serve(path: str, starting_fd: int | None = None, packages: tuple[str, ...] =
             listener.close()
             if os.path.exists(path):
                 os.unlink(path)
-        for extra in (f"{path}.packages", path + STARTING_SUFFIX):
+        for extra in (f"{path}.packages", path + STARTING_SUFFIX, path + ALIVE_SUFFIX):
             if os.path.exists(extra):
                 os.unlink(extra)
         folder = os.path.dirname(path)
@@ -561,6 +570,7 @@ def start_server(base: str, log_path: str, packages=None):
     if not _enabled():
         return None
     chosen = [p for p in PACKAGES if packages is None or p.split(".")[0] in packages]
+    remove_abandoned_folders(tempfile.gettempdir())
     folder = tempfile.mkdtemp(prefix=FOLDER_PREFIX)
     path = os.path.join(folder, "socket")
     env = dict(os.environ, **{name: "1" for name in THREAD_VARIABLES})
@@ -569,20 +579,67 @@ def start_server(base: str, log_path: str, packages=None):
     import fcntl
 
     # the lock that tells jobs the server is starting: taken here, before any job can look, and
-    # held by the server alone once this process closes its descriptor
+    # held by the server alone once this process closes its descriptor; and the one that tells
+    # a later run that this folder is in use, held by the server and its children through the
+    # descriptor they inherit, until the last of them ends (remove_abandoned_folders)
     starting = os.open(path + STARTING_SUFFIX, os.O_WRONLY | os.O_CREAT, 0o600)
+    alive = os.open(path + ALIVE_SUFFIX, os.O_WRONLY | os.O_CREAT, 0o600)
     try:
+        fcntl.flock(alive, fcntl.LOCK_SH)
         fcntl.flock(starting, fcntl.LOCK_EX)
         with open(log_path, "w", encoding="utf-8") as log:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "pipeline.workflow.warm", path, str(starting), ",".join(chosen)],
-                env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=log, pass_fds=(starting,),
+                env=env, stdin=subprocess.DEVNULL, stdout=log, stderr=log, pass_fds=(starting, alive),
             )  # fmt: skip
     finally:
         os.close(starting)
+        os.close(alive)
     proc.socket_folder = folder
     os.environ[SOCKET_VARIABLE] = path
     return proc
+
+
+def remove_abandoned_folders(parent: str) -> list[str]:
+    """Remove the folders :func:`start_server` made under ``parent`` for this user whose server
+    and children are all gone: a run killed with SIGKILL (or a server killed so) leaves its
+    folder, which its server would have removed. A folder is abandoned when its lock of
+    :data:`ALIVE_SUFFIX` is held by no process, or, without that lock file, when it is older
+    than :data:`ABANDONED_AFTER_S` and no server holds it as starting. The folders removed."""
+    import fcntl
+    import shutil
+
+    removed = []
+    try:
+        names = sorted(n for n in os.listdir(parent) if n.startswith(FOLDER_PREFIX))
+    except OSError:
+        return removed
+    for name in names:
+        folder = os.path.join(parent, name)
+        try:
+            info = os.lstat(folder)
+        except OSError:
+            continue
+        if not os.path.isdir(folder) or os.path.islink(folder) or info.st_uid != os.getuid():
+            continue
+        path = os.path.join(folder, "socket")
+        try:
+            fd = os.open(path + ALIVE_SUFFIX, os.O_RDONLY)
+        except FileNotFoundError:
+            if time.time() - info.st_mtime < ABANDONED_AFTER_S or _starting(path):
+                continue
+        except OSError:
+            continue
+        else:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                continue  # held: its server, or a child of it, still lives
+            finally:
+                os.close(fd)
+        shutil.rmtree(folder, ignore_errors=True)
+        removed.append(folder)
+    return removed
 
 
 def stop_server(proc) -> None:
