@@ -725,3 +725,98 @@ def test_a_views_roll_is_read_from_its_floor_horizon():
             assert got is not None and abs((got - roll + 180.0) % 360.0 - 180.0) < 1e-6, (eye, target, roll, got)
     # 2 degrees from straight down: the horizon 28 diagonals away, no side nearest
     assert roll_of(K, (0.0, 0.0, 1.0), (0.0, np.tan(np.radians(2.0)), 0.0), 0.0) is None
+
+
+def _textured_pair(rng, gain, offset, outliers=0.2):
+    """A reference view (a smooth random texture, 3 channels) and the other view of the same
+    surface as a camera with another exposure would take it: ``(reference - offset) / gain``
+    per channel, with square patches of other values (objects, ghosts) covering about
+    ``outliers`` of it."""
+    small = rng.uniform(40, 215, size=(30, 40, 3))
+    ref = cv2.resize(small, (320, 240), interpolation=cv2.INTER_CUBIC)
+    ref = np.clip(ref + rng.normal(0, 1.0, ref.shape), 1, 254)
+    view = (ref - np.asarray(offset)) / np.asarray(gain)
+    covered = np.zeros(ref.shape[:2], bool)
+    while covered.mean() < outliers:
+        r, c = rng.integers(0, 220), rng.integers(0, 300)
+        view[r : r + 20, c : c + 20] = rng.uniform(0, 255, 3)
+        covered[r : r + 20, c : c + 20] = True
+    overlap = np.ones(ref.shape[:2], bool)
+    overlap[:, :15] = False  # the warp's edge
+    return np.clip(np.round(view), 0, 255).astype(np.uint8), np.round(ref).astype(np.uint8), overlap, covered
+
+
+@pytest.mark.parametrize("gain, offset", [((1.0, 1.0, 1.0), (0.0, 0.0, 0.0)), ((1.25, 1.2, 1.3), (3.0, -2.0, 0.0)), ((0.8, 0.9, 0.75), (0.0, 5.0, -4.0))])
+def test_the_exposure_fit_recovers_each_channels_gain_and_black_level(rng, gain, offset):
+    """The map that made the other view (a mathematical identity of the test's own making) is
+    found from the views alone, the patches that are not the surface left out."""
+    from pipeline.vision.detection import fit_exposure
+
+    view, ref, overlap, covered = _textured_pair(rng, gain, offset)
+    m = fit_exposure(view, ref, overlap)
+    assert np.allclose(m.gain, gain, atol=0.01), m.gain
+    assert np.allclose(m.offset, offset, atol=1.5), m.offset
+    surface = 1.0 - covered[overlap].mean()
+    assert surface - 0.05 < m.agreement < surface + 0.02  # the surface, and few of the patches
+    matched = m.apply(view)
+    on_surface = overlap & ~covered & np.all((view > 0) & (view < 255), axis=2)  # not clipped in the view
+    assert np.percentile(np.abs(matched.astype(int) - ref)[on_surface], 99) <= 3
+
+
+def test_the_exposure_map_applied_is_its_affine_map_rounded_and_clipped(rng):
+    from pipeline.vision.detection import ExposureMatch
+
+    image = rng.integers(0, 256, size=(50, 60, 3), dtype=np.uint8)
+    m = ExposureMatch(gain=(1.3, 0.7, 1.0), offset=(-10.0, 4.6, 0.0), agreement=0.9, samples=100)
+    expected = np.clip(np.round(image * np.array(m.gain) + np.array(m.offset)), 0, 255).astype(np.uint8)
+    assert np.array_equal(m.apply(image), expected)
+    assert np.array_equal(m.apply(image[..., 0]), expected[..., 0])
+    assert np.array_equal(ExposureMatch.identity(3).apply(image), image)
+
+
+@pytest.mark.parametrize(
+    "gain, agreement, key",
+    [((2.5, 2.4, 2.6), 0.8, "objects.max_exposure_ratio"), ((0.45, 0.5, 0.5), 0.8, "objects.max_exposure_ratio"),
+     ((1.1, 1.0, 1.0), 0.3, "objects.min_floor_agreement"), ((1.6, 0.6, 1.0), 0.8, None)],
+)  # fmt: skip
+def test_a_pair_too_unlike_in_exposure_or_floor_is_refused(gain, agreement, key):
+    from pipeline.errors import InputFileError
+    from pipeline.vision.detection import ExposureMatch, check_exposure
+
+    m = ExposureMatch(gain=gain, offset=(0.0, 0.0, 0.0), agreement=agreement, samples=1000)
+    if key is None:
+        check_exposure(m, 2.0, 0.5)
+        return
+    with pytest.raises(InputFileError, match=key.replace(".", r"\.")):
+        check_exposure(m, 2.0, 0.5)
+
+
+@pytest.mark.parametrize("gain", [0.8, 1.25])
+def test_a_second_photograph_of_another_exposure_finds_the_same_objects(seed0_640, gain):
+    """The default world's floor7 darkened or brightened (an automatic exposure's 20-25 %):
+    with its exposure matched every solid is found once, nothing else, each contact within the
+    640-px goal of 2 cm of its true footprint (the renderer's truth), and the map found is the
+    inverse of the change; with matching off, the difference reads the floor itself as
+    objects."""
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import detect_objects, score_objects
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    img7 = np.clip(np.round(imgs["floor7"].astype(float) * gain), 0, 255).astype(np.uint8)
+    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
+    H = estimate_homography(pairs[:, :2], pairs[:, 2:], refine=True).H
+    Hw = estimate_homography(world[:, :2], world[:, 2:], refine=True).H
+    masks = {f"floor6/{o}": m for o, m in scene.masks["floor6"].items()}
+    det = detect_objects(imgs["floor6"], img7, H, Hw, **ObjectsConfig().detection_settings())
+    assert np.allclose(det.exposure.gain, 1.0 / gain, rtol=0.02), det.exposure.gain
+    m = score_objects(det.blobs, det.labels, Hw, scene.truth, masks)
+    assert m["false_blobs"] == 0
+    for name, o in m["objects"].items():
+        assert o["n_entries"] == (1 if o["solid"] else 0), (name, o["n_entries"])
+        if o["solid"]:
+            assert o["contact_world_error_m"] < 0.02, (name, o["contact_world_error_m"])
+    plain = detect_objects(imgs["floor6"], img7, H, Hw, **ObjectsConfig(match_exposure=False).detection_settings())
+    assert plain.exposure is None
+    p = score_objects(plain.blobs, plain.labels, Hw, scene.truth, masks)
+    assert p["false_blobs"] > 0 or any(o["n_entries"] != (1 if o["solid"] else 0) for o in p["objects"].values())

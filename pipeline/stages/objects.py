@@ -101,6 +101,17 @@ class ObjectsConfig(Section):
     parallax_step_m: float = Field(0.005, gt=0.0, le=0.1)
     #: the two views must overlap on at least this fraction of floor6 under the homography
     min_overlap_fraction: float = Field(0.05, gt=0.0, le=1.0)
+    #: match floor7's exposure to floor6's before the difference: each channel's gain and
+    #: black level, fitted on the floor they share (objects and ghosts left out). A phone's
+    #: automatic exposure and white balance change a whole floor by 10-30 % between two shots,
+    #: which the threshold would read as one object or as many
+    match_exposure: bool = True
+    #: refuse a pair one of which is more than this many times as bright as the other on
+    #: their common floor (a channel's gain, either way): the light or the exposure changed
+    max_exposure_ratio: float = Field(2.0, ge=1.0, le=10.0)
+    #: refuse a pair whose exposure map fits under this share of their common floor's pixels
+    #: (0.78-0.80 on the default world, where the objects and their ghosts cover the rest)
+    min_floor_agreement: float = Field(0.5, gt=0.0, lt=1.0)
     #: the world frame of §3.3. ``clicks``: the tile frame of correspondences/floor6_world.csv
     #: (clicked floor points and their world coordinates); ``board``: the frame of the board
     #: lying on the floor in check_ext.jpg, taken from floor6's camera position, found by its
@@ -424,6 +435,10 @@ def run(job) -> None:
     log.info("world frame from %s (%s): %d points, residual RMS %.4f m", world_source, world_method, wfit.n_points, rms(wfit.residuals_px))
     check_upright(wfit.H, imgpts, img6.shape, cfg.max_roll_deg, i.floor6, world_source)
     det = detect_objects(img6, img7, est.H, wfit.H, **cfg.detection_settings())
+    if det.exposure is not None:
+        e = det.exposure
+        log.info("floor7's exposure matched to floor6's: gain %s, offset %s (8-bit) per channel, fitting %.0f%% of %d floor pixels",
+                 " ".join(f"{g:.3f}" for g in e.gain), " ".join(f"{b:+.1f}" for b in e.offset), 100 * e.agreement, e.samples)  # fmt: skip
     log.info("%d blobs after clean-up, %d ghosts dropped, %d objects", len(det.raw_blobs), len(det.ghosts), len(det.blobs))
 
     truth = io.read_json(i.truth) if i.truth else None
@@ -434,6 +449,9 @@ def run(job) -> None:
         "residual_rms_px": rms(est.residuals_px),
         "H_7_from_6": est.H,
         "overlap_pct": 100.0 * float(det.overlap.mean()),
+        "exposure_gain": list(det.exposure.gain) if det.exposure else None,
+        "exposure_offset": list(det.exposure.offset) if det.exposure else None,
+        "exposure_agreement": det.exposure.agreement if det.exposure else None,
         "world_fit_residual_rms_m": rms(wfit.residuals_px),
         "world_fit_method": world_method,
         "n_blobs": len(det.raw_blobs),

@@ -38,7 +38,7 @@ from skimage.morphology import disk, remove_small_objects
 
 from pipeline.common.camera import pixel_scaling, px_scale, working_size
 from pipeline.common.projective import apply_homography, rms
-from pipeline.errors import DegenerateGeometryError
+from pipeline.errors import DegenerateGeometryError, InputFileError
 from pipeline.vision.warp import Canvas, shrink_to_width, warp_to_canvas, zero_outside
 
 
@@ -429,6 +429,109 @@ def footprint_center(kind: str, footprint) -> np.ndarray:
     return np.array([(x0 + x1) / 2, (y0 + y1) / 2])
 
 
+@dataclass(frozen=True)
+class ExposureMatch:
+    """Per channel, the affine map ``gain * v + offset`` that takes one view's 8-bit values onto
+    another's on the floor they share (:func:`fit_exposure`), and the share of the sampled
+    floor pixels it fits (the rest: objects, their ghosts, highlights)."""
+
+    gain: tuple[float, ...]
+    offset: tuple[float, ...]
+    agreement: float
+    samples: int
+
+    @classmethod
+    def identity(cls, channels: int) -> ExposureMatch:
+        return cls((1.0,) * channels, (0.0,) * channels, 1.0, 0)
+
+    def apply(self, image: np.ndarray) -> np.ndarray:
+        """``image`` (uint8, ``(rows, cols[, channels])``) mapped, rounded and clipped to 0-255."""
+        v = np.arange(256, dtype=np.float64)
+        luts = [np.clip(np.round(g * v + b), 0, 255).astype(np.uint8) for g, b in zip(self.gain, self.offset)]
+        if image.ndim == 2:
+            return cv2.LUT(image, luts[0])
+        return cv2.merge([cv2.LUT(plane, lut) for plane, lut in zip(cv2.split(image), luts)])
+
+    @property
+    def ratio(self) -> float:
+        """How many times as bright the reference is as the matched view (the mean gain)."""
+        return float(np.mean(self.gain))
+
+
+def fit_exposure(
+    view: np.ndarray, reference: np.ndarray, overlap: np.ndarray, *, max_samples: int = 20_000, iterations: int = 5
+) -> ExposureMatch:
+    """The per-channel affine map that takes ``view`` onto ``reference`` (both uint8, one shape,
+    ``view`` already warped into ``reference``'s frame) where they overlap.
+
+    Two photographs of one floor differ by more than its objects: a camera's automatic exposure
+    and white balance change between shots, by 10-30 % for a phone, and so does every floor
+    pixel of the difference. A floor pixel is the same surface in both views, so its values
+    are related by each channel's gain and black level. The map is fitted by least squares on
+    up to ``max_samples`` pixels spread over the overlap (away from its edge, where the warp
+    blends in the outside, and not clipped at 0 or 255 in either view), then refitted
+    ``iterations`` times on the pixels within 3 robust standard deviations (1.4826 x the
+    median absolute residual, at least 2 levels) in every channel: objects, their ghosts and
+    highlights are not the same surface and are left out. The start is robust too: each
+    channel's gain is the ratio of the two views' interquartile ranges, its offset the one
+    that maps the medians.
+    """
+    channels = 1 if view.ndim == 2 else view.shape[2]
+    inner = cv2.erode(overlap.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    idx = np.flatnonzero(inner)
+    if len(idx) > max_samples:
+        idx = idx[np.linspace(0, len(idx) - 1, max_samples).astype(np.int64)]
+    x = view.reshape(-1, channels)[idx].astype(np.float64)
+    y = reference.reshape(-1, channels)[idx].astype(np.float64)
+    keep = np.all((x > 0) & (x < 255) & (y > 0) & (y < 255), axis=1)
+    x, y = x[keep], y[keep]
+    if len(x) < 100:
+        return ExposureMatch.identity(channels)
+    q = np.percentile(x, [25, 50, 75], axis=0), np.percentile(y, [25, 50, 75], axis=0)
+    gain = np.where(q[0][2] - q[0][0] > 1.0, (q[1][2] - q[1][0]) / np.maximum(q[0][2] - q[0][0], 1.0), 1.0)
+    offset = q[1][1] - gain * q[0][1]
+    inliers = np.ones(len(x), bool)
+    for _ in range(iterations):
+        r = y - (gain * x + offset)
+        sigma = np.maximum(1.4826 * np.median(np.abs(r[inliers]), axis=0), 2.0)
+        inliers = np.all(np.abs(r) < 3.0 * sigma, axis=1)
+        if inliers.sum() < 100:
+            break
+        xi, yi = x[inliers], y[inliers]
+        mx, my = xi.mean(axis=0), yi.mean(axis=0)
+        var = ((xi - mx) ** 2).mean(axis=0)
+        cov = ((xi - mx) * (yi - my)).mean(axis=0)
+        gain = np.where(var > 1e-6, cov / np.maximum(var, 1e-6), 1.0)
+        offset = my - gain * mx
+    r = y - (gain * x + offset)
+    sigma = np.maximum(1.4826 * np.median(np.abs(r[inliers]), axis=0), 2.0)
+    agreement = float(np.all(np.abs(r) < 3.0 * sigma, axis=1).mean())
+    return ExposureMatch(tuple(float(g) for g in gain), tuple(float(b) for b in offset), agreement, len(x))
+
+
+def check_exposure(match: ExposureMatch, max_ratio: float, min_agreement: float) -> None:
+    """Refuse an exposure match that says the difference cannot work: a channel's gain beyond
+    ``max_ratio`` (either way: one view that much brighter or darker than the other, the light
+    changed or the camera's exposure did), or a map that fits under ``min_agreement`` of the
+    common floor's pixels (the two views do not show one floor under the homography, or the
+    light changed across it)."""
+    worst = max(max(g, 1.0 / g) if g > 0 else np.inf for g in match.gain)
+    if worst > max_ratio:
+        gains = ", ".join(f"{g:.2f}" for g in match.gain)
+        raise InputFileError(
+            f"floor6 is {match.ratio:.2f} times as bright as floor7 on the floor they share (per channel "
+            f"{gains}), beyond objects.max_exposure_ratio {max_ratio:g}: the light or the camera's exposure "
+            "changed between the two photographs; take them with the exposure locked and the same light"
+        )
+    if match.agreement < min_agreement:
+        raise InputFileError(
+            f"floor7 warped into floor6 matches it on {100 * match.agreement:.0f}% of the floor they share "
+            f"(objects.min_floor_agreement {100 * min_agreement:g}%), after matching their exposure: the floor "
+            "homography does not map floor7's floor onto floor6's (check the floor6/floor7 points), or the "
+            "light changed across the floor between the two photographs"
+        )
+
+
 def require_overlap(overlap: np.ndarray, min_fraction: float) -> None:
     frac = float(overlap.mean())
     if frac < min_fraction:
@@ -464,6 +567,9 @@ class ObjectDetection:
     ghosts: list = dataclasses.field(default_factory=list)
     #: working pixels per input pixel of ``raw_blobs`` and ``raw_labels`` (:func:`detect_objects`)
     work_scale: float = 1.0
+    #: the map that matched floor7's exposure to floor6's (``warp_7_to_6`` and ``diff`` are after
+    #: it); ``None`` where it was not asked for
+    exposure: ExposureMatch | None = None
 
 
 def object_entries(
@@ -589,6 +695,8 @@ def detect_objects(
     H67 = np.linalg.inv(H_7_from_6)
     warp_6_to_7, _ = warp_into(img6, H_7_from_6, img7.shape)
     warp_7_to_6, overlap = warp_into(img7, H67, img6.shape)
+    if work.exposure is not None:  # the working views' map, which is one of 8-bit values
+        warp_7_to_6 = zero_outside(work.exposure.apply(warp_7_to_6), overlap)
     diff = zero_outside(cv2.absdiff(warp_7_to_6, img6), overlap)  # detect_non_planar_objects(img7, img6, H67), without a second warp
     contacts = np.array([b.contact for b in blobs]).reshape(-1, 2)
     return ObjectDetection(
@@ -596,6 +704,7 @@ def detect_objects(
         stats_matrix(blobs, H_world_from_6), contacts,
         apply_homography(H_world_from_6, contacts) if len(blobs) else np.zeros((0, 2)),
         raw_blobs=work.raw_blobs, raw_labels=work.raw_labels, groups=work.groups, ghosts=work.ghosts, work_scale=sx,
+        exposure=work.exposure,
     )  # fmt: skip
 
 
@@ -617,6 +726,9 @@ def detect_objects_at(
     contact_colour_tol: float,
     contact_max_extend_px: int,
     min_overlap_fraction: float,
+    match_exposure: bool = True,
+    max_exposure_ratio: float = 2.0,
+    min_floor_agreement: float = 0.5,
     min_seed_px: int = 20,
     min_chroma: float = 15.0,
     hue_tol_deg: float = 15.0,
@@ -626,7 +738,10 @@ def detect_objects_at(
     """Seed 000 §3 end to end at the views' own resolution, every pixel size as given: warp each
     view into the other by the floor homography, the difference in floor6's frame, its
     clean-up, the blobs, the blobs of one object merged into one entry, each object's centroid
-    and ground-contact point, and both in the world frame (``H_world_from_6``, metres).
+    and ground-contact point, and both in the world frame (``H_world_from_6``, metres). With
+    ``match_exposure``, floor7 warped into floor6 has its exposure matched to floor6's first
+    (:func:`fit_exposure`, refused by :func:`check_exposure` with ``max_exposure_ratio`` and
+    ``min_floor_agreement``).
 
     The parameters are those of :func:`tolerant_difference`, :func:`clean_difference`,
     :func:`find_blobs`, :func:`object_colour_mask` (``contact_colour_tol``),
@@ -636,9 +751,15 @@ def detect_objects_at(
     """
     H67 = np.linalg.inv(H_7_from_6)
     warp_6_to_7, _ = warp_into(img6, H_7_from_6, img7.shape)
-    warp_7_to_6, _ = warp_into(img7, H67, img6.shape)
     diff, overlap = detect_non_planar_objects(img7, img6, H67)
     require_overlap(overlap, min_overlap_fraction)
+    warp_7_to_6, _ = warp_into(img7, H67, img6.shape)
+    exposure = None
+    if match_exposure:
+        exposure = fit_exposure(warp_7_to_6, img6, overlap)
+        check_exposure(exposure, max_exposure_ratio, min_floor_agreement)
+        warp_7_to_6 = zero_outside(exposure.apply(warp_7_to_6), overlap)
+        diff = zero_outside(cv2.absdiff(warp_7_to_6, img6), overlap)
     cleaned_input = tolerant_difference(img6, warp_7_to_6, overlap, align_tolerance_px) if align_tolerance_px else diff
     binary = clean_difference(
         cleaned_input, overlap, threshold=threshold, median_ksize=median_ksize, open_radius=open_radius,
@@ -664,7 +785,7 @@ def detect_objects_at(
     contacts_world = apply_homography(H_world_from_6, contacts) if len(objects) else np.zeros((0, 2))
     return ObjectDetection(
         warp_6_to_7, warp_7_to_6, diff, overlap, binary, lab, objects, stats, contacts, contacts_world,
-        raw_blobs=raw, raw_labels=raw_lab, groups=groups, ghosts=ghosts,
+        raw_blobs=raw, raw_labels=raw_lab, groups=groups, ghosts=ghosts, exposure=exposure,
     )  # fmt: skip
 
 
