@@ -126,7 +126,6 @@ objects:
   min_overlap_fraction: 0.05
   match_exposure: true     # match floor7's exposure to floor6's (gain, black level per channel) before the difference
   max_exposure_ratio: 2.0  # refuse views one of which is more than this many times as bright on their common floor
-  min_floor_agreement: 0.5 # refuse views whose exposure map fits under this share of their common floor
   world: clicks            # or board: the world frame from check_ext.jpg's board (no floor6_world.csv needed)
   board_lattice: true      # with board: the floor's perspective from floor6's tile lattice, the frame from the board
   board_lattice_tol_m: 0.005   # the lattice must put the board's corners within this RMS of their places

@@ -69,6 +69,15 @@ def _file(name: str, action):
     return mutate
 
 
+def _darker(factor: float):
+    """The photograph at ``factor`` of its brightness (another exposure of the same view)."""
+
+    def action(path: Path) -> None:
+        io.write_image(path, np.clip(np.round(io.read_image(path) * factor), 0, 255).astype(np.uint8))
+
+    return action
+
+
 def _truncate(path: Path) -> None:
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
@@ -223,6 +232,13 @@ CASES = [
         _file("floor7.jpg", _shrink),
         [f"{D}/sec3_3.mat"],
         ["floor7.jpg", "differs"],
+        "objects",
+    ),
+    (
+        "second view another exposure",
+        _file("floor7.jpg", _darker(0.4)),
+        [f"{D}/sec3_3.mat"],
+        ["times as bright as floor7", "objects.max_exposure_ratio"],
         "objects",
     ),
     (

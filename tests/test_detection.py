@@ -775,20 +775,18 @@ def test_the_exposure_map_applied_is_its_affine_map_rounded_and_clipped(rng):
 
 
 @pytest.mark.parametrize(
-    "gain, agreement, key",
-    [((2.5, 2.4, 2.6), 0.8, "objects.max_exposure_ratio"), ((0.45, 0.5, 0.5), 0.8, "objects.max_exposure_ratio"),
-     ((1.1, 1.0, 1.0), 0.3, "objects.min_floor_agreement"), ((1.6, 0.6, 1.0), 0.8, None)],
-)  # fmt: skip
-def test_a_pair_too_unlike_in_exposure_or_floor_is_refused(gain, agreement, key):
+    "gain, refused", [((2.5, 2.4, 2.6), True), ((0.45, 0.5, 0.5), True), ((1.6, 0.6, 1.0), False), ((1.0, 1.0, 1.0), False)]
+)
+def test_a_pair_too_unlike_in_exposure_is_refused(gain, refused):
     from pipeline.errors import InputFileError
     from pipeline.vision.detection import ExposureMatch, check_exposure
 
-    m = ExposureMatch(gain=gain, offset=(0.0, 0.0, 0.0), agreement=agreement, samples=1000)
-    if key is None:
-        check_exposure(m, 2.0, 0.5)
+    m = ExposureMatch(gain=gain, offset=(0.0, 0.0, 0.0), agreement=0.8, samples=1000)
+    if not refused:
+        check_exposure(m, 2.0)
         return
-    with pytest.raises(InputFileError, match=key.replace(".", r"\.")):
-        check_exposure(m, 2.0, 0.5)
+    with pytest.raises(InputFileError, match=r"objects\.max_exposure_ratio 2"):
+        check_exposure(m, 2.0)
 
 
 @pytest.mark.parametrize("gain", [0.8, 1.25])

@@ -109,9 +109,6 @@ class ObjectsConfig(Section):
     #: refuse a pair one of which is more than this many times as bright as the other on
     #: their common floor (a channel's gain, either way): the light or the exposure changed
     max_exposure_ratio: float = Field(2.0, ge=1.0, le=10.0)
-    #: refuse a pair whose exposure map fits under this share of their common floor's pixels
-    #: (0.78-0.80 on the default world, where the objects and their ghosts cover the rest)
-    min_floor_agreement: float = Field(0.5, gt=0.0, lt=1.0)
     #: the world frame of §3.3. ``clicks``: the tile frame of correspondences/floor6_world.csv
     #: (clicked floor points and their world coordinates); ``board``: the frame of the board
     #: lying on the floor in check_ext.jpg, taken from floor6's camera position, found by its

@@ -474,7 +474,10 @@ def fit_exposure(
     median absolute residual, at least 2 levels) in every channel: objects, their ghosts and
     highlights are not the same surface and are left out. The start is robust too: each
     channel's gain is the ratio of the two views' interquartile ranges, its offset the one
-    that maps the medians.
+    that maps the medians. (An exposure is a gain on linear intensity, which on 8-bit values
+    is close to a gain as well; the offset takes up a black level and some of a tone curve.
+    The mosaic's :func:`~pipeline.vision.mosaic.overlap_gain` has no objects to leave out, and
+    takes one mean.)
     """
     channels = 1 if view.ndim == 2 else view.shape[2]
     inner = cv2.erode(overlap.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
@@ -509,12 +512,10 @@ def fit_exposure(
     return ExposureMatch(tuple(float(g) for g in gain), tuple(float(b) for b in offset), agreement, len(x))
 
 
-def check_exposure(match: ExposureMatch, max_ratio: float, min_agreement: float) -> None:
+def check_exposure(match: ExposureMatch, max_ratio: float) -> None:
     """Refuse an exposure match that says the difference cannot work: a channel's gain beyond
-    ``max_ratio`` (either way: one view that much brighter or darker than the other, the light
-    changed or the camera's exposure did), or a map that fits under ``min_agreement`` of the
-    common floor's pixels (the two views do not show one floor under the homography, or the
-    light changed across it)."""
+    ``max_ratio`` either way (one view that much brighter or darker than the other: the light
+    changed, or the camera's exposure did)."""
     worst = max(max(g, 1.0 / g) if g > 0 else np.inf for g in match.gain)
     if worst > max_ratio:
         gains = ", ".join(f"{g:.2f}" for g in match.gain)
@@ -522,13 +523,6 @@ def check_exposure(match: ExposureMatch, max_ratio: float, min_agreement: float)
             f"floor6 is {match.ratio:.2f} times as bright as floor7 on the floor they share (per channel "
             f"{gains}), beyond objects.max_exposure_ratio {max_ratio:g}: the light or the camera's exposure "
             "changed between the two photographs; take them with the exposure locked and the same light"
-        )
-    if match.agreement < min_agreement:
-        raise InputFileError(
-            f"floor7 warped into floor6 matches it on {100 * match.agreement:.0f}% of the floor they share "
-            f"(objects.min_floor_agreement {100 * min_agreement:g}%), after matching their exposure: the floor "
-            "homography does not map floor7's floor onto floor6's (check the floor6/floor7 points), or the "
-            "light changed across the floor between the two photographs"
         )
 
 
@@ -728,7 +722,6 @@ def detect_objects_at(
     min_overlap_fraction: float,
     match_exposure: bool = True,
     max_exposure_ratio: float = 2.0,
-    min_floor_agreement: float = 0.5,
     min_seed_px: int = 20,
     min_chroma: float = 15.0,
     hue_tol_deg: float = 15.0,
@@ -740,8 +733,7 @@ def detect_objects_at(
     clean-up, the blobs, the blobs of one object merged into one entry, each object's centroid
     and ground-contact point, and both in the world frame (``H_world_from_6``, metres). With
     ``match_exposure``, floor7 warped into floor6 has its exposure matched to floor6's first
-    (:func:`fit_exposure`, refused by :func:`check_exposure` with ``max_exposure_ratio`` and
-    ``min_floor_agreement``).
+    (:func:`fit_exposure`, refused by :func:`check_exposure` beyond ``max_exposure_ratio``).
 
     The parameters are those of :func:`tolerant_difference`, :func:`clean_difference`,
     :func:`find_blobs`, :func:`object_colour_mask` (``contact_colour_tol``),
@@ -757,7 +749,7 @@ def detect_objects_at(
     exposure = None
     if match_exposure:
         exposure = fit_exposure(warp_7_to_6, img6, overlap)
-        check_exposure(exposure, max_exposure_ratio, min_floor_agreement)
+        check_exposure(exposure, max_exposure_ratio)
         warp_7_to_6 = zero_outside(exposure.apply(warp_7_to_6), overlap)
         diff = zero_outside(cv2.absdiff(warp_7_to_6, img6), overlap)
     cleaned_input = tolerant_difference(img6, warp_7_to_6, overlap, align_tolerance_px) if align_tolerance_px else diff

@@ -4,7 +4,7 @@ reading a run's config files and overrides (:mod:`.configfiles`), the plan of a 
 (:mod:`.plan`) with the content fingerprints of a user's files (:mod:`.fingerprints`), the import
 closure that gives a job its code inputs (:mod:`.closure`), the run lock of a working directory
 (:mod:`.lock`), the config check (:mod:`.check`), the one entry point every rule runs
-(:mod:`.run`), the warm start of a local run's jobs (:mod:`.warm`) and the prompt end of a
+(:mod:`.run`) and what a job is and how it runs (:mod:`.job`), the warm start of a local run's jobs (:mod:`.warm`) and the prompt end of a
 run (:mod:`.ending`)."""
 
-__all__ = ["check", "closure", "configfiles", "declare", "ending", "fingerprints", "lock", "plan", "registry", "run", "warm"]
+__all__ = ["check", "closure", "configfiles", "declare", "ending", "fingerprints", "job", "lock", "plan", "registry", "run", "warm"]
