@@ -197,6 +197,7 @@ worksheet:
   reference_circles_cm: [[25.2, 1.3], [13.2, 1.3], [1.0, 1.3], [25.2, 12.0], [12.8, 12.4],
                          [1.3, 12.0], [25.2, 20.5], [12.0, 20.7], [1.4, 20.5]]
   thresholds: {red: 0.45, green: 0.45, blue: 0.45}   # the seed's getColor threshold
+  white_balance: true       # colours relative to the paper's white (a warm lamp turns the paper red)
   min_area_px: 150
   circularity_min: 0.86
   x_dir_px: [1.0, 0.0]      # image direction of the sheet's +x axis

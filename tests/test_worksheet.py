@@ -77,6 +77,60 @@ def test_segmentation_finds_every_printed_shape(sheet, color):
         assert near.kind == s["kind"]
 
 
+#: lights of other colours than the renderer's (linear-RGB gains): a warm lamp (about 3000 K),
+#: a stronger one, a cool daylight, a fluorescent's green
+CASTS = {"warm": (1.25, 1.0, 0.7), "strong warm": (1.4, 1.0, 0.55), "very warm": (1.6, 1.0, 0.4),
+         "cool": (0.8, 1.0, 1.25), "green": (0.85, 1.15, 0.85)}  # fmt: skip
+
+
+def _under(image: np.ndarray, cast) -> np.ndarray:
+    """The photograph as under a light of another colour: each linear channel times its gain,
+    the gains scaled so that the largest is 1 (as an automatic exposure keeps the paper from
+    clipping; where it clips, its white is underestimated in that channel)."""
+    from pipeline.common.colour import linear_to_srgb, srgb_to_linear
+
+    lin = srgb_to_linear(image / 255.0) * (np.asarray(cast) / max(cast))
+    return np.clip(np.round(linear_to_srgb(np.clip(lin, 0.0, 1.0)) * 255), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("cast", sorted(CASTS))
+def test_segmentation_relative_to_the_paper_finds_every_shape_under_another_light(sheet, cast):
+    """Under each light every printed shape is found once, of its kind, within 1 px of the
+    renderer's true centre, when the colours are taken relative to the paper's white; the
+    paper's white found is the light's colour (up to scale: it multiplied the paper's)."""
+    from pipeline.vision.worksheet import detect_shapes, paper_white
+
+    image = _under(sheet.images["sheet"], CASTS[cast])
+    white = paper_white(image)
+    expected = np.asarray(CASTS[cast]) * paper_white(sheet.images["sheet"])
+    assert np.allclose(white, expected / expected.mean(), rtol=0.03), (white, expected / expected.mean())
+    shapes = detect_shapes(image, {"red": 0.45, "green": 0.45, "blue": 0.45}, min_area_px=150, circularity_min=0.86, white=white)
+    H = np.asarray(sheet.truth["H_px_from_sheet"])
+    assert len(shapes) == len(sheet.truth["shapes"])
+    for s in sheet.truth["shapes"]:
+        px = apply_homography(H, [s["center_cm"]])[0]
+        mine = [d for d in shapes if d.color == s["color"]]
+        near = min(mine, key=lambda d: np.hypot(d.uv[0] - px[0], d.uv[1] - px[1]))
+        assert np.hypot(near.uv[0] - px[0], near.uv[1] - px[1]) < 1.0 and near.kind == s["kind"], (cast, s)
+
+
+def test_the_seeds_segmentation_alone_loses_the_red_shapes_under_a_warm_light(sheet):
+    """Why the paper's white is taken out: with the seed's thresholds on the raw chromaticity, a
+    warm light turns the paper red and the red shapes' chromaticity toward the paper's."""
+    image = _under(sheet.images["sheet"], CASTS["very warm"])
+    red = find_shapes(color_mask(image, "red", 0.45), "red", min_area_px=150, circularity_min=0.86)
+    truth = [s for s in sheet.truth["shapes"] if s["color"] == "red"]
+    assert [d.kind for d in red].count("circle") != sum(s["kind"] == "circle" for s in truth) or len(red) != len(truth)
+
+
+def test_a_neutral_papers_white_changes_nothing():
+    from pipeline.vision.worksheet import chromaticity, paper_white
+
+    img = np.array([[[230, 230, 230], [220, 30, 30], [30, 150, 60], [35, 60, 215]]] * 4, np.uint8)
+    assert np.allclose(paper_white(img), 1.0)
+    assert np.allclose(chromaticity(img, paper_white(img)), chromaticity(img))
+
+
 def test_getcolor_threshold_on_known_pixels():
     img = np.array([[[230, 230, 225], [220, 30, 30], [30, 150, 60], [35, 60, 215]]], np.uint8)
     assert color_mask(img, "red", 0.45).tolist() == [[False, True, False, False]]

@@ -81,6 +81,10 @@ class WorksheetConfig(Section):
         max_length=9,
     )
     thresholds: ColorThresholds = ColorThresholds()
+    #: take the light's colour out first, by the paper's (the median of the brightest quarter
+    #: of the photograph): under a warm lamp or a webcam's white balance the paper's red
+    #: chromaticity rises toward the threshold and a red shape's falls toward the paper's
+    white_balance: bool = True
     #: regions smaller than this are noise, not shapes (a 1.6 cm circle covers ~1800 px)
     min_area_px: int = Field(150, ge=1, le=10**7)
     #: ``4 pi A / P^2`` at or above this is a circle (disc 1.0, square 0.785, 3 x 2 rectangle 0.75)
@@ -183,14 +187,18 @@ def run(job) -> None:
         CHANNEL,
         detect_shapes,
         fit_reference_circles,
+        paper_white,
         sheet_positions,
     )
 
     cfg: WorksheetConfig = job.config["worksheet"]
     arm: ArmConfig = job.config["arm"]
     img = io.read_image(job.inputs.sheet)
+    white = paper_white(img) if cfg.white_balance else None
+    if white is not None:
+        log.info("the paper's white (linear RGB, mean 1): %s; the colours are taken relative to it", " ".join(f"{v:.3f}" for v in white))
     shapes = detect_shapes(
-        img, cfg.thresholds.model_dump(), min_area_px=cfg.min_area_px, circularity_min=cfg.circularity_min
+        img, cfg.thresholds.model_dump(), min_area_px=cfg.min_area_px, circularity_min=cfg.circularity_min, white=white
     )
     for color in CHANNEL:
         mine = [s for s in shapes if s.color == color]
@@ -218,6 +226,7 @@ def run(job) -> None:
         "reference_residual_rms_cm": rms(fit.residuals_px),
         "reference_residual_max_cm": float(np.max(fit.residuals_px)),
         "n_shapes": {c: sum(s.color == c for s in shapes) for c in CHANNEL},
+        "paper_white_linear_rgb": None if white is None else [float(v) for v in white],
         "reach_annulus_cm": [r_in, r_out],
         "targets": score_targets(rows, truth),
     }

@@ -1,7 +1,8 @@
 """Coloured shapes on a printed worksheet and the pixel -> sheet homography (seed 001).
 
 The seed's ``getColor`` segments a colour by its chromaticity after undoing the sRGB curve: a
-pixel is "red" when ``R / (R + G + B) > thr`` in linear RGB. Connected regions are labelled,
+pixel is "red" when ``R / (R + G + B) > thr`` in linear RGB; here after the light's colour is
+taken out by the paper's white (:func:`paper_white`). Connected regions are labelled,
 their centroids taken, and each is classified as a circle or a rectangle by its circularity
 ``4 pi A / P^2`` (1 for a disc, pi/4 for a square, less for elongated rectangles).
 
@@ -31,18 +32,43 @@ from pipeline.vision.geometry import HomographyEstimate, estimate_homography
 CHANNEL = {"red": 0, "green": 1, "blue": 2}
 
 
-def chromaticity(image: np.ndarray) -> np.ndarray:
-    """Per-pixel linear-RGB chromaticity ``c / (R + G + B)``, ``(rows, cols, 3)``."""
+def chromaticity(image: np.ndarray, white: np.ndarray | None = None) -> np.ndarray:
+    """Per-pixel linear-RGB chromaticity ``c / (R + G + B)``, ``(rows, cols, 3)``; with
+    ``white`` (linear RGB, :func:`paper_white`), of the colour with each channel divided by
+    the white's first, so that the white itself has chromaticity 1/3 in each channel."""
     lin = srgb_to_linear(np.asarray(image, dtype=np.float64) / 255.0)
+    if white is not None:
+        lin = lin / np.asarray(white, dtype=np.float64)
     total = lin.sum(axis=2, keepdims=True)
     return np.divide(lin, total, out=np.full_like(lin, 1.0 / 3.0), where=total > 1e-9)
 
 
-def color_mask(image: np.ndarray, color: str, threshold: float) -> np.ndarray:
-    """The seed's ``getColor(im, clr, thr)``: pixels whose ``color`` chromaticity exceeds ``threshold``."""
+def color_mask(image: np.ndarray, color: str, threshold: float, white: np.ndarray | None = None) -> np.ndarray:
+    """The seed's ``getColor(im, clr, thr)``: pixels whose ``color`` chromaticity exceeds
+    ``threshold`` (relative to ``white`` where given, :func:`chromaticity`)."""
     if color not in CHANNEL:
         raise ValueError(f"color: expected one of {sorted(CHANNEL)}, got {color!r}")
-    return chromaticity(image)[..., CHANNEL[color]] > threshold
+    return chromaticity(image, white)[..., CHANNEL[color]] > threshold
+
+
+def paper_white(image: np.ndarray, bright_share: float = 0.25) -> np.ndarray:
+    """The colour of the sheet's paper in linear RGB, scaled to a mean of 1: the median of each
+    channel over the brightest ``bright_share`` of the pixels (by linear luminance).
+
+    The seed's thresholds assume white paper looks white. Under a warm lamp or a webcam's
+    white balance it does not: the paper's red chromaticity rises toward the red threshold,
+    and a red shape's falls toward the paper's. The paper is the brightest large surface of a
+    worksheet photograph and the shapes are saturated, so darker; dividing each channel by the
+    paper's (a von Kries adaptation, as a camera's own white balance does) makes the paper
+    neutral and gives the thresholds their meaning under any light. On a neutral paper the
+    white is ``(1, 1, 1)`` and nothing changes."""
+    lin = srgb_to_linear(np.asarray(image, dtype=np.float64) / 255.0).reshape(-1, 3)
+    luminance = lin @ np.array([0.2126, 0.7152, 0.0722])
+    bright = lin[luminance >= np.quantile(luminance, 1.0 - bright_share)]
+    white = np.median(bright, axis=0)
+    if not np.all(white > 1e-6):
+        return np.ones(3)
+    return white / white.mean()
 
 
 @dataclass(frozen=True)
@@ -188,12 +214,15 @@ def select_target(
     return TargetMatch(shapes[k], sheet_cm[k], "ok")
 
 
-def detect_shapes(image: np.ndarray, thresholds: dict[str, float], *, min_area_px: int, circularity_min: float) -> list[Shape]:
+def detect_shapes(
+    image: np.ndarray, thresholds: dict[str, float], *, min_area_px: int, circularity_min: float, white: np.ndarray | None = None
+) -> list[Shape]:
     """Every red, green and blue shape of the photograph (the seed's ``getColor`` per colour,
-    then :func:`find_shapes`), in the order red, green, blue."""
+    relative to the paper's ``white`` where given, then :func:`find_shapes`), in the order red,
+    green, blue."""
     shapes = []
     for color in CHANNEL:
-        mask = color_mask(image, color, thresholds[color])
+        mask = color_mask(image, color, thresholds[color], white)
         shapes += find_shapes(mask, color, min_area_px=min_area_px, circularity_min=circularity_min)
     return shapes
 
