@@ -69,6 +69,14 @@ def _file(name: str, action):
     return mutate
 
 
+def _same_view(folder: Path, cfg: dict) -> None:
+    """floor7 is floor6 again (the same photograph twice), its points clicked where floor6's are."""
+    shutil.copyfile(folder / "floor6.jpg", folder / "floor7.jpg")
+    path = folder / "correspondences" / "floor6_floor7.csv"
+    head, *rows = path.read_text().splitlines()
+    path.write_text("\n".join([head] + [",".join(r.split(",")[:2] * 2) for r in rows if r.strip()]) + "\n")
+
+
 def _darker(factor: float):
     """The photograph at ``factor`` of its brightness (another exposure of the same view)."""
 
@@ -232,6 +240,13 @@ CASES = [
         _file("floor7.jpg", _shrink),
         [f"{D}/sec3_3.mat"],
         ["floor7.jpg", "differs"],
+        "objects",
+    ),
+    (
+        "second view from the same position",
+        _same_view,
+        [f"{D}/sec3_3.mat"],
+        ["show the floor from one position", "objects.min_view_shift_px"],
         "objects",
     ),
     (

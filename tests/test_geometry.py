@@ -175,3 +175,46 @@ def test_real_photographs_graf_against_published_homography():
     assert ours <= theirs * 1.05
     # shared/data README: OpenCV SIFT + RANSAC reaches about 0.49 px here
     assert ours < 0.5
+
+
+@pytest.mark.parametrize("n", [4, 5, 60])
+def test_the_dlt_null_vector_is_that_of_the_full_svd(rng, n):
+    """The DLT's solution without the full left singular vectors is the last right singular
+    vector of the full decomposition (NumPy's), up to sign, with the same singular values."""
+    from pipeline.common.projective import build_dlt_system, solve_dlt
+
+    A = build_dlt_system(rng.uniform(0, 640, (n, 2)), rng.uniform(0, 640, (n, 2)))
+    H, sv = solve_dlt(A)
+    _, s, vt = np.linalg.svd(A, full_matrices=True)
+    h = H.ravel()
+    assert min(np.linalg.norm(h - vt[-1]), np.linalg.norm(h + vt[-1])) < 1e-10
+    assert np.allclose(sv[: len(s)], s) and np.all(sv[len(s) :] == 0)
+
+
+def test_a_homography_from_twelve_thousand_matches_fits_in_two_gigabytes(tmp_path):
+    """Automatic matching of two detailed photographs gives thousands of pairs (ASIFT found
+    11 899 on one of the default world's views); the DLT's full left singular vectors for
+    12 000 pairs alone are 24 000 x 24 000 (4.3 GB). The fit, refined, runs within a 2 GB limit
+    on the process's address space and maps the points within 0.05 px of the true homography's."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    code = (
+        "import resource; resource.setrlimit(resource.RLIMIT_AS, (2 * 2**30,) * 2)\n"
+        "import numpy as np\n"
+        "from pipeline.vision.geometry import estimate_homography\n"
+        "rng = np.random.default_rng(0); p = rng.uniform(0, 640, (12000, 2))\n"
+        "H = np.array([[1.1, 0.02, 5.0], [-0.01, 0.95, -3.0], [1e-5, 2e-5, 1.0]])\n"
+        "q = p @ H[:2, :2].T + H[:2, 2]; q /= (p @ H[2, :2] + 1.0)[:, None]\n"
+        "est = estimate_homography(p, q + rng.normal(0, 0.3, p.shape), refine=True)\n"
+        "f = p @ est.H[:2, :2].T + est.H[:2, 2]; f /= (p @ est.H[2, :2] + est.H[2, 2])[:, None]\n"
+        "print(est.success, float(np.linalg.norm(f - q, axis=1).max()))\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-800:]
+    ok, err = done.stdout.split()
+    assert ok == "True" and float(err) < 0.05  # px: the true H's points, 0.3 px noise averaged over 12 000

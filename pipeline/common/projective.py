@@ -128,7 +128,9 @@ def solve_dlt(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         Singular values of ``A`` in decreasing order, padded with zeros when ``A`` has fewer
         than 9 rows, for the degeneracy test.
     """
-    _, s, vt = np.linalg.svd(A, full_matrices=True)
+    # the full V is needed only where A has fewer rows than columns (4 points: 8 x 9); the full U
+    # never is, and for N points it is 2N x 2N (4.5 GB and minutes for 12 000 matches)
+    _, s, vt = np.linalg.svd(A, full_matrices=A.shape[0] < A.shape[1])
     sv = np.zeros(9)
     sv[: len(s)] = s
     return vt[-1].reshape(3, 3), sv

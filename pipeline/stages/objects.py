@@ -101,6 +101,9 @@ class ObjectsConfig(Section):
     parallax_step_m: float = Field(0.005, gt=0.0, le=0.1)
     #: the two views must overlap on at least this fraction of floor6 under the homography
     min_overlap_fraction: float = Field(0.05, gt=0.0, le=1.0)
+    #: floor7 must be taken from another position than floor6: the floor homography must move
+    #: some corner of the view by at least this (at 640 wide); less is one position (no parallax)
+    min_view_shift_px: float = Field(2.0, ge=0.0, le=1000.0)
     #: match floor7's exposure to floor6's before the difference: each channel's gain and
     #: black level, fitted on the floor they share (objects and ghosts left out). A phone's
     #: automatic exposure and white balance change a whole floor by 10-30 % between two shots,
@@ -142,7 +145,7 @@ class ObjectsConfig(Section):
         """The keyword arguments of :func:`pipeline.vision.detection.detect_objects`."""
         return self.model_dump(exclude={"refine", "max_output_pixels", "jpeg_quality", "parallax_step_m", "world",
                                         "board_lattice", "board_lattice_tol_m", "tile_scale_tol",
-                                        "max_position_shift_px", "max_roll_deg"})  # fmt: skip
+                                        "max_position_shift_px", "max_roll_deg", "min_view_shift_px"})  # fmt: skip
     max_output_pixels: MaxOutputPixels = 40_000_000
     jpeg_quality: JpegQuality = 95
 
@@ -345,6 +348,32 @@ def check_upright(H_world_from_6, floor_xy, shape, max_roll_deg: float, floor6, 
     return roll
 
 
+def check_two_positions(H_7_from_6, shape, min_shift_px: float, floor6, floor7) -> float:
+    """Refuse floor6 and floor7 taken from one position: the objects stand out of the floor
+    only where the two views see them from two places, and a floor homography that moves no
+    corner of floor6 by more than ``min_shift_px`` (stated at 640 wide, grown with the width)
+    says the camera did not move (the same photograph twice, or two shots from the tripod's
+    one spot). The largest shift (px), logged."""
+    import numpy as np
+
+    from pipeline.common.camera import px_scale
+    from pipeline.common.projective import apply_homography
+    from pipeline.errors import InputFileError
+
+    h, w = shape[:2]
+    corners = np.array([[0.0, 0.0], [w - 1.0, 0.0], [w - 1.0, h - 1.0], [0.0, h - 1.0]])
+    shift = float(np.max(np.linalg.norm(apply_homography(H_7_from_6, corners) - corners, axis=1)))
+    limit = min_shift_px * px_scale(w)
+    if shift < limit:
+        raise InputFileError(
+            f"{floor6} and {floor7} show the floor from one position: the floor homography moves no corner of the "
+            f"view by more than {shift:.2f} px (objects.min_view_shift_px: {limit:.2f} px at this width); an object stands "
+            "out of the floor only between views from two positions, so take floor7 from another place (a step aside)"
+        )
+    log.info("floor7 sees the floor from another position: floor6's corners move by up to %.0f px", shift)
+    return shift
+
+
 def check_tile_scale(measured_m: float, tile_size_m: float, tol: float, source: str) -> None:
     """Refuse a board whose squares and the scene's tiles disagree in size: ``measured_m``, the
     tiles' size in the board's units (its squares of ``calibration.square_mm``), against the
@@ -424,6 +453,7 @@ def run(job) -> None:
     est, pairs_stats = _floor_homography(i, img6, img7, p6, p7, job.config["correspondences"], cfg.refine)
     p6, p7 = pairs_stats.pop("points")
     log.info("floor homography floor6 -> floor7 from %d floor points, transfer RMS %.3f px", est.n_points, rms(est.residuals_px))
+    check_two_positions(est.H, img6.shape, cfg.min_view_shift_px, i.floor6, i.floor7)
     wfit = _fit(imgpts, worldpts, world_source, cfg.refine)
     world_method = "clicks" if world is not None else "board corners"
     if world is None and cfg.board_lattice:
