@@ -569,6 +569,16 @@ def seed0_640():
     return _render_floore(0)
 
 
+def _assert_each_solid_once_within_two_centimetres(m: dict) -> None:
+    """``score_objects``'s metrics: every solid found once, nothing else (the flat sheet not at
+    all), each contact within the 640-px goal of 2 cm of its true footprint."""
+    assert m["false_blobs"] == 0
+    for name, o in m["objects"].items():
+        assert o["n_entries"] == (1 if o["solid"] else 0), (name, o["n_entries"])
+        if o["solid"]:
+            assert o["contact_world_error_m"] < 0.02, (name, o["contact_world_error_m"])
+
+
 @pytest.mark.parametrize("scale", [2, 3])
 def test_larger_photographs_find_the_same_objects(seed0_640, scale):
     """The default world's floor6 and floor7 enlarged 2x (1280 wide: the clean-up's pixel sizes
@@ -595,11 +605,7 @@ def test_larger_photographs_find_the_same_objects(seed0_640, scale):
     rows, cols = np.arange(h * scale) // scale, np.arange(w * scale) // scale
     masks = {f"floor6/{o}": m[rows[:, None], cols[None, :]] for o, m in scene.masks["floor6"].items()}
     m = score_objects(det.blobs, det.labels, Hw, scene.truth, masks)
-    assert m["false_blobs"] == 0
-    for name, o in m["objects"].items():
-        assert o["n_entries"] == (1 if o["solid"] else 0), (name, o["n_entries"])
-        if o["solid"]:
-            assert o["contact_world_error_m"] < 0.02, (name, o["contact_world_error_m"])
+    _assert_each_solid_once_within_two_centimetres(m)
     for b in det.blobs:  # each record describes its own region of the label image
         region = det.labels == b.label
         assert b.area_px == np.count_nonzero(region)
@@ -809,11 +815,7 @@ def test_a_second_photograph_of_another_exposure_finds_the_same_objects(seed0_64
     det = detect_objects(imgs["floor6"], img7, H, Hw, **ObjectsConfig().detection_settings())
     assert np.allclose(det.exposure.gain, 1.0 / gain, rtol=0.02), det.exposure.gain
     m = score_objects(det.blobs, det.labels, Hw, scene.truth, masks)
-    assert m["false_blobs"] == 0
-    for name, o in m["objects"].items():
-        assert o["n_entries"] == (1 if o["solid"] else 0), (name, o["n_entries"])
-        if o["solid"]:
-            assert o["contact_world_error_m"] < 0.02, (name, o["contact_world_error_m"])
+    _assert_each_solid_once_within_two_centimetres(m)
     plain = detect_objects(imgs["floor6"], img7, H, Hw, **ObjectsConfig(match_exposure=False).detection_settings())
     assert plain.exposure is None
     p = score_objects(plain.blobs, plain.labels, Hw, scene.truth, masks)

@@ -286,14 +286,21 @@ def test_a_server_stopped_before_it_is_ready_ends_at_once(tmp_path, monkeypatch)
     assert not os.path.exists(path)
 
 
-def test_a_job_whose_server_is_lost_fails_only_after_its_child_ends(server, probe_path, tmp_path):
-    proc, path, _ = server
+def _napping_job(path: str, probe_path: Path, tmp_path: Path):
+    """A job's process started for the server at ``path``, once its child has started napping
+    (it wrote its pid): the process and the file the child writes."""
     out = tmp_path / "pid.txt"
     cmd = [sys.executable, "-m", "pipeline.workflow.run", job("nap", out)]
     client = subprocess.Popen(cmd, cwd=tmp_path, env=client_env(probe_path, path), stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
     while not (out.exists() and out.read_text()) and time.time() < deadline:
         time.sleep(0.02)
+    return client, out
+
+
+def test_a_job_whose_server_is_lost_fails_only_after_its_child_ends(server, probe_path, tmp_path):
+    proc, path, _ = server
+    client, out = _napping_job(path, probe_path, tmp_path)
     proc.kill()  # the server is lost while the child runs
     _, err = client.communicate(timeout=60)
     assert client.returncode == 1
@@ -419,12 +426,7 @@ def test_the_folder_of_a_killed_server_is_removed_by_the_next_start(short_tmp, t
     lost = warm.start_server(str(ROOT), str(tmp_path / "lost.log"))  # killed while its child runs a job
     lost_path = os.environ[warm.SOCKET_VARIABLE]
     _ready(lost, lost_path, tmp_path / "lost.log")
-    out = tmp_path / "pid.txt"
-    cmd = [sys.executable, "-m", "pipeline.workflow.run", job("nap", out)]
-    client = subprocess.Popen(cmd, cwd=tmp_path, env=client_env(probe_path, lost_path), stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 60
-    while not (out.exists() and out.read_text()) and time.time() < deadline:
-        time.sleep(0.02)
+    client, _ = _napping_job(lost_path, probe_path, tmp_path)
     lost.kill()
     lost.wait()
     ready = warm.start_server(str(ROOT), str(tmp_path / "ready.log"))
