@@ -497,9 +497,10 @@ def fit_exposure(
     for _ in range(iterations):
         r = y - (gain * x + offset)
         sigma = np.maximum(1.4826 * np.median(np.abs(r[inliers]), axis=0), 2.0)
-        inliers = np.all(np.abs(r) < 3.0 * sigma, axis=1)
-        if inliers.sum() < 100:
+        within = np.all(np.abs(r) < 3.0 * sigma, axis=1)
+        if within.sum() < 100:  # too few to refit on: keep the last map and its pixels
             break
+        inliers = within
         xi, yi = x[inliers], y[inliers]
         mx, my = xi.mean(axis=0), yi.mean(axis=0)
         var = ((xi - mx) ** 2).mean(axis=0)
