@@ -377,7 +377,7 @@ CASES = [
         "worksheet blank page",
         _file("sheet.jpg", _blank),
         ["results/sheet/metrics/worksheet.json"],
-        ["sheet.jpg", "found 0 blue circles", "expected exactly 9 reference circles"],
+        ["sheet.jpg", "found 0 blue circles", "expected exactly 9 reference circles", "worksheet.white_balance: false"],
         "worksheet",
     ),
     (

@@ -203,9 +203,10 @@ def run(job) -> None:
     for color in CHANNEL:
         mine = [s for s in shapes if s.color == color]
         log.info("%s: %d shapes (%d circles)", color, len(mine), sum(s.kind == "circle" for s in mine))
-    hint = (
-        f" (tune worksheet.thresholds.blue = {cfg.thresholds.blue:g}, worksheet.min_area_px, worksheet.circularity_min)"
-    )
+    hint = f" (tune worksheet.thresholds.blue = {cfg.thresholds.blue:g}, worksheet.min_area_px, worksheet.circularity_min"
+    if white is not None:
+        hint += "; or set worksheet.white_balance: false if the brightest quarter of the photograph is not the paper"
+    hint += ")"
     refs = np.asarray(cfg.reference_circles_cm, float)
     ordered, fit = fit_reference_circles(
         shapes, refs, x_dir_px=cfg.x_dir_px, y_dir_px=cfg.y_dir_px, max_residual_cm=cfg.max_reference_residual_cm,
