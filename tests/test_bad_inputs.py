@@ -243,6 +243,13 @@ CASES = [
         "objects",
     ),
     (
+        "csv columns swapped",
+        _edit_csv(lambda lines: [lines[0]] + [",".join(r.split(",")[2:] + r.split(",")[:2]) for r in lines[1:] if r.strip()]),
+        [f"{D}/sec2_3.mat"],
+        ["floor2_floor3.csv", "the columns look swapped", "x1,y1 must be the points in the first image"],
+        "correspondences",
+    ),
+    (
         "second view from the same position",
         _same_view,
         [f"{D}/sec3_3.mat"],

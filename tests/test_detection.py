@@ -733,59 +733,13 @@ def test_a_views_roll_is_read_from_its_floor_horizon():
     assert roll_of(K, (0.0, 0.0, 1.0), (0.0, np.tan(np.radians(2.0)), 0.0), 0.0) is None
 
 
-def _textured_pair(rng, gain, offset, outliers=0.2):
-    """A reference view (a smooth random texture, 3 channels) and the other view of the same
-    surface as a camera with another exposure would take it: ``(reference - offset) / gain``
-    per channel, with square patches of other values (objects, ghosts) covering about
-    ``outliers`` of it."""
-    small = rng.uniform(40, 215, size=(30, 40, 3))
-    ref = cv2.resize(small, (320, 240), interpolation=cv2.INTER_CUBIC)
-    ref = np.clip(ref + rng.normal(0, 1.0, ref.shape), 1, 254)
-    view = (ref - np.asarray(offset)) / np.asarray(gain)
-    covered = np.zeros(ref.shape[:2], bool)
-    while covered.mean() < outliers:
-        r, c = rng.integers(0, 220), rng.integers(0, 300)
-        view[r : r + 20, c : c + 20] = rng.uniform(0, 255, 3)
-        covered[r : r + 20, c : c + 20] = True
-    overlap = np.ones(ref.shape[:2], bool)
-    overlap[:, :15] = False  # the warp's edge
-    return np.clip(np.round(view), 0, 255).astype(np.uint8), np.round(ref).astype(np.uint8), overlap, covered
-
-
-@pytest.mark.parametrize("gain, offset", [((1.0, 1.0, 1.0), (0.0, 0.0, 0.0)), ((1.25, 1.2, 1.3), (3.0, -2.0, 0.0)), ((0.8, 0.9, 0.75), (0.0, 5.0, -4.0))])
-def test_the_exposure_fit_recovers_each_channels_gain_and_black_level(rng, gain, offset):
-    """The map that made the other view (a mathematical identity of the test's own making) is
-    found from the views alone, the patches that are not the surface left out."""
-    from pipeline.vision.detection import fit_exposure
-
-    view, ref, overlap, covered = _textured_pair(rng, gain, offset)
-    m = fit_exposure(view, ref, overlap)
-    assert np.allclose(m.gain, gain, atol=0.01), m.gain
-    assert np.allclose(m.offset, offset, atol=1.5), m.offset
-    surface = 1.0 - covered[overlap].mean()
-    assert surface - 0.05 < m.agreement < surface + 0.02  # the surface, and few of the patches
-    matched = m.apply(view)
-    on_surface = overlap & ~covered & np.all((view > 0) & (view < 255), axis=2)  # not clipped in the view
-    assert np.percentile(np.abs(matched.astype(int) - ref)[on_surface], 99) <= 3
-
-
-def test_the_exposure_map_applied_is_its_affine_map_rounded_and_clipped(rng):
-    from pipeline.vision.detection import ExposureMatch
-
-    image = rng.integers(0, 256, size=(50, 60, 3), dtype=np.uint8)
-    m = ExposureMatch(gain=(1.3, 0.7, 1.0), offset=(-10.0, 4.6, 0.0), agreement=0.9, samples=100)
-    expected = np.clip(np.round(image * np.array(m.gain) + np.array(m.offset)), 0, 255).astype(np.uint8)
-    assert np.array_equal(m.apply(image), expected)
-    assert np.array_equal(m.apply(image[..., 0]), expected[..., 0])
-    assert np.array_equal(ExposureMatch.identity(3).apply(image), image)
-
-
 @pytest.mark.parametrize(
     "gain, refused", [((2.5, 2.4, 2.6), True), ((0.45, 0.5, 0.5), True), ((1.6, 0.6, 1.0), False), ((1.0, 1.0, 1.0), False)]
 )
 def test_a_pair_too_unlike_in_exposure_is_refused(gain, refused):
     from pipeline.errors import InputFileError
-    from pipeline.vision.detection import ExposureMatch, check_exposure
+    from pipeline.vision.alignment import ExposureMatch
+    from pipeline.vision.detection import check_exposure
 
     m = ExposureMatch(gain=gain, offset=(0.0, 0.0, 0.0), agreement=0.8, samples=1000)
     if not refused:

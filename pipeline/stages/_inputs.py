@@ -19,17 +19,53 @@ from pipeline.vision.correspondences import (
 log = logging.getLogger("pipeline")
 
 
-def load_pairs(path: Path, shape1, shape2, cfg) -> tuple[np.ndarray, np.ndarray]:
+def load_pairs(path: Path, img1: np.ndarray, img2: np.ndarray, cfg) -> tuple[np.ndarray, np.ndarray]:
     """``x1,y1,x2,y2`` rows of ``path``, validated against the two images' shapes
-    (``cfg``: the correspondences section)."""
-    return check_pairs(
+    (``cfg``: the correspondences section) and refused where the columns look swapped
+    (:func:`check_pair_columns`)."""
+    p1, p2 = check_pairs(
         io.read_csv_table(path, PAIR_COLUMNS),
         source=str(path),
-        shape1=shape1,
-        shape2=shape2,
+        shape1=img1.shape,
+        shape2=img2.shape,
         collinearity_tol=cfg.collinearity_tol,
         outside_tolerance_px=cfg.outside_tolerance_px,
     )
+    check_pair_columns(path, img1, img2, p1, p2)
+    return p1, p2
+
+
+#: a pairs file's columns are taken as swapped when the swapped points lay the first image on
+#: the second with a difference this many times smaller than the columns as given leave ...
+SWAPPED_RATIO = 1.5
+#: ... and those leave more than this (median, 8-bit levels). On the default world the clicks
+#: as given leave 2 on floor6 -> floor7 and floor2 -> floor3 and 5 on the panorama pair; swapped,
+#: 9-10 and 9
+SWAPPED_MIN_LEVELS = 4.0
+
+
+def check_pair_columns(path: Path, img1: np.ndarray, img2: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> None:
+    """Refuse a clicked pairs file whose columns look swapped (the second image's points in
+    ``x1, y1``): the homography fitted to the columns as given and the one fitted to them
+    swapped each warp the first image onto the second, and the swapped one lays it there far
+    better (:func:`~pipeline.vision.alignment.alignment_difference`, :data:`SWAPPED_RATIO` and
+    :data:`SWAPPED_MIN_LEVELS`). A mistake a spreadsheet makes easily, and one no check of
+    the points alone can see: either way they fit a homography exactly as well."""
+    from pipeline.errors import InputFileError
+    from pipeline.vision.alignment import alignment_difference
+    from pipeline.vision.geometry import estimate_homography
+
+    given, swapped = estimate_homography(p1, p2), estimate_homography(p2, p1)
+    if not given or not swapped:
+        return  # the fit that follows says why
+    as_given = alignment_difference(img2, img1, given.H)
+    other = alignment_difference(img2, img1, swapped.H)
+    if as_given > SWAPPED_MIN_LEVELS and other * SWAPPED_RATIO < as_given:
+        raise InputFileError(
+            f"{path}: the columns look swapped: with x2,y2 taken as the first image's points and x1,y1 as the second's, "
+            f"the homography lays the first image on the second with a median difference of {other:.1f} levels, "
+            f"against {as_given:.1f} as written; x1,y1 must be the points in the first image of the pair"
+        )
 
 
 def load_image_to_plane(path: Path, columns: tuple[str, ...], shape, cfg, plane: str):

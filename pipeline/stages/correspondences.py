@@ -189,7 +189,7 @@ def run(job) -> None:
         H_auto, pts2, pts3, stats = matched_pairs(img2, img3, cfg, "floor2 -> floor3")
         source = f"automatic matches of {i.floor2.name} and {i.floor3.name}"
     else:
-        pts2, pts3 = load_pairs(i.pairs, img2.shape, img3.shape, cfg)
+        pts2, pts3 = load_pairs(i.pairs, img2, img3, cfg)
         stats, source = {"source": "manual"}, str(i.pairs)
         log.info("%s: %d valid correspondences", i.pairs.name, len(pts2))
     if i.tiles is None:

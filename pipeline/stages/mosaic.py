@@ -104,7 +104,7 @@ def pair_homography(cfg: MosaicConfig, corr: CorrespondencesConfig, clicks, left
     from pipeline.vision.mosaic import auto_homography, fit_model
 
     if cfg.correspondences == "manual":
-        pl, pr = load_pairs(clicks, left.shape, right.shape, corr)
+        pl, pr = load_pairs(clicks, left, right, corr)
         try:
             H, res = fit_model(pr, pl, right.shape, left.shape, model=cfg.model, refine=cfg.refine)
         except DegenerateGeometryError as err:

@@ -235,7 +235,7 @@ def load_views(i, corr: CorrespondencesConfig):
             f"{i.floor7}: size {img7.shape[1]} x {img7.shape[0]} differs from "
             f"{i.floor6.name}'s {img6.shape[1]} x {img6.shape[0]}; the two views must come from one camera"
         )
-    p6, p7 = load_pairs(i.pairs, img6.shape, img7.shape, corr) if i.pairs is not None else (None, None)
+    p6, p7 = load_pairs(i.pairs, img6, img7, corr) if i.pairs is not None else (None, None)
     world = load_image_to_plane(i.world, WORLD_COLUMNS, img6.shape, corr, "world") if i.world is not None else None
     return img6, img7, (p6, p7), world
 

@@ -1,0 +1,95 @@
+"""How well a homography lays one photograph of a plane onto another (pipeline/vision/alignment.py):
+the exposure matched on the shared plane, the difference left, and the clicked pairs whose
+columns are swapped."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline.vision.alignment import ExposureMatch, alignment_difference, fit_exposure
+
+
+def _textured_pair(rng, gain, offset, outliers=0.2):
+    """A reference view (a smooth random texture, 3 channels) and the other view of the same
+    surface as a camera with another exposure would take it: ``(reference - offset) / gain``
+    per channel, with square patches of other values (objects, ghosts) covering about
+    ``outliers`` of it."""
+    small = rng.uniform(40, 215, size=(30, 40, 3))
+    ref = cv2.resize(small, (320, 240), interpolation=cv2.INTER_CUBIC)
+    ref = np.clip(ref + rng.normal(0, 1.0, ref.shape), 1, 254)
+    view = (ref - np.asarray(offset)) / np.asarray(gain)
+    covered = np.zeros(ref.shape[:2], bool)
+    while covered.mean() < outliers:
+        r, c = rng.integers(0, 220), rng.integers(0, 300)
+        view[r : r + 20, c : c + 20] = rng.uniform(0, 255, 3)
+        covered[r : r + 20, c : c + 20] = True
+    overlap = np.ones(ref.shape[:2], bool)
+    overlap[:, :15] = False  # the warp's edge
+    return np.clip(np.round(view), 0, 255).astype(np.uint8), np.round(ref).astype(np.uint8), overlap, covered
+
+
+@pytest.mark.parametrize("gain, offset", [((1.0, 1.0, 1.0), (0.0, 0.0, 0.0)), ((1.25, 1.2, 1.3), (3.0, -2.0, 0.0)), ((0.8, 0.9, 0.75), (0.0, 5.0, -4.0))])
+def test_the_exposure_fit_recovers_each_channels_gain_and_black_level(rng, gain, offset):
+    """The map that made the other view (a mathematical identity of the test's own making) is
+    found from the views alone, the patches that are not the surface left out."""
+    view, ref, overlap, covered = _textured_pair(rng, gain, offset)
+    m = fit_exposure(view, ref, overlap)
+    assert np.allclose(m.gain, gain, atol=0.01), m.gain
+    assert np.allclose(m.offset, offset, atol=1.5), m.offset
+    surface = 1.0 - covered[overlap].mean()
+    assert surface - 0.05 < m.agreement < surface + 0.02  # the surface, and few of the patches
+    matched = m.apply(view)
+    on_surface = overlap & ~covered & np.all((view > 0) & (view < 255), axis=2)  # not clipped in the view
+    assert np.percentile(np.abs(matched.astype(int) - ref)[on_surface], 99) <= 3
+
+
+def test_the_exposure_map_applied_is_its_affine_map_rounded_and_clipped(rng):
+    image = rng.integers(0, 256, size=(50, 60, 3), dtype=np.uint8)
+    m = ExposureMatch(gain=(1.3, 0.7, 1.0), offset=(-10.0, 4.6, 0.0), agreement=0.9, samples=100)
+    expected = np.clip(np.round(image * np.array(m.gain) + np.array(m.offset)), 0, 255).astype(np.uint8)
+    assert np.array_equal(m.apply(image), expected)
+    assert np.array_equal(m.apply(image[..., 0]), expected[..., 0])
+    assert np.array_equal(ExposureMatch.identity(3).apply(image), image)
+
+
+@pytest.fixture(scope="module")
+def floor_pair():
+    """The default world's floor6 and floor7 (rendered at 640 x 480, one sample per pixel), its
+    clicked floor6 -> floor7 pairs and the true floor homography (the renderer's cameras)."""
+    from tests.test_detection import _render_floore
+
+    scene, imgs = _render_floore(0)
+    pairs = scene.clicks["floor6_floor7"].rows
+    H_true = np.asarray(scene.truth["homographies"]["floor7_from_floor6"])
+    return imgs["floor6"], imgs["floor7"], pairs[:, :2], pairs[:, 2:], H_true
+
+
+def test_the_true_homography_leaves_a_small_difference_and_its_inverse_a_large_one(floor_pair):
+    """Under the renderer's own floor homography the two views differ by the noise and the
+    objects (fewer than half the pixels): a median of a few levels; its inverse, which is what
+    swapped columns give, lays the floor on another part of it."""
+    img6, img7, _, _, H_true = floor_pair
+    right = alignment_difference(img7, img6, H_true)
+    wrong = alignment_difference(img7, img6, np.linalg.inv(H_true))
+    assert right <= 3.0 and wrong >= 3 * right, (right, wrong)
+    big6, big7 = (cv2.resize(i, (1920, 1440), interpolation=cv2.INTER_CUBIC) for i in (img6, img7))
+    S = np.array([[3.0, 0, 1.0], [0, 3.0, 1.0], [0, 0, 1]])  # 640 -> 1920 px, pixel centres at integers
+    assert abs(alignment_difference(big7, big6, S @ H_true @ np.linalg.inv(S)) - right) <= 1.0  # shrunk to 640 first
+
+
+def test_clicked_pairs_with_their_columns_swapped_are_refused_and_as_given_pass(floor_pair, tmp_path):
+    from pipeline.errors import InputFileError
+    from pipeline.stages._inputs import check_pair_columns
+
+    img6, img7, p6, p7, _ = floor_pair
+    check_pair_columns(tmp_path / "floor6_floor7.csv", img6, img7, p6, p7)
+    with pytest.raises(InputFileError, match=r"floor6_floor7\.csv: the columns look swapped"):
+        check_pair_columns(tmp_path / "floor6_floor7.csv", img6, img7, p7, p6)
+
+
+def test_views_that_do_not_overlap_have_no_difference_to_give():
+    image = np.full((120, 160, 3), 100, np.uint8)
+    far = np.array([[1.0, 0.0, 5000.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    assert alignment_difference(image, image, far) == float("inf")
