@@ -127,6 +127,7 @@ objects:
   min_view_shift_px: 2.0   # floor7 from another position: the floor homography moves a corner of floor6 by at least this
   match_exposure: true     # match floor7's exposure to floor6's (gain, black level per channel) before the difference
   max_exposure_ratio: 2.0  # refuse views one of which is more than this many times as bright on their common floor
+  max_clipped_fraction: 0.2   # refuse views with more of their common floor clipped (black, white) in one only
   world: clicks            # or board: the world frame from check_ext.jpg's board (no floor6_world.csv needed)
   board_lattice: true      # with board: the floor's perspective from floor6's tile lattice, the frame from the board
   board_lattice_tol_m: 0.005   # the lattice must put the board's corners within this RMS of their places
@@ -200,7 +201,7 @@ worksheet:
   thresholds: {red: 0.45, green: 0.45, blue: 0.45}   # the seed's getColor threshold
   white_balance: true       # colours relative to the paper's white (a warm lamp turns the paper red)
   min_area_px: 150
-  circularity_min: 0.86
+  rectangle_fill_min: 0.875   # a shape filling this much of its smallest enclosing rectangle is a rectangle (a disc: 0.785)
   x_dir_px: [1.0, 0.0]      # image direction of the sheet's +x axis
   y_dir_px: [0.0, -1.0]     # image direction of the sheet's +y axis
   max_reference_residual_cm: 0.6

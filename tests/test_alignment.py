@@ -54,6 +54,17 @@ def test_the_exposure_map_applied_is_its_affine_map_rounded_and_clipped(rng):
     assert np.array_equal(ExposureMatch.identity(3).apply(image), image)
 
 
+def test_the_clipped_share_counts_the_pixels_clipped_in_one_view_only(rng):
+    """Pixels white in both views are the same (a white sheet in both); those white in one only
+    are lost (an over-exposed view): only they count."""
+    ref = rng.integers(30, 200, size=(100, 100, 3), dtype=np.uint8)
+    view = ref.copy()
+    view[:30] = 255  # 30 % of the rows clipped in the view alone
+    ref[90:], view[90:] = 255, 255  # 10 % white in both
+    m = fit_exposure(view, ref, np.ones((100, 100), bool))
+    assert abs(m.clipped - 28 / 96) < 0.01, m.clipped  # of the rows 2-97 the fit samples (not the 2-px edge)
+
+
 @pytest.fixture(scope="module")
 def floor_pair():
     """The default world's floor6 and floor7 (rendered at 640 x 480, one sample per pixel), its

@@ -70,15 +70,19 @@ def _file(name: str, action):
 
 
 def _same_view(folder: Path, cfg: dict) -> None:
-    """floor7 is floor6 again (the same photograph twice), its points clicked where floor6's are."""
-    shutil.copyfile(folder / "floor6.jpg", folder / "floor7.jpg")
+    """floor7 a second shot from floor6's position (floor6 with other sensor noise), its points
+    clicked where floor6's are."""
+    img = io.read_image(folder / "floor6.jpg").astype(float)
+    noise = np.random.default_rng(7).normal(0.0, 4.0, img.shape)
+    io.write_image(folder / "floor7.jpg", np.clip(np.round(img + noise), 0, 255).astype(np.uint8))
     path = folder / "correspondences" / "floor6_floor7.csv"
     head, *rows = path.read_text().splitlines()
     path.write_text("\n".join([head] + [",".join(r.split(",")[:2] * 2) for r in rows if r.strip()]) + "\n")
 
 
 def _darker(factor: float):
-    """The photograph at ``factor`` of its brightness (another exposure of the same view)."""
+    """The photograph at ``factor`` of its brightness (another exposure of the same view;
+    above 1, brighter, and clipped)."""
 
     def action(path: Path) -> None:
         io.write_image(path, np.clip(np.round(io.read_image(path) * factor), 0, 255).astype(np.uint8))
@@ -250,10 +254,24 @@ CASES = [
         "correspondences",
     ),
     (
+        "second view the same photograph",
+        _file("floor7.jpg", lambda path: shutil.copyfile(path.with_name("floor6.jpg"), path)),
+        [f"{D}/sec3_3.mat"],
+        ["floor7.jpg is the same photograph as", "floor6.jpg"],
+        "objects",
+    ),
+    (
         "second view from the same position",
         _same_view,
         [f"{D}/sec3_3.mat"],
         ["show the floor from one position", "objects.min_view_shift_px"],
+        "objects",
+    ),
+    (
+        "second view over-exposed",
+        _file("floor7.jpg", _darker(1.6)),
+        [f"{D}/sec3_3.mat"],
+        ["clipped (black or white) in one of them", "objects.max_clipped_fraction"],
         "objects",
     ),
     (

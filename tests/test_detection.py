@@ -734,19 +734,24 @@ def test_a_views_roll_is_read_from_its_floor_horizon():
 
 
 @pytest.mark.parametrize(
-    "gain, refused", [((2.5, 2.4, 2.6), True), ((0.45, 0.5, 0.5), True), ((1.6, 0.6, 1.0), False), ((1.0, 1.0, 1.0), False)]
-)
-def test_a_pair_too_unlike_in_exposure_is_refused(gain, refused):
+    "gain, clipped, refused",
+    [((2.5, 2.4, 2.6), 0.0, "floor6 is 2.50 times as bright as floor7"), ((0.45, 0.5, 0.5), 0.0, "floor7 is 2.07 times as bright as floor6"),
+     ((1.6, 0.6, 1.0), 0.0, None), ((1.0, 1.0, 1.0), 0.0, None), ((0.8, 0.8, 0.8), 0.19, None),
+     ((0.8, 0.8, 0.8), 0.45, "45% of the floor floor6 and floor7 share is clipped")],
+)  # fmt: skip
+def test_a_pair_too_unlike_in_exposure_or_clipped_is_refused(gain, clipped, refused):
+    """Beyond the ratio (either view the brighter, named as such) or the clipped share."""
     from pipeline.errors import InputFileError
     from pipeline.vision.alignment import ExposureMatch
     from pipeline.vision.detection import check_exposure
 
-    m = ExposureMatch(gain=gain, offset=(0.0, 0.0, 0.0), agreement=0.8, samples=1000)
-    if not refused:
-        check_exposure(m, 2.0)
+    m = ExposureMatch(gain=gain, offset=(0.0, 0.0, 0.0), agreement=0.8, samples=1000, clipped=clipped)
+    if refused is None:
+        check_exposure(m, 2.0, 0.2)
         return
-    with pytest.raises(InputFileError, match=r"objects\.max_exposure_ratio 2"):
-        check_exposure(m, 2.0)
+    key = "max_exposure_ratio 2" if "bright" in refused else "max_clipped_fraction 20%"
+    with pytest.raises(InputFileError, match=rf"{refused}.*objects\.{key}"):
+        check_exposure(m, 2.0, 0.2)
 
 
 @pytest.mark.parametrize("gain", [0.8, 1.25])

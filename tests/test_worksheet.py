@@ -64,7 +64,7 @@ def sheet():
 
 @pytest.mark.parametrize("color", ["red", "green", "blue"])
 def test_segmentation_finds_every_printed_shape(sheet, color):
-    shapes = find_shapes(color_mask(sheet.images["sheet"], color, 0.45), color, min_area_px=150, circularity_min=0.86)
+    shapes = find_shapes(color_mask(sheet.images["sheet"], color, 0.45), color, min_area_px=150, rectangle_fill_min=0.875)
     truth = [s for s in sheet.truth["shapes"] if s["color"] == color]
     assert len(shapes) == len(truth)
     H = np.asarray(sheet.truth["H_px_from_sheet"])
@@ -104,7 +104,7 @@ def test_segmentation_relative_to_the_paper_finds_every_shape_under_another_ligh
     white = paper_white(image)
     expected = np.asarray(CASTS[cast]) * paper_white(sheet.images["sheet"])
     assert np.allclose(white, expected / expected.mean(), rtol=0.03), (white, expected / expected.mean())
-    shapes = detect_shapes(image, {"red": 0.45, "green": 0.45, "blue": 0.45}, min_area_px=150, circularity_min=0.86, white=white)
+    shapes = detect_shapes(image, {"red": 0.45, "green": 0.45, "blue": 0.45}, min_area_px=150, rectangle_fill_min=0.875, white=white)
     H = np.asarray(sheet.truth["H_px_from_sheet"])
     assert len(shapes) == len(sheet.truth["shapes"])
     for s in sheet.truth["shapes"]:
@@ -114,11 +114,33 @@ def test_segmentation_relative_to_the_paper_finds_every_shape_under_another_ligh
         assert np.hypot(near.uv[0] - px[0], near.uv[1] - px[1]) < 1.0 and near.kind == s["kind"], (cast, s)
 
 
+@pytest.mark.parametrize("scale, cast", [(0.5, None), (0.35, None), (0.5, (0.8, 1.0, 0.7)), (0.5, (1.0, 0.8, 0.55))])
+def test_every_shape_keeps_its_kind_in_a_smaller_photograph(sheet, scale, cast):
+    """The sheet photographed from farther away (the image shrunk: a 1.6 cm disc of ~500 px,
+    or ~250 px) under the renderer's light or another: every printed shape is found once and
+    of its kind, within 1 px of its true centre (the renderer's, scaled with the image); the
+    kind is read from the share of its enclosing rectangle a shape fills, which a small
+    region's pixels measure as well as a large one's, unlike its perimeter."""
+    from pipeline.vision.worksheet import detect_shapes, paper_white
+
+    image = sheet.images["sheet"] if cast is None else _under(sheet.images["sheet"], cast)
+    small = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    shapes = detect_shapes(small, {"red": 0.45, "green": 0.45, "blue": 0.45}, min_area_px=int(150 * scale**2),
+                           rectangle_fill_min=0.875, white=paper_white(small))  # fmt: skip
+    H = np.asarray(sheet.truth["H_px_from_sheet"])
+    assert len(shapes) == len(sheet.truth["shapes"])
+    for s in sheet.truth["shapes"]:
+        px = scale * (apply_homography(H, [s["center_cm"]])[0] + 0.5) - 0.5
+        mine = [d for d in shapes if d.color == s["color"]]
+        near = min(mine, key=lambda d: np.hypot(d.uv[0] - px[0], d.uv[1] - px[1]))
+        assert np.hypot(near.uv[0] - px[0], near.uv[1] - px[1]) < 1.0 and near.kind == s["kind"], (s, near)
+
+
 def test_the_seeds_segmentation_alone_loses_the_red_shapes_under_a_warm_light(sheet):
     """Why the paper's white is taken out: with the seed's thresholds on the raw chromaticity, a
     warm light turns the paper red and the red shapes' chromaticity toward the paper's."""
     image = _under(sheet.images["sheet"], CASTS["very warm"])
-    red = find_shapes(color_mask(image, "red", 0.45), "red", min_area_px=150, circularity_min=0.86)
+    red = find_shapes(color_mask(image, "red", 0.45), "red", min_area_px=150, rectangle_fill_min=0.875)
     truth = [s for s in sheet.truth["shapes"] if s["color"] == "red"]
     assert [d.kind for d in red].count("circle") != sum(s["kind"] == "circle" for s in truth) or len(red) != len(truth)
 

@@ -56,9 +56,9 @@ def solve_targets(shapes, sheet_cm, targets, *, max_offset_cm: float, L1: float,
 
 def shapes_csv(shapes, sheet_cm) -> str:
     """``shapes.csv``: every detected shape with its pixel and sheet position."""
-    lines = ["color,kind,u_px,v_px,x_cm,y_cm,area_px,circularity"]
+    lines = ["color,kind,u_px,v_px,x_cm,y_cm,area_px,circularity,rectangle_fill"]
     for s, (x, y) in zip(shapes, sheet_cm):
-        lines.append(f"{s.color},{s.kind},{s.uv[0]:.3f},{s.uv[1]:.3f},{x:.4f},{y:.4f},{s.area_px},{s.circularity:.3f}")
+        lines.append(f"{s.color},{s.kind},{s.uv[0]:.3f},{s.uv[1]:.3f},{x:.4f},{y:.4f},{s.area_px},{s.circularity:.3f},{s.fill:.3f}")
     return "\n".join(lines) + "\n"
 
 

@@ -112,6 +112,11 @@ class ObjectsConfig(Section):
     #: refuse a pair one of which is more than this many times as bright as the other on
     #: their common floor (a channel's gain, either way): the light or the exposure changed
     max_exposure_ratio: float = Field(2.0, ge=1.0, le=10.0)
+    #: refuse a pair where more than this share of their common floor is clipped (black or
+    #: white) in one view and not the other: an over-exposed photograph's lost floor reads as
+    #: objects (floor7 at 1.3 times the default world's brightness clips 10 % and builds; at
+    #: 1.4 times, 45 %, and it found a sixth object)
+    max_clipped_fraction: float = Field(0.2, ge=0.0, le=1.0)
     #: the world frame of §3.3. ``clicks``: the tile frame of correspondences/floor6_world.csv
     #: (clicked floor points and their world coordinates); ``board``: the frame of the board
     #: lying on the floor in check_ext.jpg, taken from floor6's camera position, found by its
@@ -235,6 +240,7 @@ def load_views(i, corr: CorrespondencesConfig):
             f"{i.floor7}: size {img7.shape[1]} x {img7.shape[0]} differs from "
             f"{i.floor6.name}'s {img6.shape[1]} x {img6.shape[0]}; the two views must come from one camera"
         )
+    check_two_photographs(img6, img7, i.floor6, i.floor7)
     p6, p7 = load_pairs(i.pairs, img6, img7, corr) if i.pairs is not None else (None, None)
     world = load_image_to_plane(i.world, WORLD_COLUMNS, img6.shape, corr, "world") if i.world is not None else None
     return img6, img7, (p6, p7), world
@@ -346,6 +352,30 @@ def check_upright(H_world_from_6, floor_xy, shape, max_roll_deg: float, floor6, 
         )
     log.info("%s is turned %.1f degrees from upright (the floor's horizon)", floor6.name, roll)
     return roll
+
+
+#: floor6 and floor7 whose median difference, unwarped and their exposure matched, is at most
+#: this (8-bit levels) are one photograph (a copy, or one re-saved); two views from two
+#: positions differ by tens of levels, two shots from one tripod by their noise
+SAME_PHOTOGRAPH_LEVELS = 1.0
+
+
+def check_two_photographs(img6, img7, floor6, floor7) -> None:
+    """Refuse floor6 and floor7 that are one photograph (a file copied over the other), before
+    anything is fitted to them: clicked pairs from a real pair of views would give a floor
+    homography that moves the view, and the difference would read the floor itself as objects;
+    automatic matching would spend seconds on matching an image with itself."""
+    import numpy as np
+
+    from pipeline.errors import InputFileError
+    from pipeline.vision.alignment import alignment_difference
+
+    left = alignment_difference(img6, img7, np.eye(3))
+    if left <= SAME_PHOTOGRAPH_LEVELS:
+        raise InputFileError(
+            f"{floor7} is the same photograph as {floor6} (a median difference of {left:.1f} levels without any warp): "
+            "the objects stand out of the floor only between two views from two positions; take floor7 from another place"
+        )
 
 
 def check_two_positions(H_7_from_6, shape, min_shift_px: float, floor6, floor7) -> float:
@@ -464,8 +494,9 @@ def run(job) -> None:
     det = detect_objects(img6, img7, est.H, wfit.H, **cfg.detection_settings())
     if det.exposure is not None:
         e = det.exposure
-        log.info("floor7's exposure matched to floor6's: gain %s, offset %s (8-bit) per channel, fitting %.0f%% of %d floor pixels",
-                 " ".join(f"{g:.3f}" for g in e.gain), " ".join(f"{b:+.1f}" for b in e.offset), 100 * e.agreement, e.samples)  # fmt: skip
+        log.info("floor7's exposure matched to floor6's: gain %s, offset %s (8-bit) per channel, fitting %.0f%% of %d floor pixels; "
+                 "%.1f%% clipped in one view only", " ".join(f"{g:.3f}" for g in e.gain), " ".join(f"{b:+.1f}" for b in e.offset),
+                 100 * e.agreement, e.samples, 100 * e.clipped)  # fmt: skip
     log.info("%d blobs after clean-up, %d ghosts dropped, %d objects", len(det.raw_blobs), len(det.ghosts), len(det.blobs))
 
     truth = io.read_json(i.truth) if i.truth else None
@@ -479,6 +510,7 @@ def run(job) -> None:
         "exposure_gain": list(det.exposure.gain) if det.exposure else None,
         "exposure_offset": list(det.exposure.offset) if det.exposure else None,
         "exposure_agreement": det.exposure.agreement if det.exposure else None,
+        "exposure_clipped": det.exposure.clipped if det.exposure else None,
         "world_fit_residual_rms_m": rms(wfit.residuals_px),
         "world_fit_method": world_method,
         "n_blobs": len(det.raw_blobs),

@@ -87,8 +87,10 @@ class WorksheetConfig(Section):
     white_balance: bool = True
     #: regions smaller than this are noise, not shapes (a 1.6 cm circle covers ~1800 px)
     min_area_px: int = Field(150, ge=1, le=10**7)
-    #: ``4 pi A / P^2`` at or above this is a circle (disc 1.0, square 0.785, 3 x 2 rectangle 0.75)
-    circularity_min: float = Field(0.86, gt=0.0, le=1.0)
+    #: a shape filling at least this share of its smallest enclosing rectangle is a rectangle,
+    #: less a circle (a disc, or the ellipse it is in a view: pi/4 = 0.785; the rendered sheet's
+    #: circles 0.77-0.83 and rectangles 0.92-0.98, at full size to a third of it)
+    rectangle_fill_min: float = Field(0.875, gt=0.785, lt=1.0)
     #: image directions of the sheet's +x and +y axes (the seed's webcam: right and up)
     x_dir_px: Point2 = (1.0, 0.0)
     y_dir_px: Point2 = (0.0, -1.0)
@@ -198,12 +200,12 @@ def run(job) -> None:
     if white is not None:
         log.info("the paper's white (linear RGB, mean 1): %s; the colours are taken relative to it", " ".join(f"{v:.3f}" for v in white))
     shapes = detect_shapes(
-        img, cfg.thresholds.model_dump(), min_area_px=cfg.min_area_px, circularity_min=cfg.circularity_min, white=white
+        img, cfg.thresholds.model_dump(), min_area_px=cfg.min_area_px, rectangle_fill_min=cfg.rectangle_fill_min, white=white
     )
     for color in CHANNEL:
         mine = [s for s in shapes if s.color == color]
         log.info("%s: %d shapes (%d circles)", color, len(mine), sum(s.kind == "circle" for s in mine))
-    hint = f" (tune worksheet.thresholds.blue = {cfg.thresholds.blue:g}, worksheet.min_area_px, worksheet.circularity_min"
+    hint = f" (tune worksheet.thresholds.blue = {cfg.thresholds.blue:g}, worksheet.min_area_px, worksheet.rectangle_fill_min"
     if white is not None:
         hint += "; or set worksheet.white_balance: false if the brightest quarter of the photograph is not the paper"
     hint += ")"

@@ -32,10 +32,13 @@ class ExposureMatch:
     offset: tuple[float, ...]
     agreement: float
     samples: int
+    #: the share of the sampled pixels clipped (0 or 255 in a channel) in one view and not the
+    #: other: there the map cannot say what the clipped view would have shown
+    clipped: float = 0.0
 
     @classmethod
-    def identity(cls, channels: int) -> ExposureMatch:
-        return cls((1.0,) * channels, (0.0,) * channels, 1.0, 0)
+    def identity(cls, channels: int, clipped: float = 0.0) -> ExposureMatch:
+        return cls((1.0,) * channels, (0.0,) * channels, 1.0, 0, clipped)
 
     def apply(self, image: np.ndarray) -> np.ndarray:
         """``image`` (uint8, ``(rows, cols[, channels])``) mapped, rounded and clipped to 0-255."""
@@ -62,7 +65,8 @@ def fit_exposure(
     pixel of the difference. A floor pixel is the same surface in both views, so its values
     are related by each channel's gain and black level. The map is fitted by least squares on
     up to ``max_samples`` pixels spread over the overlap (away from its edge, where the warp
-    blends in the outside, and not clipped at 0 or 255 in either view), then refitted
+    blends in the outside, and not clipped at 0 or 255 in either view: the share clipped in one
+    view and not the other is kept as ``clipped``), then refitted
     ``iterations`` times on the pixels within 3 robust standard deviations (1.4826 x the
     median absolute residual, at least 2 levels) in every channel: objects, their ghosts and
     highlights are not the same surface and are left out. The start is robust too: each
@@ -79,10 +83,13 @@ def fit_exposure(
         idx = idx[np.linspace(0, len(idx) - 1, max_samples).astype(np.int64)]
     x = view.reshape(-1, channels)[idx].astype(np.float64)
     y = reference.reshape(-1, channels)[idx].astype(np.float64)
-    keep = np.all((x > 0) & (x < 255) & (y > 0) & (y < 255), axis=1)
+    clip_x = np.any((x <= 0) | (x >= 255), axis=1)
+    clip_y = np.any((y <= 0) | (y >= 255), axis=1)
+    clipped = float((clip_x ^ clip_y).mean()) if len(idx) else 0.0
+    keep = ~clip_x & ~clip_y
     x, y = x[keep], y[keep]
     if len(x) < 100:
-        return ExposureMatch.identity(channels)
+        return ExposureMatch.identity(channels, clipped)
     q = np.percentile(x, [25, 50, 75], axis=0), np.percentile(y, [25, 50, 75], axis=0)
     gain = np.where(q[0][2] - q[0][0] > 1.0, (q[1][2] - q[1][0]) / np.maximum(q[0][2] - q[0][0], 1.0), 1.0)
     offset = q[1][1] - gain * q[0][1]
@@ -103,7 +110,7 @@ def fit_exposure(
     r = y - (gain * x + offset)
     sigma = np.maximum(1.4826 * np.median(np.abs(r[inliers]), axis=0), 2.0)
     agreement = float(np.all(np.abs(r) < 3.0 * sigma, axis=1).mean())
-    return ExposureMatch(tuple(float(g) for g in gain), tuple(float(b) for b in offset), agreement, len(x))
+    return ExposureMatch(tuple(float(g) for g in gain), tuple(float(b) for b in offset), agreement, len(x), clipped)
 
 
 def alignment_difference(reference: np.ndarray, view: np.ndarray, H_ref_from_view: np.ndarray, *, max_width: int = 640) -> float:

@@ -430,17 +430,27 @@ def footprint_center(kind: str, footprint) -> np.ndarray:
     return np.array([(x0 + x1) / 2, (y0 + y1) / 2])
 
 
-def check_exposure(match: ExposureMatch, max_ratio: float) -> None:
-    """Refuse an exposure match that says the difference cannot work: a channel's gain beyond
-    ``max_ratio`` either way (one view that much brighter or darker than the other: the light
-    changed, or the camera's exposure did)."""
+def check_exposure(match: ExposureMatch, max_ratio: float, max_clipped: float) -> None:
+    """Refuse an exposure match that says the difference cannot work: more than
+    ``max_clipped`` of the common floor clipped in one view and not the other (an
+    over-exposed photograph: what it would have shown there is lost, and the difference reads
+    it as objects), or a channel's gain beyond ``max_ratio`` either way (one view that much
+    brighter or darker than the other: the light changed, or the camera's exposure did)."""
+    if match.clipped > max_clipped:
+        raise InputFileError(
+            f"{100 * match.clipped:.0f}% of the floor floor6 and floor7 share is clipped (black or white) in one of "
+            f"them and not in the other, beyond objects.max_clipped_fraction {100 * max_clipped:g}%: one photograph "
+            "is over- (or under-) exposed, and the difference cannot tell its lost floor from objects; take both "
+            "with the exposure locked, or the brighter one darker"
+        )
     worst = max(max(g, 1.0 / g) if g > 0 else np.inf for g in match.gain)
     if worst > max_ratio:
         gains = ", ".join(f"{g:.2f}" for g in match.gain)
+        brighter, darker, times = ("floor6", "floor7", match.ratio) if match.ratio >= 1.0 else ("floor7", "floor6", 1.0 / match.ratio)
         raise InputFileError(
-            f"floor6 is {match.ratio:.2f} times as bright as floor7 on the floor they share (per channel "
-            f"{gains}), beyond objects.max_exposure_ratio {max_ratio:g}: the light or the camera's exposure "
-            "changed between the two photographs; take them with the exposure locked and the same light"
+            f"{brighter} is {times:.2f} times as bright as {darker} on the floor they share (floor7's values times "
+            f"{gains} per channel give floor6's), beyond objects.max_exposure_ratio {max_ratio:g}: the light or the "
+            "camera's exposure changed between the two photographs; take them with the exposure locked and the same light"
         )
 
 
@@ -640,6 +650,7 @@ def detect_objects_at(
     min_overlap_fraction: float,
     match_exposure: bool = True,
     max_exposure_ratio: float = 2.0,
+    max_clipped_fraction: float = 0.2,
     min_seed_px: int = 20,
     min_chroma: float = 15.0,
     hue_tol_deg: float = 15.0,
@@ -651,7 +662,8 @@ def detect_objects_at(
     clean-up, the blobs, the blobs of one object merged into one entry, each object's centroid
     and ground-contact point, and both in the world frame (``H_world_from_6``, metres). With
     ``match_exposure``, floor7 warped into floor6 has its exposure matched to floor6's first
-    (:func:`fit_exposure`, refused by :func:`check_exposure` beyond ``max_exposure_ratio``).
+    (:func:`fit_exposure`, refused by :func:`check_exposure` beyond ``max_exposure_ratio``
+    or ``max_clipped_fraction``).
 
     The parameters are those of :func:`tolerant_difference`, :func:`clean_difference`,
     :func:`find_blobs`, :func:`object_colour_mask` (``contact_colour_tol``),
@@ -667,7 +679,7 @@ def detect_objects_at(
     exposure = None
     if match_exposure:
         exposure = fit_exposure(warp_7_to_6, img6, overlap)
-        check_exposure(exposure, max_exposure_ratio)
+        check_exposure(exposure, max_exposure_ratio, max_clipped_fraction)
         warp_7_to_6 = zero_outside(exposure.apply(warp_7_to_6), overlap)
         diff = zero_outside(cv2.absdiff(warp_7_to_6, img6), overlap)
     cleaned_input = tolerant_difference(img6, warp_7_to_6, overlap, align_tolerance_px) if align_tolerance_px else diff

@@ -3,8 +3,12 @@
 The seed's ``getColor`` segments a colour by its chromaticity after undoing the sRGB curve: a
 pixel is "red" when ``R / (R + G + B) > thr`` in linear RGB; here after the light's colour is
 taken out by the paper's white (:func:`paper_white`). Connected regions are labelled,
-their centroids taken, and each is classified as a circle or a rectangle by its circularity
-``4 pi A / P^2`` (1 for a disc, pi/4 for a square, less for elongated rectangles).
+their centroids taken, and each is classified as a circle or a rectangle by how much of its
+smallest enclosing rectangle it fills: pi/4 = 0.785 for a disc, and for the ellipse a disc
+becomes in any view (area ratios survive an affine map), nearly 1 for a rectangle (0.92-0.98
+on the rendered sheet, down to a third of its size). Circularity ``4 pi A / P^2`` rests on a
+perimeter, which a small region's pixels measure poorly: a rectangle read 0.82-0.88 and a disc
+0.98-1.02, too close to part them at every size.
 
 The nine blue reference circles are matched to the reference list by geometry, not by label
 numbers: both sets are split into three rows along the sheet's ``y`` direction and ordered along
@@ -73,20 +77,26 @@ def paper_white(image: np.ndarray, bright_share: float = 0.25) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Shape:
-    """A detected shape: its colour, kind, pixel centroid ``(u, v)``, area and circularity."""
+    """A detected shape: its colour, kind, pixel centroid ``(u, v)``, area, circularity and the
+    share of its smallest enclosing rectangle it fills (which decides its kind)."""
 
     color: str
     kind: str
     uv: tuple[float, float]
     area_px: int
     circularity: float
+    fill: float = 1.0
 
 
-def find_shapes(mask: np.ndarray, color: str, *, min_area_px: int, circularity_min: float) -> list[Shape]:
-    """Connected regions of ``mask`` larger than ``min_area_px``, classified by circularity.
+def find_shapes(mask: np.ndarray, color: str, *, min_area_px: int, rectangle_fill_min: float) -> list[Shape]:
+    """Connected regions of ``mask`` larger than ``min_area_px``: a rectangle where the region
+    fills at least ``rectangle_fill_min`` of its smallest enclosing rectangle (OpenCV's
+    ``minAreaRect`` of its pixels, each pixel a unit square), a circle otherwise.
 
     Regions touching the image border are skipped (their shape and centroid are cut off).
     """
+    import cv2
+
     lab = label(mask, connectivity=2)
     h, w = mask.shape
     shapes = []
@@ -98,9 +108,11 @@ def find_shapes(mask: np.ndarray, color: str, *, min_area_px: int, circularity_m
             continue
         perim = reg.perimeter_crofton
         circ = float(4 * np.pi * reg.area / perim**2) if perim > 0 else 0.0
-        kind = "circle" if circ >= circularity_min else "rectangle"
+        _, (rw, rh), _ = cv2.minAreaRect(reg.coords[:, ::-1].astype(np.float32))
+        fill = float(reg.area / ((rw + 1.0) * (rh + 1.0)))  # the pixel centres' rectangle, grown by half a pixel each side
+        kind = "rectangle" if fill >= rectangle_fill_min else "circle"
         cy, cx = reg.centroid
-        shapes.append(Shape(color=color, kind=kind, uv=(float(cx), float(cy)), area_px=int(reg.area), circularity=circ))
+        shapes.append(Shape(color=color, kind=kind, uv=(float(cx), float(cy)), area_px=int(reg.area), circularity=circ, fill=fill))
     return shapes
 
 
@@ -215,7 +227,7 @@ def select_target(
 
 
 def detect_shapes(
-    image: np.ndarray, thresholds: dict[str, float], *, min_area_px: int, circularity_min: float, white: np.ndarray | None = None
+    image: np.ndarray, thresholds: dict[str, float], *, min_area_px: int, rectangle_fill_min: float, white: np.ndarray | None = None
 ) -> list[Shape]:
     """Every red, green and blue shape of the photograph (the seed's ``getColor`` per colour,
     relative to the paper's ``white`` where given, then :func:`find_shapes`), in the order red,
@@ -223,7 +235,7 @@ def detect_shapes(
     shapes = []
     for color in CHANNEL:
         mask = color_mask(image, color, thresholds[color], white)
-        shapes += find_shapes(mask, color, min_area_px=min_area_px, circularity_min=circularity_min)
+        shapes += find_shapes(mask, color, min_area_px=min_area_px, rectangle_fill_min=rectangle_fill_min)
     return shapes
 
 
