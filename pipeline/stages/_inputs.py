@@ -48,7 +48,7 @@ def check_pair_columns(path: Path, img1: np.ndarray, img2: np.ndarray, p1: np.nd
     """Refuse a clicked pairs file whose columns look swapped (the second image's points in
     ``x1, y1``): the homography fitted to the columns as given and the one fitted to them
     swapped each warp the first image onto the second, and the swapped one lays it there far
-    better (:func:`~pipeline.vision.alignment.alignment_difference`, :data:`SWAPPED_RATIO` and
+    better (:func:`~pipeline.vision.alignment.alignment_difference`, at 320 wide, :data:`SWAPPED_RATIO` and
     :data:`SWAPPED_MIN_LEVELS`). A mistake a spreadsheet makes easily, and one no check of
     the points alone can see: either way they fit a homography exactly as well."""
     from pipeline.errors import InputFileError

@@ -373,8 +373,9 @@ def check_two_photographs(img6, img7, floor6, floor7) -> None:
     left = alignment_difference(img6, img7, np.eye(3))
     if left <= SAME_PHOTOGRAPH_LEVELS:
         raise InputFileError(
-            f"{floor7} is the same photograph as {floor6} (a median difference of {left:.1f} levels without any warp): "
-            "the objects stand out of the floor only between two views from two positions; take floor7 from another place"
+            f"{floor7} is the same photograph as {floor6}, or one taken from the same place (a median difference of "
+            f"{left:.1f} levels without any warp): the objects stand out of the floor only between two views from two "
+            "positions; take floor7 from another place"
         )
 
 

@@ -113,14 +113,16 @@ def fit_exposure(
     return ExposureMatch(tuple(float(g) for g in gain), tuple(float(b) for b in offset), agreement, len(x), clipped)
 
 
-def alignment_difference(reference: np.ndarray, view: np.ndarray, H_ref_from_view: np.ndarray, *, max_width: int = 640) -> float:
+def alignment_difference(reference: np.ndarray, view: np.ndarray, H_ref_from_view: np.ndarray, *, max_width: int = 320) -> float:
     """The median, over the part of ``reference`` that ``view`` warped by ``H_ref_from_view``
     covers, of the largest channel's ``|reference - warped view|`` after the warped view's
     exposure is matched to the reference's (:func:`fit_exposure`), in 8-bit levels: a few
     (noise, resampling, and the objects off the plane, fewer than half the pixels) where the
     homography lays one photograph's plane on the other's, many where it does not. ``inf``
-    where the views do not overlap. Both are shrunk to at most ``max_width`` wide first (a
-    median needs no more pixels, and a 12 MP pair costs no more than a small one)."""
+    where the views do not overlap. Both are shrunk to at most ``max_width`` wide first, and
+    the exposure is fitted on 5 000 of their pixels: a median needs no more (on the default
+    world's three clicked pairs it is the same at 320 wide as at 640), and a 12 MP pair costs
+    no more than a small one."""
     sizes = []
     for image in (reference, view):
         h, w = image.shape[:2]
@@ -131,7 +133,7 @@ def alignment_difference(reference: np.ndarray, view: np.ndarray, H_ref_from_vie
     warped, overlap = warp_to_canvas(view, H_ref_from_view, Canvas(width=reference.shape[1], height=reference.shape[0]))
     if overlap.sum() < 100:
         return float("inf")
-    matched = zero_outside(fit_exposure(warped, reference, overlap).apply(warped), overlap)
+    matched = zero_outside(fit_exposure(warped, reference, overlap, max_samples=5_000).apply(warped), overlap)
     diff = cv2.absdiff(matched, reference)
     largest = diff.max(axis=2) if diff.ndim == 3 else diff
     return float(np.median(largest[overlap]))
