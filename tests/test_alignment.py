@@ -62,7 +62,7 @@ def test_the_clipped_share_counts_the_pixels_clipped_in_one_view_only(rng):
     view[:30] = 255  # 30 % of the rows clipped in the view alone
     ref[90:], view[90:] = 255, 255  # 10 % white in both
     m = fit_exposure(view, ref, np.ones((100, 100), bool))
-    assert abs(m.clipped - 28 / 96) < 0.01, m.clipped  # of the rows 2-97 the fit samples (not the 2-px edge)
+    assert abs(m.clipped - 0.30) < 0.003, m.clipped  # cv2.erode keeps the image's own edge: all 100 rows sampled
 
 
 @pytest.fixture(scope="module")
@@ -104,3 +104,32 @@ def test_views_that_do_not_overlap_have_no_difference_to_give():
     image = np.full((120, 160, 3), 100, np.uint8)
     far = np.array([[1.0, 0.0, 5000.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     assert alignment_difference(image, image, far) == float("inf")
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.5, 2.0, 4.0])
+def test_a_floor_of_one_colour_gets_its_gain_not_a_flat_line(rng, noise):
+    """A plain floor (one colour, only sensor noise) photographed 1.1 times as bright: its
+    values barely correlate, so a fitted slope would be mostly noise; the map is the ratio of
+    the two views' means, 1 / 1.1 in each channel (the test's own change)."""
+    ref = np.clip(np.round(np.array([120.0, 110.0, 100.0]) + rng.normal(0, noise, (200, 200, 3))), 0, 255).astype(np.uint8)
+    view = np.clip(np.round(np.array([120.0, 110.0, 100.0]) * 1.1 + rng.normal(0, noise, (200, 200, 3))), 0, 255).astype(np.uint8)
+    m = fit_exposure(view, ref, np.ones((200, 200), bool))
+    assert np.allclose(m.gain, 1 / 1.1, atol=0.01) and np.allclose(m.offset, 0.0), (m.gain, m.offset)
+    assert m.clipped == 0.0
+
+
+def test_a_bright_floor_at_the_clip_is_not_counted_lost(rng):
+    """A white floor (mean 250, texture spread 15) and the other view 5 % darker: many pixels
+    sit at 255 in the brighter view, but the map follows them within CLIP_TOL, so little is
+    lost; the same floor 40 % brighter in the view has lost most of it."""
+    from pipeline.vision.alignment import CLIP_TOL
+
+    texture = cv2.resize(rng.normal(250, 15, (25, 25)), (200, 200), interpolation=cv2.INTER_CUBIC)[..., None] * np.ones(3)
+    ref = np.clip(np.round(texture * 0.95), 0, 255).astype(np.uint8)
+    view = np.clip(np.round(texture), 0, 255).astype(np.uint8)
+    assert (view == 255).mean() > 0.2  # the brighter view is clipped on much of the floor
+    assert fit_exposure(view, ref, np.ones((200, 200), bool)).clipped < 0.05
+    darker = np.clip(np.round(texture * 0.6), 0, 255).astype(np.uint8)
+    brighter = np.clip(np.round(texture * 0.6 * 1.4), 0, 255).astype(np.uint8)
+    assert CLIP_TOL < 0.4 * 0.6 * 250 and fit_exposure(np.clip(np.round(texture * 1.4), 0, 255).astype(np.uint8), darker, np.ones((200, 200), bool)).clipped > 0.5
+    assert fit_exposure(brighter, darker, np.ones((200, 200), bool)).clipped == 0.0

@@ -278,7 +278,7 @@ CASES = [
         "second view another exposure",
         _file("floor7.jpg", _darker(0.4)),
         [f"{D}/sec3_3.mat"],
-        ["times as bright as floor7", "objects.max_exposure_ratio"],
+        ["floor6.jpg is", "times as bright as floor7.jpg", "objects.max_exposure_ratio"],
         "objects",
     ),
     (

@@ -735,9 +735,11 @@ def test_a_views_roll_is_read_from_its_floor_horizon():
 
 @pytest.mark.parametrize(
     "gain, clipped, refused",
-    [((2.5, 2.4, 2.6), 0.0, "floor6 is 2.50 times as bright as floor7"), ((0.45, 0.5, 0.5), 0.0, "floor7 is 2.07 times as bright as floor6"),
+    [((2.5, 2.4, 2.6), 0.0, "floor6.jpg is 2.60 times as bright as floor7.jpg in the blue channel"),
+     ((0.45, 0.5, 0.5), 0.0, "floor7.jpg is 2.22 times as bright as floor6.jpg in the red channel"),
      ((1.6, 0.6, 1.0), 0.0, None), ((1.0, 1.0, 1.0), 0.0, None), ((0.8, 0.8, 0.8), 0.19, None),
-     ((0.8, 0.8, 0.8), 0.45, "45% of the floor floor6 and floor7 share is clipped")],
+     ((1.3, 1.0, 2.1), 0.0, "floor6.jpg is 2.10 times as bright as floor7.jpg in the blue channel"),
+     ((0.8, 0.8, 0.8), 0.45, "45% of the floor floor6.jpg and floor7.jpg share is clipped")],
 )  # fmt: skip
 def test_a_pair_too_unlike_in_exposure_or_clipped_is_refused(gain, clipped, refused):
     """Beyond the ratio (either view the brighter, named as such) or the clipped share."""

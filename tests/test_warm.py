@@ -414,6 +414,14 @@ def _ready(proc, path: str, log: Path) -> None:
     assert os.path.exists(path), f"the server never became ready: {log.read_text()}"
 
 
+def _age(parent: str) -> None:
+    """Every folder under ``parent`` made older than ABANDONED_AFTER_S (as a killed run's is by
+    the time another run starts)."""
+    past = time.time() - warm.ABANDONED_AFTER_S - 5
+    for name in os.listdir(parent):
+        os.utime(os.path.join(parent, name), (past, past))
+
+
 def test_the_folder_of_a_killed_server_is_removed_by_the_next_start(short_tmp, tmp_path, probe_path, monkeypatch):
     """A server killed with SIGKILL (a killed run) leaves its socket's folder; the next
     start_server removes it, and not the folder of a server that lives, ready or starting, or
@@ -431,12 +439,15 @@ def test_the_folder_of_a_killed_server_is_removed_by_the_next_start(short_tmp, t
     lost.wait()
     ready = warm.start_server(str(ROOT), str(tmp_path / "ready.log"))
     _ready(ready, os.environ[warm.SOCKET_VARIABLE], tmp_path / "ready.log")
+    assert os.path.isdir(killed.socket_folder)  # too young to tell from one whose maker is locking it
+    _age(short_tmp)
     starting = warm.start_server(str(ROOT), str(tmp_path / "starting.log"))  # removes the killed one's folder
     try:
         assert not os.path.exists(killed.socket_folder)
         for proc in (lost, ready, starting):
             assert os.path.isdir(proc.socket_folder)
         client.communicate(timeout=60)  # the lost server's child ends: its folder is abandoned now
+        _age(short_tmp)
         assert warm.remove_abandoned_folders(short_tmp) == [lost.socket_folder]
         assert os.path.isdir(ready.socket_folder) and os.path.isdir(starting.socket_folder)
     finally:
@@ -445,26 +456,29 @@ def test_the_folder_of_a_killed_server_is_removed_by_the_next_start(short_tmp, t
     assert os.listdir(short_tmp) == []
 
 
-def test_a_folder_without_its_lock_file_is_removed_only_once_it_is_old(short_tmp):
-    """A folder of the right name without the lock file that says whether its server lives (a
-    server of an older version, or one whose maker has not locked it yet) is left for
-    ABANDONED_AFTER_S, then removed; another user's folder, or a file, is never touched."""
-    folder = Path(short_tmp, warm.FOLDER_PREFIX + "old")
-    folder.mkdir()
-    (folder / "socket.packages").write_text("[]")
+def test_only_an_old_folder_with_a_lock_no_process_holds_is_removed(short_tmp):
+    """A young folder (its maker may be about to lock it) is left, however its lock stands; a
+    folder without the lock file (another version's server) is never removed, nor another
+    user's, nor a file of the right name; an old one whose lock nobody holds is."""
+    def made(name: str, lock: bool) -> Path:
+        folder = Path(short_tmp, warm.FOLDER_PREFIX + name)
+        folder.mkdir()
+        if lock:
+            (folder / ("socket" + warm.ALIVE_SUFFIX)).write_text("")
+        return folder
+
+    young, unlocked, theirs = made("young", True), made("unlocked", False), made("theirs", True)
     (Path(short_tmp) / (warm.FOLDER_PREFIX + "file")).write_text("not a folder")
-    kept = [warm.FOLDER_PREFIX + "file"]
-    theirs = Path(short_tmp, warm.FOLDER_PREFIX + "theirs")
-    theirs.mkdir()
     try:
         os.chown(theirs, os.getuid() + 1, -1)  # only where this user may (as root)
-        kept.append(theirs.name)
     except PermissionError:
-        theirs.rmdir()
+        shutil.rmtree(theirs)
     assert warm.remove_abandoned_folders(short_tmp) == []
+    _age(short_tmp)
+    old = made("old", True)
     past = time.time() - warm.ABANDONED_AFTER_S - 5
-    for f in (folder, theirs):
-        if f.exists():
-            os.utime(f, (past, past))
-    assert warm.remove_abandoned_folders(short_tmp) == [str(folder)]
-    assert sorted(os.listdir(short_tmp)) == sorted(kept)
+    os.utime(old, (past, past))
+    os.utime(young, None)  # young again
+    assert warm.remove_abandoned_folders(short_tmp) == [str(old)]
+    expected = {young.name, unlocked.name, warm.FOLDER_PREFIX + "file"} | ({theirs.name} if theirs.exists() else set())
+    assert set(os.listdir(short_tmp)) == expected

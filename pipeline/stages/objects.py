@@ -354,28 +354,32 @@ def check_upright(H_world_from_6, floor_xy, shape, max_roll_deg: float, floor6, 
     return roll
 
 
-#: floor6 and floor7 whose median difference, unwarped and their exposure matched, is at most
-#: this (8-bit levels) are one photograph (a copy, or one re-saved); two views from two
-#: positions differ by tens of levels, two shots from one tripod by their noise
-SAME_PHOTOGRAPH_LEVELS = 1.0
+#: floor6 and floor7 are one photograph (a copy, or one re-saved) where this share of their
+#: pixels or more differ by at most :data:`SAME_PHOTOGRAPH_LEVELS` in every channel, unwarped and
+#: at their full size: two photographs differ by their sensor noise alone on most pixels
+SAME_PHOTOGRAPH_SHARE = 0.99
+SAME_PHOTOGRAPH_LEVELS = 2
 
 
 def check_two_photographs(img6, img7, floor6, floor7) -> None:
-    """Refuse floor6 and floor7 that are one photograph (a file copied over the other), before
-    anything is fitted to them: clicked pairs from a real pair of views would give a floor
-    homography that moves the view, and the difference would read the floor itself as objects;
-    automatic matching would spend seconds on matching an image with itself."""
+    """Refuse floor6 and floor7 that are one photograph (a file copied over the other, or
+    re-saved), before anything is fitted to them: clicked pairs from a real pair of views would
+    give a floor homography that moves the view, and the difference would read the floor itself
+    as objects; automatic matching would spend seconds matching an image with itself. (Two
+    shots from one position are :func:`check_two_positions`'s.)"""
+    import cv2
     import numpy as np
 
     from pipeline.errors import InputFileError
-    from pipeline.vision.alignment import alignment_difference
 
-    left = alignment_difference(img6, img7, np.eye(3))
-    if left <= SAME_PHOTOGRAPH_LEVELS:
+    diff = cv2.absdiff(img6, img7)
+    largest = diff.max(axis=2) if diff.ndim == 3 else diff
+    share = float(np.count_nonzero(largest <= SAME_PHOTOGRAPH_LEVELS)) / largest.size
+    if share >= SAME_PHOTOGRAPH_SHARE:
         raise InputFileError(
-            f"{floor7} is the same photograph as {floor6}, or one taken from the same place (a median difference of "
-            f"{left:.1f} levels without any warp): the objects stand out of the floor only between two views from two "
-            "positions; take floor7 from another place"
+            f"{floor7} is the same photograph as {floor6}: {100 * share:.1f}% of their pixels differ by at most "
+            f"{SAME_PHOTOGRAPH_LEVELS} levels without any warp; the objects stand out of the floor only between two "
+            "views from two positions, so take floor7 from another place"
         )
 
 

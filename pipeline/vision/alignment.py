@@ -33,7 +33,8 @@ class ExposureMatch:
     agreement: float
     samples: int
     #: the share of the sampled pixels clipped (0 or 255 in a channel) in one view and not the
-    #: other: there the map cannot say what the clipped view would have shown
+    #: other, where the map misses the other by more than :data:`CLIP_TOL`: floor the clipped
+    #: view has lost
     clipped: float = 0.0
 
     @classmethod
@@ -54,6 +55,28 @@ class ExposureMatch:
         return float(np.mean(self.gain))
 
 
+#: the correlation of the two views' values on the floor below which a channel's gain and black
+#: level are not told apart (a floor of one colour: its values are mostly noise, and a fitted
+#: slope is not the gain): there the map is a gain alone, the ratio of the two views' means
+MIN_CORRELATION = 0.9
+#: a pixel clipped in one view counts as lost where the fitted map misses the other view's value
+#: there by more than this (8-bit levels): the clipping hides a difference the clean-up could read
+CLIP_TOL = 20.0
+
+
+def _line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """``(gain, offset)`` of ``y ~ gain * x + offset``, both noisy: orthogonal (total) least
+    squares, which noise in ``x`` does not pull toward a flat line as ordinary least squares
+    does, where the two correlate by :data:`MIN_CORRELATION` or more; else a gain alone, the
+    ratio of the means (exposure multiplies), and no offset."""
+    mx, my = x.mean(), y.mean()
+    sxx, syy, sxy = ((x - mx) ** 2).mean(), ((y - my) ** 2).mean(), ((x - mx) * (y - my)).mean()
+    if sxy > 0 and sxy >= MIN_CORRELATION * np.sqrt(sxx * syy):
+        gain = (syy - sxx + np.sqrt((syy - sxx) ** 2 + 4.0 * sxy**2)) / (2.0 * sxy)
+        return float(gain), float(my - gain * mx)
+    return (float(my / mx), 0.0) if mx > 0 else (1.0, 0.0)
+
+
 def fit_exposure(
     view: np.ndarray, reference: np.ndarray, overlap: np.ndarray, *, max_samples: int = 20_000, iterations: int = 5
 ) -> ExposureMatch:
@@ -63,36 +86,38 @@ def fit_exposure(
     Two photographs of one floor differ by more than its objects: a camera's automatic exposure
     and white balance change between shots, by 10-30 % for a phone, and so does every floor
     pixel of the difference. A floor pixel is the same surface in both views, so its values
-    are related by each channel's gain and black level. The map is fitted by least squares on
-    up to ``max_samples`` pixels spread over the overlap (away from its edge, where the warp
-    blends in the outside, and not clipped at 0 or 255 in either view: the share clipped in one
-    view and not the other is kept as ``clipped``), then refitted
+    are related by each channel's gain and black level. The map is fitted on up to
+    ``max_samples`` pixels spread over the overlap (away from its edge, where the warp blends in
+    the outside, and not clipped at 0 or 255 in either view), each channel by :func:`_line`
+    (total least squares, or a gain alone on a floor of one colour), then refitted
     ``iterations`` times on the pixels within 3 robust standard deviations (1.4826 x the
     median absolute residual, at least 2 levels) in every channel: objects, their ghosts and
-    highlights are not the same surface and are left out. The start is robust too: each
-    channel's gain is the ratio of the two views' interquartile ranges, its offset the one
-    that maps the medians. (An exposure is a gain on linear intensity, which on 8-bit values
-    is close to a gain as well; the offset takes up a black level and some of a tone curve.
-    The mosaic's :func:`~pipeline.vision.mosaic.overlap_gain` has no objects to leave out, and
-    takes one mean.)
+    highlights are not the same surface and are left out. The start is a gain alone per
+    channel, the ratio of the two views' medians. (An exposure is a gain on linear intensity,
+    which on 8-bit values is close to a gain as well; the offset takes up a black level and
+    some of a tone curve. The mosaic's :func:`~pipeline.vision.mosaic.overlap_gain` has no
+    objects to leave out, and takes one mean.)
+
+    ``clipped`` is the share of the sampled pixels clipped (0 or 255) in a channel of one view
+    and not the other where the fitted map misses the other's value by more than
+    :data:`CLIP_TOL`: floor the clipped view has lost (a bright floor just at the clip, which
+    the map still follows, does not count).
     """
     channels = 1 if view.ndim == 2 else view.shape[2]
     inner = cv2.erode(overlap.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
     idx = np.flatnonzero(inner)
     if len(idx) > max_samples:
         idx = idx[np.linspace(0, len(idx) - 1, max_samples).astype(np.int64)]
-    x = view.reshape(-1, channels)[idx].astype(np.float64)
-    y = reference.reshape(-1, channels)[idx].astype(np.float64)
-    clip_x = np.any((x <= 0) | (x >= 255), axis=1)
-    clip_y = np.any((y <= 0) | (y >= 255), axis=1)
-    clipped = float((clip_x ^ clip_y).mean()) if len(idx) else 0.0
-    keep = ~clip_x & ~clip_y
-    x, y = x[keep], y[keep]
+    x_all = view.reshape(-1, channels)[idx].astype(np.float64)
+    y_all = reference.reshape(-1, channels)[idx].astype(np.float64)
+    clip_x, clip_y = (x_all <= 0) | (x_all >= 255), (y_all <= 0) | (y_all >= 255)
+    keep = ~np.any(clip_x | clip_y, axis=1)
+    x, y = x_all[keep], y_all[keep]
     if len(x) < 100:
-        return ExposureMatch.identity(channels, clipped)
-    q = np.percentile(x, [25, 50, 75], axis=0), np.percentile(y, [25, 50, 75], axis=0)
-    gain = np.where(q[0][2] - q[0][0] > 1.0, (q[1][2] - q[1][0]) / np.maximum(q[0][2] - q[0][0], 1.0), 1.0)
-    offset = q[1][1] - gain * q[0][1]
+        return ExposureMatch.identity(channels, float(np.any(clip_x ^ clip_y, axis=1).mean()) if len(idx) else 0.0)
+    med_x, med_y = np.median(x, axis=0), np.median(y, axis=0)
+    gain = np.where(med_x > 0, med_y / np.maximum(med_x, 1e-9), 1.0)
+    offset = np.zeros(channels)
     inliers = np.ones(len(x), bool)
     for _ in range(iterations):
         r = y - (gain * x + offset)
@@ -101,15 +126,14 @@ def fit_exposure(
         if within.sum() < 100:  # too few to refit on: keep the last map and its pixels
             break
         inliers = within
-        xi, yi = x[inliers], y[inliers]
-        mx, my = xi.mean(axis=0), yi.mean(axis=0)
-        var = ((xi - mx) ** 2).mean(axis=0)
-        cov = ((xi - mx) * (yi - my)).mean(axis=0)
-        gain = np.where(var > 1e-6, cov / np.maximum(var, 1e-6), 1.0)
-        offset = my - gain * mx
+        fits = [_line(x[inliers, c], y[inliers, c]) for c in range(channels)]
+        gain, offset = np.array([f[0] for f in fits]), np.array([f[1] for f in fits])
     r = y - (gain * x + offset)
     sigma = np.maximum(1.4826 * np.median(np.abs(r[inliers]), axis=0), 2.0)
     agreement = float(np.all(np.abs(r) < 3.0 * sigma, axis=1).mean())
+    miss = np.abs(y_all - (gain * x_all + offset)) > CLIP_TOL
+    lost = ((clip_x & ~clip_y) | (clip_y & ~clip_x)) & miss
+    clipped = float(np.any(lost, axis=1).mean())
     return ExposureMatch(tuple(float(g) for g in gain), tuple(float(b) for b in offset), agreement, len(x), clipped)
 
 

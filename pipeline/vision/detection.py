@@ -438,19 +438,22 @@ def check_exposure(match: ExposureMatch, max_ratio: float, max_clipped: float) -
     brighter or darker than the other: the light changed, or the camera's exposure did)."""
     if match.clipped > max_clipped:
         raise InputFileError(
-            f"{100 * match.clipped:.0f}% of the floor floor6 and floor7 share is clipped (black or white) in one of "
+            f"{100 * match.clipped:.0f}% of the floor floor6.jpg and floor7.jpg share is clipped (black or white) in one of "
             f"them and not in the other, beyond objects.max_clipped_fraction {100 * max_clipped:g}%: one photograph "
             "is over- (or under-) exposed, and the difference cannot tell its lost floor from objects; take both "
             "with the exposure locked, or the brighter one darker"
         )
-    worst = max(max(g, 1.0 / g) if g > 0 else np.inf for g in match.gain)
-    if worst > max_ratio:
+    factors = [max(g, 1.0 / g) if g > 0 else np.inf for g in match.gain]
+    c = int(np.argmax(factors))
+    if factors[c] > max_ratio:
+        channel = ("red", "green", "blue")[c] if len(factors) == 3 else f"channel {c}"
+        brighter, darker = ("floor6.jpg", "floor7.jpg") if match.gain[c] >= 1.0 else ("floor7.jpg", "floor6.jpg")
         gains = ", ".join(f"{g:.2f}" for g in match.gain)
-        brighter, darker, times = ("floor6", "floor7", match.ratio) if match.ratio >= 1.0 else ("floor7", "floor6", 1.0 / match.ratio)
         raise InputFileError(
-            f"{brighter} is {times:.2f} times as bright as {darker} on the floor they share (floor7's values times "
-            f"{gains} per channel give floor6's), beyond objects.max_exposure_ratio {max_ratio:g}: the light or the "
-            "camera's exposure changed between the two photographs; take them with the exposure locked and the same light"
+            f"{brighter} is {factors[c]:.2f} times as bright as {darker} in the {channel} channel on the floor they share "
+            f"(floor7's values times {gains} per channel give floor6's), beyond objects.max_exposure_ratio {max_ratio:g}: "
+            "the light or the camera's exposure changed between the two photographs; take them with the exposure locked "
+            "and the same light"
         )
 
 
@@ -673,15 +676,18 @@ def detect_objects_at(
     """
     H67 = np.linalg.inv(H_7_from_6)
     warp_6_to_7, _ = warp_into(img6, H_7_from_6, img7.shape)
-    diff, overlap = detect_non_planar_objects(img7, img6, H67)
-    require_overlap(overlap, min_overlap_fraction)
-    warp_7_to_6, _ = warp_into(img7, H67, img6.shape)
     exposure = None
-    if match_exposure:
+    if match_exposure:  # the seed's difference, of floor7 warped and its exposure matched
+        warp_7_to_6, overlap = warp_into(img7, H67, img6.shape)
+        require_overlap(overlap, min_overlap_fraction)
         exposure = fit_exposure(warp_7_to_6, img6, overlap)
         check_exposure(exposure, max_exposure_ratio, max_clipped_fraction)
         warp_7_to_6 = zero_outside(exposure.apply(warp_7_to_6), overlap)
         diff = zero_outside(cv2.absdiff(warp_7_to_6, img6), overlap)
+    else:
+        diff, overlap = detect_non_planar_objects(img7, img6, H67)
+        require_overlap(overlap, min_overlap_fraction)
+        warp_7_to_6, _ = warp_into(img7, H67, img6.shape)
     cleaned_input = tolerant_difference(img6, warp_7_to_6, overlap, align_tolerance_px) if align_tolerance_px else diff
     binary = clean_difference(
         cleaned_input, overlap, threshold=threshold, median_ksize=median_ksize, open_radius=open_radius,

@@ -5,8 +5,9 @@ pixel is "red" when ``R / (R + G + B) > thr`` in linear RGB; here after the ligh
 taken out by the paper's white (:func:`paper_white`). Connected regions are labelled,
 their centroids taken, and each is classified as a circle or a rectangle by how much of its
 smallest enclosing rectangle it fills: pi/4 = 0.785 for a disc, and for the ellipse a disc
-becomes in any view (area ratios survive an affine map), nearly 1 for a rectangle (0.92-0.98
-on the rendered sheet, down to a third of its size). Circularity ``4 pi A / P^2`` rests on a
+becomes in any view (area ratios survive an affine map), nearly 1 for a rectangle turned or
+not (0.92-0.98 on the rendered sheet, down to a third of its size); a rectangle seen obliquely
+and turned is a parallelogram and fills less (0.87 turned 45 degrees and foreshortened to 0.8). Circularity ``4 pi A / P^2`` rests on a
 perimeter, which a small region's pixels measure poorly: a rectangle read 0.82-0.88 and a disc
 0.98-1.02, too close to part them at every size.
 

@@ -12,8 +12,9 @@ object still alive, and Snakemake's (the DAG, its jobs, their files) are many: 0
 every run, a no-op rerun's included. :func:`freeze_at_exit`, called when the Snakefile is read,
 has the process freeze them when it exits (:func:`gc.freeze` as an exit function, which runs
 before those collections), so that the collections pass them over; the memory goes back to the
-system with the process. Files are closed by what opened them, not by the collector: Snakemake's
-log ends complete, as it does without.
+system with the process. What the collector would still have finalised (an object in a
+reference cycle with a ``__del__``) is not: Snakemake closes its log and its files itself, and
+its log ended complete, as without, in the run compared.
 """
 
 from __future__ import annotations

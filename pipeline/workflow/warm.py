@@ -115,8 +115,8 @@ WAIT_S = 30.0
 STARTING_SUFFIX = ".starting"  # beside the socket: locked by the server until it is ready
 ALIVE_SUFFIX = ".alive"  # beside the socket: share-locked by the server (and its children) while they live
 FOLDER_PREFIX = "floore-warm-"  # start_server's folder for the socket
-#: a folder of start_server's without a lock that says whether its server lives is left alone
-#: for this long after it was made (its maker is about to lock it)
+#: a folder of start_server's is left alone for this long after it was made (its maker locks it
+#: just after)
 ABANDONED_AFTER_S = 60.0
 _HEADER = struct.Struct("!Q")  # the request's length, sent with the job's three standard streams
 
@@ -603,9 +603,10 @@ def start_server(base: str, log_path: str, packages=None):
 def remove_abandoned_folders(parent: str) -> list[str]:
     """Remove the folders :func:`start_server` made under ``parent`` for this user whose server
     and children are all gone: a run killed with SIGKILL (or a server killed so) leaves its
-    folder, which its server would have removed. A folder is abandoned when its lock of
-    :data:`ALIVE_SUFFIX` is held by no process, or, without that lock file, when it is older
-    than :data:`ABANDONED_AFTER_S` and no server holds it as starting. The folders removed."""
+    folder, which its server would have removed. A folder is abandoned when it is older than
+    :data:`ABANDONED_AFTER_S` (a younger one's maker may not have locked it yet) and its lock
+    of :data:`ALIVE_SUFFIX` is held by no process. A folder without that lock file (a server
+    of another version's) is left alone. The folders removed."""
     import fcntl
     import shutil
 
@@ -622,21 +623,18 @@ def remove_abandoned_folders(parent: str) -> list[str]:
             continue
         if not os.path.isdir(folder) or os.path.islink(folder) or info.st_uid != os.getuid():
             continue
-        path = os.path.join(folder, "socket")
-        try:
-            fd = os.open(path + ALIVE_SUFFIX, os.O_RDONLY)
-        except FileNotFoundError:
-            if time.time() - info.st_mtime < ABANDONED_AFTER_S or _starting(path):
-                continue
-        except OSError:
+        if time.time() - info.st_mtime < ABANDONED_AFTER_S:
             continue
-        else:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                continue  # held: its server, or a child of it, still lives
-            finally:
-                os.close(fd)
+        try:
+            fd = os.open(os.path.join(folder, "socket" + ALIVE_SUFFIX), os.O_RDONLY)
+        except OSError:
+            continue  # no lock to ask
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            continue  # held: its server, or a child of it, still lives
+        finally:
+            os.close(fd)
         shutil.rmtree(folder, ignore_errors=True)
         removed.append(folder)
     return removed
