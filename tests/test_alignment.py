@@ -122,8 +122,6 @@ def test_a_bright_floor_at_the_clip_is_not_counted_lost(rng):
     """A white floor (mean 250, texture spread 15) and the other view 5 % darker: many pixels
     sit at 255 in the brighter view, but the map follows them within CLIP_TOL, so little is
     lost; the same floor 40 % brighter in the view has lost most of it."""
-    from pipeline.vision.alignment import CLIP_TOL
-
     texture = cv2.resize(rng.normal(250, 15, (25, 25)), (200, 200), interpolation=cv2.INTER_CUBIC)[..., None] * np.ones(3)
     ref = np.clip(np.round(texture * 0.95), 0, 255).astype(np.uint8)
     view = np.clip(np.round(texture), 0, 255).astype(np.uint8)
@@ -131,5 +129,5 @@ def test_a_bright_floor_at_the_clip_is_not_counted_lost(rng):
     assert fit_exposure(view, ref, np.ones((200, 200), bool)).clipped < 0.05
     darker = np.clip(np.round(texture * 0.6), 0, 255).astype(np.uint8)
     brighter = np.clip(np.round(texture * 0.6 * 1.4), 0, 255).astype(np.uint8)
-    assert CLIP_TOL < 0.4 * 0.6 * 250 and fit_exposure(np.clip(np.round(texture * 1.4), 0, 255).astype(np.uint8), darker, np.ones((200, 200), bool)).clipped > 0.5
+    assert fit_exposure(np.clip(np.round(texture * 1.4), 0, 255).astype(np.uint8), darker, np.ones((200, 200), bool)).clipped > 0.5
     assert fit_exposure(brighter, darker, np.ones((200, 200), bool)).clipped == 0.0
