@@ -120,13 +120,13 @@ def test_a_floor_of_one_colour_gets_its_gain_not_a_flat_line(rng, noise):
 
 def test_a_bright_floor_at_the_clip_is_not_counted_lost(rng):
     """A white floor (mean 250, texture spread 15) and the other view 5 % darker: many pixels
-    sit at 255 in the brighter view, but the map follows them within CLIP_TOL, so little is
-    lost; the same floor 40 % brighter in the view has lost most of it."""
+    sit at 255 in the brighter view, but the other view is close to the clip there too, so few
+    count as lost; the same floor 40 % brighter in the view has lost most of it."""
     texture = cv2.resize(rng.normal(250, 15, (25, 25)), (200, 200), interpolation=cv2.INTER_CUBIC)[..., None] * np.ones(3)
     ref = np.clip(np.round(texture * 0.95), 0, 255).astype(np.uint8)
     view = np.clip(np.round(texture), 0, 255).astype(np.uint8)
     assert (view == 255).mean() > 0.2  # the brighter view is clipped on much of the floor
-    assert fit_exposure(view, ref, np.ones((200, 200), bool)).clipped < 0.05
+    assert fit_exposure(view, ref, np.ones((200, 200), bool)).clipped < 0.2
     darker = np.clip(np.round(texture * 0.6), 0, 255).astype(np.uint8)
     brighter = np.clip(np.round(texture * 0.6 * 1.4), 0, 255).astype(np.uint8)
     assert fit_exposure(np.clip(np.round(texture * 1.4), 0, 255).astype(np.uint8), darker, np.ones((200, 200), bool)).clipped > 0.5

@@ -32,9 +32,8 @@ class ExposureMatch:
     offset: tuple[float, ...]
     agreement: float
     samples: int
-    #: the share of the sampled pixels clipped (0 or 255 in a channel) in one view and not the
-    #: other, where the map misses the other by more than :data:`CLIP_TOL`: floor the clipped
-    #: view has lost
+    #: the share of the sampled pixels clipped (0 or 255 in a channel) in one view where the
+    #: other is at least :data:`CLIP_MARGIN` from that clip: floor the clipped view has lost
     clipped: float = 0.0
 
     @classmethod
@@ -59,9 +58,9 @@ class ExposureMatch:
 #: level are not told apart (a floor of one colour: its values are mostly noise, and a fitted
 #: slope is not the gain): there the map is a gain alone, the ratio of the two views' means
 MIN_CORRELATION = 0.9
-#: a pixel clipped in one view counts as lost where the fitted map misses the other view's value
-#: there by more than this (8-bit levels): the clipping hides a difference the clean-up could read
-CLIP_TOL = 20.0
+#: a pixel clipped in one view (0 or 255) counts as lost where the other view's value is at
+#: least this far (8-bit levels) from that clip: a floor just at the clip in both is not lost
+CLIP_MARGIN = 8
 
 
 def _line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
@@ -75,6 +74,14 @@ def _line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
         gain = (syy - sxx + np.sqrt((syy - sxx) ** 2 + 4.0 * sxy**2)) / (2.0 * sxy)
         return float(gain), float(my - gain * mx)
     return (float(my / mx), 0.0) if mx > 0 else (1.0, 0.0)
+
+
+def _lost_to_clipping(x: np.ndarray, y: np.ndarray) -> float:
+    """The share of the rows of ``x`` and ``y`` (pixels, one column per channel) clipped in a
+    channel of one where the other is at least :data:`CLIP_MARGIN` from that clip."""
+    top, bottom = 255 - CLIP_MARGIN, CLIP_MARGIN
+    lost = ((x >= 255) & (y <= top)) | ((x <= 0) & (y >= bottom)) | ((y >= 255) & (x <= top)) | ((y <= 0) & (x >= bottom))
+    return float(np.any(lost, axis=1).mean())
 
 
 def fit_exposure(
@@ -99,9 +106,9 @@ def fit_exposure(
     objects to leave out, and takes one mean.)
 
     ``clipped`` is the share of the sampled pixels clipped (0 or 255) in a channel of one view
-    and not the other where the fitted map misses the other's value by more than
-    :data:`CLIP_TOL`: floor the clipped view has lost (a bright floor just at the clip, which
-    the map still follows, does not count).
+    where the other view is at least :data:`CLIP_MARGIN` from that clip: floor the clipped view
+    has lost (a bright floor just at the clip in both does not count). It does not use the
+    map, which is fitted on the pixels that survive the clipping and bends with them.
     """
     channels = 1 if view.ndim == 2 else view.shape[2]
     inner = cv2.erode(overlap.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
@@ -114,7 +121,7 @@ def fit_exposure(
     keep = ~np.any(clip_x | clip_y, axis=1)
     x, y = x_all[keep], y_all[keep]
     if len(x) < 100:
-        return ExposureMatch.identity(channels, float(np.any(clip_x ^ clip_y, axis=1).mean()) if len(idx) else 0.0)
+        return ExposureMatch.identity(channels, _lost_to_clipping(x_all, y_all) if len(idx) else 0.0)
     med_x, med_y = np.median(x, axis=0), np.median(y, axis=0)
     gain = np.where(med_x > 0, med_y / np.maximum(med_x, 1e-9), 1.0)
     offset = np.zeros(channels)
@@ -131,9 +138,7 @@ def fit_exposure(
     r = y - (gain * x + offset)
     sigma = np.maximum(1.4826 * np.median(np.abs(r[inliers]), axis=0), 2.0)
     agreement = float(np.all(np.abs(r) < 3.0 * sigma, axis=1).mean())
-    miss = np.abs(y_all - (gain * x_all + offset)) > CLIP_TOL
-    lost = ((clip_x & ~clip_y) | (clip_y & ~clip_x)) & miss
-    clipped = float(np.any(lost, axis=1).mean())
+    clipped = _lost_to_clipping(x_all, y_all)
     return ExposureMatch(tuple(float(g) for g in gain), tuple(float(b) for b in offset), agreement, len(x), clipped)
 
 
