@@ -1,5 +1,6 @@
-"""Loading of the clicked-point tables shared by several stages (read, then validate), and the
-check that check_ext was taken from floor6's camera position."""
+"""Loading of the clicked-point tables shared by several stages (read, then validate, and a
+pairs file refused where its columns look swapped), and the check that check_ext was taken
+from floor6's camera position."""
 
 from __future__ import annotations
 
