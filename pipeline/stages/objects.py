@@ -371,9 +371,10 @@ def check_two_photographs(img6, img7, floor6, floor7) -> None:
     import numpy as np
 
     from pipeline.errors import InputFileError
+    from pipeline.vision.detection import channel_max
 
     diff = cv2.absdiff(img6, img7)
-    largest = diff.max(axis=2) if diff.ndim == 3 else diff
+    largest = channel_max(diff) if diff.ndim == 3 else diff
     share = float(np.count_nonzero(largest <= SAME_PHOTOGRAPH_LEVELS)) / largest.size
     if share >= SAME_PHOTOGRAPH_SHARE:
         raise InputFileError(
