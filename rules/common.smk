@@ -51,11 +51,14 @@ onstart:
     except FolderBusyError as err:
         raise WorkflowError(str(err)) from None
     # a local run's jobs start in children of one process that has imported the packages they
-    # use (pipeline/workflow/warm.py; FLOORE_WARM=0 turns it off)
+    # use (pipeline/workflow/warm.py; FLOORE_WARM=0 turns it off); while it imports, on one
+    # core, the jobs on the run's other cores start in their own processes
     if workflow.local_exec:
-        from pipeline.workflow.warm import start_server
+        from pipeline.workflow.warm import idle_cores, start_server
 
-        WARM.append(start_server(str(BASE), "logs/warm_start.log", PLAN.imported_packages()))
+        WARM.append(
+            start_server(str(BASE), "logs/warm_start.log", PLAN.imported_packages(), own_slots=idle_cores(workflow.cores))
+        )
 
 
 WARM = []  # the warm-start server of this run, once it is started

@@ -286,11 +286,12 @@ def test_a_server_stopped_before_it_is_ready_ends_at_once(tmp_path, monkeypatch)
     assert not os.path.exists(path)
 
 
-def _napping_job(path: str, probe_path: Path, tmp_path: Path):
+def _napping_job(path: str, probe_path: Path, tmp_path: Path, stage: str = "nap"):
     """A job's process started for the server at ``path``, once its child has started napping
-    (it wrote its pid): the process and the file the child writes."""
+    (it wrote its pid; ``nap``: for 2 s, ``slow``: 60 s): the process and the file the child
+    writes."""
     out = tmp_path / "pid.txt"
-    cmd = [sys.executable, "-m", "pipeline.workflow.run", job("nap", out)]
+    cmd = [sys.executable, "-m", "pipeline.workflow.run", job(stage, out)]
     client = subprocess.Popen(cmd, cwd=tmp_path, env=client_env(probe_path, path), stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
     while not (out.exists() and out.read_text()) and time.time() < deadline:
@@ -347,6 +348,42 @@ def test_a_job_started_before_the_server_is_ready_waits_for_it(tmp_path, probe_p
         assert not warm._starting(path)  # ready: the lock is released
     finally:
         warm.stop_server(proc)
+
+
+def test_while_the_server_starts_a_job_takes_a_free_slot_and_the_others_wait(tmp_path, probe_path, monkeypatch):
+    """With one slot (a run on 2 cores: the server's import takes the other), a job started
+    while the server imports runs in its own process at once; the next one, the slot taken,
+    waits for the server and runs in its child. The slot is free again once the first job's
+    process has ended."""
+    log = tmp_path / "warm.log"
+    monkeypatch.delenv("FLOORE_WARM", raising=False)
+    proc = warm.start_server(str(ROOT), str(log), own_slots=1)
+    path = os.environ[warm.SOCKET_VARIABLE]
+    try:
+        assert warm._starting(path)
+        first, pid_file = _napping_job(path, probe_path, tmp_path, "slow")  # holds the slot for 60 s
+        assert int(pid_file.read_text()) == first.pid  # in its own process
+        assert warm._starting(path), "the first job started only once the server was ready"
+        out = tmp_path / "o.json"
+        done = run_job(job("probe", out), tmp_path, client_env(probe_path, path))
+        assert done.returncode == 0, done.stderr
+        assert json.loads(out.read_text())["ppid"] == proc.pid  # waited, then ran in the server's child
+        assert not warm._take_own_slot(path)  # still held by the first job
+        first.kill()
+        first.communicate(timeout=60)
+        assert warm._take_own_slot(path)  # released with its process
+        assert not warm._take_own_slot(path)  # the only slot, now held by this process
+    finally:
+        for fd in warm._OWN_SLOT:
+            os.close(fd)
+        warm._OWN_SLOT.clear()
+        warm.stop_server(proc)
+
+
+@pytest.mark.parametrize(("cores", "usable", "idle"), [(2, 2, 1), (8, 2, 1), (2, 8, 1), (6, 8, 5), (1, 8, 0), (None, 8, 0), (4, 1, 0)])
+def test_the_slots_are_the_run_cores_the_import_leaves_idle(monkeypatch, cores, usable, idle):
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(usable)), raising=False)
+    assert warm.idle_cores(cores) == idle
 
 
 def test_a_job_whose_server_dies_while_starting_runs_in_its_own_process(tmp_path, probe_path, monkeypatch):
@@ -434,7 +471,7 @@ def test_the_folder_of_a_killed_server_is_removed_by_the_next_start(short_tmp, t
     lost = warm.start_server(str(ROOT), str(tmp_path / "lost.log"))  # killed while its child runs a job
     lost_path = os.environ[warm.SOCKET_VARIABLE]
     _ready(lost, lost_path, tmp_path / "lost.log")
-    client, _ = _napping_job(lost_path, probe_path, tmp_path)
+    client, pid_file = _napping_job(lost_path, probe_path, tmp_path, "slow")  # outlives the next starts
     lost.kill()
     lost.wait()
     ready = warm.start_server(str(ROOT), str(tmp_path / "ready.log"))
@@ -446,7 +483,8 @@ def test_the_folder_of_a_killed_server_is_removed_by_the_next_start(short_tmp, t
         assert not os.path.exists(killed.socket_folder)
         for proc in (lost, ready, starting):
             assert os.path.isdir(proc.socket_folder)
-        client.communicate(timeout=60)  # the lost server's child ends: its folder is abandoned now
+        os.kill(int(pid_file.read_text()), signal.SIGKILL)
+        client.communicate(timeout=60)  # the lost server's child has ended: its folder is abandoned now
         _age(short_tmp)
         assert warm.remove_abandoned_folders(short_tmp) == [lost.socket_folder]
         assert os.path.isdir(ready.socket_folder) and os.path.isdir(starting.socket_folder)

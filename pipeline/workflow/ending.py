@@ -15,15 +15,21 @@ before those collections), so that the collections pass them over; the memory go
 system with the process. What the collector would still have finalised (an object in a
 reference cycle with a ``__del__``) is not: Snakemake closes its log and its files itself, and
 its log ended complete, as without, in the run compared.
+
+A job's process ends the same way, sooner still (:func:`exit_now`): once its job is done it
+exits without tearing down the packages it imported, which took a job that had imported OpenCV,
+matplotlib, SciPy and rerun-sdk 0.2-0.25 s; a warm-start child ends so too.
 """
 
 from __future__ import annotations
 
 import atexit
 import gc
+import os
+import sys
 import threading
 
-__all__ = ["cancel_schedule_timers", "freeze_at_exit"]
+__all__ = ["cancel_schedule_timers", "exit_now", "freeze_at_exit"]
 
 # the qualified name of the function Snakemake 9's timers call (JobScheduler._schedule_reevalutation,
 # spelled so); a Snakemake that names it otherwise has its timers left alone, and only waits
@@ -51,3 +57,17 @@ def freeze_at_exit() -> None:
     if not _FREEZING:
         atexit.register(gc.freeze)
         _FREEZING.append(True)
+
+
+def exit_now(code: int) -> None:
+    """End this process with status ``code`` as the interpreter ends one (join the threads it
+    started, run its exit functions, flush the standard streams), but without tearing down the
+    modules it imported or a last garbage collection: what is left of them goes back to the
+    system with the process. It does not return."""
+    try:
+        threading._shutdown()
+        atexit._run_exitfuncs()
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        os._exit(code)

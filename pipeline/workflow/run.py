@@ -36,3 +36,6 @@ def main(argv: list[str] | None = None) -> None:
 
 if __name__ == "__main__":
     main()
+    from pipeline.workflow.ending import exit_now
+
+    exit_now(0)  # without tearing down the packages the job imported (0.2 s)

@@ -24,7 +24,12 @@ killed (Snakemake cancelling the run), the server kills the child.
 A job that finds the server still importing waits for it (at most :data:`WAIT_S`): the
 server holds a lock on the file beside its socket until it is ready, which the kernel releases
 at once if the server dies. The first jobs of a run would otherwise import the same packages
-beside it, on the same cores: a folder scene took a quarter more CPU that way.
+beside it, on the same cores: a folder scene took a quarter more CPU that way. The exception is
+a core the import leaves idle: while the server imports, on one core, up to ``own_slots`` jobs
+(:func:`start_server`; the Snakefile gives the run's cores less one) run in their own processes
+at once instead of waiting, each holding the lock of one of the slot files beside the socket
+until it ends. On 2 cores the first job of a folder scene then runs beside the import, not after
+it (0.3-0.4 s of 5.7 s).
 
 A job runs in its own process, as before, whenever there is no server to ask:
 
@@ -63,8 +68,10 @@ import struct
 import sys
 import time
 
+from pipeline.workflow.ending import exit_now
+
 __all__ = [
-    "PACKAGES", "THREAD_VARIABLES", "WAIT_S", "remove_abandoned_folders", "run_warm", "serve", "start_server", "stop_server",
+    "PACKAGES", "THREAD_VARIABLES", "WAIT_S", "idle_cores", "remove_abandoned_folders", "run_warm", "serve", "start_server", "stop_server",
 ]  # fmt: skip
 
 #: what the server imports: the third-party packages (and the modules of them) that the stages
@@ -114,6 +121,9 @@ SOCKET_VARIABLE = "FLOORE_WARM_SOCKET"
 WAIT_S = 30.0
 STARTING_SUFFIX = ".starting"  # beside the socket: locked by the server until it is ready
 ALIVE_SUFFIX = ".alive"  # beside the socket: share-locked by the server (and its children) while they live
+#: beside the socket, numbered from 0: each locked by the job that runs in its own process while
+#: the server starts, for as long as it runs
+OWN_SLOT_SUFFIX = ".own"
 FOLDER_PREFIX = "floore-warm-"  # start_server's folder for the socket
 #: a folder of start_server's is left alone for this long after it was made (its maker locks it
 #: just after)
@@ -186,7 +196,9 @@ def run_warm(argv: list[str]) -> int | None:
 
 def _connect(path: str) -> socket.socket | None:
     """A connection to the server at ``path``; while the server is still importing, wait for it
-    (at most :data:`WAIT_S`); ``None`` where there is no server, or it did not become ready."""
+    (at most :data:`WAIT_S`) unless one of its slots for a job in its own process is free
+    (:func:`_take_own_slot`); ``None`` where there is no server, it did not become ready, or
+    this job took a slot."""
     deadline = time.monotonic() + WAIT_S
     while True:
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -197,7 +209,42 @@ def _connect(path: str) -> socket.socket | None:
             sock.close()
         if time.monotonic() > deadline or not _starting(path):
             return None
+        if _take_own_slot(path):
+            return None  # a core the server's import leaves idle: run the job there, now
         time.sleep(0.02)
+
+
+def _own_slots(path: str) -> list[str]:
+    """The slot files beside the socket ``path`` (:data:`OWN_SLOT_SUFFIX`), in their order."""
+    folder, name = os.path.split(path)
+    try:
+        return [os.path.join(folder, n) for n in sorted(os.listdir(folder)) if n.startswith(name + OWN_SLOT_SUFFIX)]
+    except OSError:
+        return []
+
+
+_OWN_SLOT: list[int] = []  # the slot this process took: its descriptor, held until it ends
+
+
+def _take_own_slot(path: str) -> bool:
+    """Take one of the slots beside the socket ``path`` for running this job in its own
+    process while the server starts (:func:`start_server`'s ``own_slots``); ``False`` where
+    there are none, or every one is held by another job."""
+    import fcntl
+
+    for slot in _own_slots(path):
+        try:
+            fd = os.open(slot, os.O_RDONLY)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        _OWN_SLOT.append(fd)  # released by the kernel when this process ends
+        return True
+    return False
 
 
 def _starting(path: str) -> bool:
@@ -353,18 +400,9 @@ def _child(req: dict, fds: list[int], conn: socket.socket, server_fds: list[int]
 
         traceback.print_exc()
     finally:
-        # what the interpreter does when a process ends (join the threads the job started, run
-        # the exit functions, flush), then end without unwinding into the server's code
-        try:
-            import atexit
-            import threading
-
-            threading._shutdown()
-            atexit._run_exitfuncs()
-            sys.stdout.flush()
-            sys.stderr.flush()
-        finally:
-            os._exit(code)
+        # what the interpreter does when a process ends, then end without unwinding into the
+        # server's code
+        exit_now(code)
 
 
 def _fill_caches() -> None:
@@ -501,7 +539,7 @@ def serve(path: str, starting_fd: int | None = None, packages: tuple[str, ...] =
             listener.close()
             if os.path.exists(path):
                 os.unlink(path)
-        for extra in (f"{path}.packages", path + STARTING_SUFFIX, path + ALIVE_SUFFIX):
+        for extra in (f"{path}.packages", path + STARTING_SUFFIX, path + ALIVE_SUFFIX, *_own_slots(path)):
             if os.path.exists(extra):
                 os.unlink(extra)
         folder = os.path.dirname(path)
@@ -556,14 +594,16 @@ def _what(req: dict) -> str:
 # -- the run's side (the Snakefile) ---------------------------------------------------------
 
 
-def start_server(base: str, log_path: str, packages=None):
+def start_server(base: str, log_path: str, packages=None, own_slots: int = 0):
     """Start :func:`serve` for this run's jobs (``base``: the folder holding ``pipeline/``), with
     one thread for each numerical library (the rules' ``threads``); set
     ``$FLOORE_WARM_SOCKET`` for the jobs this process starts. ``packages``: the top-level
     packages the run's jobs import (:meth:`~pipeline.workflow.plan.Plan.imported_packages`);
     the server imports those of :data:`PACKAGES` (``None``: all of them), so that a run
-    without the arm's control does not wait for python-control. The server process, or
-    ``None`` where warm starts are off (``FLOORE_WARM=0``, not Linux)."""
+    without the arm's control does not wait for python-control. ``own_slots``: how many jobs
+    may run in their own processes, at once, while the server imports (the cores its import
+    leaves idle, :func:`idle_cores`); the others wait for it. The server process, or ``None``
+    where warm starts are off (``FLOORE_WARM=0``, not Linux)."""
     import subprocess
     import tempfile
 
@@ -584,6 +624,8 @@ def start_server(base: str, log_path: str, packages=None):
     # descriptor they inherit, until the last of them ends (remove_abandoned_folders)
     starting = os.open(path + STARTING_SUFFIX, os.O_WRONLY | os.O_CREAT, 0o600)
     alive = os.open(path + ALIVE_SUFFIX, os.O_WRONLY | os.O_CREAT, 0o600)
+    for k in range(own_slots):
+        os.close(os.open(f"{path}{OWN_SLOT_SUFFIX}{k}", os.O_WRONLY | os.O_CREAT, 0o600))
     try:
         fcntl.flock(alive, fcntl.LOCK_SH)
         fcntl.flock(starting, fcntl.LOCK_EX)
@@ -598,6 +640,16 @@ def start_server(base: str, log_path: str, packages=None):
     proc.socket_folder = folder
     os.environ[SOCKET_VARIABLE] = path
     return proc
+
+
+def idle_cores(cores: int | None) -> int:
+    """The cores of a run of ``cores`` (``None``: unknown) that the server's import leaves idle:
+    those this process may run on, at most ``cores``, less the one the import takes."""
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        usable = os.cpu_count() or 1
+    return max(min(usable, cores or 1) - 1, 0)
 
 
 def remove_abandoned_folders(parent: str) -> list[str]:
