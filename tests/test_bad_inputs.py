@@ -80,6 +80,16 @@ def _same_view(folder: Path, cfg: dict) -> None:
     path.write_text("\n".join([head] + [",".join(r.split(",")[:2] * 2) for r in rows if r.strip()]) + "\n")
 
 
+def _loose_pairs(folder: Path, cfg: dict) -> None:
+    """floor6_floor7.csv's points each moved by 3 px of noise (in the small scene's 320-px
+    views: a hand clicking without zooming in)."""
+    path = folder / "correspondences" / "floor6_floor7.csv"
+    head, *rows = [r for r in path.read_text().splitlines() if r.strip()]
+    pts = np.array([[float(v) for v in r.split(",")] for r in rows])
+    pts += np.random.default_rng(5).normal(0.0, 3.0, pts.shape)
+    path.write_text("\n".join([head] + [",".join(f"{v:.3f}" for v in p) for p in pts]) + "\n")
+
+
 def _darker(factor: float):
     """The photograph at ``factor`` of its brightness (another exposure of the same view;
     above 1, brighter, and clipped)."""
@@ -265,6 +275,13 @@ CASES = [
         _same_view,
         [f"{D}/sec3_3.mat"],
         ["show the floor from one position", "objects.min_view_shift_px"],
+        "objects",
+    ),
+    (
+        "floor pairs clicked loosely",
+        _loose_pairs,
+        [f"{D}/sec3_3.mat"],
+        ["floor6_floor7.csv", "too loose for the difference", "objects.max_click_rms_px = 2", "too small to refine"],
         "objects",
     ),
     (

@@ -781,3 +781,82 @@ def test_a_second_photograph_of_another_exposure_finds_the_same_objects(seed0_64
     assert plain.exposure is None
     p = score_objects(plain.blobs, plain.labels, Hw, scene.truth, masks)
     assert p["false_blobs"] > 0 or any(o["n_entries"] != (1 if o["solid"] else 0) for o in p["objects"].values())
+
+
+def _loose_clicks(scene, sigma_px: float, seed: int):
+    """The default world's floor6 -> floor7 clicks moved by ``sigma_px`` of noise in each
+    coordinate, as a hand clicking without zooming in would place them."""
+    rows = scene.clicks["floor6_floor7"].rows
+    noisy = rows + np.random.default_rng(seed).normal(0.0, sigma_px, rows.shape)
+    return noisy[:, :2], noisy[:, 2:]
+
+
+def test_loose_clicks_are_refined_by_features_and_find_every_solid_once(seed0_640):
+    """Clicks 3 px off (their fit leaves an RMS over objects.max_click_rms_px): the floor
+    homography is refined by ASIFT features matched near it, within 1 px of the true one (the
+    renderer's), while the clicks' own is several px off; with it every solid is found once
+    and nothing else, each contact within 2 cm of its true footprint."""
+    from types import SimpleNamespace
+
+    from pipeline.common.projective import rms
+    from pipeline.stages.correspondences import CorrespondencesConfig
+    from pipeline.stages.objects import ObjectsConfig, _floor_homography
+    from pipeline.vision.detection import detect_objects, score_floor_homography, score_objects
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    H_true = np.asarray(scene.truth["homographies"]["floor7_from_floor6"])
+    p6, p7 = _loose_clicks(scene, 3.0, 20261221)
+    clicked = estimate_homography(p6, p7, refine=True)
+    cfg = ObjectsConfig()
+    assert rms(clicked.residuals_px) > cfg.max_click_rms_px
+    i = SimpleNamespace(pairs="floor6_floor7.csv")
+    est, stats = _floor_homography(i, imgs["floor6"], imgs["floor7"], p6, p7, CorrespondencesConfig(), True, cfg.max_click_rms_px)
+    assert stats["source"] == "manual, refined by features" and stats["n_inliers"] >= 100
+    assert score_floor_homography(clicked.H, H_true, imgs["floor6"].shape) > 2.0
+    assert score_floor_homography(est.H, H_true, imgs["floor6"].shape) < 1.0
+    world = scene.clicks["floor6_world"].rows
+    Hw = estimate_homography(world[:, :2], world[:, 2:], refine=True).H
+    det = detect_objects(imgs["floor6"], imgs["floor7"], est.H, Hw, **cfg.detection_settings())
+    masks = {f"floor6/{o}": m for o, m in scene.masks["floor6"].items()}
+    _assert_each_solid_once_within_two_centimetres(score_objects(det.blobs, det.labels, Hw, scene.truth, masks))
+
+
+def test_clicks_within_the_limit_are_used_as_they_are(seed0_640):
+    from types import SimpleNamespace
+
+    from pipeline.stages.correspondences import CorrespondencesConfig
+    from pipeline.stages.objects import _floor_homography
+
+    scene, imgs = seed0_640
+    rows = scene.clicks["floor6_floor7"].rows
+    est, stats = _floor_homography(SimpleNamespace(pairs="p.csv"), imgs["floor6"], imgs["floor7"], rows[:, :2], rows[:, 2:],
+                                   CorrespondencesConfig(), True, 2.0)  # fmt: skip
+    assert stats["source"] == "manual" and est.n_points == len(rows)
+
+
+@pytest.mark.parametrize("case", ["no features", "small views"])
+def test_loose_clicks_that_cannot_be_refined_are_refused(seed0_640, case):
+    """Loose clicks on a floor without features near where they put it (floor7 an even grey),
+    or on views under 640 px wide (where refining was measured not to help): refused, naming
+    the file, the RMS and objects.max_click_rms_px."""
+    from types import SimpleNamespace
+
+    from pipeline.errors import InputFileError
+    from pipeline.stages.correspondences import CorrespondencesConfig
+    from pipeline.stages.objects import _floor_homography
+
+    scene, imgs = seed0_640
+    img6, img7 = imgs["floor6"], imgs["floor7"]
+    p6, p7 = _loose_clicks(scene, 3.0, 20261221)
+    if case == "no features":
+        img7 = np.full_like(img7, 128)
+        fragment = "no features matched near the clicks"
+    else:
+        img6, img7 = (cv2.resize(v, (320, 240), interpolation=cv2.INTER_AREA) for v in (img6, img7))
+        p6, p7 = ((p + 0.5) / 2 - 0.5 for p in (p6, p7))  # the same points in the halved views
+        fragment = "too small to refine"
+    with pytest.raises(InputFileError) as err:
+        _floor_homography(SimpleNamespace(pairs="floor6_floor7.csv"), img6, img7, p6, p7, CorrespondencesConfig(), True, 1.0)
+    msg = str(err.value)
+    assert msg.startswith("floor6_floor7.csv: ") and "objects.max_click_rms_px = 1" in msg and fragment in msg, msg

@@ -170,3 +170,34 @@ def test_guided_matching_locks_a_rough_homography_onto_a_repeated_pattern(rng):
     H = estimate_homography(s[fit.inliers], d[fit.inliers], refine=True).H
     assert score_floor_homography(H, H_TRUE, src.shape) < 0.3
     assert fit.n_inliers > 100
+
+
+def test_a_rough_homography_is_refined_near_where_it_puts_the_plane(rng):
+    """A homography 4 px off (a dozen loose clicks) refined by the views' own features matched
+    near it: within 0.3 px of the warp the second view was made with (the truth), on a floor of
+    identical tiles where matching over the whole view finds few matches."""
+    from pipeline.vision.matching import refine_near
+
+    tile = cv2.GaussianBlur(rng.integers(0, 256, (40, 40, 3), dtype=np.uint8), (0, 0), 1.2)
+    src = np.tile(tile, (12, 16, 1))
+    dst = _warp(src, H_TRUE)
+    rough = np.array([[1.0, 0.0, 4.0], [0.0, 1.0, -3.0], [0.0, 0.0, 1.0]]) @ H_TRUE
+    found = refine_near(src, dst, rough, detector="sift", contrast_threshold=0.01, max_pixels=None, method="usac_magsac",
+                        threshold_px=1.5, min_inliers=20, section="t", radius_px=12.0)  # fmt: skip
+    assert found is not None
+    H, fit = found
+    assert fit.n_inliers > 100
+    assert score_floor_homography(rough, H_TRUE, src.shape) > 4.0
+    assert score_floor_homography(H, H_TRUE, src.shape) < 0.3
+
+
+def test_no_refinement_where_the_views_share_no_features_near_the_homography(rng):
+    """The second view an unrelated texture: no guided match lines the views up better, so
+    there is nothing to refine with (``None``), rather than a homography of chance matches."""
+    from pipeline.vision.matching import refine_near
+
+    src = _texture(rng)
+    dst = _texture(np.random.default_rng(99))
+    found = refine_near(src, dst, H_TRUE, detector="sift", contrast_threshold=0.04, max_pixels=None, method="usac_magsac",
+                        threshold_px=1.5, min_inliers=20, section="t", radius_px=12.0)  # fmt: skip
+    assert found is None

@@ -101,6 +101,14 @@ class ObjectsConfig(Section):
     parallax_step_m: float = Field(0.005, gt=0.0, le=0.1)
     #: the two views must overlap on at least this fraction of floor6 under the homography
     min_overlap_fraction: float = Field(0.05, gt=0.0, le=1.0)
+    #: clicked floor6 -> floor7 pairs whose homography leaves a larger RMS than this (px at
+    #: 640 wide) are too loose for the difference of the views: the homography is then refined
+    #: by the views' own features (correspondences.auto's detector and thresholds), matched near
+    #: where the clicks put the floor, and the pairs are refused where that fails. The default
+    #: world: clicks 1 px off leave 1.4-1.9 px and find its 5 objects; 2 px off, 2.8-3.6 px and 7
+    #: objects in one of three; 3 px off, 4.4-5.3 px and 7 or 8 in two of three. Refined, the
+    #: homography is 0.4-0.5 px from the true one in all nine (README "Loose clicks")
+    max_click_rms_px: float = Field(2.0, gt=0.0, le=100.0)
     #: floor7 must be taken from another position than floor6: the floor homography must move
     #: some corner of the view by at least this (at 640 wide); less is one position (no parallax)
     min_view_shift_px: float = Field(2.0, ge=0.0, le=1000.0)
@@ -150,7 +158,7 @@ class ObjectsConfig(Section):
         """The keyword arguments of :func:`pipeline.vision.detection.detect_objects`."""
         return self.model_dump(exclude={"refine", "max_output_pixels", "jpeg_quality", "parallax_step_m", "world",
                                         "board_lattice", "board_lattice_tol_m", "tile_scale_tol",
-                                        "max_position_shift_px", "max_roll_deg", "min_view_shift_px"})  # fmt: skip
+                                        "max_position_shift_px", "max_roll_deg", "min_view_shift_px", "max_click_rms_px"})  # fmt: skip
     max_output_pixels: MaxOutputPixels = 40_000_000
     jpeg_quality: JpegQuality = 95
 
@@ -437,18 +445,77 @@ def _fit(p1, p2, source, refine: bool):
     return est
 
 
-def _floor_homography(i, img6, img7, p6, p7, corr: CorrespondencesConfig, refine: bool):
-    """The floor homography floor6 -> floor7 from the clicks, or from automatic matches (the
-    objects' features are outliers); and what it was fitted from."""
+def _floor_homography(i, img6, img7, p6, p7, corr: CorrespondencesConfig, refine: bool, max_click_rms_px: float):
+    """The floor homography floor6 -> floor7 from the clicks (refined by features where they
+    are loose, :func:`_refined_clicks`), or from automatic matches (the objects' features are
+    outliers); and what it was fitted from."""
+    from pipeline.common.camera import px_scale
+    from pipeline.common.projective import rms
     from pipeline.stages.correspondences import matched_pairs, with_aligned_homography
 
     if p6 is not None:
-        return _fit(p6, p7, str(i.pairs), refine), {"source": "manual", "points": (p6, p7)}
+        est = _fit(p6, p7, str(i.pairs), refine)
+        loose = rms(est.residuals_px) / px_scale(img6.shape[1])
+        if loose <= max_click_rms_px:
+            return est, {"source": "manual", "points": (p6, p7)}
+        return _refined_clicks(i, img6, img7, p6, p7, est, loose, corr, refine, max_click_rms_px)
     H, p6, p7, stats = matched_pairs(img6, img7, corr, "floor6 -> floor7")
     est = _fit(p6, p7, f"automatic matches of {i.floor6.name} and {i.floor7.name}", refine)
     if stats["photometric_refined"]:
         est = with_aligned_homography(est, H, p6, p7)
     return est, {**stats, "points": (p6, p7)}
+
+
+def _refined_clicks(i, img6, img7, p6, p7, est, loose: float, corr: CorrespondencesConfig, refine: bool, max_rms: float):
+    """The floor homography of clicks too loose for the difference (their fit's RMS ``loose``,
+    px at 640 wide, over ``max_rms``), refined by the views' features matched near where the
+    clicks put the floor (:func:`~pipeline.vision.matching.refine_near`, within 3 times that RMS,
+    at least correspondences.auto's guided radius), and refitted on those floor matches. Kept
+    where it lines the views' edges up better and the clicks still fit it (an RMS at most 1.5
+    times their own fit's, plus a pixel: the same floor); otherwise, and for views less than
+    640 px wide (at 320 the refined homography was still 1.5-3.3 px off on the rendered floor,
+    little better than the clicks), the pairs are refused."""
+
+    from pipeline.common.camera import REFERENCE_WIDTH_PX, px_scale
+    from pipeline.common.projective import rms
+    from pipeline.errors import InputFileError
+    from pipeline.vision.geometry import transfer_errors
+    from pipeline.vision.matching import refine_near
+
+    a, scale = corr.auto, px_scale(img6.shape[1])
+    if img6.shape[1] < REFERENCE_WIDTH_PX:
+        raise InputFileError(
+            f"{i.pairs}: the clicked floor points fit the floor homography with an RMS of {loose:.2f} px "
+            f"(objects.max_click_rms_px = {max_rms:g}), too loose for the difference of the two views, and at "
+            f"{img6.shape[1]} px wide the views are too small to refine it by their features (measured from "
+            f"{REFERENCE_WIDTH_PX} px up); click the points again, zoomed in, on tile corners"
+        )
+    found = refine_near(
+        img6, img7, est.H, detector=a.detector, contrast_threshold=a.contrast_threshold, max_pixels=a.max_match_pixels,
+        method=a.robust_method, threshold_px=a.threshold_px, min_inliers=a.min_inliers, section="correspondences.auto",
+        radius_px=max(3.0 * loose, 3.0 * a.guided_radius_px) * scale,
+    )  # fmt: skip
+    why = "no features matched near the clicks lined the views up better"
+    if found is not None:
+        H, fit = found
+        clicks_rms = rms(transfer_errors(H, p6, p7)) / scale
+        limit = 1.5 * rms(est.residuals_px) / scale + 1.0
+        if clicks_rms <= limit:
+            src, dst = fit.src[fit.inliers], fit.dst[fit.inliers]
+            refined = _fit(src, dst, f"features matched near the clicks of {i.pairs}", refine)
+            log.info("%s: the clicks' floor homography leaves an RMS of %.2f px (objects.max_click_rms_px = %g): refined by "
+                     "%d %s floor matches near it, which the clicks fit with an RMS of %.2f px", i.pairs, loose, max_rms,
+                     len(src), a.detector.upper(), clicks_rms)  # fmt: skip
+            stats = {"source": "manual, refined by features", "clicks_rms_px": loose, "detector": a.detector,
+                     "n_matches": len(fit.src), "n_inliers": int(fit.n_inliers), "clicks_rms_refined_px": clicks_rms}  # fmt: skip
+            return refined, {**stats, "points": (src, dst)}
+        why = (f"the homography the features matched near the clicks give fits the clicks with an RMS of {clicks_rms:.2f} px "
+               f"(at most {limit:.2f} for the same floor)")  # fmt: skip
+    raise InputFileError(
+        f"{i.pairs}: the clicked floor points fit the floor homography with an RMS of {loose:.2f} px (at 640 wide; "
+        f"objects.max_click_rms_px = {max_rms:g}), too loose for the difference of the two views, and {why}; click the "
+        "points again, zoomed in, on tile corners, or set correspondences.floor6_floor7: auto"
+    )
 
 
 def _points_on_objects(pts, truth, masks) -> int:
@@ -486,7 +553,7 @@ def run(job) -> None:
         from pipeline.stages._inputs import same_position
 
         same_position(i.floor6, img6, i.board, cfg.max_position_shift_px, "objects.max_position_shift_px")
-    est, pairs_stats = _floor_homography(i, img6, img7, p6, p7, job.config["correspondences"], cfg.refine)
+    est, pairs_stats = _floor_homography(i, img6, img7, p6, p7, job.config["correspondences"], cfg.refine, cfg.max_click_rms_px)
     p6, p7 = pairs_stats.pop("points")
     log.info("floor homography floor6 -> floor7 from %d floor points, transfer RMS %.3f px", est.n_points, rms(est.residuals_px))
     check_two_positions(est.H, img6.shape, cfg.min_view_shift_px, i.floor6, i.floor7)

@@ -29,7 +29,7 @@ from pipeline.errors import DegenerateGeometryError, PipelineError
 from pipeline.vision.geometry import estimate_homography, transfer_errors
 
 __all__ = ["DETECTORS", "ROBUST_METHODS", "MatchingError", "RobustFit", "feature_matches", "guided_matches", "keypoints", "match_plane",
-           "photometric_refine", "refit_inliers", "robust_inliers"]  # fmt: skip
+           "photometric_refine", "refine_near", "refit_inliers", "robust_inliers"]  # fmt: skip
 
 DETECTORS = ("sift", "asift")
 #: the ratio test of guided matching, among the few keypoints within its radius (on the rendered
@@ -292,9 +292,21 @@ def match_plane(
     if inliers.sum() < min_inliers:
         raise MatchingError(f"{int(inliers.sum())} inliers of {len(src)} matches after the refit; {section}.min_inliers = {min_inliers} are required")
     best = (H, RobustFit(H0=fit.H0, src=src, dst=dst, inliers=inliers))
-    best_score = edge_alignment(*edges, H) if guided_radius_px > 0 else None
-    # coarse to fine: each round searches around the last round's homography
-    for radius in (3.0 * guided_radius_px, 5.0 / 3.0 * guided_radius_px, guided_radius_px) if guided_radius_px > 0 else ():
+    if guided_radius_px > 0:
+        best, _ = _guided_rounds((p1, d1, p2, d2), best, edge_alignment(*edges, H), edges, guided_radius_px, detector=detector,
+                                 method=method, threshold_px=threshold_px, min_inliers=min_inliers, section=section)  # fmt: skip
+    return best
+
+
+def _guided_rounds(features, best, best_score, edges, radius_px, *, detector, method, threshold_px, min_inliers, section):
+    """Coarse to fine (3, 5/3 and 1 times ``radius_px``), each round matches the keypoints
+    ``features = (p1, d1, p2, d2)`` again near where the last round's homography puts them
+    (:func:`guided_matches`), fits them robustly and refits the inliers, and is kept where it
+    lines the views' edges up at least as well (it starts from ``best``'s plane, so another
+    plane cannot take over). ``best``: ``(H, fit)`` to start from, scoring ``best_score``.
+    Returns the last kept ``((H, fit), score)``."""
+    p1, d1, p2, d2 = features
+    for radius in (3.0 * radius_px, 5.0 / 3.0 * radius_px, radius_px):
         g_src, g_dst = guided_matches(p1, d1, p2, d2, best[0], radius_px=radius, ratio=GUIDED_RATIO, detector=detector)
         if len(g_src) < min_inliers:
             break
@@ -304,13 +316,43 @@ def match_plane(
             H_g, g_inl = refit_inliers(g_fit, threshold_px=threshold_px)
         except (MatchingError, DegenerateGeometryError):
             break
-        # kept where it lines the views' edges up at least as well (it starts from the chosen
-        # plane, so another plane cannot take over)
         score = edge_alignment(*edges, H_g) if g_inl.sum() >= min_inliers else -np.inf
         if score < best_score:
             break
         best, best_score = (H_g, RobustFit(H0=g_fit.H0, src=g_src, dst=g_dst, inliers=g_inl)), score
-    return best
+    return best, best_score
+
+
+def refine_near(
+    img_src: np.ndarray,
+    img_dst: np.ndarray,
+    H: np.ndarray,
+    *,
+    detector: str,
+    contrast_threshold: float,
+    max_pixels: int | None,
+    method: str,
+    threshold_px: float,
+    min_inliers: int,
+    section: str,
+    radius_px: float,
+) -> tuple[np.ndarray, RobustFit] | None:
+    """A rough homography of a plane (``x_dst ~ H x_src``, from a dozen hand-clicked points,
+    say) refined by the views' own features: the keypoints of ``detector`` matched near where
+    ``H`` puts them, within ``radius_px`` (the error ``H`` may have) and then closer, fitted
+    robustly and refitted, round by round (:func:`_guided_rounds`). Features off the plane
+    move by their parallax and end up outliers, as in :func:`match_plane`. Returns ``(H, fit)``
+    with the final inliers, or ``None`` where no round lined the views' edges up better than
+    ``H`` does (:func:`edge_alignment`): too few features, or none that agree with ``H``'s
+    plane."""
+    p1, d1 = keypoints(img_src, detector=detector, contrast_threshold=contrast_threshold, max_pixels=max_pixels)
+    p2, d2 = keypoints(img_dst, detector=detector, contrast_threshold=contrast_threshold, max_pixels=max_pixels)
+    edges = (edge_map(img_src), edge_map(img_dst))
+    start = edge_alignment(*edges, H)
+    none = RobustFit(H0=H, src=np.zeros((0, 2)), dst=np.zeros((0, 2)), inliers=np.zeros(0, bool))
+    (H_new, fit), score = _guided_rounds((p1, d1, p2, d2), (H, none), start, edges, radius_px / 3.0, detector=detector,
+                                         method=method, threshold_px=threshold_px, min_inliers=min_inliers, section=section)  # fmt: skip
+    return None if fit is none or score <= start else (H_new, fit)
 
 
 def photometric_refine(
