@@ -124,7 +124,7 @@ objects:
   max_width_px: 1280       # larger views are shrunk to this width for the clean-up and the blobs
   parallax_step_m: 0.005   # spacing of the samples on a solid's true surface (parallax.png, truth only)
   min_overlap_fraction: 0.05
-  max_click_rms_px: 2.0    # looser clicked floor6_floor7 pairs (their homography's RMS, px at 640 wide) are refined by features, or refused
+  max_click_rms_px: 2.5    # clicked floor6_floor7 pairs further off (px at 640 wide) are refined by features, or refused
   min_view_shift_px: 2.0   # floor7 from another position: the floor homography moves a corner of floor6 by at least this
   match_exposure: true     # match floor7's exposure to floor6's (gain, black level per channel) before the difference
   max_exposure_ratio: 2.0  # refuse views one of which is more than this many times as bright on their common floor

@@ -281,7 +281,7 @@ CASES = [
         "floor pairs clicked loosely",
         _loose_pairs,
         [f"{D}/sec3_3.mat"],
-        ["floor6_floor7.csv", "too loose for the difference", "objects.max_click_rms_px = 2", "too small to refine"],
+        ["floor6_floor7.csv", "too loose for the difference", "objects.max_click_rms_px = 2.5", "too small to refine"],
         "objects",
     ),
     (

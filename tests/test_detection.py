@@ -835,11 +835,13 @@ def test_clicks_within_the_limit_are_used_as_they_are(seed0_640):
     assert stats["source"] == "manual" and est.n_points == len(rows)
 
 
-@pytest.mark.parametrize("case", ["no features", "small views"])
+@pytest.mark.parametrize("case", ["no features", "small views", "another plane"])
 def test_loose_clicks_that_cannot_be_refined_are_refused(seed0_640, case):
     """Loose clicks on a floor without features near where they put it (floor7 an even grey),
-    or on views under 640 px wide (where refining was measured not to help): refused, naming
-    the file, the RMS and objects.max_click_rms_px."""
+    on views under 640 px wide (where refining was measured not to help), or whose floor7
+    points are all 10 px to the right of the floor's (the features' floor then leaves the
+    clicks far off: they were not clicked on it): refused, naming the file, the clicks' error
+    and objects.max_click_rms_px."""
     from types import SimpleNamespace
 
     from pipeline.errors import InputFileError
@@ -852,6 +854,9 @@ def test_loose_clicks_that_cannot_be_refined_are_refused(seed0_640, case):
     if case == "no features":
         img7 = np.full_like(img7, 128)
         fragment = "no features matched near the clicks"
+    elif case == "another plane":
+        p7 = p7 + [10.0, 0.0]
+        fragment = "fits the clicks with an RMS of"
     else:
         img6, img7 = (cv2.resize(v, (320, 240), interpolation=cv2.INTER_AREA) for v in (img6, img7))
         p6, p7 = ((p + 0.5) / 2 - 0.5 for p in (p6, p7))  # the same points in the halved views

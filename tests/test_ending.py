@@ -93,7 +93,7 @@ def test_freezing_waits_for_the_exit_and_is_registered_once():
 
 def test_a_process_ended_now_joins_its_threads_runs_its_exit_functions_and_flushes():
     """A job's process ends with exit_now as the interpreter would end it (its threads joined, its
-    exit functions run, its streams flushed) and with the status given, before the teardown of
+    exit functions run, its streams flushed, C's too) and with the status given, before the teardown of
     its modules: a module's object whose __del__ the teardown would run is left alone."""
     code = (
         "import atexit, sys, threading, time\n"
@@ -105,12 +105,15 @@ def test_a_process_ended_now_joins_its_threads_runs_its_exit_functions_and_flush
         "atexit.register(print, 'exit function ran')\n"
         "threading.Thread(target=lambda: (time.sleep(0.3), print('thread done'))).start()\n"
         "sys.stdout.write('buffered, not flushed; ')\n"
+        "import ctypes; ctypes.CDLL(None).printf(b'printed by C; ')\n"
         "exit_now(3)\n"
         "print('after exit_now')\n"
     )
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    env["PYTHONPATH"] = str(ROOT)
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
     assert done.returncode == 3, done.stderr
     assert done.stdout.startswith("buffered, not flushed; ")
     assert done.stdout.index("thread done") < done.stdout.index("exit function ran")
+    assert "printed by C; " in done.stdout  # C's stdio buffer (a pipe: fully buffered) flushed as well
     assert "after exit_now" not in done.stdout and "torn down" not in done.stdout

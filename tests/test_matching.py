@@ -191,13 +191,17 @@ def test_a_rough_homography_is_refined_near_where_it_puts_the_plane(rng):
     assert score_floor_homography(H, H_TRUE, src.shape) < 0.3
 
 
-def test_no_refinement_where_the_views_share_no_features_near_the_homography(rng):
-    """The second view an unrelated texture: no guided match lines the views up better, so
-    there is nothing to refine with (``None``), rather than a homography of chance matches."""
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+@pytest.mark.parametrize("radius_px", [9.0, 15.0])
+def test_no_refinement_where_the_views_share_no_features_near_the_homography(seed, radius_px):
+    """The second view an unrelated texture: guided matching still pairs keypoints by chance,
+    and a robust fit finds inliers among them, but none supported beyond chance, so there is
+    nothing to refine with (``None``). The objects stage's settings: SIFT at contrast 0.01, a
+    radius of 9 px and more, 1.5 px."""
     from pipeline.vision.matching import refine_near
 
-    src = _texture(rng)
-    dst = _texture(np.random.default_rng(99))
-    found = refine_near(src, dst, H_TRUE, detector="sift", contrast_threshold=0.04, max_pixels=None, method="usac_magsac",
-                        threshold_px=1.5, min_inliers=20, section="t", radius_px=12.0)  # fmt: skip
+    src = _texture(np.random.default_rng(seed), 480, 640)
+    dst = _texture(np.random.default_rng(100 + seed), 480, 640)
+    found = refine_near(src, dst, H_TRUE, detector="sift", contrast_threshold=0.01, max_pixels=None, method="usac_magsac",
+                        threshold_px=1.5, min_inliers=20, section="t", radius_px=radius_px)  # fmt: skip
     assert found is None

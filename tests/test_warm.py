@@ -359,11 +359,12 @@ def test_while_the_server_starts_a_job_takes_a_free_slot_and_the_others_wait(tmp
     monkeypatch.delenv("FLOORE_WARM", raising=False)
     proc = warm.start_server(str(ROOT), str(log), own_slots=1)
     path = os.environ[warm.SOCKET_VARIABLE]
+    os.kill(proc.pid, signal.SIGSTOP)  # still importing, whatever this machine's speed
     try:
         assert warm._starting(path)
         first, pid_file = _napping_job(path, probe_path, tmp_path, "slow")  # holds the slot for 60 s
         assert int(pid_file.read_text()) == first.pid  # in its own process
-        assert warm._starting(path), "the first job started only once the server was ready"
+        os.kill(proc.pid, signal.SIGCONT)
         out = tmp_path / "o.json"
         done = run_job(job("probe", out), tmp_path, client_env(probe_path, path))
         assert done.returncode == 0, done.stderr
@@ -374,9 +375,8 @@ def test_while_the_server_starts_a_job_takes_a_free_slot_and_the_others_wait(tmp
         assert warm._take_own_slot(path)  # released with its process
         assert not warm._take_own_slot(path)  # the only slot, now held by this process
     finally:
-        for fd in warm._OWN_SLOT:
-            os.close(fd)
-        warm._OWN_SLOT.clear()
+        warm._release_own_slot()
+        os.kill(proc.pid, signal.SIGCONT)
         warm.stop_server(proc)
 
 

@@ -101,14 +101,15 @@ class ObjectsConfig(Section):
     parallax_step_m: float = Field(0.005, gt=0.0, le=0.1)
     #: the two views must overlap on at least this fraction of floor6 under the homography
     min_overlap_fraction: float = Field(0.05, gt=0.0, le=1.0)
-    #: clicked floor6 -> floor7 pairs whose homography leaves a larger RMS than this (px at
-    #: 640 wide) are too loose for the difference of the views: the homography is then refined
-    #: by the views' own features (correspondences.auto's detector and thresholds), matched near
-    #: where the clicks put the floor, and the pairs are refused where that fails. The default
-    #: world: clicks 1 px off leave 1.4-1.9 px and find its 5 objects; 2 px off, 2.8-3.6 px and 7
-    #: objects in one of three; 3 px off, 4.4-5.3 px and 7 or 8 in two of three. Refined, the
-    #: homography is 0.4-0.5 px from the true one in all nine (README "Loose clicks")
-    max_click_rms_px: float = Field(2.0, gt=0.0, le=100.0)
+    #: clicked floor6 -> floor7 pairs further off than this (px at 640 wide: the RMS their
+    #: homography leaves, times sqrt(2n / (2n - 8)) for its 8 parameters) are too loose for the
+    #: difference of the views: the homography is then refined by the views' own features
+    #: (correspondences.auto's detector and thresholds), matched near where the clicks put the
+    #: floor, and the pairs are refused where that fails. The default world's 12 clicks: as
+    #: rendered 1.0 px; moved by 1 px of noise, 1.7-2.3 px, and its 5 objects found; by 2 px,
+    #: 3.5-4.4 px and 7 objects in one of three; by 3 px, 5.3-6.5 px and 7 or 8 in two of three.
+    #: Refined, the homography is about 0.5 px from the true one in all six (README "Loose clicks")
+    max_click_rms_px: float = Field(2.5, gt=0.0, le=100.0)
     #: floor7 must be taken from another position than floor6: the floor homography must move
     #: some corner of the view by at least this (at 640 wide); less is one position (no parallax)
     min_view_shift_px: float = Field(2.0, ge=0.0, le=1000.0)
@@ -450,13 +451,13 @@ def _floor_homography(i, img6, img7, p6, p7, corr: CorrespondencesConfig, refine
     are loose, :func:`_refined_clicks`), or from automatic matches (the objects' features are
     outliers); and what it was fitted from."""
     from pipeline.common.camera import px_scale
-    from pipeline.common.projective import rms
     from pipeline.stages.correspondences import matched_pairs, with_aligned_homography
 
     if p6 is not None:
         est = _fit(p6, p7, str(i.pairs), refine)
-        loose = rms(est.residuals_px) / px_scale(img6.shape[1])
-        if loose <= max_click_rms_px:
+        error = click_error_px(est)
+        loose = None if error is None else error / px_scale(img6.shape[1])
+        if loose is None or loose <= max_click_rms_px:
             return est, {"source": "manual", "points": (p6, p7)}
         return _refined_clicks(i, img6, img7, p6, p7, est, loose, corr, refine, max_click_rms_px)
     H, p6, p7, stats = matched_pairs(img6, img7, corr, "floor6 -> floor7")
@@ -466,16 +467,29 @@ def _floor_homography(i, img6, img7, p6, p7, corr: CorrespondencesConfig, refine
     return est, {**stats, "points": (p6, p7)}
 
 
-def _refined_clicks(i, img6, img7, p6, p7, est, loose: float, corr: CorrespondencesConfig, refine: bool, max_rms: float):
-    """The floor homography of clicks too loose for the difference (their fit's RMS ``loose``,
-    px at 640 wide, over ``max_rms``), refined by the views' features matched near where the
-    clicks put the floor (:func:`~pipeline.vision.matching.refine_near`, within 3 times that RMS,
-    at least correspondences.auto's guided radius), and refitted on those floor matches. Kept
-    where it lines the views' edges up better and the clicks still fit it (an RMS at most 1.5
-    times their own fit's, plus a pixel: the same floor); otherwise, and for views less than
-    640 px wide (at 320 the refined homography was still 1.5-3.3 px off on the rendered floor,
-    little better than the clicks), the pairs are refused."""
+def click_error_px(est) -> float | None:
+    """How far off a homography's clicked points are, as the RMS transfer error the true
+    homography would leave on them: their fit's RMS, which the fit's 8 parameters make smaller,
+    times sqrt(2n / (2n - 8)) for n points (px of the second image). ``None`` for 4 points,
+    which any homography fits exactly: nothing tells their error."""
+    import numpy as np
 
+    from pipeline.common.projective import rms
+
+    dof = 2 * est.n_points - 8
+    return None if dof <= 0 else rms(est.residuals_px) * float(np.sqrt(2 * est.n_points / dof))
+
+
+def _refined_clicks(i, img6, img7, p6, p7, clicked, loose: float, corr: CorrespondencesConfig, refine: bool, max_rms: float):
+    """The floor homography of clicks too loose for the difference (``clicked``, their fit; their
+    error ``loose``,
+    :func:`click_error_px` in px at 640 wide, over ``max_rms``), refined by the views' features
+    matched near where the clicks put the floor (:func:`~pipeline.vision.matching.refine_near`,
+    within 3 times that error, at least 3 times correspondences.auto's guided radius), and
+    refitted on those floor matches. Kept where the clicks still fit it (an RMS at most 1.5
+    times their error, plus a pixel: the same floor); otherwise, and for views less than 640
+    px wide (at 320 the refined homography was still 1.5-3.3 px off on the rendered floor,
+    little better than the clicks), the pairs are refused."""
     from pipeline.common.camera import REFERENCE_WIDTH_PX, px_scale
     from pipeline.common.projective import rms
     from pipeline.errors import InputFileError
@@ -483,38 +497,37 @@ def _refined_clicks(i, img6, img7, p6, p7, est, loose: float, corr: Corresponden
     from pipeline.vision.matching import refine_near
 
     a, scale = corr.auto, px_scale(img6.shape[1])
+    unit = "px" if scale == 1.0 else f"px at 640 wide ({img6.shape[1]} px: x {scale:.2f})"
+    what = (f"{i.pairs}: the clicked floor points are {loose:.2f} {unit} off (the RMS their floor homography leaves, for its "
+            f"8 parameters; objects.max_click_rms_px = {max_rms:g}), too loose for the difference of the two views")  # fmt: skip
     if img6.shape[1] < REFERENCE_WIDTH_PX:
         raise InputFileError(
-            f"{i.pairs}: the clicked floor points fit the floor homography with an RMS of {loose:.2f} px "
-            f"(objects.max_click_rms_px = {max_rms:g}), too loose for the difference of the two views, and at "
-            f"{img6.shape[1]} px wide the views are too small to refine it by their features (measured from "
-            f"{REFERENCE_WIDTH_PX} px up); click the points again, zoomed in, on tile corners"
+            f"{what}, and at {img6.shape[1]} px wide the views are too small to refine it by their features (measured "
+            f"from {REFERENCE_WIDTH_PX} px up); click the points again, zoomed in, on tile corners"
         )
     found = refine_near(
-        img6, img7, est.H, detector=a.detector, contrast_threshold=a.contrast_threshold, max_pixels=a.max_match_pixels,
+        img6, img7, clicked.H, detector=a.detector, contrast_threshold=a.contrast_threshold, max_pixels=a.max_match_pixels,
         method=a.robust_method, threshold_px=a.threshold_px, min_inliers=a.min_inliers, section="correspondences.auto",
         radius_px=max(3.0 * loose, 3.0 * a.guided_radius_px) * scale,
     )  # fmt: skip
-    why = "no features matched near the clicks lined the views up better"
+    why = "no features matched near the clicks line the views up better (too few, or chance matches)"
     if found is not None:
-        H, fit = found
-        clicks_rms = rms(transfer_errors(H, p6, p7)) / scale
-        limit = 1.5 * rms(est.residuals_px) / scale + 1.0
+        _, fit = found
+        src, dst = fit.src[fit.inliers], fit.dst[fit.inliers]
+        refined = _fit(src, dst, f"features matched near the clicks of {i.pairs}", refine)
+        clicks_rms = rms(transfer_errors(refined.H, p6, p7)) / scale
+        limit = 1.5 * loose + 1.0
         if clicks_rms <= limit:
-            src, dst = fit.src[fit.inliers], fit.dst[fit.inliers]
-            refined = _fit(src, dst, f"features matched near the clicks of {i.pairs}", refine)
-            log.info("%s: the clicks' floor homography leaves an RMS of %.2f px (objects.max_click_rms_px = %g): refined by "
-                     "%d %s floor matches near it, which the clicks fit with an RMS of %.2f px", i.pairs, loose, max_rms,
+            log.info("%s: the clicks are %.2f px off (objects.max_click_rms_px = %g): the floor homography refined by %d %s "
+                     "floor matches near theirs, which the clicks fit with an RMS of %.2f px", i.pairs, loose, max_rms,
                      len(src), a.detector.upper(), clicks_rms)  # fmt: skip
-            stats = {"source": "manual, refined by features", "clicks_rms_px": loose, "detector": a.detector,
+            stats = {"source": "manual, refined by features", "clicks_error_px": loose, "detector": a.detector,
                      "n_matches": len(fit.src), "n_inliers": int(fit.n_inliers), "clicks_rms_refined_px": clicks_rms}  # fmt: skip
             return refined, {**stats, "points": (src, dst)}
-        why = (f"the homography the features matched near the clicks give fits the clicks with an RMS of {clicks_rms:.2f} px "
+        why = (f"the homography of the features matched near the clicks fits the clicks with an RMS of {clicks_rms:.2f} px "
                f"(at most {limit:.2f} for the same floor)")  # fmt: skip
     raise InputFileError(
-        f"{i.pairs}: the clicked floor points fit the floor homography with an RMS of {loose:.2f} px (at 640 wide; "
-        f"objects.max_click_rms_px = {max_rms:g}), too loose for the difference of the two views, and {why}; click the "
-        "points again, zoomed in, on tile corners, or set correspondences.floor6_floor7: auto"
+        f"{what}, and {why}; click the points again, zoomed in, on tile corners, or set correspondences.floor6_floor7: auto"
     )
 
 

@@ -293,34 +293,51 @@ def match_plane(
         raise MatchingError(f"{int(inliers.sum())} inliers of {len(src)} matches after the refit; {section}.min_inliers = {min_inliers} are required")
     best = (H, RobustFit(H0=fit.H0, src=src, dst=dst, inliers=inliers))
     if guided_radius_px > 0:
-        best, _ = _guided_rounds((p1, d1, p2, d2), best, edge_alignment(*edges, H), edges, guided_radius_px, detector=detector,
+        radii = (3.0 * guided_radius_px, 5.0 / 3.0 * guided_radius_px, guided_radius_px)
+        best, _ = _guided_rounds((p1, d1, p2, d2), best, edge_alignment(*edges, H), edges, radii, detector=detector,
                                  method=method, threshold_px=threshold_px, min_inliers=min_inliers, section=section)  # fmt: skip
     return best
 
 
-def _guided_rounds(features, best, best_score, edges, radius_px, *, detector, method, threshold_px, min_inliers, section):
-    """Coarse to fine (3, 5/3 and 1 times ``radius_px``), each round matches the keypoints
-    ``features = (p1, d1, p2, d2)`` again near where the last round's homography puts them
-    (:func:`guided_matches`), fits them robustly and refits the inliers, and is kept where it
-    lines the views' edges up at least as well (it starts from ``best``'s plane, so another
-    plane cannot take over). ``best``: ``(H, fit)`` to start from, scoring ``best_score``.
-    Returns the last kept ``((H, fit), score)``."""
+def _guided_round(features, H, radius_px, edges, *, detector, method, threshold_px, min_inliers, section):
+    """One round of guided matching: the keypoints ``features = (p1, d1, p2, d2)`` matched
+    within ``radius_px`` of where ``H`` puts them (:func:`guided_matches`), fitted robustly and
+    the inliers refitted. ``((H, fit), score, (src, dst))`` with the views' edge alignment under
+    the new homography (``-inf`` with fewer than ``min_inliers`` left after the refit) and the
+    round's matches, or ``None`` where too few matched or no homography fits them."""
     p1, d1, p2, d2 = features
-    for radius in (3.0 * radius_px, 5.0 / 3.0 * radius_px, radius_px):
-        g_src, g_dst = guided_matches(p1, d1, p2, d2, best[0], radius_px=radius, ratio=GUIDED_RATIO, detector=detector)
-        if len(g_src) < min_inliers:
+    g_src, g_dst = guided_matches(p1, d1, p2, d2, H, radius_px=radius_px, ratio=GUIDED_RATIO, detector=detector)
+    if len(g_src) < min_inliers:
+        return None
+    try:
+        g_fit = robust_inliers(g_src, g_dst, method=method, threshold_px=threshold_px, min_matches=min_inliers,
+                               min_inliers=min_inliers, section=section)  # fmt: skip
+        H_g, g_inl = refit_inliers(g_fit, threshold_px=threshold_px)
+    except (MatchingError, DegenerateGeometryError):
+        return None
+    score = edge_alignment(*edges, H_g) if g_inl.sum() >= min_inliers else -np.inf
+    return (H_g, RobustFit(H0=g_fit.H0, src=g_src, dst=g_dst, inliers=g_inl)), score, (g_src, g_dst)
+
+
+def _guided_rounds(features, best, best_score, edges, radii, **settings):
+    """Guided rounds (:func:`_guided_round`) at each of ``radii`` in turn (coarse to fine),
+    each searching around the last kept round's homography, and kept where it lines the views'
+    edges up at least as well (it starts from ``best``'s plane, so another plane cannot take
+    over). ``best``: ``(H, fit)`` to start from, scoring ``best_score``. Returns the last kept
+    ``((H, fit), score)``."""
+    for radius in radii:
+        done = _guided_round(features, best[0], radius, edges, **settings)
+        if done is None or done[1] < best_score:
             break
-        try:
-            g_fit = robust_inliers(g_src, g_dst, method=method, threshold_px=threshold_px, min_matches=min_inliers,
-                                   min_inliers=min_inliers, section=section)  # fmt: skip
-            H_g, g_inl = refit_inliers(g_fit, threshold_px=threshold_px)
-        except (MatchingError, DegenerateGeometryError):
-            break
-        score = edge_alignment(*edges, H_g) if g_inl.sum() >= min_inliers else -np.inf
-        if score < best_score:
-            break
-        best, best_score = (H_g, RobustFit(H0=g_fit.H0, src=g_src, dst=g_dst, inliers=g_inl)), score
+        best, best_score = done[0], done[1]
     return best, best_score
+
+
+#: a refined homography must lie within the inlier threshold of at least this many times the
+#: guided matches that chance alone would put there: of matches spread over the widest search
+#: radius around the rough homography, the share (threshold / radius)^2 (views that share no
+#: features still give chance matches, and a fit among them)
+SUPPORT_OVER_CHANCE = 4.0
 
 
 def refine_near(
@@ -338,21 +355,30 @@ def refine_near(
     radius_px: float,
 ) -> tuple[np.ndarray, RobustFit] | None:
     """A rough homography of a plane (``x_dst ~ H x_src``, from a dozen hand-clicked points,
-    say) refined by the views' own features: the keypoints of ``detector`` matched near where
-    ``H`` puts them, within ``radius_px`` (the error ``H`` may have) and then closer, fitted
-    robustly and refitted, round by round (:func:`_guided_rounds`). Features off the plane
-    move by their parallax and end up outliers, as in :func:`match_plane`. Returns ``(H, fit)``
-    with the final inliers, or ``None`` where no round lined the views' edges up better than
-    ``H`` does (:func:`edge_alignment`): too few features, or none that agree with ``H``'s
-    plane."""
+    say) refined by the views' own features: the keypoints of ``detector`` matched within
+    ``radius_px`` (the error ``H`` may have) of where ``H`` puts them, then within 5/9 and 1/3
+    of it around each round's homography, fitted robustly and refitted (:func:`_guided_round`).
+    Features off the plane move by their parallax and end up outliers, as in
+    :func:`match_plane`. Returns ``(H, fit)`` with the final inliers, or ``None`` where the
+    features do not refine ``H``: no round lined the views' edges up better than ``H`` does
+    (:func:`edge_alignment`), or the result is not supported by more of the widest round's
+    matches than :data:`SUPPORT_OVER_CHANCE` times chance would give (too few features, or
+    none that agree with ``H``'s plane)."""
     p1, d1 = keypoints(img_src, detector=detector, contrast_threshold=contrast_threshold, max_pixels=max_pixels)
     p2, d2 = keypoints(img_dst, detector=detector, contrast_threshold=contrast_threshold, max_pixels=max_pixels)
-    edges = (edge_map(img_src), edge_map(img_dst))
+    features, edges = (p1, d1, p2, d2), (edge_map(img_src), edge_map(img_dst))
+    settings = dict(detector=detector, method=method, threshold_px=threshold_px, min_inliers=min_inliers, section=section)
     start = edge_alignment(*edges, H)
-    none = RobustFit(H0=H, src=np.zeros((0, 2)), dst=np.zeros((0, 2)), inliers=np.zeros(0, bool))
-    (H_new, fit), score = _guided_rounds((p1, d1, p2, d2), (H, none), start, edges, radius_px / 3.0, detector=detector,
-                                         method=method, threshold_px=threshold_px, min_inliers=min_inliers, section=section)  # fmt: skip
-    return None if fit is none or score <= start else (H_new, fit)
+    first = _guided_round(features, H, radius_px, edges, **settings)
+    if first is None or first[1] <= start:
+        return None
+    (H_new, fit), _ = _guided_rounds(features, first[0], first[1], edges, (5.0 / 9.0 * radius_px, radius_px / 3.0), **settings)
+    w_src, w_dst = first[2]
+    support = int(np.count_nonzero(transfer_errors(H_new, w_src, w_dst) < threshold_px))
+    chance = len(w_src) * min(1.0, (threshold_px / radius_px) ** 2)
+    if support < max(min_inliers, SUPPORT_OVER_CHANCE * chance):
+        return None
+    return H_new, fit
 
 
 def photometric_refine(

@@ -61,13 +61,24 @@ def freeze_at_exit() -> None:
 
 def exit_now(code: int) -> None:
     """End this process with status ``code`` as the interpreter ends one (join the threads it
-    started, run its exit functions, flush the standard streams), but without tearing down the
-    modules it imported or a last garbage collection: what is left of them goes back to the
-    system with the process. It does not return."""
+    started, run its exit functions, flush the standard streams, Python's and the C library's),
+    but without tearing down the modules it imported or a last garbage collection: what is left
+    of them goes back to the system with the process. A file object left open and unflushed
+    loses what it holds (the stages write their files in ``with`` blocks). It does not
+    return."""
     try:
         threading._shutdown()
         atexit._run_exitfuncs()
-        sys.stdout.flush()
-        sys.stderr.flush()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except Exception:  # noqa: BLE001 - a closed or broken stream: nothing more to write
+                pass
+        try:
+            import ctypes
+
+            ctypes.CDLL(None).fflush(None)  # what an extension printed through C's stdio
+        except Exception:  # noqa: BLE001 - no C library to ask (not POSIX)
+            pass
     finally:
         os._exit(code)

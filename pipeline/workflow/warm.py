@@ -210,7 +210,10 @@ def _connect(path: str) -> socket.socket | None:
         if time.monotonic() > deadline or not _starting(path):
             return None
         if _take_own_slot(path):
-            return None  # a core the server's import leaves idle: run the job there, now
+            if _starting(path):
+                return None  # a core the server's import leaves idle: run the job there, now
+            _release_own_slot()  # the server became ready meanwhile: ask it
+            continue
         time.sleep(0.02)
 
 
@@ -245,6 +248,12 @@ def _take_own_slot(path: str) -> bool:
         _OWN_SLOT.append(fd)  # released by the kernel when this process ends
         return True
     return False
+
+
+def _release_own_slot() -> None:
+    """Give back the slot :func:`_take_own_slot` took (this job will run in the server)."""
+    while _OWN_SLOT:
+        os.close(_OWN_SLOT.pop())
 
 
 def _starting(path: str) -> bool:
