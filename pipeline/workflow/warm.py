@@ -28,8 +28,9 @@ beside it, on the same cores: a folder scene took a quarter more CPU that way. T
 a core the import leaves idle: while the server imports, on one core, up to ``own_slots`` jobs
 (:func:`start_server`; the Snakefile gives the run's cores less one) run in their own processes
 at once instead of waiting, each holding the lock of one of the slot files beside the socket
-until it ends. On 2 cores the first job of a folder scene then runs beside the import, not after
-it (0.3-0.4 s of 5.7 s).
+until it ends. On 2 cores the first job then runs beside the import, not after it: the default
+config's clean build ended 1.3 s sooner (a render runs there), the own-photo scene 0.1-0.2 s
+(its calibration pays 1 s of imports of its own; benchmarks/README.md).
 
 A job runs in its own process, as before, whenever there is no server to ask:
 
