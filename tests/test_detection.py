@@ -865,3 +865,31 @@ def test_loose_clicks_that_cannot_be_refined_are_refused(seed0_640, case):
         _floor_homography(SimpleNamespace(pairs="floor6_floor7.csv"), img6, img7, p6, p7, CorrespondencesConfig(), True, 1.0)
     msg = str(err.value)
     assert msg.startswith("floor6_floor7.csv: ") and "objects.max_click_rms_px = 1" in msg and fragment in msg, msg
+
+
+def test_four_pairs_are_refined_by_features_or_refused(seed0_640):
+    """4 pairs fit any homography exactly, so nothing tells their error: they are refined by
+    features where the views have them near the clicks' floor (closer to the true homography,
+    the renderer's, than the clicks' own, several px off), and refused where not (floor7 an
+    even grey)."""
+    from types import SimpleNamespace
+
+    from pipeline.errors import InputFileError
+    from pipeline.stages.correspondences import CorrespondencesConfig
+    from pipeline.stages.objects import _floor_homography
+    from pipeline.vision.detection import score_floor_homography
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    H_true = np.asarray(scene.truth["homographies"]["floor7_from_floor6"])
+    p6, p7 = (p[:4] for p in _loose_clicks(scene, 1.0, 20261221))
+    i = SimpleNamespace(pairs="floor6_floor7.csv")
+    est, stats = _floor_homography(i, imgs["floor6"], imgs["floor7"], p6, p7, CorrespondencesConfig(), True, 2.5)
+    assert stats["source"] == "manual, refined by features" and stats["clicks_error_px"] is None
+    clicked = score_floor_homography(estimate_homography(p6, p7).H, H_true, imgs["floor6"].shape)
+    refined = score_floor_homography(est.H, H_true, imgs["floor6"].shape)
+    assert clicked > 4.0 and refined < clicked / 2, (clicked, refined)
+    with pytest.raises(InputFileError) as err:
+        _floor_homography(i, imgs["floor6"], np.full_like(imgs["floor7"], 128), p6, p7, CorrespondencesConfig(), True, 2.5)
+    msg = str(err.value)
+    assert msg.startswith("floor6_floor7.csv: 4 clicked floor pairs") and "at least 5 pairs" in msg, msg

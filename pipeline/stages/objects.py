@@ -448,23 +448,46 @@ def _fit(p1, p2, source, refine: bool):
 
 def _floor_homography(i, img6, img7, p6, p7, corr: CorrespondencesConfig, refine: bool, max_click_rms_px: float):
     """The floor homography floor6 -> floor7 from the clicks (refined by features where they
-    are loose, :func:`_refined_clicks`), or from automatic matches (the objects' features are
-    outliers); and what it was fitted from."""
+    are loose or, 4 pairs, their error cannot be told, :func:`_refined_clicks`; refused where
+    they cannot be), or from automatic matches (the objects' features are outliers); and what
+    it was fitted from."""
     from pipeline.common.camera import px_scale
+    from pipeline.errors import InputFileError
     from pipeline.stages.correspondences import matched_pairs, with_aligned_homography
 
     if p6 is not None:
         est = _fit(p6, p7, str(i.pairs), refine)
         error = click_error_px(est)
         loose = None if error is None else error / px_scale(img6.shape[1])
-        if loose is None or loose <= max_click_rms_px:
-            return est, {"source": "manual", "points": (p6, p7)}
-        return _refined_clicks(i, img6, img7, p6, p7, est, loose, corr, refine, max_click_rms_px)
+        clicked = {"source": "manual", "clicks_error_px": loose, "points": (p6, p7)}
+        if loose is not None and loose <= max_click_rms_px:
+            return est, clicked
+        found, fits_clicks, why = _refined_clicks(i, img6, img7, p6, p7, est, loose, corr, refine, max_click_rms_px)
+        if found is not None:
+            return found
+        more = " (at least 5 pairs, so that their fit can tell)" if loose is None else ""
+        advice = ", or set correspondences.floor6_floor7: auto" if fits_clicks is False else ""
+        raise InputFileError(f"{_loose(i, loose, max_click_rms_px, img6.shape[1])}, and {why}; click the points again{more}, "
+                             f"zoomed in, on tile corners{advice}")  # fmt: skip
     H, p6, p7, stats = matched_pairs(img6, img7, corr, "floor6 -> floor7")
     est = _fit(p6, p7, f"automatic matches of {i.floor6.name} and {i.floor7.name}", refine)
     if stats["photometric_refined"]:
         est = with_aligned_homography(est, H, p6, p7)
     return est, {**stats, "points": (p6, p7)}
+
+
+def _loose(i, loose, max_rms: float, width: int) -> str:
+    """The start of a refusal of clicks too loose for the difference (``loose``: their error,
+    ``None`` for 4 pairs), in the pixels the limit is compared in."""
+    from pipeline.common.camera import px_scale
+
+    scale = px_scale(width)
+    unit = "px" if scale == 1.0 else f"px at 640 wide ({width} px: x {scale:.2f})"
+    if loose is None:
+        return (f"{i.pairs}: 4 clicked floor pairs fit any homography exactly, so nothing tells how far off they are "
+                f"(objects.max_click_rms_px = {max_rms:g} {unit})")  # fmt: skip
+    return (f"{i.pairs}: the clicked floor points are {loose:.2f} {unit} off (the RMS their floor homography leaves, for "
+            f"its 8 parameters; objects.max_click_rms_px = {max_rms:g}), too loose for the difference of the two views")  # fmt: skip
 
 
 def click_error_px(est) -> float | None:
@@ -480,55 +503,50 @@ def click_error_px(est) -> float | None:
     return None if dof <= 0 else rms(est.residuals_px) * float(np.sqrt(2 * est.n_points / dof))
 
 
-def _refined_clicks(i, img6, img7, p6, p7, clicked, loose: float, corr: CorrespondencesConfig, refine: bool, max_rms: float):
+def _refined_clicks(i, img6, img7, p6, p7, clicked, loose, corr: CorrespondencesConfig, refine: bool, max_rms: float):
     """The floor homography of clicks too loose for the difference (``clicked``, their fit; their
-    error ``loose``,
-    :func:`click_error_px` in px at 640 wide, over ``max_rms``), refined by the views' features
-    matched near where the clicks put the floor (:func:`~pipeline.vision.matching.refine_near`,
-    within 3 times that error, at least 3 times correspondences.auto's guided radius), and
-    refitted on those floor matches. Kept where the clicks still fit it (an RMS at most 1.5
-    times their error, plus a pixel: the same floor); otherwise, and for views less than 640
-    px wide (at 320 the refined homography was still 1.5-3.3 px off on the rendered floor,
-    little better than the clicks), the pairs are refused."""
+    error ``loose``, :func:`click_error_px` in px at 640 wide, over ``max_rms``; ``None`` for 4
+    pairs, taken as ``max_rms``), refined by the views' features matched near where the clicks
+    put the floor (:func:`~pipeline.vision.matching.refine_near`, within 3 times that error, at
+    least 3 times correspondences.auto's guided radius), and refitted on those floor matches.
+    Kept where the clicks still fit it (an RMS at most 1.5 times their error, plus a pixel: the
+    same floor). Not for views less than 640 px wide: at 320 the refined homography was still
+    1.5-3.3 px off on the rendered floor, little better than the clicks. Returns ``(found,
+    fits_clicks, why)``: ``found`` the estimate and its stats, or ``None`` with ``why`` saying
+    why not; ``fits_clicks`` ``False`` where the features' floor leaves the clicks too far off
+    (``None`` where there was none)."""
     from pipeline.common.camera import REFERENCE_WIDTH_PX, px_scale
     from pipeline.common.projective import rms
-    from pipeline.errors import InputFileError
     from pipeline.vision.geometry import transfer_errors
     from pipeline.vision.matching import refine_near
 
     a, scale = corr.auto, px_scale(img6.shape[1])
-    unit = "px" if scale == 1.0 else f"px at 640 wide ({img6.shape[1]} px: x {scale:.2f})"
-    what = (f"{i.pairs}: the clicked floor points are {loose:.2f} {unit} off (the RMS their floor homography leaves, for its "
-            f"8 parameters; objects.max_click_rms_px = {max_rms:g}), too loose for the difference of the two views")  # fmt: skip
+    error = max_rms if loose is None else loose
     if img6.shape[1] < REFERENCE_WIDTH_PX:
-        raise InputFileError(
-            f"{what}, and at {img6.shape[1]} px wide the views are too small to refine it by their features (measured "
-            f"from {REFERENCE_WIDTH_PX} px up); click the points again, zoomed in, on tile corners"
-        )
+        return None, None, (f"at {img6.shape[1]} px wide the views are too small to refine it by their features "
+                            f"(measured from {REFERENCE_WIDTH_PX} px up)")  # fmt: skip
     found = refine_near(
         img6, img7, clicked.H, detector=a.detector, contrast_threshold=a.contrast_threshold, max_pixels=a.max_match_pixels,
         method=a.robust_method, threshold_px=a.threshold_px, min_inliers=a.min_inliers, section="correspondences.auto",
-        radius_px=max(3.0 * loose, 3.0 * a.guided_radius_px) * scale,
+        radius_px=max(3.0 * error, 3.0 * a.guided_radius_px) * scale,
     )  # fmt: skip
-    why = "no features matched near the clicks line the views up better (too few, or chance matches)"
-    if found is not None:
-        _, fit = found
-        src, dst = fit.src[fit.inliers], fit.dst[fit.inliers]
-        refined = _fit(src, dst, f"features matched near the clicks of {i.pairs}", refine)
-        clicks_rms = rms(transfer_errors(refined.H, p6, p7)) / scale
-        limit = 1.5 * loose + 1.0
-        if clicks_rms <= limit:
-            log.info("%s: the clicks are %.2f px off (objects.max_click_rms_px = %g): the floor homography refined by %d %s "
-                     "floor matches near theirs, which the clicks fit with an RMS of %.2f px", i.pairs, loose, max_rms,
-                     len(src), a.detector.upper(), clicks_rms)  # fmt: skip
-            stats = {"source": "manual, refined by features", "clicks_error_px": loose, "detector": a.detector,
-                     "n_matches": len(fit.src), "n_inliers": int(fit.n_inliers), "clicks_rms_refined_px": clicks_rms}  # fmt: skip
-            return refined, {**stats, "points": (src, dst)}
-        why = (f"the homography of the features matched near the clicks fits the clicks with an RMS of {clicks_rms:.2f} px "
-               f"(at most {limit:.2f} for the same floor)")  # fmt: skip
-    raise InputFileError(
-        f"{what}, and {why}; click the points again, zoomed in, on tile corners, or set correspondences.floor6_floor7: auto"
-    )
+    if found is None:
+        return None, None, "no features matched near the clicks line the views up better (too few, or chance matches)"
+    _, fit = found
+    src, dst = fit.src[fit.inliers], fit.dst[fit.inliers]
+    refined = _fit(src, dst, f"features matched near the clicks of {i.pairs}", refine)
+    clicks_rms = rms(transfer_errors(refined.H, p6, p7)) / scale
+    limit = 1.5 * error + 1.0
+    if clicks_rms > limit:
+        return None, False, (f"the homography of the features matched near the clicks fits the clicks with an RMS of "
+                             f"{clicks_rms:.2f} px (at most {limit:.2f} for the same floor)")  # fmt: skip
+    log.info("%s: the clicks are %s px off (objects.max_click_rms_px = %g): the floor homography refined by %d %s floor "
+             "matches near theirs, which the clicks fit with an RMS of %.2f px", i.pairs,
+             "an unknown number of" if loose is None else f"{loose:.2f}", max_rms, len(src), a.detector.upper(),
+             clicks_rms)  # fmt: skip
+    stats = {"source": "manual, refined by features", "clicks_error_px": loose, "detector": a.detector,
+             "n_matches": len(fit.src), "n_inliers": int(fit.n_inliers), "clicks_rms_refined_px": clicks_rms}  # fmt: skip
+    return (refined, {**stats, "points": (src, dst)}), True, ""
 
 
 def _points_on_objects(pts, truth, masks) -> int:
