@@ -59,6 +59,15 @@ def transfer_errors(H: np.ndarray, pts1: np.ndarray, pts2: np.ndarray) -> np.nda
     return np.linalg.norm(apply_homography(H, pts1) - pts2, axis=1)
 
 
+def residual_sigma(residuals_px: np.ndarray) -> float | None:
+    """The noise of the points a homography was fitted to, per coordinate (px): from the
+    transfer residuals of its ``n`` points, ``sqrt(sum r^2 / (2n - 8))``, the homography's 8
+    parameters taken out of their ``2n`` coordinates. ``None`` for 4 points, which any
+    homography fits exactly (nothing is left to measure the noise by)."""
+    r = np.asarray(residuals_px, dtype=np.float64)
+    dof = 2 * len(r) - 8
+    return None if dof <= 0 else float(np.sqrt(np.sum(r**2) / dof))
+
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,7 @@ from pipeline.common.projective import (
     to_homogeneous,
 )
 from pipeline.errors import DegenerateGeometryError
+from pipeline.vision.geometry import residual_sigma
 
 #: the floor of the world, ``z = 0``, as ``n_world^T X = d_world``
 FLOOR_NORMAL_WORLD = np.array([0.0, 0.0, 1.0])
@@ -217,7 +218,7 @@ def transfer_error_bar(H: np.ndarray, pts1: np.ndarray, pts2: np.ndarray, query:
         raise DegenerateGeometryError(f"{n} points leave no residual to measure the noise by; at least 5 are needed")
     Hn = normalize_homography(H)
     r = apply_homography(Hn, pts1) - pts2
-    sigma = float(np.sqrt(np.sum(r**2) / (2 * n - 8)))
+    sigma = residual_sigma(np.linalg.norm(r, axis=1))
     J = transfer_jacobian(Hn, pts1).reshape(-1, 9)
     cov = sigma**2 * np.linalg.pinv(J.T @ J)
     G = transfer_jacobian(Hn, query)
