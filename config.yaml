@@ -129,6 +129,8 @@ objects:
   match_exposure: true     # match floor7's exposure to floor6's (gain, black level per channel) before the difference
   max_exposure_ratio: 2.0  # refuse views one of which is more than this many times as bright on their common floor
   max_clipped_fraction: 0.2   # refuse views with more of their common floor clipped (black, white) in one only
+  match_sharpness: true    # blur the sharper of floor6 and floor7 to the other's sharpness before the difference
+  max_blur_px: 4.0         # refuse views one of which needs a blur wider than this (px at 640 wide) to match the other
   world: clicks            # or board: the world frame from check_ext.jpg's board (no floor6_world.csv needed)
   board_lattice: true      # with board: the floor's perspective from floor6's tile lattice, the frame from the board
   board_lattice_tol_m: 0.005   # the lattice must put the board's corners within this RMS of their places

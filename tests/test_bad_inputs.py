@@ -100,6 +100,15 @@ def _darker(factor: float):
     return action
 
 
+def _blurred(sigma_px: float):
+    """The photograph out of focus: a Gaussian blur of ``sigma_px`` (its own pixels)."""
+
+    def action(path: Path) -> None:
+        io.write_image(path, cv2.GaussianBlur(io.read_image(path), (0, 0), sigma_px))
+
+    return action
+
+
 def _truncate(path: Path) -> None:
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
@@ -296,6 +305,13 @@ CASES = [
         _file("floor7.jpg", _darker(0.4)),
         [f"{D}/sec3_3.mat"],
         ["floor6.jpg is", "times as bright as floor7.jpg", "objects.max_exposure_ratio"],
+        "objects",
+    ),
+    (
+        "second view out of focus",
+        _file("floor7.jpg", _blurred(3.0)),
+        [f"{D}/sec3_3.mat"],
+        ["floor7.jpg is blurred", "floor6.jpg must be blurred by a Gaussian of", "objects.max_blur_px 4", "in focus"],
         "objects",
     ),
     (

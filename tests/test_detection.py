@@ -331,8 +331,7 @@ def test_default_world_parallax_is_measured_on_every_solid(default_world_metrics
 def _render_floore(seed):
     """The default world at the default 640 x 480 with texture and noise seed ``seed``, one
     sample per pixel (a quarter of the default's rays, to keep the test short), written as
-    JPEGs the way the render stage writes them. (At 320 x 240 the default pixel sizes of the
-    clean-up, set for 640 x 480, drop the 8-cm tin's blob in one seed of ten.)"""
+    JPEGs the way the render stage writes them."""
     import cv2 as _cv2
 
     from pipeline.render.floore import build_floore
@@ -614,6 +613,41 @@ def test_larger_photographs_find_the_same_objects(seed0_640, scale):
         assert abs(b.centroid[0] - c.mean()) < scale and abs(b.centroid[1] - r.mean()) < scale
 
 
+@pytest.mark.parametrize("width", [320, 480, 560])
+def test_smaller_photographs_find_the_same_objects(seed0_640, width):
+    """The default world's floor6 and floor7 shrunk to ``width`` wide (area averaging), their
+    clicks moved with them: every solid found once, nothing else (scored against the renderer's
+    masks shrunk with them), each contact within the 640-px goal of 2 cm grown with the pixels
+    (2 cm x 640 / width). Views kept at their own size with the 640-px pixel sizes dropped the
+    yellow tin at 480 and 560 wide: its blobs were under ``min_area_px`` there."""
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import detect_objects, score_objects
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    h, w = imgs["floor6"].shape[:2]
+    s = width / w
+    size = (width, int(round(h * s)))
+    small = {v: cv2.resize(imgs[v], size, interpolation=cv2.INTER_AREA) for v in ("floor6", "floor7")}
+
+    def down(p):  # a 640-px pixel position in the shrunk view (pixel centres at integers)
+        return s * (np.asarray(p, float) + 0.5) - 0.5
+
+    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
+    H = estimate_homography(down(pairs[:, :2]), down(pairs[:, 2:]), refine=True).H
+    Hw = estimate_homography(down(world[:, :2]), world[:, 2:], refine=True).H
+    det = detect_objects(small["floor6"], small["floor7"], H, Hw, **ObjectsConfig().detection_settings())
+    assert det.labels.shape == small["floor6"].shape[:2] and det.work_scale == pytest.approx(640 / width)
+    masks = {f"floor6/{o}": cv2.resize(m.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0.5
+             for o, m in scene.masks["floor6"].items()}  # fmt: skip
+    m = score_objects(det.blobs, det.labels, Hw, scene.truth, masks)
+    assert m["false_blobs"] == 0
+    for name, o in m["objects"].items():
+        assert o["n_entries"] == (1 if o["solid"] else 0), (name, o["n_entries"])
+        if o["solid"]:
+            assert o["contact_world_error_m"] < 0.02 * 640 / width, (name, o["contact_world_error_m"])
+
+
 def test_a_view_shrunk_to_its_own_pixels_gives_its_own_objects_in_the_larger_pixels(seed0_640):
     """The default world's views enlarged 2x by repeating each pixel, then shrunk back to 640
     wide by area averaging, are the 640-px views exactly; so the enlarged run must return the
@@ -893,3 +927,89 @@ def test_four_pairs_are_refined_by_features_or_refused(seed0_640):
         _floor_homography(i, imgs["floor6"], np.full_like(imgs["floor7"], 128), p6, p7, CorrespondencesConfig(), True, 2.5)
     msg = str(err.value)
     assert msg.startswith("floor6_floor7.csv: 4 clicked floor pairs") and "at least 5 pairs" in msg, msg
+
+
+def _texture(rng, shape=(240, 320)):
+    """A floor-like grey texture with edges at every scale (smoothed noise and tile lines)."""
+    t = cv2.GaussianBlur(rng.normal(128.0, 40.0, shape), (0, 0), 1.2)
+    t[::40, :] = 40.0
+    t[:, ::40] = 40.0
+    return np.clip(t, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("sigma", [1.0, 2.0, 3.0])
+@pytest.mark.parametrize("blurred", ["reference", "view"])
+def test_fit_sharpness_recovers_a_gaussian_blur(rng, sigma, blurred):
+    """One view a copy of the other blurred by a Gaussian of ``sigma``: the match blurs the
+    sharp one by the same Gaussian (the identity it fits), within the search's step."""
+    from pipeline.vision.alignment import fit_sharpness
+
+    sharp = _texture(rng)
+    soft = cv2.GaussianBlur(sharp, (0, 0), sigma)
+    reference, view = (sharp, soft) if blurred == "reference" else (soft, sharp)
+    overlap = np.ones(sharp.shape, bool)
+    m = fit_sharpness(reference, view, overlap, max_sigma_px=6.0, cap=30.0)
+    assert m.blurred == blurred and abs(m.sigma_px - sigma) <= 0.25, m
+    assert m.after < 0.5 * m.before
+
+
+def test_fit_sharpness_leaves_two_copies_alone_and_searches_large_views_shrunk(rng):
+    """A view and its own copy need no blur, nor does a copy of another exposure (the exposure
+    match turned off); a pair 1280 wide blurred by 4 px is searched at 640 (2 px there) and
+    the blur given in its own pixels."""
+    from pipeline.vision.alignment import fit_sharpness
+
+    sharp = _texture(rng)
+    overlap = np.ones(sharp.shape, bool)
+    m = fit_sharpness(sharp, sharp, overlap, max_sigma_px=6.0, cap=30.0)
+    assert m.blurred is None and m.sigma_px == 0.0 and m.before == m.after == 0.0
+    darker = np.round(sharp * 0.8 + 5).astype(np.uint8)  # another exposure, not matched: no blur for it
+    m = fit_sharpness(sharp, darker, overlap, max_sigma_px=6.0, cap=30.0)
+    assert m.blurred is None or m.sigma_px <= 0.25, m
+    big = _texture(rng, (960, 1280))
+    m = fit_sharpness(big, cv2.GaussianBlur(big, (0, 0), 4.0), np.ones(big.shape, bool), max_sigma_px=12.0, cap=30.0)
+    assert m.blurred == "reference" and abs(m.sigma_px - 4.0) <= 0.5, m
+
+
+@pytest.mark.parametrize("view", ["floor7", "floor6"])
+def test_a_view_out_of_focus_finds_the_same_objects(seed0_640, view):
+    """The default world's floor7 (or floor6) blurred by a Gaussian of 2 px: the sharper view is
+    blurred to match (by about those 2 px), and every solid is found once, nothing else, each
+    contact within 2 cm of its true footprint (the renderer's). Without the match, the blurred
+    floor's edges come out as objects."""
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import detect_objects, score_objects
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    views = dict(imgs)
+    views[view] = cv2.GaussianBlur(imgs[view], (0, 0), 2.0)
+    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
+    H = estimate_homography(pairs[:, :2], pairs[:, 2:], refine=True).H
+    Hw = estimate_homography(world[:, :2], world[:, 2:], refine=True).H
+    masks = {f"floor6/{o}": m for o, m in scene.masks["floor6"].items()}
+    cfg = ObjectsConfig().detection_settings()
+    det = detect_objects(views["floor6"], views["floor7"], H, Hw, **cfg)
+    assert det.sharpness.blurred == ("reference" if view == "floor7" else "view")
+    assert abs(det.sharpness.sigma_px - 2.0) <= 0.5
+    _assert_each_solid_once_within_two_centimetres(score_objects(det.blobs, det.labels, Hw, scene.truth, masks))
+    if view == "floor7":
+        plain = detect_objects(views["floor6"], views["floor7"], H, Hw, **{**cfg, "match_sharpness": False})
+        assert plain.sharpness is None
+        assert score_objects(plain.blobs, plain.labels, Hw, scene.truth, masks)["false_blobs"] > 0
+
+
+def test_a_view_too_blurred_to_match_is_refused(seed0_640):
+    """floor7 blurred by 5 px, beyond objects.max_blur_px (4): refused, naming the blurred file,
+    the blur that would match it and the setting."""
+    from pipeline.errors import InputFileError
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import detect_objects
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
+    H = estimate_homography(pairs[:, :2], pairs[:, 2:], refine=True).H
+    Hw = estimate_homography(world[:, :2], world[:, 2:], refine=True).H
+    with pytest.raises(InputFileError, match=r"floor7\.jpg is blurred: floor6\.jpg must be blurred by a Gaussian of 4\.\d+ px .*objects\.max_blur_px 4"):
+        detect_objects(imgs["floor6"], cv2.GaussianBlur(imgs["floor7"], (0, 0), 5.0), H, Hw, **ObjectsConfig().detection_settings())

@@ -66,6 +66,30 @@ def test_second_view_pose_recovers_the_true_camera_through_distortion(rng):
     assert rms < 1e-4  # solvePnP's Levenberg-Marquardt stops at about 1e-5 px
 
 
+def _turned(camera: PinholeCamera, degrees: float) -> PinholeCamera:
+    """``camera`` turned on the spot about its own vertical axis: the same centre."""
+    a = np.deg2rad(degrees)
+    Ry = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+    R = Ry @ camera.R
+    return PinholeCamera(K=camera.K, R=R, t=-R @ camera.center, width=camera.width, height=camera.height, dist=camera.dist)
+
+
+def test_floor_parallax_is_the_baseline_and_vanishes_for_a_camera_turned_on_the_spot(rng):
+    """Two positions: the distance between the true centres, and a parallax that resolves
+    heights; the first camera turned on the spot by 8 degrees: no baseline, and a point 1 cm
+    higher lands where the floor's homography puts it (identities of the pinhole model)."""
+    from pipeline.vision.heights import floor_parallax
+
+    c1, c2 = _cameras(dist=(-0.015, 0.003, 0.0004, -0.0003, 0.0))
+    X = np.column_stack([rng.uniform(0.6, 1.5, 12), rng.uniform(0.2, 1.2, 12), np.zeros(12)])
+    most, baseline = floor_parallax(c1.K, c1.dist, c1.R, c1.t, c2.R, c2.t, project_points(c1, X))
+    assert baseline == pytest.approx(float(np.linalg.norm(c1.center - c2.center)), abs=1e-12)
+    assert most > 1.0
+    c3 = _turned(c1, 8.0)
+    most, baseline = floor_parallax(c1.K, c1.dist, c1.R, c1.t, c3.R, c3.t, project_points(c1, X))
+    assert baseline < 1e-12 and most < 1e-9
+
+
 def test_second_view_pose_needs_four_points():
     c1, c2 = _cameras()
     X = np.array([[1.0, 0.5, 0.0], [1.2, 0.6, 0.0], [0.9, 0.8, 0.0]])
@@ -280,6 +304,26 @@ def test_check_ext_from_another_position_is_refused(default_world, tmp_path):
     io.write_image(tmp_path / "check_ext.jpg", moved)
     proc = _run_failing("heights", {**default_world["inputs"], "ext": tmp_path / "check_ext.jpg"}, _outputs(tmp_path))
     assert "check_ext.jpg" in proc.stderr and "max_position_shift_px" in proc.stderr
+
+
+def test_floor7_from_floor6s_position_turned_is_refused(default_world, tmp_path):
+    """floor7 taken with floor6's camera turned on the spot by 8 degrees (its floor points the
+    true camera's projections of floor points): the floor homography moves the view, but the
+    camera did not move, and no object stands out; refused, naming the views and the key."""
+    from pipeline import io
+
+    truth = default_world["truth"]
+    cam6 = PinholeCamera.from_dict(truth["views"]["floor6"])
+    cam7 = _turned(cam6, 8.0)
+    rng = np.random.default_rng(3)
+    X = np.column_stack([rng.uniform(0.7, 1.4, 40), rng.uniform(0.3, 1.4, 40), np.zeros(40)])
+    p6, p7 = project_points(cam6, X), project_points(cam7, X)
+    inside = np.all((p6 > 5) & (p6 < [635, 475]) & (p7 > 5) & (p7 < [635, 475]), axis=1)
+    assert inside.sum() >= 8
+    io.write_csv(tmp_path / "pairs.csv", ("x1", "y1", "x2", "y2"), np.hstack([p6, p7])[inside])
+    proc = _run_failing("heights", {**default_world["inputs"], "pairs": tmp_path / "pairs.csv"}, _outputs(tmp_path))
+    assert "floor6.jpg and" in proc.stderr and "taken from one position" in proc.stderr
+    assert "0 mm" in proc.stderr and "heights.min_parallax_px_per_cm" in proc.stderr
 
 
 def test_images_of_another_size_than_the_calibration_are_refused(default_world, tmp_path):

@@ -30,12 +30,14 @@ def px_scale(width: float) -> float:
     return max(1.0, width / REFERENCE_WIDTH_PX)
 
 
-def working_size(width: int, height: int, max_width: int) -> tuple[int, int]:
-    """``(w, h)`` of a ``width x height`` image shrunk to at most ``max_width`` wide, its aspect
-    kept (its own size when it is no wider)."""
-    if width <= max_width:
-        return width, height
-    return max_width, max(1, int(round(height * max_width / width)))
+def working_size(width: int, height: int, max_width: int, min_width: int = 1) -> tuple[int, int]:
+    """``(w, h)`` of a ``width x height`` image shrunk to at most ``max_width`` wide, or enlarged
+    to at least ``min_width`` wide, its aspect kept (its own size when it is within both)."""
+    if width > max_width:
+        return max_width, max(1, int(round(height * max_width / width)))
+    if width < min_width:
+        return min_width, max(1, int(round(height * min_width / width)))
+    return width, height
 
 
 def pixel_scaling(sx: float, sy: float) -> np.ndarray:

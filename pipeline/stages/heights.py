@@ -122,7 +122,7 @@ def run(job) -> None:
     from pipeline.errors import DegenerateGeometryError, InputFileError
     from pipeline.stages._inputs import same_position
     from pipeline.vision.detection import label_pixels
-    from pipeline.vision.heights import camera_height, estimate_heights, second_view_pose
+    from pipeline.vision.heights import camera_height, estimate_heights, floor_parallax, second_view_pose
     from pipeline.vision.object_figures import heights_figure
 
     cfg: HeightsConfig = job.config["heights"]
@@ -161,6 +161,16 @@ def run(job) -> None:
         )
     log.info("floor7's pose from %d floor points: reprojection RMS %.3f px; cameras %.3f and %.3f m above the floor",
              len(pairs), pose_rms, abs(h6), abs(h7))  # fmt: skip
+    most, baseline = floor_parallax(K, dist, R6, t6, R7, t7, pairs[:, :2])
+    if most < cfg.min_parallax_px_per_cm * scale:
+        raise DegenerateGeometryError(
+            f"{i.floor6} and {i.floor7} were taken from one position: floor7's pose puts its camera {1000 * baseline:.0f} mm "
+            f"from floor6's, and a point 1 cm above the floor moves by at most {most:.3f} px between the views (at the floor "
+            f"points of {i.pairs}), under heights.min_parallax_px_per_cm = {cfg.min_parallax_px_per_cm:g} (x {scale:.2f} "
+            "for the image width). A camera turned on the spot sees every point, on the floor or not, where one homography "
+            "puts it: neither the objects' difference nor the heights can see an object. Take floor7 from another place (a step aside)"
+        )
+    log.info("floor7's camera %.0f mm from floor6's: up to %.2f px per cm of height at the floor points", 1000 * baseline, most)
     try:
         res = estimate_heights(img6, img7, labels, K, dist, (R6, t6), (R7, t7), cfg.settings(), max_width=cfg.max_width_px)
     except DegenerateGeometryError as e:

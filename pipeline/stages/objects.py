@@ -95,7 +95,8 @@ class ObjectsConfig(Section):
     #: the warps, the difference and every position stay at the photographs' own size. Every
     #: pixel size above (``*_px``, ``open_radius``, ``close_radius``, ``median_ksize``) is
     #: stated for a 640-pixel-wide view and grows with the working width (a 1024-px view
-    #: takes them 1.6 times, areas 2.56 times); never below 640, where they were measured
+    #: takes them 1.6 times, areas 2.56 times); narrower views are enlarged to 640 for them
+    #: (bilinear), so that a size covers the same part of the scene in every view
     max_width_px: int = Field(1280, ge=640, le=20000)
     #: spacing (m) of the samples on a solid's true surface for the parallax figure (truth only)
     parallax_step_m: float = Field(0.005, gt=0.0, le=0.1)
@@ -126,6 +127,14 @@ class ObjectsConfig(Section):
     #: objects (floor7 at 1.3 times the default world's brightness clips 10 % and builds; at
     #: 1.4 times, 45 %, and it found a sixth object)
     max_clipped_fraction: float = Field(0.2, ge=0.0, le=1.0)
+    #: blur the sharper of floor6 and floor7 (warped) to the other's sharpness before the
+    #: difference: a Gaussian, fitted on the floor they share. A photograph out of focus or
+    #: shaken spreads every edge of the floor, which the difference with a sharp view reads as
+    #: objects (the default world's floor7 blurred by 1.5 px: 6 objects for 5; by 3 px: 9)
+    match_sharpness: bool = True
+    #: refuse a pair whose sharpness match needs a blur wider than this (px at 640 wide): the
+    #: small objects' differences are blurred away (README "Blurred photographs")
+    max_blur_px: float = Field(4.0, gt=0.0, le=50.0)
     #: the world frame of §3.3. ``clicks``: the tile frame of correspondences/floor6_world.csv
     #: (clicked floor points and their world coordinates); ``board``: the frame of the board
     #: lying on the floor in check_ext.jpg, taken from floor6's camera position, found by its
@@ -415,7 +424,8 @@ def check_two_positions(H_7_from_6, shape, min_shift_px: float, floor6, floor7) 
             f"view by more than {shift:.2f} px (objects.min_view_shift_px: {limit:.2f} px at this width); an object stands "
             "out of the floor only between views from two positions, so take floor7 from another place (a step aside)"
         )
-    log.info("floor7 sees the floor from another position: floor6's corners move by up to %.0f px", shift)
+    log.info("floor7 is not floor6's view again: the floor homography moves floor6's corners by up to %.0f px (a camera "
+             "turned on the spot is told apart only by the heights stage, from the calibration)", shift)  # fmt: skip
     return shift
 
 
@@ -600,6 +610,16 @@ def run(job) -> None:
         log.info("floor7's exposure matched to floor6's: gain %s, offset %s (8-bit) per channel, fitting %.0f%% of %d floor pixels; "
                  "%.1f%% clipped in one view only", " ".join(f"{g:.3f}" for g in e.gain), " ".join(f"{b:+.1f}" for b in e.offset),
                  100 * e.agreement, e.samples, 100 * e.clipped)  # fmt: skip
+    sharpness = None
+    if det.sharpness is not None:
+        from pipeline.common.camera import px_scale
+
+        sh = det.sharpness
+        blurred = {"reference": "floor6", "view": "floor7 (warped)", None: None}[sh.blurred]
+        sigma = sh.sigma_px / px_scale(int(round(img6.shape[1] * det.work_scale)))
+        sharpness = {"blurred": blurred, "sigma_px": sigma, "floor_difference_before": sh.before, "floor_difference_after": sh.after}
+        log.info("sharpness matched: %s blurred by a Gaussian of %.2f px (at 640 wide), the floor's difference %.2f -> %.2f levels",
+                 blurred or "neither view", sigma, sh.before, sh.after)  # fmt: skip
     log.info("%d blobs after clean-up, %d ghosts dropped, %d objects", len(det.raw_blobs), len(det.ghosts), len(det.blobs))
 
     truth = io.read_json(i.truth) if i.truth else None
@@ -614,6 +634,7 @@ def run(job) -> None:
         "exposure_offset": list(det.exposure.offset) if det.exposure else None,
         "exposure_agreement": det.exposure.agreement if det.exposure else None,
         "exposure_clipped": det.exposure.clipped if det.exposure else None,
+        "sharpness": sharpness,
         "world_fit_residual_rms_m": rms(wfit.residuals_px),
         "world_fit_method": world_method,
         "n_blobs": len(det.raw_blobs),

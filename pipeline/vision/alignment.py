@@ -1,7 +1,8 @@
 """How well a homography lays one photograph of a plane onto another: the other photograph's
-exposure matched to the first's on the plane they share (:func:`fit_exposure`), and the
-difference that is left (:func:`alignment_difference`), which tells a homography that maps the
-plane from one that does not (a pairs file with its columns swapped).
+exposure matched to the first's on the plane they share (:func:`fit_exposure`), the sharper of
+the two blurred to the other's sharpness (:func:`fit_sharpness`), and the difference that is
+left (:func:`alignment_difference`), which tells a homography that maps the plane from one that
+does not (a pairs file with its columns swapped).
 
 Convention
 ----------
@@ -19,7 +20,7 @@ import numpy as np
 from pipeline.common.camera import pixel_scaling, working_size
 from pipeline.vision.warp import Canvas, shrink_to_width, warp_to_canvas, zero_outside
 
-__all__ = ["ExposureMatch", "alignment_difference", "fit_exposure"]
+__all__ = ["ExposureMatch", "SharpnessMatch", "alignment_difference", "fit_exposure", "fit_sharpness"]
 
 
 @dataclass(frozen=True)
@@ -140,6 +141,132 @@ def fit_exposure(
     agreement = float(np.all(np.abs(r) < 3.0 * sigma, axis=1).mean())
     clipped = _lost_to_clipping(x_all, y_all)
     return ExposureMatch(tuple(float(g) for g in gain), tuple(float(b) for b in offset), agreement, len(x), clipped)
+
+
+@dataclass(frozen=True)
+class SharpnessMatch:
+    """The Gaussian blur that makes the sharper of two views of one floor as sharp as the other
+    (:func:`fit_sharpness`): which one it blurs (``None``: neither), its standard deviation in
+    the views' pixels, and the floor's difference before and after (the mean of
+    ``min(|grey difference|, cap)`` over the floor they share, in 8-bit levels)."""
+
+    blurred: str | None
+    sigma_px: float
+    before: float
+    after: float
+
+    def apply(self, reference: np.ndarray, view: np.ndarray, overlap: np.ndarray, scale: float = 1.0):
+        """``(reference, view)`` with the match's blur applied to the one it names, its sigma
+        times ``scale`` (for views ``scale`` times as wide as those it was fitted on). The
+        view, warped into the reference's frame, is blurred with the reference's pixels
+        outside ``overlap`` (so that its edge does not blend in black) and zero there after."""
+        if self.blurred is None:
+            return reference, view
+        sigma = self.sigma_px * scale
+        if self.blurred == "reference":
+            return cv2.GaussianBlur(reference, (0, 0), sigma), view
+        filled = np.where(overlap[..., None] if view.ndim == 3 else overlap, view, reference)
+        return reference, zero_outside(cv2.GaussianBlur(filled, (0, 0), sigma), overlap)
+
+
+#: a blur is used only where it lowers the floor's difference by at least this share. Two sharp
+#: photographs gain 0-4 % (seeds 0-9 of the default world at 640 x 480, from 0.5 px: the warp's
+#: own resampling blur; enlarged from 320 or 400 wide, 1-2 % from 0.75 px, which gave a false
+#: blob); floor7 blurred by 0.7 px gains 13-18 %, by 1 px 20-25 %, by 2 px 31-34 %
+MIN_SHARPNESS_GAIN = 0.1
+
+
+def _grey_onto(b: np.ndarray, a: np.ndarray, mask: np.ndarray, max_samples: int = 20_000) -> np.ndarray:
+    """``b`` times the ratio of the two images' medians on ``mask``, plus the median of what is
+    left: what remains of an exposure change (nothing after :func:`fit_exposure`; all of it
+    with the exposure match off) would otherwise count as a difference no blur takes away,
+    and the widest blur searched would look best for no reason. (Medians, not a least-squares
+    line: the line's slope shrinks with the very blur being measured.)"""
+    idx = np.flatnonzero(mask)
+    idx = idx[np.linspace(0, len(idx) - 1, min(len(idx), max_samples)).astype(np.int64)]
+    x, y = b.ravel()[idx], a.ravel()[idx]
+    mx = float(np.median(x))
+    gain = float(np.median(y)) / mx if mx > 0 else 1.0
+    offset = float(np.median(y - gain * x))
+    return (gain * b + offset).astype(np.float32)
+
+
+def _blurred(grey: np.ndarray, sigma: float) -> np.ndarray:
+    return grey if sigma == 0.0 else cv2.GaussianBlur(grey, (0, 0), sigma)
+
+
+def fit_sharpness(
+    reference: np.ndarray,
+    view: np.ndarray,
+    overlap: np.ndarray,
+    *,
+    max_sigma_px: float,
+    cap: float,
+    step_px: float = 0.25,
+    max_width: int = 640,
+) -> SharpnessMatch:
+    """The Gaussian blur of one of ``reference`` and ``view`` (uint8, one shape, ``view``
+    warped into ``reference``'s frame and its exposure matched) that makes their floors most
+    alike where they overlap.
+
+    A photograph out of focus or shaken is blurred: its floor's edges (the grout, the tiles'
+    texture) are spread over a few pixels, and in the difference with a sharp view of the same
+    floor every edge stands out as an object would (the default world's floor7 blurred by a
+    Gaussian of 1.5 px gave 6 objects for 5, of 3 px 9). Blurring the sharper view by as much
+    takes the edges out again. The blur is the one, of both views and of standard deviations
+    ``step_px`` apart up to ``max_sigma_px``, that minimises the mean of
+    ``min(|grey difference|, cap)`` over the overlap away from its edge: ``cap`` (the
+    clean-up's threshold) keeps the objects and their ghosts, which no blur lays onto the
+    floor, from weighing more than a floor pixel far off. A coarse search (twice the step) is
+    refined by a step either side. The warp's own resampling blurs the warped view a little,
+    so two sharp photographs would give the reference a small blur (about 0.5 px on the default
+    world), which lowers their floor's difference by a few percent: a blur is used only where
+    it lowers it by :data:`MIN_SHARPNESS_GAIN` or more (``blurred`` is ``None`` otherwise). A
+    defocus is close to a Gaussian; a shake along one direction is matched only in part.
+
+    Views wider than ``max_width`` are shrunk to it (area averaging) for the search, which
+    blurs both alike and so leaves the blur between them as it was, in the smaller pixels;
+    ``sigma_px`` and ``max_sigma_px`` are in ``reference``'s own pixels, and ``step_px`` in
+    the shrunk ones. (At 1280 wide the search cost 1 s, at 640 0.13 s.)"""
+    h, w = reference.shape[:2]
+    grow = max(1.0, w / max_width)
+    if grow > 1.0:
+        reference, view = (shrink_to_width(im, max_width) for im in (reference, view))
+        overlap = shrink_to_width(overlap.view(np.uint8), max_width, nearest=True).astype(bool)
+        max_sigma_px /= grow
+    grey = [cv2.cvtColor(im, cv2.COLOR_RGB2GRAY) if im.ndim == 3 else im for im in (reference, view)]
+    a, b = (g.astype(np.float32) for g in grey)
+    margin = int(np.ceil(3.0 * max_sigma_px)) + 1
+    inner = cv2.erode(overlap.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)).astype(bool)
+    if inner.sum() < 100:
+        return SharpnessMatch(None, 0.0, 0.0, 0.0)
+    b = _grey_onto(b, a, inner)
+    b = np.where(overlap, b, a)  # the view's edge blurred with the reference's floor, not black
+    a_in = a[inner]
+
+    def score(which: str | None, sigma: float) -> float:
+        x = _blurred(a, sigma)[inner] if which == "reference" else a_in
+        y = _blurred(b, sigma)[inner] if which == "view" else b[inner]
+        return float(np.minimum(np.abs(x - y), cap).mean())
+
+    before = score(None, 0.0)
+    best = (before, None, 0.0)
+    coarse = 2.0 * step_px
+    for which in ("reference", "view"):
+        tried = {}
+        for k in range(1, int(np.floor(max_sigma_px / coarse + 1e-9)) + 1):
+            tried[k * coarse] = score(which, k * coarse)
+        s0 = min(tried, key=tried.get)
+        for s in (s0 - step_px, s0 + step_px):
+            if step_px <= s <= max_sigma_px + 1e-9:
+                tried[s] = score(which, s)
+        s1 = min(tried, key=tried.get)
+        if tried[s1] < best[0]:
+            best = (tried[s1], which, s1)
+    after, which, sigma = best
+    if after > before * (1.0 - MIN_SHARPNESS_GAIN):
+        return SharpnessMatch(None, 0.0, before, before)
+    return SharpnessMatch(which, float(sigma * grow), before, after)
 
 
 def alignment_difference(reference: np.ndarray, view: np.ndarray, H_ref_from_view: np.ndarray, *, max_width: int = 320) -> float:

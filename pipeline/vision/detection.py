@@ -36,11 +36,11 @@ from scipy import ndimage
 from skimage.measure import label, regionprops
 from skimage.morphology import disk, remove_small_objects
 
-from pipeline.common.camera import pixel_scaling, px_scale, working_size
+from pipeline.common.camera import REFERENCE_WIDTH_PX, pixel_scaling, px_scale, working_size
 from pipeline.common.projective import apply_homography, rms
 from pipeline.errors import DegenerateGeometryError, InputFileError
-from pipeline.vision.alignment import ExposureMatch, fit_exposure
-from pipeline.vision.warp import Canvas, shrink_to_width, warp_to_canvas, zero_outside
+from pipeline.vision.alignment import ExposureMatch, SharpnessMatch, fit_exposure, fit_sharpness
+from pipeline.vision.warp import Canvas, resize_to, shrink_to_width, warp_to_canvas, zero_outside
 
 
 def warp_into(image: np.ndarray, H: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray]:
@@ -457,6 +457,22 @@ def check_exposure(match: ExposureMatch, max_ratio: float, max_clipped: float) -
         )
 
 
+def check_sharpness(match: SharpnessMatch, max_blur_px: float, width: int) -> None:
+    """Refuse a sharpness match that needs a blur wider than ``max_blur_px`` (the working
+    views' pixels; ``width`` is theirs, and the message gives the blur at 640 wide): one
+    photograph is so blurred that matching it would blur a small object's difference away."""
+    if match.blurred is None or match.sigma_px <= max_blur_px:
+        return
+    sharp, blurred = ("floor6.jpg", "floor7.jpg") if match.blurred == "reference" else ("floor7.jpg", "floor6.jpg")
+    scale = px_scale(width)
+    raise InputFileError(
+        f"{blurred} is blurred: {sharp} must be blurred by a Gaussian of {match.sigma_px / scale:.2f} px (at 640 wide) to "
+        f"match its floor, beyond objects.max_blur_px {max_blur_px / scale:g} (the floor's difference "
+        f"{match.before:.1f} -> {match.after:.1f} levels); a blur that wide takes small objects out of the difference. "
+        f"Take {blurred} again, in focus and with the camera still"
+    )
+
+
 def require_overlap(overlap: np.ndarray, min_fraction: float) -> None:
     frac = float(overlap.mean())
     if frac < min_fraction:
@@ -495,6 +511,9 @@ class ObjectDetection:
     #: the map that matched floor7's exposure to floor6's (``warp_7_to_6`` and ``diff`` are after
     #: it); ``None`` where it was not asked for
     exposure: ExposureMatch | None = None
+    #: the blur that matched the sharper view's sharpness to the other's, in working pixels
+    #: (``diff`` is after it, ``warp_7_to_6`` before); ``None`` where it was not asked for
+    sharpness: SharpnessMatch | None = None
 
 
 def object_entries(
@@ -542,6 +561,8 @@ def object_entries(
 LENGTH_SETTINGS = ("align_tolerance_px", "open_radius", "close_radius", "border_px", "contact_band_px",
                    "contact_max_extend_px", "merge_gap_px")  # fmt: skip
 AREA_SETTINGS = ("min_area_px", "min_seed_px")
+#: lengths that are not whole pixels
+FLOAT_LENGTH_SETTINGS = ("max_blur_px",)
 
 
 def grown_settings(settings: dict, grow: float) -> dict:
@@ -553,6 +574,8 @@ def grown_settings(settings: dict, grow: float) -> dict:
         out[key] = int(round(settings[key] * grow))
     for key in AREA_SETTINGS:
         out[key] = int(round(settings[key] * grow**2))
+    for key in FLOAT_LENGTH_SETTINGS:
+        out[key] = settings[key] * grow
     out["median_ksize"] = 2 * int(round((settings["median_ksize"] - 1) / 2 * grow)) + 1
     return out
 
@@ -578,11 +601,14 @@ def detect_objects(
     **settings,
 ) -> ObjectDetection:
     """Seed 000 §3 end to end (:func:`detect_objects_at`), on views shrunk (area averaging) to
-    at most ``max_width_px`` wide, with the pixel sizes of ``settings`` (stated for 640 wide,
-    :func:`grown_settings`) grown with the working width. Larger photographs cost the clean-up,
-    the blobs and the colour growing no more than one of ``max_width_px``, and an object covers
-    the same number of working pixels whatever the camera's resolution, so one set of sizes
-    serves all.
+    at most ``max_width_px`` wide or enlarged (bilinear) to at least the 640 pixels the pixel
+    sizes of ``settings`` are stated for (:data:`~pipeline.common.camera.REFERENCE_WIDTH_PX`),
+    those sizes grown with the working width (:func:`grown_settings`). Larger photographs cost
+    the clean-up, the blobs and the colour growing no more than one of ``max_width_px``, and an
+    object covers the same number of working pixels whatever the camera's resolution, so one
+    set of sizes serves all: in a view 480 px wide, kept at its size, the 150 px of
+    ``min_area_px`` would be a blob a third larger on the floor than at 640, and a small
+    object's blobs were dropped.
 
     Everything returned is in the input views' pixels: the warps and the difference are
     computed at full size, the masks and labels are brought back by nearest pixel, and each
@@ -595,15 +621,15 @@ def detect_objects(
                 if v.kind is v.KEYWORD_ONLY and v.default is not v.empty}  # fmt: skip
     settings = {**defaults, **settings}
     h, w = img6.shape[:2]
-    ww, hw = working_size(w, h, max_width_px)
+    ww, hw = working_size(w, h, max_width_px, min_width=REFERENCE_WIDTH_PX)
     grown = grown_settings(settings, px_scale(ww))
     if ww == w:
         return detect_objects_at(img6, img7, H_7_from_6, H_world_from_6, **grown)
     sx, sy = ww / w, hw / h
     S = pixel_scaling(sx, sy)  # input pixel -> working pixel
     S_inv = np.linalg.inv(S)
-    small6, small7 = (shrink_to_width(im, max_width_px) for im in (img6, img7))
-    work = detect_objects_at(small6, small7, S @ H_7_from_6 @ S_inv, H_world_from_6 @ S_inv, **grown)
+    work6, work7 = (resize_to(im, (ww, hw)) for im in (img6, img7))
+    work = detect_objects_at(work6, work7, S @ H_7_from_6 @ S_inv, H_world_from_6 @ S_inv, **grown)
     rows, cols = _pixel_map(h, hw), _pixel_map(w, ww)
     labels = _to_input(work.labels, rows, cols)
     # the rows the working band covers (the bottom row and grown["contact_band_px"] above it)
@@ -622,14 +648,15 @@ def detect_objects(
     warp_7_to_6, overlap = warp_into(img7, H67, img6.shape)
     if work.exposure is not None:  # the working views' map, which is one of 8-bit values
         warp_7_to_6 = zero_outside(work.exposure.apply(warp_7_to_6), overlap)
-    diff = zero_outside(cv2.absdiff(warp_7_to_6, img6), overlap)  # detect_non_planar_objects(img7, img6, H67), without a second warp
+    sharp6, sharp7 = (img6, warp_7_to_6) if work.sharpness is None else work.sharpness.apply(img6, warp_7_to_6, overlap, scale=1 / sx)
+    diff = zero_outside(cv2.absdiff(sharp7, sharp6), overlap)  # detect_non_planar_objects(img7, img6, H67), without a second warp
     contacts = np.array([b.contact for b in blobs]).reshape(-1, 2)
     return ObjectDetection(
         warp_6_to_7, warp_7_to_6, diff, overlap, _to_input(work.binary, rows, cols), labels, blobs,
         stats_matrix(blobs, H_world_from_6), contacts,
         apply_homography(H_world_from_6, contacts) if len(blobs) else np.zeros((0, 2)),
         raw_blobs=work.raw_blobs, raw_labels=work.raw_labels, groups=work.groups, ghosts=work.ghosts, work_scale=sx,
-        exposure=work.exposure,
+        exposure=work.exposure, sharpness=work.sharpness,
     )  # fmt: skip
 
 
@@ -659,6 +686,8 @@ def detect_objects_at(
     hue_tol_deg: float = 15.0,
     merge_hue_deg: float = 15.0,
     merge_gap_px: int = 3,
+    match_sharpness: bool = True,
+    max_blur_px: float = 4.0,
 ) -> ObjectDetection:
     """Seed 000 §3 end to end at the views' own resolution, every pixel size as given: warp each
     view into the other by the floor homography, the difference in floor6's frame, its
@@ -666,7 +695,10 @@ def detect_objects_at(
     and ground-contact point, and both in the world frame (``H_world_from_6``, metres). With
     ``match_exposure``, floor7 warped into floor6 has its exposure matched to floor6's first
     (:func:`fit_exposure`, refused by :func:`check_exposure` beyond ``max_exposure_ratio``
-    or ``max_clipped_fraction``).
+    or ``max_clipped_fraction``). With ``match_sharpness``, the sharper of floor6 and floor7
+    warped is blurred to the other's sharpness for the difference (:func:`fit_sharpness`,
+    refused by :func:`check_sharpness` beyond ``max_blur_px``); the colours are the views'
+    own.
 
     The parameters are those of :func:`tolerant_difference`, :func:`clean_difference`,
     :func:`find_blobs`, :func:`object_colour_mask` (``contact_colour_tol``),
@@ -688,7 +720,13 @@ def detect_objects_at(
         diff, overlap = detect_non_planar_objects(img7, img6, H67)
         require_overlap(overlap, min_overlap_fraction)
         warp_7_to_6, _ = warp_into(img7, H67, img6.shape)
-    cleaned_input = tolerant_difference(img6, warp_7_to_6, overlap, align_tolerance_px) if align_tolerance_px else diff
+    sharpness, sharp6, sharp7 = None, img6, warp_7_to_6
+    if match_sharpness:
+        sharpness = fit_sharpness(img6, warp_7_to_6, overlap, max_sigma_px=1.5 * max_blur_px, cap=threshold)
+        check_sharpness(sharpness, max_blur_px, img6.shape[1])
+        sharp6, sharp7 = sharpness.apply(img6, warp_7_to_6, overlap)
+        diff = zero_outside(cv2.absdiff(sharp7, sharp6), overlap)
+    cleaned_input = tolerant_difference(sharp6, sharp7, overlap, align_tolerance_px) if align_tolerance_px else diff
     binary = clean_difference(
         cleaned_input, overlap, threshold=threshold, median_ksize=median_ksize, open_radius=open_radius,
         close_radius=close_radius, min_area_px=min_area_px, border_px=border_px,
@@ -713,7 +751,7 @@ def detect_objects_at(
     contacts_world = apply_homography(H_world_from_6, contacts) if len(objects) else np.zeros((0, 2))
     return ObjectDetection(
         warp_6_to_7, warp_7_to_6, diff, overlap, binary, lab, objects, stats, contacts, contacts_world,
-        raw_blobs=raw, raw_labels=raw_lab, groups=groups, ghosts=ghosts, exposure=exposure,
+        raw_blobs=raw, raw_labels=raw_lab, groups=groups, ghosts=ghosts, exposure=exposure, sharpness=sharpness,
     )  # fmt: skip
 
 

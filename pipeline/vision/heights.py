@@ -85,6 +85,21 @@ def parallax_per_cm(K, R1, t1, R2, t2, pixel, h: float, up: float) -> float:
     return float(np.linalg.norm(pa[:2] / pa[2] - pb[:2] / pb[2]))
 
 
+def floor_parallax(K, dist, R1, t1, R2, t2, pixels: np.ndarray) -> tuple[float, float]:
+    """``(most, baseline)``: the largest :func:`parallax_per_cm` (px of view 2 per cm of height)
+    over the floor points ``pixels`` of view 1 (as photographed: they are undistorted first),
+    and the distance (m) between the two cameras' centres. Two views from one position, the
+    camera turned on the spot, see every point where one homography puts it, whatever its
+    height: both are then near zero."""
+    R1, t1, R2, t2 = (np.asarray(a, np.float64) for a in (R1, t1, R2, t2))
+    up = float(np.sign(camera_height(R1, t1)))
+    und = cv2.undistortPoints(np.asarray(pixels, np.float64).reshape(-1, 1, 2), np.asarray(K, np.float64),
+                              np.asarray(dist, np.float64), P=np.asarray(K, np.float64)).reshape(-1, 2)  # fmt: skip
+    most = max(parallax_per_cm(K, R1, t1, R2, t2, p, 0.0, up) for p in und)
+    baseline = float(np.linalg.norm(R1.T @ t1 - R2.T @ t2))
+    return float(most), baseline
+
+
 @dataclass(frozen=True)
 class Sweep:
     """Per pixel of a region of view 1: the height whose homography matches best (m), the

@@ -135,6 +135,15 @@ def shrink_to_width(image: np.ndarray, max_width: int, *, nearest: bool = False)
     return cv2.resize(image, size, interpolation=cv2.INTER_NEAREST if nearest else cv2.INTER_AREA)
 
 
+def resize_to(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``image`` resized to ``size`` ``(w, h)``: by area averaging where it shrinks, bilinear
+    where it grows; ``image`` itself at its own size."""
+    h, w = image.shape[:2]
+    if size == (w, h):
+        return image
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA if size[0] < w else cv2.INTER_LINEAR)
+
+
 def zero_outside(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """A copy of ``image`` with every pixel outside ``mask`` (bool, the image's rows and
     columns) set to zero: OpenCV's masked copy, some 20 times faster than ``image[~mask] = 0``
