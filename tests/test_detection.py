@@ -1013,3 +1013,26 @@ def test_a_view_too_blurred_to_match_is_refused(seed0_640):
     Hw = estimate_homography(world[:, :2], world[:, 2:], refine=True).H
     with pytest.raises(InputFileError, match=r"floor7\.jpg is blurred: floor6\.jpg must be blurred by a Gaussian of 4\.\d+ px .*objects\.max_blur_px 4"):
         detect_objects(imgs["floor6"], cv2.GaussianBlur(imgs["floor7"], (0, 0), 5.0), H, Hw, **ObjectsConfig().detection_settings())
+
+
+def test_noisy_views_find_the_same_objects(seed0_640):
+    """Both of the default world's views with noise of 8 levels per channel (a camera in dim
+    light): with the chroma smoothed (the default) every solid is found once, nothing else, each
+    contact within 2 cm of its true footprint (the renderer's); unsmoothed, a region keeps only
+    part of its object and its contact lies farther off."""
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import detect_objects, score_objects
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    g = np.random.default_rng(8)
+    noisy = {v: np.clip(np.round(imgs[v] + g.normal(0.0, 8.0, imgs[v].shape)), 0, 255).astype(np.uint8) for v in ("floor6", "floor7")}
+    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
+    H = estimate_homography(pairs[:, :2], pairs[:, 2:], refine=True).H
+    Hw = estimate_homography(world[:, :2], world[:, 2:], refine=True).H
+    masks = {f"floor6/{o}": m for o, m in scene.masks["floor6"].items()}
+    det = detect_objects(noisy["floor6"], noisy["floor7"], H, Hw, **ObjectsConfig().detection_settings())
+    _assert_each_solid_once_within_two_centimetres(score_objects(det.blobs, det.labels, Hw, scene.truth, masks))
+    raw = detect_objects(noisy["floor6"], noisy["floor7"], H, Hw, **ObjectsConfig(chroma_smooth_px=0.0).detection_settings())
+    m = score_objects(raw.blobs, raw.labels, Hw, scene.truth, masks)
+    assert max(o["contact_world_error_m"] for o in m["objects"].values() if o["solid"] and o["n_entries"]) > 0.02
