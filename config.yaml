@@ -161,7 +161,7 @@ heights:
   min_height_m: 0.02           # below this a pixel is floor
   min_support_px: 30           # pixels the height needs
   margin_px: 20                # the region searched around each object's blob
-  min_parallax_px_per_cm: 0.5  # below this the views cannot tell heights apart
+  min_parallax_px_per_cm: 0.5  # below this (px per cm of height, at 640 wide) the views cannot tell heights apart; at no floor point: stop
   max_pose_rms_px: 3.0         # floor7's pose must reproject the floor points within this RMS
   max_position_shift_px: 1.5   # check_ext must show the floor where floor6 does (same camera position)
 

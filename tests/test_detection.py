@@ -1011,8 +1011,114 @@ def test_a_view_too_blurred_to_match_is_refused(seed0_640):
     pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
     H = estimate_homography(pairs[:, :2], pairs[:, 2:], refine=True).H
     Hw = estimate_homography(world[:, :2], world[:, 2:], refine=True).H
-    with pytest.raises(InputFileError, match=r"floor7\.jpg is blurred: floor6\.jpg must be blurred by a Gaussian of 4\.\d+ px .*objects\.max_blur_px 4"):
+    with pytest.raises(InputFileError, match=r"floor7\.jpg is blurred: floor6\.jpg must be blurred by a Gaussian of [\d.]+ px .*objects\.max_blur_px 4") as e:
         detect_objects(imgs["floor6"], cv2.GaussianBlur(imgs["floor7"], (0, 0), 5.0), H, Hw, **ObjectsConfig().detection_settings())
+    import re
+
+    # the 5 px applied, found a little narrow (fit_sharpness: 5 as 4.5), within 0.75 px
+    assert abs(float(re.search(r"Gaussian of ([\d.]+) px", str(e.value)).group(1)) - 5.0) <= 0.75
+
+
+def test_a_view_blurred_far_beyond_the_search_is_refused(seed0_640):
+    """floor7 blurred by 40 px: no blur in the search's range makes the floors alike by a
+    tenth, but the widest one helps most, and the view is at least that blurred: refused."""
+    from pipeline.errors import InputFileError
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import detect_objects
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
+    H = estimate_homography(pairs[:, :2], pairs[:, 2:], refine=True).H
+    Hw = estimate_homography(world[:, :2], world[:, 2:], refine=True).H
+    with pytest.raises(InputFileError, match=r"floor7\.jpg is blurred: floor6\.jpg must be blurred by a Gaussian of at least 6\.00 px"):
+        detect_objects(imgs["floor6"], cv2.GaussianBlur(imgs["floor7"], (0, 0), 40.0), H, Hw, **ObjectsConfig().detection_settings())
+
+
+@pytest.mark.parametrize("length", [13, 20])
+def test_a_view_shaken_along_one_direction_finds_the_same_objects(seed0_640, length):
+    """floor7 shaken sideways: a box blur ``length`` px long along the rows. A longer Gaussian
+    is applied (its long axis within 15 degrees of the rows, as the shake), and every solid is
+    found once, nothing else, each contact within 2 cm (the renderer's truth). A round blur
+    alone left 6 objects for 5 at 13 px and 9 at 20."""
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import detect_objects, score_objects
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    kernel = np.zeros((length, length), np.float32)
+    kernel[length // 2, :] = 1.0 / length
+    shaken = cv2.filter2D(imgs["floor7"], -1, kernel)
+    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
+    H = estimate_homography(pairs[:, :2], pairs[:, 2:], refine=True).H
+    Hw = estimate_homography(world[:, :2], world[:, 2:], refine=True).H
+    det = detect_objects(imgs["floor6"], shaken, H, Hw, **ObjectsConfig().detection_settings())
+    sh = det.sharpness
+    assert sh.blurred == "reference" and sh.sigma_major_px is not None and sh.sigma_major_px > 2 * sh.sigma_minor_px
+    assert min(sh.angle_deg, 180.0 - sh.angle_deg) <= 15.0, sh
+    masks = {f"floor6/{o}": m for o, m in scene.masks["floor6"].items()}
+    _assert_each_solid_once_within_two_centimetres(score_objects(det.blobs, det.labels, Hw, scene.truth, masks))
+
+
+def test_blur_kernel_is_a_normalised_gaussian_along_its_direction():
+    """The kernel sums to 1, and its second moments are the two variances along and across the
+    direction (the definition), up to the truncation at 3 sigma."""
+    from pipeline.vision.alignment import blur_kernel
+
+    k = blur_kernel(4.0, 1.0, 30.0).astype(np.float64)
+    assert k.sum() == pytest.approx(1.0, abs=1e-6)
+    r = k.shape[0] // 2
+    y, x = np.mgrid[-r : r + 1, -r : r + 1]
+    a = np.radians(30.0)
+    u, v = x * np.cos(a) + y * np.sin(a), -x * np.sin(a) + y * np.cos(a)
+    assert (k * u**2).sum() == pytest.approx(16.0, rel=0.05) and (k * v**2).sum() == pytest.approx(1.0, rel=0.05)
+    assert abs((k * u * v).sum()) < 0.05
+
+
+def test_a_small_view_out_of_focus_is_matched_in_the_enlarged_pixels(seed0_640):
+    """The default world's views shrunk to 480 wide, floor7 blurred there by 1.5 px: the views
+    are enlarged to 640 for the clean-up, where that blur is 2 px, and the match (in working
+    pixels) is about 2 px; every solid once, nothing else, contacts within 2 cm x 640 / 480."""
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import detect_objects, score_objects
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    s, size = 0.75, (480, 360)
+    small = {v: cv2.resize(imgs[v], size, interpolation=cv2.INTER_AREA) for v in ("floor6", "floor7")}
+    small["floor7"] = cv2.GaussianBlur(small["floor7"], (0, 0), 1.5)
+    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
+    H = estimate_homography(s * (pairs[:, :2] + 0.5) - 0.5, s * (pairs[:, 2:] + 0.5) - 0.5, refine=True).H
+    Hw = estimate_homography(s * (world[:, :2] + 0.5) - 0.5, world[:, 2:], refine=True).H
+    det = detect_objects(small["floor6"], small["floor7"], H, Hw, **ObjectsConfig().detection_settings())
+    assert det.sharpness.blurred == "reference" and abs(det.sharpness.sigma_px - 2.0) <= 0.5, det.sharpness
+    masks = {f"floor6/{o}": cv2.resize(m.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0.5
+             for o, m in scene.masks["floor6"].items()}  # fmt: skip
+    m = score_objects(det.blobs, det.labels, Hw, scene.truth, masks)
+    assert m["false_blobs"] == 0
+    for name, o in m["objects"].items():
+        assert o["n_entries"] == (1 if o["solid"] else 0), (name, o["n_entries"])
+        if o["solid"]:
+            assert o["contact_world_error_m"] < 0.02 * 640 / 480, (name, o["contact_world_error_m"])
+
+
+def test_a_contact_band_of_no_rows_on_an_enlarged_view_gives_finite_contacts(seed0_640):
+    """``contact_band_px: 0`` (the bottom row alone) on views 320 wide, enlarged twice: the band
+    in the input pixels is their bottom row (not an empty one), and every contact is finite."""
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import detect_objects
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    s, size = 0.5, (320, 240)
+    small = {v: cv2.resize(imgs[v], size, interpolation=cv2.INTER_AREA) for v in ("floor6", "floor7")}
+    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
+    H = estimate_homography(s * (pairs[:, :2] + 0.5) - 0.5, s * (pairs[:, 2:] + 0.5) - 0.5, refine=True).H
+    Hw = estimate_homography(s * (world[:, :2] + 0.5) - 0.5, world[:, 2:], refine=True).H
+    det = detect_objects(small["floor6"], small["floor7"], H, Hw, **ObjectsConfig(contact_band_px=0).detection_settings())
+    assert len(det.blobs) >= 4 and np.isfinite(det.contacts).all() and np.isfinite(det.contacts_world).all()
+    for b in det.blobs:  # the contact's row is the region's bottom one
+        assert b.contact[1] == b.bbox[2] - 1
 
 
 def test_noisy_views_find_the_same_objects(seed0_640):

@@ -322,8 +322,11 @@ def test_floor7_from_floor6s_position_turned_is_refused(default_world, tmp_path)
     assert inside.sum() >= 8
     io.write_csv(tmp_path / "pairs.csv", ("x1", "y1", "x2", "y2"), np.hstack([p6, p7])[inside])
     proc = _run_failing("heights", {**default_world["inputs"], "pairs": tmp_path / "pairs.csv"}, _outputs(tmp_path))
-    assert "floor6.jpg and" in proc.stderr and "taken from one position" in proc.stderr
-    assert "0 mm" in proc.stderr and "heights.min_parallax_px_per_cm" in proc.stderr
+    assert "floor6.jpg and" in proc.stderr and "too little parallax" in proc.stderr
+    assert "heights.min_parallax_px_per_cm" in proc.stderr
+    import re
+
+    assert int(re.search(r"puts its camera (\d+) mm from floor6's", proc.stderr).group(1)) <= 1  # the same centre
 
 
 def test_images_of_another_size_than_the_calibration_are_refused(default_world, tmp_path):

@@ -68,8 +68,10 @@ class HeightsConfig(Section):
     #: the crop swept around each object's pixels (the windows at its edge see their
     #: neighbourhood); only the object's own pixels vote
     margin_px: int = Field(20, ge=0, le=500)
-    #: below this parallax (px of floor7 per cm of height at the object) the views cannot tell
-    #: heights apart and none is reported
+    #: below this parallax (px of floor7 per cm of height at the object; at 640 wide) the views
+    #: cannot tell heights apart and none is reported; where even the floor point that moves
+    #: most does not reach it, the stage stops: floor7 was taken from floor6's position
+    #: (the camera turned on the spot) or too near it
     min_parallax_px_per_cm: float = Field(0.5, gt=0.0, le=100.0)
     #: floor7's pose from the floor points must reproject them within this RMS (px at 640 wide):
     #: the default world's 12 clicks give 0.84 px
@@ -164,11 +166,12 @@ def run(job) -> None:
     most, baseline = floor_parallax(K, dist, R6, t6, R7, t7, pairs[:, :2])
     if most < cfg.min_parallax_px_per_cm * scale:
         raise DegenerateGeometryError(
-            f"{i.floor6} and {i.floor7} were taken from one position: floor7's pose puts its camera {1000 * baseline:.0f} mm "
+            f"{i.floor6} and {i.floor7} show too little parallax: floor7's pose puts its camera {1000 * baseline:.0f} mm "
             f"from floor6's, and a point 1 cm above the floor moves by at most {most:.3f} px between the views (at the floor "
             f"points of {i.pairs}), under heights.min_parallax_px_per_cm = {cfg.min_parallax_px_per_cm:g} (x {scale:.2f} "
-            "for the image width). A camera turned on the spot sees every point, on the floor or not, where one homography "
-            "puts it: neither the objects' difference nor the heights can see an object. Take floor7 from another place (a step aside)"
+            "for the image width). A camera turned on the spot, or moved by too little, sees every point, on the floor or "
+            "not, where (nearly) one homography puts it: neither the objects' difference nor the heights can see an "
+            "object. Take floor7 from another place (a step aside)"
         )
     log.info("floor7's camera %.0f mm from floor6's: up to %.2f px per cm of height at the floor points", 1000 * baseline, most)
     try:

@@ -620,10 +620,16 @@ def run(job) -> None:
 
         sh = det.sharpness
         blurred = {"reference": "floor6", "view": "floor7 (warped)", None: None}[sh.blurred]
-        sigma = sh.sigma_px / px_scale(int(round(img6.shape[1] * det.work_scale)))
-        sharpness = {"blurred": blurred, "sigma_px": sigma, "floor_difference_before": sh.before, "floor_difference_after": sh.after}
-        log.info("sharpness matched: %s blurred by a Gaussian of %.2f px (at 640 wide), the floor's difference %.2f -> %.2f levels",
-                 blurred or "neither view", sigma, sh.before, sh.after)  # fmt: skip
+        grow = px_scale(int(round(img6.shape[1] * det.work_scale)))
+        at_640 = sh.scaled(1 / grow)
+        sharpness = {"blurred": blurred, "sigma_px": at_640.sigma_px, "applied_major_px": at_640.sigma_major_px,
+                     "applied_minor_px": at_640.sigma_minor_px, "applied_angle_deg": sh.angle_deg if sh.sigma_major_px is not None else None,
+                     "floor_difference_before": sh.before, "floor_difference_after": sh.after}  # fmt: skip
+        if blurred is None:
+            log.info("sharpness: neither view blurred (no blur lowers the floor's difference, %.2f levels, by a tenth)", sh.before)
+        else:
+            log.info("sharpness matched: %s blurred by %s (at 640 wide), the floor's difference %.2f -> %.2f levels",
+                     blurred, at_640.describe(), sh.before, sh.after)  # fmt: skip
     log.info("%d blobs after clean-up, %d ghosts dropped, %d objects", len(det.raw_blobs), len(det.ghosts), len(det.blobs))
 
     truth = io.read_json(i.truth) if i.truth else None

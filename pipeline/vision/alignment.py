@@ -12,6 +12,7 @@ Images ``(rows, cols, channels)`` uint8 (RGB); ``H_ref_from_view`` maps ``view``
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -20,7 +21,7 @@ import numpy as np
 from pipeline.common.camera import pixel_scaling, working_size
 from pipeline.vision.warp import Canvas, shrink_to_width, warp_to_canvas, zero_outside
 
-__all__ = ["ExposureMatch", "SharpnessMatch", "alignment_difference", "fit_exposure", "fit_sharpness"]
+__all__ = ["ExposureMatch", "SharpnessMatch", "alignment_difference", "blur_kernel", "fit_exposure", "fit_sharpness"]
 
 
 @dataclass(frozen=True)
@@ -143,37 +144,87 @@ def fit_exposure(
     return ExposureMatch(tuple(float(g) for g in gain), tuple(float(b) for b in offset), agreement, len(x), clipped)
 
 
+def blur_kernel(sigma_major: float, sigma_minor: float, angle_deg: float) -> np.ndarray:
+    """A Gaussian kernel (float32, sums to 1) of standard deviation ``sigma_major`` along the
+    direction ``angle_deg`` (from the x axis towards +y: image columns, rows) and
+    ``sigma_minor`` across it; 3 ``sigma_major`` either side of its centre."""
+    r = max(1, int(np.ceil(3.0 * sigma_major)))
+    y, x = np.mgrid[-r : r + 1, -r : r + 1].astype(np.float64)
+    a = np.radians(angle_deg)
+    u, v = x * np.cos(a) + y * np.sin(a), -x * np.sin(a) + y * np.cos(a)
+    k = np.exp(-0.5 * (u / max(sigma_major, 1e-6)) ** 2 - 0.5 * (v / max(sigma_minor, 1e-6)) ** 2)
+    return (k / k.sum()).astype(np.float32)
+
+
 @dataclass(frozen=True)
 class SharpnessMatch:
     """The Gaussian blur that makes the sharper of two views of one floor as sharp as the other
-    (:func:`fit_sharpness`): which one it blurs (``None``: neither), its standard deviation in
-    the views' pixels, and the floor's difference before and after (the mean of
-    ``min(|grey difference|, cap)`` over the floor they share, in 8-bit levels)."""
+    (:func:`fit_sharpness`): which one it blurs (``"reference"``, ``"view"``; ``None``:
+    neither), the standard deviation of the round Gaussian that matches them best in the
+    views' pixels (``sigma_px``: how blurred the other view is), and the floor's difference
+    before and after (the mean of ``min(|grey difference|, cap)`` over the floor they share, in
+    8-bit levels). Where a Gaussian longer along one direction matches them better (a shake,
+    or a round blur of floor7 seen through the warp's foreshortening), it is the one applied:
+    ``sigma_major_px`` along ``angle_deg``, ``sigma_minor_px`` across (``None``: the round one).
+    ``at_search_end``: the round blur is the widest searched, and the view is at least that
+    blurred."""
 
     blurred: str | None
     sigma_px: float
     before: float
     after: float
+    sigma_major_px: float | None = None
+    sigma_minor_px: float | None = None
+    angle_deg: float = 0.0
+    at_search_end: bool = False
+
+    def blur(self, image: np.ndarray, scale: float = 1.0) -> np.ndarray:
+        """``image`` blurred by the match's Gaussian, its sigmas times ``scale``."""
+        if self.sigma_major_px is None:
+            return cv2.GaussianBlur(image, (0, 0), self.sigma_px * scale)
+        return cv2.filter2D(image, -1, blur_kernel(self.sigma_major_px * scale, self.sigma_minor_px * scale, self.angle_deg))
 
     def apply(self, reference: np.ndarray, view: np.ndarray, overlap: np.ndarray, scale: float = 1.0):
-        """``(reference, view)`` with the match's blur applied to the one it names, its sigma
+        """``(reference, view)`` with the match's blur applied to the one it names, its sigmas
         times ``scale`` (for views ``scale`` times as wide as those it was fitted on). The
         view, warped into the reference's frame, is blurred with the reference's pixels
         outside ``overlap`` (so that its edge does not blend in black) and zero there after."""
         if self.blurred is None:
             return reference, view
-        sigma = self.sigma_px * scale
         if self.blurred == "reference":
-            return cv2.GaussianBlur(reference, (0, 0), sigma), view
+            return self.blur(reference, scale), view
         filled = np.where(overlap[..., None] if view.ndim == 3 else overlap, view, reference)
-        return reference, zero_outside(cv2.GaussianBlur(filled, (0, 0), sigma), overlap)
+        return reference, zero_outside(self.blur(filled, scale), overlap)
+
+    def scaled(self, factor: float) -> SharpnessMatch:
+        """The match with its widths times ``factor`` (in other pixels)."""
+        def times(v):
+            return None if v is None else v * factor
+
+        return dataclasses.replace(self, sigma_px=self.sigma_px * factor, sigma_major_px=times(self.sigma_major_px),
+                                   sigma_minor_px=times(self.sigma_minor_px))  # fmt: skip
+
+    def describe(self) -> str:
+        """The blur in words, for the log and the refusal."""
+        least = "at least " if self.at_search_end else ""
+        text = f"a Gaussian of {least}{self.sigma_px:.2f} px"
+        if self.sigma_major_px is not None:
+            text += (f" (applied as {self.sigma_major_px:.2f} px along {self.angle_deg:.0f} degrees from the image's x axis "
+                     f"and {self.sigma_minor_px:.2f} px across, which matches the floors better)")  # fmt: skip
+        return text
 
 
 #: a blur is used only where it lowers the floor's difference by at least this share. Two sharp
 #: photographs gain 0-4 % (seeds 0-9 of the default world at 640 x 480, from 0.5 px: the warp's
 #: own resampling blur; enlarged from 320 or 400 wide, 1-2 % from 0.75 px, which gave a false
-#: blob); floor7 blurred by 0.7 px gains 13-18 %, by 1 px 20-25 %, by 2 px 31-34 %
+#: blob); floor7 blurred by 0.7 px gains 13-18 %, by 1 px 20-25 %, by 2 px 31-34 %. Noise
+#: counts too: blurring a view also averages its noise, and two sharp views with noise of 3-10
+#: levels each get a blur of about 0.75 px (gaining 12-22 %), which did not change the objects
 MIN_SHARPNESS_GAIN = 0.1
+
+#: the widths (px at the search's resolution) of the floor's edge left out of the search: the
+#: blur mixes the pixels beyond it in (the view's are the reference's there)
+MAX_MARGIN_PX = 16
 
 
 def _grey_onto(b: np.ndarray, a: np.ndarray, mask: np.ndarray, max_samples: int = 20_000) -> np.ndarray:
@@ -191,8 +242,33 @@ def _grey_onto(b: np.ndarray, a: np.ndarray, mask: np.ndarray, max_samples: int 
     return (gain * b + offset).astype(np.float32)
 
 
-def _blurred(grey: np.ndarray, sigma: float) -> np.ndarray:
-    return grey if sigma == 0.0 else cv2.GaussianBlur(grey, (0, 0), sigma)
+class _Floors:
+    """The two grey floors of a sharpness search at one resolution and their score."""
+
+    def __init__(self, a: np.ndarray, b: np.ndarray, inner: np.ndarray, cap: float):
+        self.a, self.b, self.inner, self.cap = a, b, inner, cap
+        self.a_in, self.b_in = a[inner], b[inner]
+
+    def score(self, which: str | None, kernel=None) -> float:
+        """The floor's difference with ``which`` blurred by ``kernel`` (a sigma, or a kernel)."""
+        def blurred(g):
+            return cv2.GaussianBlur(g, (0, 0), kernel) if np.isscalar(kernel) else cv2.filter2D(g, -1, kernel)
+
+        x = blurred(self.a)[self.inner] if which == "reference" else self.a_in
+        y = blurred(self.b)[self.inner] if which == "view" else self.b_in
+        return float(np.minimum(np.abs(x - y), self.cap).mean())
+
+
+def _floors(reference, view, overlap, max_sigma_px: float, cap: float) -> _Floors | None:
+    grey = [cv2.cvtColor(im, cv2.COLOR_RGB2GRAY) if im.ndim == 3 else im for im in (reference, view)]
+    a, b = (g.astype(np.float32) for g in grey)
+    margin = min(int(np.ceil(3.0 * max_sigma_px)) + 1, MAX_MARGIN_PX)
+    inner = cv2.erode(overlap.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)).astype(bool)
+    if inner.sum() < 100:
+        return None
+    b = _grey_onto(b, a, inner)
+    b = np.where(overlap, b, a)  # the view's edge blurred with the reference's floor, not black
+    return _Floors(a, b, inner, cap)
 
 
 def fit_sharpness(
@@ -221,52 +297,86 @@ def fit_sharpness(
     refined by a step either side. The warp's own resampling blurs the warped view a little,
     so two sharp photographs would give the reference a small blur (about 0.5 px on the default
     world), which lowers their floor's difference by a few percent: a blur is used only where
-    it lowers it by :data:`MIN_SHARPNESS_GAIN` or more (``blurred`` is ``None`` otherwise). A
-    defocus is close to a Gaussian; a shake along one direction is matched only in part.
+    it lowers it by :data:`MIN_SHARPNESS_GAIN` or more (``blurred`` is ``None`` otherwise), or
+    where it is the widest searched (``at_search_end``: a photograph blurred far beyond it,
+    whose floor no blur in the range makes alike, is still told).
+
+    A shake blurs along one direction, and the warp's foreshortening makes even a round blur
+    of floor7 longer across the floor's depth. Where a round blur is found, Gaussians longer
+    along one of 12 directions (15 degrees apart; 1.25 to 3 times its width along, 0.5 px or
+    half its width across) are tried as well, on views halved again, and the best is applied
+    where it makes the floors more alike at the search's resolution than the round one: a
+    13-px shake of floor7 (a box of 3.75 px standard deviation) was matched by a round 1.25 px
+    and left a sixth object, a 20-px one eight. ``sigma_px`` stays the round blur's width,
+    which the refusal of too blurred a view compares.
 
     Views wider than ``max_width`` are shrunk to it (area averaging) for the search, which
     blurs both alike and so leaves the blur between them as it was, in the smaller pixels;
     ``sigma_px`` and ``max_sigma_px`` are in ``reference``'s own pixels, and ``step_px`` in
-    the shrunk ones. (At 1280 wide the search cost 1 s, at 640 0.13 s.)"""
+    the shrunk ones. (At 1280 wide the search cost 1 s, at 640 0.13 s.) Large blurs are found
+    a little narrow: 3 px as 2.75, 4 as 3.75, 5 as 4.5 (the default world's floor7)."""
     h, w = reference.shape[:2]
     grow = max(1.0, w / max_width)
     if grow > 1.0:
         reference, view = (shrink_to_width(im, max_width) for im in (reference, view))
         overlap = shrink_to_width(overlap.view(np.uint8), max_width, nearest=True).astype(bool)
         max_sigma_px /= grow
-    grey = [cv2.cvtColor(im, cv2.COLOR_RGB2GRAY) if im.ndim == 3 else im for im in (reference, view)]
-    a, b = (g.astype(np.float32) for g in grey)
-    margin = int(np.ceil(3.0 * max_sigma_px)) + 1
-    inner = cv2.erode(overlap.astype(np.uint8), np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)).astype(bool)
-    if inner.sum() < 100:
+    floors = _floors(reference, view, overlap, max_sigma_px, cap)
+    if floors is None:
         return SharpnessMatch(None, 0.0, 0.0, 0.0)
-    b = _grey_onto(b, a, inner)
-    b = np.where(overlap, b, a)  # the view's edge blurred with the reference's floor, not black
-    a_in = a[inner]
-
-    def score(which: str | None, sigma: float) -> float:
-        x = _blurred(a, sigma)[inner] if which == "reference" else a_in
-        y = _blurred(b, sigma)[inner] if which == "view" else b[inner]
-        return float(np.minimum(np.abs(x - y), cap).mean())
-
-    before = score(None, 0.0)
+    before = floors.score(None)
     best = (before, None, 0.0)
     coarse = 2.0 * step_px
+    top = coarse * int(np.floor(max_sigma_px / coarse + 1e-9))
     for which in ("reference", "view"):
         tried = {}
-        for k in range(1, int(np.floor(max_sigma_px / coarse + 1e-9)) + 1):
-            tried[k * coarse] = score(which, k * coarse)
+        for k in range(1, int(round(top / coarse)) + 1):
+            tried[k * coarse] = floors.score(which, k * coarse)
         s0 = min(tried, key=tried.get)
         for s in (s0 - step_px, s0 + step_px):
             if step_px <= s <= max_sigma_px + 1e-9:
-                tried[s] = score(which, s)
+                tried[s] = floors.score(which, s)
         s1 = min(tried, key=tried.get)
         if tried[s1] < best[0]:
             best = (tried[s1], which, s1)
     after, which, sigma = best
-    if after > before * (1.0 - MIN_SHARPNESS_GAIN):
+    at_end = which is not None and sigma >= top - 1e-9
+    if which is None or (after > before * (1.0 - MIN_SHARPNESS_GAIN) and not at_end):
         return SharpnessMatch(None, 0.0, before, before)
-    return SharpnessMatch(which, float(sigma * grow), before, after)
+    if at_end:
+        return SharpnessMatch(which, float(sigma), before, after, at_search_end=True).scaled(grow)
+    long = _longer_blur(reference, view, overlap, which, sigma, max_sigma_px, cap)
+    if long is not None:
+        major, minor, angle = long
+        after_long = floors.score(which, blur_kernel(major, minor, angle))
+        if after_long < after:
+            return SharpnessMatch(which, float(sigma), before, after_long, sigma_major_px=float(major), sigma_minor_px=float(minor),
+                                  angle_deg=float(angle)).scaled(grow)  # fmt: skip
+    return SharpnessMatch(which, float(sigma), before, after).scaled(grow)
+
+
+def _longer_blur(reference, view, overlap, which: str, sigma: float, max_sigma_px: float, cap: float):
+    """The Gaussian longer along one direction that best matches the floors (:func:`fit_sharpness`),
+    ``(major, minor, angle_deg)`` in the given views' pixels, where it matches them better
+    than the round one of ``sigma``; ``None`` otherwise. Searched on the views halved."""
+    half = max(1, reference.shape[1] // 2)
+    small = [shrink_to_width(im, half) for im in (reference, view)]
+    ov = shrink_to_width(overlap.view(np.uint8), half, nearest=True).astype(bool)
+    s = half / reference.shape[1]
+    floors = _floors(small[0], small[1], ov, max_sigma_px * s, cap)
+    if floors is None:
+        return None
+    round_score = floors.score(which, blur_kernel(sigma * s, sigma * s, 0.0))
+    best = (round_score, None)
+    majors = [f * sigma for f in (1.25, 1.5, 2.0, 2.5, 3.0) if f * sigma <= max_sigma_px + 1e-9]
+    minors = sorted({min(0.5, sigma), 0.5 * sigma})
+    for angle in range(0, 180, 15):
+        for major in majors:
+            for minor in minors:
+                sc = floors.score(which, blur_kernel(major * s, minor * s, float(angle)))
+                if sc < best[0]:
+                    best = (sc, (major, minor, float(angle)))
+    return best[1]
 
 
 def alignment_difference(reference: np.ndarray, view: np.ndarray, H_ref_from_view: np.ndarray, *, max_width: int = 320) -> float:

@@ -478,7 +478,7 @@ def check_sharpness(match: SharpnessMatch, max_blur_px: float, width: int) -> No
     sharp, blurred = ("floor6.jpg", "floor7.jpg") if match.blurred == "reference" else ("floor7.jpg", "floor6.jpg")
     scale = px_scale(width)
     raise InputFileError(
-        f"{blurred} is blurred: {sharp} must be blurred by a Gaussian of {match.sigma_px / scale:.2f} px (at 640 wide) to "
+        f"{blurred} is blurred: {sharp} must be blurred by {match.scaled(1 / scale).describe()} (at 640 wide) to "
         f"match its floor, beyond objects.max_blur_px {max_blur_px / scale:g} (the floor's difference "
         f"{match.before:.1f} -> {match.after:.1f} levels); a blur that wide takes small objects out of the difference. "
         f"Take {blurred} again, in focus and with the camera still"
@@ -645,10 +645,14 @@ def detect_objects(
     rows, cols = _pixel_map(h, hw), _pixel_map(w, ww)
     labels = _to_input(work.labels, rows, cols)
     # the rows the working band covers (the bottom row and grown["contact_band_px"] above it)
-    band = int(round((grown["contact_band_px"] + 1) / sy)) - 1
+    band = max(0, int(round((grown["contact_band_px"] + 1) / sy)) - 1)
     raw = _to_input(work.raw_labels, rows, cols) if settings["contact_method"] == "blob_bottom" else None
     blobs = []
     for k, (b, (r, c)) in enumerate(zip(work.blobs, label_pixels(labels, len(work.blobs)))):
+        if len(r) == 0:  # a region thinner than an input pixel, in views enlarged: its nearest pixel stands for it
+            x, y = apply_homography(S_inv, np.array([b.centroid]))[0]
+            r, c = np.array([min(max(int(round(y)), 0), h - 1)]), np.array([min(max(int(round(x)), 0), w - 1)])
+            labels[r, c] = b.label
         if raw is None:
             own = np.column_stack([r, c])
         else:
