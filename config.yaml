@@ -164,6 +164,8 @@ heights:
   min_parallax_px_per_cm: 0.5  # below this (px per cm of height, at 640 wide) the views cannot tell heights apart; at no floor point: stop
   max_pose_rms_px: 3.0         # floor7's pose must reproject the floor points within this RMS
   max_position_shift_px: 1.5   # check_ext must show the floor where floor6 does (same camera position)
+  match_sharpness: true        # blur the sharper of floor6 and floor7 to the other's sharpness before the sweep
+  max_blur_px: 3.0             # stop where that needs a blur wider than this (px at 640 wide)
 
 # Checkerboard calibration, extrinsics and the hummingbird (seed 000 §4).
 calibration:

@@ -329,6 +329,58 @@ def test_floor7_from_floor6s_position_turned_is_refused(default_world, tmp_path)
     assert int(re.search(r"puts its camera (\d+) mm from floor6's", proc.stderr).group(1)) <= 1  # the same centre
 
 
+def test_a_blurred_floor7_is_matched_before_the_sweep(default_world, tmp_path):
+    """floor7 blurred by a Gaussian of 3 px (out of focus): floor6 is blurred to match it before
+    the sweep (by about those 3 px) and every solid's height is within the 2-cm goal of the
+    renderer's; unmatched, the correlation of a sharp and a blurred view left the can without
+    one."""
+    import cv2
+
+    from pipeline import io
+    from tests.conftest import run_stage
+
+    img7 = io.read_image(default_world["inputs"]["floor7"])
+    io.write_image(tmp_path / "floor7.jpg", cv2.GaussianBlur(img7, (0, 0), 3.0), jpeg_quality=95)
+    outputs = {"csv": tmp_path / "h.csv", "figure": tmp_path / "h.png", "metrics": tmp_path / "h.json", "rrd": tmp_path / "h.rrd"}
+    run_stage("heights", {**default_world["inputs"], "floor7": tmp_path / "floor7.jpg"}, outputs)
+    m = json.loads(outputs["metrics"].read_text())
+    assert m["sharpness"]["sharper_view_blurred"] == "floor6.jpg" and abs(m["sharpness"]["sigma_px"] - 3.0) <= 0.5
+    solids = {o["name"]: o["height_m"] for o in default_world["truth"]["objects"] if o["solid"]}
+    got = {e["true_object"]: e["height_m"] for e in m["height_truth"].values() if e["true_object"]}
+    assert set(got) == set(solids)
+    for name, h in got.items():
+        assert h is not None and abs(h - solids[name]) <= 0.02, (name, h)
+
+
+def test_a_floor7_too_blurred_for_the_heights_is_refused(default_world, tmp_path):
+    """floor7 blurred by 4.5 px: beyond heights.max_blur_px (3 px), refused, naming the file."""
+    import cv2
+
+    from pipeline import io
+
+    img7 = io.read_image(default_world["inputs"]["floor7"])
+    io.write_image(tmp_path / "floor7.jpg", cv2.GaussianBlur(img7, (0, 0), 4.5), jpeg_quality=95)
+    proc = _run_failing("heights", {**default_world["inputs"], "floor7": tmp_path / "floor7.jpg"}, _outputs(tmp_path))
+    assert "floor7.jpg is blurred" in proc.stderr and "heights.max_blur_px 3" in proc.stderr
+
+
+@pytest.mark.parametrize("sigma", [2.0, 3.0])
+def test_a_blurred_floor6_is_still_told_to_be_at_check_exts_position(default_world, tmp_path, sigma):
+    """check_ext is floor6 itself (one position); floor6 blurred by ``sigma``: the sharper is
+    blurred to match before SIFT, and the two still line up within 0.5 px (they are one view:
+    the identity). Unmatched, 2 px of blur put them 1.1 px apart and 3 px found no homography."""
+    import cv2
+
+    from pipeline import io
+    from pipeline.stages._inputs import same_position
+
+    blurred = tmp_path / "floor6.jpg"
+    img6 = io.read_image(default_world["inputs"]["floor6"])
+    io.write_image(blurred, cv2.GaussianBlur(img6, (0, 0), sigma), jpeg_quality=95)
+    shift = same_position(blurred, io.read_image(blurred), default_world["inputs"]["ext"], 1.5, "heights.max_position_shift_px")
+    assert shift is not None and shift < 0.5
+
+
 def test_images_of_another_size_than_the_calibration_are_refused(default_world, tmp_path):
     from pipeline import io
 

@@ -108,8 +108,20 @@ def same_position(floor6_path, img6, ext_path, max_px_640: float, key: str) -> f
     ext = io.read_image(ext_path)
     if ext.shape != img6.shape:
         raise InputFileError(f"{ext_path}: {ext.shape[1]} x {ext.shape[0]} px, but {floor6_path.name} is {img6.shape[1]} x {img6.shape[0]} px")
+    # one of the two blurred (out of focus, shaken) shifts SIFT's keypoints and thins its
+    # matches: floor6 blurred by 2 px put the default world's floor 1.1 px from check_ext's, by
+    # 3 px no homography was found. Two views from one position line up pixel for pixel, so the
+    # sharper is blurred to match the other first (0.07-0.12 px for floor6 blurred by 1-4 px)
+    from pipeline.vision.alignment import fit_sharpness
+
+    whole = np.ones(img6.shape[:2], bool)
+    match = fit_sharpness(img6, ext, whole, max_sigma_px=6.0 * px_scale(img6.shape[1]), cap=30.0)
+    a6, a_ext = match.apply(img6, ext, whole)
+    if match.blurred is not None:
+        log.info("%s matched to %s's sharpness for the position check: %s blurred by a Gaussian of %.2f px", ext_path.name,
+                 floor6_path.name, floor6_path.name if match.blurred == "reference" else ext_path.name, match.sigma_px)  # fmt: skip
     try:
-        H, _ = match_plane(img6, ext, detector="sift", ratio=0.8, contrast_threshold=0.01, max_pixels=1_000_000,
+        H, _ = match_plane(a6, a_ext, detector="sift", ratio=0.8, contrast_threshold=0.01, max_pixels=1_000_000,
                            method="usac_magsac", threshold_px=1.5, min_matches=30, min_inliers=20, section=key.split(".")[0])  # fmt: skip
     except (MatchingError, DegenerateGeometryError) as e:
         log.info("whether %s was taken from %s's position could not be checked: %s", ext_path.name, floor6_path.name, e)

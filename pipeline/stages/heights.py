@@ -82,11 +82,20 @@ class HeightsConfig(Section):
     #: the camera moved by 2 % of the view and 6 px: 4.6 px. A wrong position scales every
     #: height without any other sign
     max_position_shift_px: float = Field(1.5, gt=0.0, le=100.0)
+    #: blur the sharper of floor6 and floor7 to the other's sharpness before the sweep (the
+    #: round Gaussian of the objects stage's match, fitted again here on the floor the pairs'
+    #: homography lays onto floor6): a blurred view lowers every correlation, and floor7
+    #: blurred by 3 px left the can without a height
+    match_sharpness: bool = True
+    #: stop where that blur is wider than this (px at 640 wide): with floor7 blurred by 4 px
+    #: (3.75 px found) the 8-cm tin came out 3.4 cm high, matched or not
+    max_blur_px: float = Field(3.0, gt=0.0, le=50.0)
 
     def settings(self):
         from pipeline.vision.heights import SweepSettings
 
-        return SweepSettings(**self.model_dump(exclude={"max_width_px", "max_pose_rms_px", "max_position_shift_px"}))
+        return SweepSettings(**self.model_dump(exclude={"max_width_px", "max_pose_rms_px", "max_position_shift_px",
+                                                        "match_sharpness", "max_blur_px"}))  # fmt: skip
 
 
 STAGE = Stage(
@@ -165,15 +174,22 @@ def run(job) -> None:
              len(pairs), pose_rms, abs(h6), abs(h7))  # fmt: skip
     most, baseline = floor_parallax(K, dist, R6, t6, R7, t7, pairs[:, :2])
     if most < cfg.min_parallax_px_per_cm * scale:
+        # the parallax grows about in proportion to a short step; a step of a few mm has no direction to trust
+        needed = baseline * cfg.min_parallax_px_per_cm * scale / max(most, 1e-12)
+        hint = (f": a step about {1000 * needed:.0f} mm long in the same direction would reach the limit (a step aside, "
+                "across the view, is surer)" if baseline >= 0.005 else " (a step aside)")  # fmt: skip
         raise DegenerateGeometryError(
             f"{i.floor6} and {i.floor7} show too little parallax: floor7's pose puts its camera {1000 * baseline:.0f} mm "
             f"from floor6's, and a point 1 cm above the floor moves by at most {most:.3f} px between the views (at the floor "
             f"points of {i.pairs}), under heights.min_parallax_px_per_cm = {cfg.min_parallax_px_per_cm:g} (x {scale:.2f} "
             "for the image width). A camera turned on the spot, or moved by too little, sees every point, on the floor or "
             "not, where (nearly) one homography puts it: neither the objects' difference nor the heights can see an "
-            "object. Take floor7 from another place (a step aside)"
+            f"object. Take floor7 from another place{hint}"
         )
     log.info("floor7's camera %.0f mm from floor6's: up to %.2f px per cm of height at the floor points", 1000 * baseline, most)
+    sharpness = None
+    if cfg.match_sharpness:
+        img6, img7, sharpness = _match_sharpness(img6, img7, pairs, cfg.max_blur_px, i)
     try:
         res = estimate_heights(img6, img7, labels, K, dist, (R6, t6), (R7, t7), cfg.settings(), max_width=cfg.max_width_px)
     except DegenerateGeometryError as e:
@@ -190,6 +206,7 @@ def run(job) -> None:
             log.info("object %d: %.3f m (%d pixels, spread %.3f m; %.1f px per cm)", k + 1, est.height_m, est.support_px, est.spread_m, sens)
     metrics = {
         "check_ext_shift_px": shift,
+        "sharpness": sharpness,
         "floor7_pose_rms_px": pose_rms,
         "n_floor_points": len(pairs),
         "camera_heights_m": [abs(h6), abs(h7)],
@@ -207,6 +224,48 @@ def run(job) -> None:
     io.write_image(o.figure, heights_figure(res, rows, truth_m))
     io.write_json(o.metrics, metrics)
     _record(job, res, rows)
+
+
+def _match_sharpness(img6, img7, pairs, max_blur_px: float, i):
+    """floor6 and floor7 with the sharper blurred by the round Gaussian that matches it to the
+    other on their common floor (:func:`~pipeline.vision.alignment.fit_sharpness`, on floor7
+    warped by the pairs' homography; the blur is applied to the view itself, unwarped), and
+    the match for the metrics (``None`` where neither is blurred); refused beyond
+    ``max_blur_px`` (px at 640 wide)."""
+    import cv2
+    import numpy as np
+
+    from pipeline.common.camera import px_scale
+    from pipeline.errors import InputFileError
+    from pipeline.vision.alignment import fit_exposure, fit_sharpness
+    from pipeline.vision.detection import warp_into
+    from pipeline.vision.geometry import estimate_homography
+    from pipeline.vision.warp import zero_outside
+
+    scale = px_scale(img6.shape[1])
+    H = estimate_homography(pairs[:, :2], pairs[:, 2:], refine=False).H
+    warped, overlap = warp_into(img7, np.linalg.inv(H), img6.shape)
+    warped = zero_outside(fit_exposure(warped, img6, overlap).apply(warped), overlap)
+    m = fit_sharpness(img6, warped, overlap, max_sigma_px=1.5 * max_blur_px * scale, cap=30.0)
+    if m.blurred is None:
+        log.info("sharpness: neither view blurred before the sweep")
+        return img6, img7, None
+    sharp, blurred = (i.floor6, i.floor7) if m.blurred == "reference" else (i.floor7, i.floor6)
+    sigma = m.sigma_px / scale
+    if m.sigma_px > max_blur_px * scale:
+        least = "at least " if m.at_search_end else ""
+        raise InputFileError(
+            f"{blurred} is blurred: {sharp.name} must be blurred by a Gaussian of {least}{sigma:.2f} px (at 640 wide) to match it "
+            f"on the floor, beyond heights.max_blur_px {max_blur_px:g}: the correlation of blurred views cannot resolve a small "
+            f"object's top (floor7 blurred by 4 px put the 8-cm tin at 3.4 cm). Take {blurred.name} again, in focus and with "
+            "the camera still"
+        )
+    log.info("sharpness matched before the sweep: %s blurred by a Gaussian of %.2f px (at 640 wide)", sharp.name, sigma)
+    if m.blurred == "reference":
+        img6 = cv2.GaussianBlur(img6, (0, 0), m.sigma_px)
+    else:
+        img7 = cv2.GaussianBlur(img7, (0, 0), m.sigma_px)
+    return img6, img7, {"sharper_view_blurred": sharp.name, "sigma_px": sigma}
 
 
 def score_heights(rows: list[dict], labels, truth: dict, masks: dict) -> dict:

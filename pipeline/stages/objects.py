@@ -622,7 +622,7 @@ def run(job) -> None:
         blurred = {"reference": "floor6", "view": "floor7 (warped)", None: None}[sh.blurred]
         grow = px_scale(int(round(img6.shape[1] * det.work_scale)))
         at_640 = sh.scaled(1 / grow)
-        sharpness = {"blurred": blurred, "sigma_px": at_640.sigma_px, "applied_major_px": at_640.sigma_major_px,
+        sharpness = {"sharper_view_blurred": blurred, "sigma_px": at_640.sigma_px, "applied_major_px": at_640.sigma_major_px,
                      "applied_minor_px": at_640.sigma_minor_px, "applied_angle_deg": sh.angle_deg if sh.sigma_major_px is not None else None,
                      "floor_difference_before": sh.before, "floor_difference_after": sh.after}  # fmt: skip
         if blurred is None:
