@@ -613,6 +613,37 @@ def test_larger_photographs_find_the_same_objects(seed0_640, scale):
         assert abs(b.centroid[0] - c.mean()) < scale and abs(b.centroid[1] - r.mean()) < scale
 
 
+def _resized_views(seed0_640, width: int):
+    """The default world's floor6 and floor7 resized to ``width`` wide (area averaging), the
+    homographies of their clicks moved with them (pixel centres at integers) and the renderer's
+    floor6 masks resized alike: ``(views, H_7_from_6, H_world_from_6, masks)``."""
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    h, w = imgs["floor6"].shape[:2]
+    s = width / w
+    size = (width, int(round(h * s)))
+    views = {v: cv2.resize(imgs[v], size, interpolation=cv2.INTER_AREA) for v in ("floor6", "floor7")}
+
+    def moved(p):
+        return s * (np.asarray(p, float) + 0.5) - 0.5
+
+    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
+    H = estimate_homography(moved(pairs[:, :2]), moved(pairs[:, 2:]), refine=True).H
+    Hw = estimate_homography(moved(world[:, :2]), world[:, 2:], refine=True).H
+    masks = {f"floor6/{o}": cv2.resize(m.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0.5
+             for o, m in scene.masks["floor6"].items()}  # fmt: skip
+    return views, H, Hw, masks
+
+
+def _assert_each_solid_once_within(m: dict, limit_m: float) -> None:
+    assert m["false_blobs"] == 0
+    for name, o in m["objects"].items():
+        assert o["n_entries"] == (1 if o["solid"] else 0), (name, o["n_entries"])
+        if o["solid"]:
+            assert o["contact_world_error_m"] < limit_m, (name, o["contact_world_error_m"])
+
+
 @pytest.mark.parametrize("width", [320, 480, 560])
 def test_smaller_photographs_find_the_same_objects(seed0_640, width):
     """The default world's floor6 and floor7 shrunk to ``width`` wide (area averaging), their
@@ -622,30 +653,12 @@ def test_smaller_photographs_find_the_same_objects(seed0_640, width):
     yellow tin at 480 and 560 wide: its blobs were under ``min_area_px`` there."""
     from pipeline.stages.objects import ObjectsConfig
     from pipeline.vision.detection import detect_objects, score_objects
-    from pipeline.vision.geometry import estimate_homography
 
-    scene, imgs = seed0_640
-    h, w = imgs["floor6"].shape[:2]
-    s = width / w
-    size = (width, int(round(h * s)))
-    small = {v: cv2.resize(imgs[v], size, interpolation=cv2.INTER_AREA) for v in ("floor6", "floor7")}
-
-    def down(p):  # a 640-px pixel position in the shrunk view (pixel centres at integers)
-        return s * (np.asarray(p, float) + 0.5) - 0.5
-
-    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
-    H = estimate_homography(down(pairs[:, :2]), down(pairs[:, 2:]), refine=True).H
-    Hw = estimate_homography(down(world[:, :2]), world[:, 2:], refine=True).H
-    det = detect_objects(small["floor6"], small["floor7"], H, Hw, **ObjectsConfig().detection_settings())
-    assert det.labels.shape == small["floor6"].shape[:2] and det.work_scale == pytest.approx(640 / width)
-    masks = {f"floor6/{o}": cv2.resize(m.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0.5
-             for o, m in scene.masks["floor6"].items()}  # fmt: skip
-    m = score_objects(det.blobs, det.labels, Hw, scene.truth, masks)
-    assert m["false_blobs"] == 0
-    for name, o in m["objects"].items():
-        assert o["n_entries"] == (1 if o["solid"] else 0), (name, o["n_entries"])
-        if o["solid"]:
-            assert o["contact_world_error_m"] < 0.02 * 640 / width, (name, o["contact_world_error_m"])
+    scene, _ = seed0_640
+    views, H, Hw, masks = _resized_views(seed0_640, width)
+    det = detect_objects(views["floor6"], views["floor7"], H, Hw, **ObjectsConfig().detection_settings())
+    assert det.labels.shape == views["floor6"].shape[:2] and det.work_scale == pytest.approx(640 / width)
+    _assert_each_solid_once_within(score_objects(det.blobs, det.labels, Hw, scene.truth, masks), 0.02 * 640 / width)
 
 
 def test_a_view_shrunk_to_its_own_pixels_gives_its_own_objects_in_the_larger_pixels(seed0_640):
@@ -1081,25 +1094,13 @@ def test_a_small_view_out_of_focus_is_matched_in_the_enlarged_pixels(seed0_640):
     pixels) is about 2 px; every solid once, nothing else, contacts within 2 cm x 640 / 480."""
     from pipeline.stages.objects import ObjectsConfig
     from pipeline.vision.detection import detect_objects, score_objects
-    from pipeline.vision.geometry import estimate_homography
 
-    scene, imgs = seed0_640
-    s, size = 0.75, (480, 360)
-    small = {v: cv2.resize(imgs[v], size, interpolation=cv2.INTER_AREA) for v in ("floor6", "floor7")}
-    small["floor7"] = cv2.GaussianBlur(small["floor7"], (0, 0), 1.5)
-    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
-    H = estimate_homography(s * (pairs[:, :2] + 0.5) - 0.5, s * (pairs[:, 2:] + 0.5) - 0.5, refine=True).H
-    Hw = estimate_homography(s * (world[:, :2] + 0.5) - 0.5, world[:, 2:], refine=True).H
-    det = detect_objects(small["floor6"], small["floor7"], H, Hw, **ObjectsConfig().detection_settings())
+    scene, _ = seed0_640
+    views, H, Hw, masks = _resized_views(seed0_640, 480)
+    views["floor7"] = cv2.GaussianBlur(views["floor7"], (0, 0), 1.5)
+    det = detect_objects(views["floor6"], views["floor7"], H, Hw, **ObjectsConfig().detection_settings())
     assert det.sharpness.blurred == "reference" and abs(det.sharpness.sigma_px - 2.0) <= 0.5, det.sharpness
-    masks = {f"floor6/{o}": cv2.resize(m.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0.5
-             for o, m in scene.masks["floor6"].items()}  # fmt: skip
-    m = score_objects(det.blobs, det.labels, Hw, scene.truth, masks)
-    assert m["false_blobs"] == 0
-    for name, o in m["objects"].items():
-        assert o["n_entries"] == (1 if o["solid"] else 0), (name, o["n_entries"])
-        if o["solid"]:
-            assert o["contact_world_error_m"] < 0.02 * 640 / 480, (name, o["contact_world_error_m"])
+    _assert_each_solid_once_within(score_objects(det.blobs, det.labels, Hw, scene.truth, masks), 0.02 * 640 / 480)
 
 
 def test_a_contact_band_of_no_rows_on_an_enlarged_view_gives_finite_contacts(seed0_640):
@@ -1107,15 +1108,9 @@ def test_a_contact_band_of_no_rows_on_an_enlarged_view_gives_finite_contacts(see
     in the input pixels is their bottom row (not an empty one), and every contact is finite."""
     from pipeline.stages.objects import ObjectsConfig
     from pipeline.vision.detection import detect_objects
-    from pipeline.vision.geometry import estimate_homography
 
-    scene, imgs = seed0_640
-    s, size = 0.5, (320, 240)
-    small = {v: cv2.resize(imgs[v], size, interpolation=cv2.INTER_AREA) for v in ("floor6", "floor7")}
-    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
-    H = estimate_homography(s * (pairs[:, :2] + 0.5) - 0.5, s * (pairs[:, 2:] + 0.5) - 0.5, refine=True).H
-    Hw = estimate_homography(s * (world[:, :2] + 0.5) - 0.5, world[:, 2:], refine=True).H
-    det = detect_objects(small["floor6"], small["floor7"], H, Hw, **ObjectsConfig(contact_band_px=0).detection_settings())
+    views, H, Hw, _ = _resized_views(seed0_640, 320)
+    det = detect_objects(views["floor6"], views["floor7"], H, Hw, **ObjectsConfig(contact_band_px=0).detection_settings())
     assert len(det.blobs) >= 4 and np.isfinite(det.contacts).all() and np.isfinite(det.contacts_world).all()
     for b in det.blobs:  # the contact's row is the region's bottom one
         assert b.contact[1] == b.bbox[2] - 1
