@@ -1073,6 +1073,22 @@ def test_a_view_shaken_along_one_direction_finds_the_same_objects(seed0_640, len
     _assert_each_solid_once_within_two_centimetres(score_objects(det.blobs, det.labels, Hw, scene.truth, masks))
 
 
+def test_a_shake_with_noise_is_matched_by_the_longer_gaussian(rng):
+    """A texture and its copy shaken by 7 px along the rows, with noise of 6 levels: the round
+    blur that matches them best (2 px) lowers their difference by under a tenth (7 %: the noise
+    stays), the longer Gaussian by a quarter; it is the one used, along the rows (the shake's
+    direction), and the match counts."""
+    from pipeline.vision.alignment import fit_sharpness
+
+    sharp = _texture(rng)
+    kernel = np.zeros((7, 7), np.float32)
+    kernel[3, :] = 1.0 / 7
+    shaken = cv2.filter2D(sharp, -1, kernel) + np.random.default_rng(1).normal(0.0, 6.0, sharp.shape)
+    m = fit_sharpness(sharp, np.clip(np.round(shaken), 0, 255).astype(np.uint8), np.ones(sharp.shape, bool), max_sigma_px=6.0, cap=30.0)
+    assert m.blurred == "reference" and m.sigma_major_px is not None and m.sigma_major_px > 2 * m.sigma_minor_px, m
+    assert min(m.angle_deg, 180.0 - m.angle_deg) <= 15.0 and m.after <= 0.9 * m.before
+
+
 def test_blur_kernel_is_a_normalised_gaussian_along_its_direction():
     """The kernel sums to 1, and its second moments are the two variances along and across the
     direction (the definition), up to the truncation at 3 sigma."""

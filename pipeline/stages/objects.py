@@ -628,7 +628,7 @@ def run(job) -> None:
         if blurred is None:
             log.info("sharpness: neither view blurred (no blur lowers the floor's difference, %.2f levels, by a tenth)", sh.before)
         else:
-            log.info("sharpness matched: %s blurred by %s (at 640 wide), the floor's difference %.2f -> %.2f levels",
+            log.info("sharpness matched (px at 640 wide): %s blurred by %s; the floor's difference %.2f -> %.2f levels",
                      blurred, at_640.describe(), sh.before, sh.after)  # fmt: skip
     log.info("%d blobs after clean-up, %d ghosts dropped, %d objects", len(det.raw_blobs), len(det.ghosts), len(det.blobs))
 

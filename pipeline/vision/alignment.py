@@ -222,6 +222,12 @@ class SharpnessMatch:
 #: levels each get a blur of about 0.75 px (gaining 12-22 %), which did not change the objects
 MIN_SHARPNESS_GAIN = 0.1
 
+#: a round blur at least this wide (px at the search's resolution) has the longer Gaussians
+#: tried even where it gains less than :data:`MIN_SHARPNESS_GAIN`: wider than the warp's own
+#: 0.5-0.75 px, it is a blur of the view. An 11-px shake of floor7 with noise of 6 levels gained
+#: 9 % with a round 1.25 px (8 objects for 5), 20 % with the longer one
+MIN_LONGER_TRIAL_PX = 1.0
+
 #: the widths (px at the search's resolution) of the floor's edge left out of the search: the
 #: blur mixes the pixels beyond it in (the view's are the reference's there)
 MAX_MARGIN_PX = 16
@@ -299,15 +305,16 @@ def fit_sharpness(
     world), which lowers their floor's difference by a few percent: a blur is used only where
     it lowers it by :data:`MIN_SHARPNESS_GAIN` or more (``blurred`` is ``None`` otherwise), or
     where it is the widest searched (``at_search_end``: a photograph blurred far beyond it,
-    whose floor no blur in the range makes alike, is still told).
+    whose floor no blur in the range makes alike, is still told). The share is that of the
+    better of the round and the longer Gaussian (below).
 
     A shake blurs along one direction, and the warp's foreshortening makes even a round blur
-    of floor7 longer across the floor's depth. Where a round blur is found, Gaussians longer
-    along one of 12 directions (15 degrees apart; 1.25 to 3 times its width along, 0.5 px or
+    of floor7 longer across the floor's depth. Where a round blur gains the share, or is at
+    least :data:`MIN_LONGER_TRIAL_PX` wide, Gaussians longer along one of 12 directions (15 degrees apart; 1.25 to 3 times its width along, 0.5 px or
     half its width across) are tried as well, on views halved again, and the best is applied
     where it makes the floors more alike at the search's resolution than the round one: a
     13-px shake of floor7 (a box of 3.75 px standard deviation) was matched by a round 1.25 px
-    and left a sixth object, a 20-px one eight. ``sigma_px`` stays the round blur's width,
+    and left a sixth object, a 20-px one nine. ``sigma_px`` stays the round blur's width,
     which the refusal of too blurred a view compares.
 
     Views wider than ``max_width`` are shrunk to it (area averaging) for the search, which
@@ -340,19 +347,22 @@ def fit_sharpness(
         if tried[s1] < best[0]:
             best = (tried[s1], which, s1)
     after, which, sigma = best
-    at_end = which is not None and sigma >= top - 1e-9
-    if which is None or (after > before * (1.0 - MIN_SHARPNESS_GAIN) and not at_end):
+    if which is None:
         return SharpnessMatch(None, 0.0, before, before)
-    if at_end:
+    if sigma >= top - 1e-9:
         return SharpnessMatch(which, float(sigma), before, after, at_search_end=True).scaled(grow)
-    long = _longer_blur(reference, view, overlap, which, sigma, max_sigma_px, cap)
-    if long is not None:
-        major, minor, angle = long
-        after_long = floors.score(which, blur_kernel(major, minor, angle))
-        if after_long < after:
-            return SharpnessMatch(which, float(sigma), before, after_long, sigma_major_px=float(major), sigma_minor_px=float(minor),
-                                  angle_deg=float(angle)).scaled(grow)  # fmt: skip
-    return SharpnessMatch(which, float(sigma), before, after).scaled(grow)
+    match = SharpnessMatch(which, float(sigma), before, after)
+    if after <= before * (1.0 - MIN_SHARPNESS_GAIN) or sigma >= MIN_LONGER_TRIAL_PX:
+        long = _longer_blur(reference, view, overlap, which, sigma, max_sigma_px, cap)
+        if long is not None:
+            major, minor, angle = long
+            after_long = floors.score(which, blur_kernel(major, minor, angle))
+            if after_long < after:
+                match = SharpnessMatch(which, float(sigma), before, after_long, sigma_major_px=float(major),
+                                       sigma_minor_px=float(minor), angle_deg=float(angle))  # fmt: skip
+    if match.after > before * (1.0 - MIN_SHARPNESS_GAIN):
+        return SharpnessMatch(None, 0.0, before, before)
+    return match.scaled(grow)
 
 
 def _longer_blur(reference, view, overlap, which: str, sigma: float, max_sigma_px: float, cap: float):

@@ -478,7 +478,7 @@ def check_sharpness(match: SharpnessMatch, max_blur_px: float, width: int) -> No
     sharp, blurred = ("floor6.jpg", "floor7.jpg") if match.blurred == "reference" else ("floor7.jpg", "floor6.jpg")
     scale = px_scale(width)
     raise InputFileError(
-        f"{blurred} is blurred: {sharp} must be blurred by {match.scaled(1 / scale).describe()} (at 640 wide) to "
+        f"{blurred} is blurred: {sharp} must be blurred by {dataclasses.replace(match.scaled(1 / scale), sigma_major_px=None).describe()} (at 640 wide) to "
         f"match its floor, beyond objects.max_blur_px {max_blur_px / scale:g} (the floor's difference "
         f"{match.before:.1f} -> {match.after:.1f} levels); a blur that wide takes small objects out of the difference. "
         f"Take {blurred} again, in focus and with the camera still"
