@@ -235,18 +235,23 @@ def _match_sharpness(img6, img7, pairs, max_blur_px: float, i):
     import cv2
     import numpy as np
 
-    from pipeline.common.camera import px_scale
+    from pipeline.common.camera import REFERENCE_WIDTH_PX, pixel_scaling, px_scale
     from pipeline.errors import InputFileError
     from pipeline.vision.alignment import fit_exposure, fit_sharpness
     from pipeline.vision.detection import warp_into
     from pipeline.vision.geometry import estimate_homography
-    from pipeline.vision.warp import zero_outside
+    from pipeline.vision.warp import shrink_to_width, zero_outside
 
     scale = px_scale(img6.shape[1])
     H = estimate_homography(pairs[:, :2], pairs[:, 2:], refine=False).H
-    warped, overlap = warp_into(img7, np.linalg.inv(H), img6.shape)
-    warped = zero_outside(fit_exposure(warped, img6, overlap).apply(warped), overlap)
-    m = fit_sharpness(img6, warped, overlap, max_sigma_px=1.5 * max_blur_px * scale, cap=30.0)
+    # fitted on copies at most 640 wide (as fit_sharpness would search them), so that a 12 MP
+    # pair costs no full-size warp; the blur is then applied at full size
+    small6, small7 = (shrink_to_width(im, REFERENCE_WIDTH_PX) for im in (img6, img7))
+    S6, S7 = (pixel_scaling(s.shape[1] / im.shape[1], s.shape[0] / im.shape[0]) for s, im in ((small6, img6), (small7, img7)))
+    warped, overlap = warp_into(small7, S6 @ np.linalg.inv(H) @ np.linalg.inv(S7), small6.shape)
+    warped = zero_outside(fit_exposure(warped, small6, overlap).apply(warped), overlap)
+    grow = img6.shape[1] / small6.shape[1]
+    m = fit_sharpness(small6, warped, overlap, max_sigma_px=1.5 * max_blur_px * scale / grow, cap=30.0).scaled(grow)
     if m.blurred is None:
         log.info("sharpness: neither view blurred before the sweep")
         return img6, img7, None
