@@ -115,7 +115,8 @@ objects:
   contact_band_px: 2
   contact_method: colour   # colour: grow each blob by non-floor-coloured pixels; blob_bottom
   contact_colour_tol: 6.0  # CIELAB chroma distance from the floor's that counts as object colour
-  chroma_smooth_px: 1.0    # the views' chroma is smoothed by a Gaussian of this (px at 640 wide) before object colours are read
+  chroma_smooth_px: 1.0    # a noisy view's chroma is smoothed by a Gaussian of this (px at 640 wide) before object colours are read ...
+  chroma_noisy_spread: 4.5 # ... noisy: the floor's chroma spreads by more than this (CIELAB; clean photographs 1.5-3.3)
   contact_max_extend_px: 40   # how far (px) an object's colour region may reach beyond its blob's box
   min_seed_px: 20          # object-coloured pixels a blob needs for a colour of its own (a 4 x 5 patch)
   min_chroma: 15.0         # below this CIELAB chroma a pixel's hue is noise (2 units of noise: ~8 degrees)

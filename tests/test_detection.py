@@ -1134,7 +1134,8 @@ def test_a_contact_band_of_no_rows_on_an_enlarged_view_gives_finite_contacts(see
 
 def test_noisy_views_find_the_same_objects(seed0_640):
     """Both of the default world's views with noise of 8 levels per channel (a camera in dim
-    light): with the chroma smoothed (the default) every solid is found once, nothing else, each
+    light): the floor's chroma spreads beyond objects.chroma_noisy_spread, and with the chroma
+    smoothed (the default) every solid is found once, nothing else, each
     contact within 2 cm of its true footprint (the renderer's); unsmoothed, a region keeps only
     part of its object and its contact lies farther off."""
     from pipeline.stages.objects import ObjectsConfig
@@ -1153,3 +1154,25 @@ def test_noisy_views_find_the_same_objects(seed0_640):
     raw = detect_objects(noisy["floor6"], noisy["floor7"], H, Hw, **ObjectsConfig(chroma_smooth_px=0.0).detection_settings())
     m = score_objects(raw.blobs, raw.labels, Hw, scene.truth, masks)
     assert max(o["contact_world_error_m"] for o in m["objects"].values() if o["solid"] and o["n_entries"]) > 0.02
+
+
+def test_a_clean_views_chroma_is_not_smoothed(seed0_640, rng):
+    """The default world's floor6 as rendered: its floor's chroma spreads by less than
+    objects.chroma_noisy_spread, so the colour mask is the unsmoothed one exactly; with noise of
+    8 levels it spreads by more, and the mask differs."""
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import floor_chroma, chroma, object_colour_mask
+
+    _, imgs = seed0_640
+    img = imgs["floor6"]
+    lab = np.zeros(img.shape[:2], np.int32)
+    overlap = np.ones(img.shape[:2], bool)
+    cfg = ObjectsConfig()
+    assert floor_chroma(chroma(img), overlap)[1] < cfg.chroma_noisy_spread
+    for a, b in zip(object_colour_mask(img, lab, overlap, 6.0, cfg.chroma_smooth_px, cfg.chroma_noisy_spread),
+                    object_colour_mask(img, lab, overlap, 6.0, 0.0, cfg.chroma_noisy_spread)):  # fmt: skip
+        np.testing.assert_array_equal(a, b)
+    noisy = np.clip(np.round(img + rng.normal(0.0, 8.0, img.shape)), 0, 255).astype(np.uint8)
+    assert floor_chroma(chroma(noisy), overlap)[1] > cfg.chroma_noisy_spread
+    smoothed = object_colour_mask(noisy, lab, overlap, 6.0, cfg.chroma_smooth_px, cfg.chroma_noisy_spread)[0]
+    assert not np.array_equal(smoothed, chroma(noisy))

@@ -127,10 +127,12 @@ class ObjectsConfig(Section):
     #: objects (floor7 at 1.3 times the default world's brightness clips 10 % and builds; at
     #: 1.4 times, 45 %, and it found a sixth object)
     max_clipped_fraction: float = Field(0.2, ge=0.0, le=1.0)
-    #: the views' chroma (CIELAB a*, b*) is smoothed by a Gaussian of this (px at 640 wide; 0:
-    #: not smoothed) before the object colours are read: a sensor's noise is strongest there
-    #: (README "Noisy photographs")
+    #: a noisy view's chroma (CIELAB a*, b*) is smoothed by a Gaussian of this (px at 640 wide;
+    #: 0: never) before the object colours are read: a sensor's noise is strongest there ...
     chroma_smooth_px: float = Field(1.0, ge=0.0, le=20.0)
+    #: ... "noisy": the floor's own chroma spreads by more than this (CIELAB units; a clean
+    #: photograph's: 1.5-3.3, with noise of 4 levels 5.4, of 8 levels 10; README "Noisy photographs")
+    chroma_noisy_spread: float = Field(4.5, ge=0.0, le=100.0)
     #: blur the sharper of floor6 and floor7 (warped) to the other's sharpness before the
     #: difference: a Gaussian, fitted on the floor they share. A photograph out of focus or
     #: shaken spreads every edge of the floor, which the difference with a sharp view reads as

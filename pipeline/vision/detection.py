@@ -257,25 +257,29 @@ def colour_contacts(
 
 
 def object_colour_mask(
-    image: np.ndarray, lab: np.ndarray, overlap: np.ndarray, tol: float, smooth_px: float = 0.0
+    image: np.ndarray, lab: np.ndarray, overlap: np.ndarray, tol: float, smooth_px: float = 0.0, noisy_spread: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The :func:`chroma` of ``image`` (each channel smoothed by a Gaussian of ``smooth_px``
-    where it is above 0) and its object-coloured pixels: chroma farther than ``max(tol, 4
-    spread)`` from the floor's (:func:`floor_chroma` over the pixels of ``overlap`` at least
-    7 px from every blob of ``lab``), opened by a 3 x 3 square against single pixels. Chroma,
-    not brightness, so that shadows on the floor stay floor.
+    """The :func:`chroma` of ``image`` and its object-coloured pixels: chroma farther than
+    ``max(tol, 4 spread)`` from the floor's (:func:`floor_chroma` over the pixels of ``overlap``
+    at least 7 px from every blob of ``lab``), opened by a 3 x 3 square against single pixels.
+    Chroma, not brightness, so that shadows on the floor stay floor.
 
     A sensor's noise is strongest in chroma: at 8 levels of noise per channel (a webcam in
-    dim light) the default world's objects kept a fifth to a half of their regions, and at 12
-    three of its five lost them altogether (the floor's spread rises, and a noisy pixel's hue
-    strays from its object's). JPEG's usual 4:2:0 sampling keeps chroma at half the
-    resolution anyway, so a Gaussian of 1 px costs the regions 1-3 % of their area on clean
-    views and gives them back whole at 8-20 levels of noise."""
+    dim light) one of the default world's objects kept only part of its region and its contact
+    lay 52 cm off, and at 12 one object was lost (the floor's spread rises, and a noisy
+    pixel's hue strays from its object's). So where the floor's chroma spreads by more than
+    ``noisy_spread`` the chroma is smoothed by a Gaussian of ``smooth_px`` (each channel), and
+    the floor measured again: JPEG's usual 4:2:0 sampling keeps chroma at half the resolution
+    anyway. The floor of a clean photograph spreads by 1.5-3.3 units (the default world, ten
+    generated ones), with noise of 4 levels by 5.4, of 8 by 10. (Smoothed always, clean views
+    lost a little: three of ten generated worlds had a solid split into two or three entries.)"""
     ab = chroma(image)
-    if smooth_px > 0:
-        ab = cv2.GaussianBlur(ab, (0, 0), smooth_px)
     near_blobs = cv2.dilate((lab > 0).astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool)
-    centre, spread = floor_chroma(ab, overlap & ~near_blobs)
+    floor = overlap & ~near_blobs
+    centre, spread = floor_chroma(ab, floor)
+    if smooth_px > 0 and spread > noisy_spread:
+        ab = cv2.GaussianBlur(ab, (0, 0), smooth_px)
+        centre, spread = floor_chroma(ab, floor)
     coloured = (np.linalg.norm(ab - centre, axis=2) > max(tol, 4.0 * spread)).astype(np.uint8)
     return ab, cv2.morphologyEx(coloured, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
 
@@ -705,6 +709,7 @@ def detect_objects_at(
     match_sharpness: bool = True,
     max_blur_px: float = 4.0,
     chroma_smooth_px: float = 1.0,
+    chroma_noisy_spread: float = 4.5,
 ) -> ObjectDetection:
     """Seed 000 §3 end to end at the views' own resolution, every pixel size as given: warp each
     view into the other by the floor homography, the difference in floor6's frame, its
@@ -719,7 +724,7 @@ def detect_objects_at(
 
     The parameters are those of :func:`tolerant_difference`, :func:`clean_difference`,
     :func:`find_blobs`, :func:`object_colour_mask` (``contact_colour_tol``),
-    :func:`object_colour_mask` (``chroma_smooth_px``),
+    :func:`object_colour_mask` (``chroma_smooth_px``, ``chroma_noisy_spread``),
     :func:`colour_parts` (``min_seed_px``, ``min_chroma``, ``hue_tol_deg``,
     ``contact_max_extend_px``) and :func:`merge_parts`; ``contact_method`` is ``colour`` (the lowest point of the object's
     colour region) or ``blob_bottom`` (of its blobs).
@@ -751,8 +756,8 @@ def detect_objects_at(
     )  # fmt: skip
     raw_lab, raw = find_blobs(binary, contact_band_px=contact_band_px)
     if raw:
-        ab, coloured = object_colour_mask(img6, raw_lab, overlap, contact_colour_tol, chroma_smooth_px)
-        _, coloured_other = object_colour_mask(warp_7_to_6, raw_lab, overlap, contact_colour_tol, chroma_smooth_px)
+        ab, coloured = object_colour_mask(img6, raw_lab, overlap, contact_colour_tol, chroma_smooth_px, chroma_noisy_spread)
+        _, coloured_other = object_colour_mask(warp_7_to_6, raw_lab, overlap, contact_colour_tol, chroma_smooth_px, chroma_noisy_spread)
         parts, ghosts = colour_parts(
             raw_lab, raw, ab, coloured, coloured_other & overlap, min_seed_px=min_seed_px, hue_tol_deg=hue_tol_deg,
             min_chroma=min_chroma, max_extend_px=contact_max_extend_px,
