@@ -33,6 +33,10 @@ def test_shipped_config_validates():
         ({"homography": {"refine": "maybe"}}, "homography.refine", "boolean"),
         ({"homography": {"refnie": True}}, "homography.refnie", "unknown key"),
         ({"render": {"supersample": 0}}, "render.supersample", "greater than or equal to 1"),
+        # a limit under the sharpness search's step (0.5 px) could never refuse
+        ({"objects": {"max_blur_px": 0.2}}, "objects.max_blur_px", "greater than or equal to 0.5"),
+        ({"heights": {"max_blur_px": 0}}, "heights.max_blur_px", "greater than or equal to 0.5"),
+        ({"objects": {"match_sharpness": "maybe"}}, "objects.match_sharpness", "boolean"),
         ({"warps": {"h1": [[1, 0, 0], [0, 1, 0]]}}, "warps.h1", ""),
         ({"warps": {"h2": [[1, 0, 0], [0, 1, 0], [0, 0, 0]]}}, "warps.h2", "singular"),
         ({"scenes": {"s": {"source": "synthetic", "seed": -1}}}, "scenes.s.seed", "greater than or equal to 0"),

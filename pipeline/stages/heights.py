@@ -89,7 +89,7 @@ class HeightsConfig(Section):
     match_sharpness: bool = True
     #: stop where that blur is wider than this (px at 640 wide): with floor7 blurred by 4 px
     #: (3.75 px found) the 8-cm tin came out 3.4 cm high, matched or not
-    max_blur_px: float = Field(3.0, gt=0.0, le=50.0)
+    max_blur_px: float = Field(3.0, ge=0.5, le=50.0)
 
     def settings(self):
         from pipeline.vision.heights import SweepSettings

@@ -140,7 +140,7 @@ class ObjectsConfig(Section):
     match_sharpness: bool = True
     #: refuse a pair whose sharpness match needs a blur wider than this (px at 640 wide): the
     #: small objects' differences are blurred away (README "Blurred photographs")
-    max_blur_px: float = Field(4.0, gt=0.0, le=50.0)
+    max_blur_px: float = Field(4.0, ge=0.5, le=50.0)
     #: the world frame of §3.3. ``clicks``: the tile frame of correspondences/floor6_world.csv
     #: (clicked floor points and their world coordinates); ``board``: the frame of the board
     #: lying on the floor in check_ext.jpg, taken from floor6's camera position, found by its

@@ -335,6 +335,8 @@ def fit_sharpness(
     best = (before, None, 0.0)
     coarse = 2.0 * step_px
     top = coarse * int(np.floor(max_sigma_px / coarse + 1e-9))
+    if top <= 0:  # no blur of the search's step fits under max_sigma_px
+        return SharpnessMatch(None, 0.0, before, before)
     for which in ("reference", "view"):
         tried = {}
         for k in range(1, int(round(top / coarse)) + 1):

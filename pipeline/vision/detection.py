@@ -723,8 +723,8 @@ def detect_objects_at(
     own.
 
     The parameters are those of :func:`tolerant_difference`, :func:`clean_difference`,
-    :func:`find_blobs`, :func:`object_colour_mask` (``contact_colour_tol``),
-    :func:`object_colour_mask` (``chroma_smooth_px``, ``chroma_noisy_spread``),
+    :func:`find_blobs`, :func:`object_colour_mask` (``contact_colour_tol``,
+    ``chroma_smooth_px``, ``chroma_noisy_spread``),
     :func:`colour_parts` (``min_seed_px``, ``min_chroma``, ``hue_tol_deg``,
     ``contact_max_extend_px``) and :func:`merge_parts`; ``contact_method`` is ``colour`` (the lowest point of the object's
     colour region) or ``blob_bottom`` (of its blobs).
