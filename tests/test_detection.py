@@ -1032,6 +1032,22 @@ def test_a_view_too_blurred_to_match_is_refused(seed0_640):
     assert abs(float(re.search(r"Gaussian of ([\d.]+) px", str(e.value)).group(1)) - 5.0) <= 0.75
 
 
+def test_a_blur_at_the_end_of_a_short_search_is_refused(seed0_640):
+    """objects.max_blur_px at its least (0.5 px: the search goes to 0.75): floor7 blurred by
+    2 px needs the widest blur searched, which says the view is at least that blurred: refused."""
+    from pipeline.errors import InputFileError
+    from pipeline.stages.objects import ObjectsConfig
+    from pipeline.vision.detection import detect_objects
+    from pipeline.vision.geometry import estimate_homography
+
+    scene, imgs = seed0_640
+    pairs, world = scene.clicks["floor6_floor7"].rows, scene.clicks["floor6_world"].rows
+    H = estimate_homography(pairs[:, :2], pairs[:, 2:], refine=True).H
+    Hw = estimate_homography(world[:, :2], world[:, 2:], refine=True).H
+    with pytest.raises(InputFileError, match=r"floor7\.jpg is blurred: .* at least 0\.75 px .*objects\.max_blur_px 0\.5"):
+        detect_objects(imgs["floor6"], cv2.GaussianBlur(imgs["floor7"], (0, 0), 2.0), H, Hw, **ObjectsConfig(max_blur_px=0.5).detection_settings())
+
+
 def test_a_view_blurred_far_beyond_the_search_is_refused(seed0_640):
     """floor7 blurred by 40 px: no blur in the search's range makes the floors alike by a
     tenth, but the widest one helps most, and the view is at least that blurred: refused."""
@@ -1087,6 +1103,7 @@ def test_a_shake_with_noise_is_matched_by_the_longer_gaussian(rng):
     m = fit_sharpness(sharp, np.clip(np.round(shaken), 0, 255).astype(np.uint8), np.ones(sharp.shape, bool), max_sigma_px=6.0, cap=30.0)
     assert m.blurred == "reference" and m.sigma_major_px is not None and m.sigma_major_px > 2 * m.sigma_minor_px, m
     assert min(m.angle_deg, 180.0 - m.angle_deg) <= 15.0 and m.after <= 0.9 * m.before
+    assert m.after_round > 0.9 * m.before  # the premise: the round blur alone gains under a tenth
 
 
 def test_blur_kernel_is_a_normalised_gaussian_along_its_direction():

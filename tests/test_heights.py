@@ -352,6 +352,28 @@ def test_a_blurred_floor7_is_matched_before_the_sweep(default_world, tmp_path):
         assert h is not None and abs(h - solids[name]) <= 0.02, (name, h)
 
 
+def test_a_blurred_floor6_is_matched_in_floor7s_own_pixels(default_world, tmp_path):
+    """floor6 blurred by 3 px: floor7 is the sharper and is blurred to match it, the blur fitted
+    in floor6's frame and applied in floor7's own (times the warp's local scale); every solid's
+    height within the 2-cm goal of the renderer's."""
+    import cv2
+
+    from pipeline import io
+    from tests.conftest import run_stage
+
+    img6 = io.read_image(default_world["inputs"]["floor6"])
+    io.write_image(tmp_path / "floor6.jpg", cv2.GaussianBlur(img6, (0, 0), 3.0), jpeg_quality=95)
+    outputs = {"csv": tmp_path / "h.csv", "figure": tmp_path / "h.png", "metrics": tmp_path / "h.json", "rrd": tmp_path / "h.rrd"}
+    run_stage("heights", {**default_world["inputs"], "floor6": tmp_path / "floor6.jpg"}, outputs)
+    m = json.loads(outputs["metrics"].read_text())
+    assert m["sharpness"]["sharper_view_blurred"] == "floor7.jpg" and abs(m["sharpness"]["sigma_px"] - 3.0) <= 0.5
+    solids = {o["name"]: o["height_m"] for o in default_world["truth"]["objects"] if o["solid"]}
+    got = {e["true_object"]: e["height_m"] for e in m["height_truth"].values() if e["true_object"]}
+    assert set(got) == set(solids)
+    for name, h in got.items():
+        assert h is not None and abs(h - solids[name]) <= 0.02, (name, h)
+
+
 def test_a_floor7_too_blurred_for_the_heights_is_refused(default_world, tmp_path):
     """floor7 blurred by 4.5 px: beyond heights.max_blur_px (3 px), refused, naming the file."""
     import cv2

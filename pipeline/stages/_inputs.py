@@ -118,7 +118,7 @@ def same_position(floor6_path, img6, ext_path, max_px_640: float, key: str) -> f
     match = fit_sharpness(img6, ext, whole, max_sigma_px=6.0 * px_scale(img6.shape[1]), cap=30.0)
     a6, a_ext = match.apply(img6, ext, whole)
     if match.blurred is not None:
-        log.info("%s matched to %s's sharpness for the position check: %s blurred by a Gaussian of %.2f px", ext_path.name,
+        log.info("%s matched to %s's sharpness for the position check: %s blurred by a Gaussian of %.2f px (its own pixels)", ext_path.name,
                  floor6_path.name, floor6_path.name if match.blurred == "reference" else ext_path.name, match.sigma_px)  # fmt: skip
     try:
         H, _ = match_plane(a6, a_ext, detector="sift", ratio=0.8, contrast_threshold=0.01, max_pixels=1_000_000,

@@ -237,7 +237,7 @@ def _match_sharpness(img6, img7, pairs, max_blur_px: float, i):
 
     from pipeline.common.camera import REFERENCE_WIDTH_PX, pixel_scaling, px_scale
     from pipeline.errors import InputFileError
-    from pipeline.vision.alignment import fit_exposure, fit_sharpness
+    from pipeline.vision.alignment import MIN_SHARPNESS_GAIN, fit_exposure, fit_sharpness
     from pipeline.vision.detection import warp_into
     from pipeline.vision.geometry import estimate_homography
     from pipeline.vision.warp import shrink_to_width, zero_outside
@@ -252,12 +252,13 @@ def _match_sharpness(img6, img7, pairs, max_blur_px: float, i):
     warped = zero_outside(fit_exposure(warped, small6, overlap).apply(warped), overlap)
     grow = img6.shape[1] / small6.shape[1]
     m = fit_sharpness(small6, warped, overlap, max_sigma_px=1.5 * max_blur_px * scale / grow, cap=30.0).scaled(grow)
-    if m.blurred is None:
+    # the round blur alone is what is applied here: it must gain the share by itself
+    if m.blurred is None or (not m.at_search_end and m.after_round > m.before * (1.0 - MIN_SHARPNESS_GAIN)):
         log.info("sharpness: neither view blurred before the sweep")
         return img6, img7, None
     sharp, blurred = (i.floor6, i.floor7) if m.blurred == "reference" else (i.floor7, i.floor6)
     sigma = m.sigma_px / scale
-    if m.sigma_px > max_blur_px * scale:
+    if m.sigma_px > max_blur_px * scale or m.at_search_end:
         least = "at least " if m.at_search_end else ""
         raise InputFileError(
             f"{blurred} is blurred: {sharp.name} must be blurred by a Gaussian of {least}{sigma:.2f} px (at 640 wide) to match it "
@@ -265,12 +266,29 @@ def _match_sharpness(img6, img7, pairs, max_blur_px: float, i):
             f"object's top (floor7 blurred by 4 px put the 8-cm tin at 3.4 cm). Take {blurred.name} again, in focus and with "
             "the camera still"
         )
-    log.info("sharpness matched before the sweep: %s blurred by a Gaussian of %.2f px (at 640 wide)", sharp.name, sigma)
     if m.blurred == "reference":
         img6 = cv2.GaussianBlur(img6, (0, 0), m.sigma_px)
+        applied = m.sigma_px
     else:
-        img7 = cv2.GaussianBlur(img7, (0, 0), m.sigma_px)
+        # fitted in floor6's frame: in floor7's own, times the warp's local scale where their floors overlap
+        ys, xs = np.nonzero(overlap)
+        centre = np.linalg.inv(S6) @ np.array([xs.mean(), ys.mean(), 1.0])
+        applied = m.sigma_px * _local_scale(H, centre[:2] / centre[2])
+        img7 = cv2.GaussianBlur(img7, (0, 0), applied)
+    log.info("sharpness matched before the sweep: %s blurred by a Gaussian of %.2f px (at 640 wide; %.2f px in its own pixels)",
+             sharp.name, sigma, applied)  # fmt: skip
     return img6, img7, {"sharper_view_blurred": sharp.name, "sigma_px": sigma}
+
+
+def _local_scale(H, point) -> float:
+    """How many times a short length at ``point`` grows under the homography ``H`` (the square
+    root of its Jacobian's determinant there)."""
+    import numpy as np
+
+    x = np.array([point[0], point[1], 1.0])
+    p = H @ x
+    J = (H[:2, :2] * p[2] - np.outer(p[:2], H[2, :2])) / p[2] ** 2
+    return float(np.sqrt(abs(np.linalg.det(J))))
 
 
 def score_heights(rows: list[dict], labels, truth: dict, masks: dict) -> dict:

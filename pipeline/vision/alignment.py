@@ -167,7 +167,8 @@ class SharpnessMatch:
     or a round blur of floor7 seen through the warp's foreshortening), it is the one applied:
     ``sigma_major_px`` along ``angle_deg``, ``sigma_minor_px`` across (``None``: the round one).
     ``at_search_end``: the round blur is the widest searched, and the view is at least that
-    blurred."""
+    blurred. Directions are angles from the image's x axis (columns) towards +y (rows): 90
+    degrees is down the columns."""
 
     blurred: str | None
     sigma_px: float
@@ -177,6 +178,8 @@ class SharpnessMatch:
     sigma_minor_px: float | None = None
     angle_deg: float = 0.0
     at_search_end: bool = False
+    #: the floor's difference after the round blur alone (``after`` is the applied one's)
+    after_round: float | None = None
 
     def blur(self, image: np.ndarray, scale: float = 1.0) -> np.ndarray:
         """``image`` blurred by the match's Gaussian, its sigmas times ``scale``."""
@@ -209,7 +212,7 @@ class SharpnessMatch:
         least = "at least " if self.at_search_end else ""
         text = f"a Gaussian of {least}{self.sigma_px:.2f} px"
         if self.sigma_major_px is not None:
-            text += (f" (applied as {self.sigma_major_px:.2f} px along {self.angle_deg:.0f} degrees from the image's x axis "
+            text += (f" (applied as {self.sigma_major_px:.2f} px along {self.angle_deg:.0f} degrees from the image's x axis towards +y "
                      f"and {self.sigma_minor_px:.2f} px across, which matches the floors better)")  # fmt: skip
         return text
 
@@ -320,8 +323,10 @@ def fit_sharpness(
     Views wider than ``max_width`` are shrunk to it (area averaging) for the search, which
     blurs both alike and so leaves the blur between them as it was, in the smaller pixels;
     ``sigma_px`` and ``max_sigma_px`` are in ``reference``'s own pixels, and ``step_px`` in
-    the shrunk ones. (At 1280 wide the search cost 1 s, at 640 0.13 s.) Large blurs are found
-    a little narrow: 3 px as 2.75, 4 as 3.75, 5 as 4.5 (the default world's floor7)."""
+    the shrunk ones. The longer Gaussians are at most ``max_sigma_px`` long. (The search costs
+    0.08 s on two sharp views and 0.35 s where a blur is found, at 640 or 1280 wide.) Large
+    blurs are found a little narrow: 3 px as 2.75, 4 as 3.75, 5 as 4.5 (the default world's
+    floor7)."""
     h, w = reference.shape[:2]
     grow = max(1.0, w / max_width)
     if grow > 1.0:
@@ -352,8 +357,8 @@ def fit_sharpness(
     if which is None:
         return SharpnessMatch(None, 0.0, before, before)
     if sigma >= top - 1e-9:
-        return SharpnessMatch(which, float(sigma), before, after, at_search_end=True).scaled(grow)
-    match = SharpnessMatch(which, float(sigma), before, after)
+        return SharpnessMatch(which, float(sigma), before, after, at_search_end=True, after_round=after).scaled(grow)
+    match = SharpnessMatch(which, float(sigma), before, after, after_round=after)
     if after <= before * (1.0 - MIN_SHARPNESS_GAIN) or sigma >= MIN_LONGER_TRIAL_PX:
         long = _longer_blur(reference, view, overlap, which, sigma, max_sigma_px, cap)
         if long is not None:
@@ -361,7 +366,7 @@ def fit_sharpness(
             after_long = floors.score(which, blur_kernel(major, minor, angle))
             if after_long < after:
                 match = SharpnessMatch(which, float(sigma), before, after_long, sigma_major_px=float(major),
-                                       sigma_minor_px=float(minor), angle_deg=float(angle))  # fmt: skip
+                                       sigma_minor_px=float(minor), angle_deg=float(angle), after_round=after)  # fmt: skip
     if match.after > before * (1.0 - MIN_SHARPNESS_GAIN):
         return SharpnessMatch(None, 0.0, before, before)
     return match.scaled(grow)

@@ -477,7 +477,7 @@ def check_sharpness(match: SharpnessMatch, max_blur_px: float, width: int) -> No
     """Refuse a sharpness match that needs a blur wider than ``max_blur_px`` (the working
     views' pixels; ``width`` is theirs, and the message gives the blur at 640 wide): one
     photograph is so blurred that matching it would blur a small object's difference away."""
-    if match.blurred is None or match.sigma_px <= max_blur_px:
+    if match.blurred is None or (match.sigma_px <= max_blur_px and not match.at_search_end):
         return
     sharp, blurred = ("floor6.jpg", "floor7.jpg") if match.blurred == "reference" else ("floor7.jpg", "floor6.jpg")
     scale = px_scale(width)
@@ -656,11 +656,14 @@ def detect_objects(
         if len(r) == 0:  # a region thinner than an input pixel, in views enlarged: its nearest pixel stands for it
             x, y = apply_homography(S_inv, np.array([b.centroid]))[0]
             r, c = np.array([min(max(int(round(y)), 0), h - 1)]), np.array([min(max(int(round(x)), 0), w - 1)])
-            labels[r, c] = b.label
+            if labels[r[0], c[0]] == 0:
+                labels[r, c] = b.label
         if raw is None:
             own = np.column_stack([r, c])
         else:
             own = np.argwhere(np.isin(raw, [work.raw_blobs[i].label for i in work.groups[k]]))
+            if len(own) == 0:
+                own = np.column_stack([r, c])
         blobs.append(Blob(label=b.label, area_px=len(r), centroid=(float(c.mean()), float(r.mean())),
                           contact=contact_point(own, band), bbox=(int(r.min()), int(c.min()), int(r.max()) + 1, int(c.max()) + 1)))  # fmt: skip
     H67 = np.linalg.inv(H_7_from_6)
