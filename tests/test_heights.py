@@ -329,44 +329,23 @@ def test_floor7_from_floor6s_position_turned_is_refused(default_world, tmp_path)
     assert int(re.search(r"puts its camera (\d+) mm from floor6's", proc.stderr).group(1)) <= 1  # the same centre
 
 
-def test_a_blurred_floor7_is_matched_before_the_sweep(default_world, tmp_path):
-    """floor7 blurred by a Gaussian of 3 px (out of focus): floor6 is blurred to match it before
-    the sweep (by about those 3 px) and every solid's height is within the 2-cm goal of the
-    renderer's; unmatched, the correlation of a sharp and a blurred view left the can without
-    one."""
+@pytest.mark.parametrize("view, sharper", [("floor7", "floor6.jpg"), ("floor6", "floor7.jpg")])
+def test_a_blurred_view_is_matched_before_the_sweep(default_world, tmp_path, view, sharper):
+    """floor7 (or floor6) blurred by a Gaussian of 3 px (out of focus): the other is blurred to
+    match it before the sweep (by about those 3 px; floor7 in its own pixels, times the warp's
+    local scale) and every solid's height is within the 2-cm goal of the renderer's. Unmatched,
+    floor7 blurred by 3 px left the can without a height."""
     import cv2
 
     from pipeline import io
     from tests.conftest import run_stage
 
-    img7 = io.read_image(default_world["inputs"]["floor7"])
-    io.write_image(tmp_path / "floor7.jpg", cv2.GaussianBlur(img7, (0, 0), 3.0), jpeg_quality=95)
+    img = io.read_image(default_world["inputs"][view])
+    io.write_image(tmp_path / f"{view}.jpg", cv2.GaussianBlur(img, (0, 0), 3.0), jpeg_quality=95)
     outputs = {"csv": tmp_path / "h.csv", "figure": tmp_path / "h.png", "metrics": tmp_path / "h.json", "rrd": tmp_path / "h.rrd"}
-    run_stage("heights", {**default_world["inputs"], "floor7": tmp_path / "floor7.jpg"}, outputs)
+    run_stage("heights", {**default_world["inputs"], view: tmp_path / f"{view}.jpg"}, outputs)
     m = json.loads(outputs["metrics"].read_text())
-    assert m["sharpness"]["sharper_view_blurred"] == "floor6.jpg" and abs(m["sharpness"]["sigma_px"] - 3.0) <= 0.5
-    solids = {o["name"]: o["height_m"] for o in default_world["truth"]["objects"] if o["solid"]}
-    got = {e["true_object"]: e["height_m"] for e in m["height_truth"].values() if e["true_object"]}
-    assert set(got) == set(solids)
-    for name, h in got.items():
-        assert h is not None and abs(h - solids[name]) <= 0.02, (name, h)
-
-
-def test_a_blurred_floor6_is_matched_in_floor7s_own_pixels(default_world, tmp_path):
-    """floor6 blurred by 3 px: floor7 is the sharper and is blurred to match it, the blur fitted
-    in floor6's frame and applied in floor7's own (times the warp's local scale); every solid's
-    height within the 2-cm goal of the renderer's."""
-    import cv2
-
-    from pipeline import io
-    from tests.conftest import run_stage
-
-    img6 = io.read_image(default_world["inputs"]["floor6"])
-    io.write_image(tmp_path / "floor6.jpg", cv2.GaussianBlur(img6, (0, 0), 3.0), jpeg_quality=95)
-    outputs = {"csv": tmp_path / "h.csv", "figure": tmp_path / "h.png", "metrics": tmp_path / "h.json", "rrd": tmp_path / "h.rrd"}
-    run_stage("heights", {**default_world["inputs"], "floor6": tmp_path / "floor6.jpg"}, outputs)
-    m = json.loads(outputs["metrics"].read_text())
-    assert m["sharpness"]["sharper_view_blurred"] == "floor7.jpg" and abs(m["sharpness"]["sigma_px"] - 3.0) <= 0.5
+    assert m["sharpness"]["sharper_view_blurred"] == sharper and abs(m["sharpness"]["sigma_px"] - 3.0) <= 0.5
     solids = {o["name"]: o["height_m"] for o in default_world["truth"]["objects"] if o["solid"]}
     got = {e["true_object"]: e["height_m"] for e in m["height_truth"].values() if e["true_object"]}
     assert set(got) == set(solids)
