@@ -218,3 +218,15 @@ def test_a_homography_from_twelve_thousand_matches_fits_in_two_gigabytes(tmp_pat
     assert done.returncode == 0, done.stderr[-800:]
     ok, err = done.stdout.split()
     assert ok == "True" and float(err) < 0.05  # px: the true H's points, 0.3 px noise averaged over 12 000
+
+
+def test_local_scale_is_the_square_root_of_the_jacobians_determinant():
+    """A homography's local scale against its Jacobian by central differences (the definition)."""
+    from pipeline.common.projective import apply_homography, local_scale
+
+    H = np.array([[2.0, 0.1, 3.0], [0.05, 1.5, 2.0], [1e-3, 2e-4, 1.0]])
+    p, e = np.array([100.0, 50.0]), 1e-4
+    f = lambda q: apply_homography(H, np.asarray(q)[None])[0]  # noqa: E731
+    J = np.column_stack([(f(p + [e, 0]) - f(p - [e, 0])) / (2 * e), (f(p + [0, e]) - f(p - [0, e])) / (2 * e)])
+    assert local_scale(H, p) == pytest.approx(float(np.sqrt(abs(np.linalg.det(J)))), rel=1e-7)
+    assert local_scale(np.diag([2.0, 2.0, 1.0]), (5.0, 7.0)) == pytest.approx(2.0)

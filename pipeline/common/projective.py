@@ -68,6 +68,14 @@ def apply_homography(H: np.ndarray, pts) -> np.ndarray:
     return out
 
 
+def local_scale(H: np.ndarray, point) -> float:
+    """How many times a short length at ``point`` ``(x, y)`` grows under the homography ``H``:
+    the square root of the determinant of its Jacobian there."""
+    p = H @ np.array([point[0], point[1], 1.0])
+    J = (H[:2, :2] * p[2] - np.outer(p[:2], H[2, :2])) / p[2] ** 2
+    return float(np.sqrt(abs(np.linalg.det(J))))
+
+
 def normalize_homography(H: np.ndarray) -> np.ndarray:
     """Scale ``H`` so that ``H[2, 2] = 1``, or to unit norm where ``H[2, 2]`` is about zero."""
     H = np.asarray(H, dtype=np.float64)

@@ -235,21 +235,17 @@ def _match_sharpness(img6, img7, pairs, max_blur_px: float, i):
     import cv2
     import numpy as np
 
-    from pipeline.common.camera import REFERENCE_WIDTH_PX, pixel_scaling, px_scale
+    from pipeline.common.camera import REFERENCE_WIDTH_PX, px_scale
+    from pipeline.common.projective import local_scale
     from pipeline.errors import InputFileError
-    from pipeline.vision.alignment import MIN_SHARPNESS_GAIN, fit_exposure, fit_sharpness
-    from pipeline.vision.detection import warp_into
+    from pipeline.vision.alignment import MIN_SHARPNESS_GAIN, fit_sharpness, matched_on_reference
     from pipeline.vision.geometry import estimate_homography
-    from pipeline.vision.warp import shrink_to_width, zero_outside
 
     scale = px_scale(img6.shape[1])
     H = estimate_homography(pairs[:, :2], pairs[:, 2:], refine=False).H
     # fitted on copies at most 640 wide (as fit_sharpness would search them), so that a 12 MP
     # pair costs no full-size warp; the blur is then applied at full size
-    small6, small7 = (shrink_to_width(im, REFERENCE_WIDTH_PX) for im in (img6, img7))
-    S6, S7 = (pixel_scaling(s.shape[1] / im.shape[1], s.shape[0] / im.shape[0]) for s, im in ((small6, img6), (small7, img7)))
-    warped, overlap = warp_into(small7, S6 @ np.linalg.inv(H) @ np.linalg.inv(S7), small6.shape)
-    warped = zero_outside(fit_exposure(warped, small6, overlap).apply(warped), overlap)
+    S6, small6, warped, overlap = matched_on_reference(img6, img7, np.linalg.inv(H), max_width=REFERENCE_WIDTH_PX)
     grow = img6.shape[1] / small6.shape[1]
     m = fit_sharpness(small6, warped, overlap, max_sigma_px=1.5 * max_blur_px * scale / grow, cap=30.0).scaled(grow)
     # the round blur alone is what is applied here: it must gain the share by itself
@@ -273,22 +269,11 @@ def _match_sharpness(img6, img7, pairs, max_blur_px: float, i):
         # fitted in floor6's frame: in floor7's own, times the warp's local scale where their floors overlap
         ys, xs = np.nonzero(overlap)
         centre = np.linalg.inv(S6) @ np.array([xs.mean(), ys.mean(), 1.0])
-        applied = m.sigma_px * _local_scale(H, centre[:2] / centre[2])
+        applied = m.sigma_px * local_scale(H, centre[:2] / centre[2])
         img7 = cv2.GaussianBlur(img7, (0, 0), applied)
     log.info("sharpness matched before the sweep: %s blurred by a Gaussian of %.2f px (at 640 wide; %.2f px in its own pixels)",
              sharp.name, sigma, applied)  # fmt: skip
     return img6, img7, {"sharper_view_blurred": sharp.name, "sigma_px": sigma}
-
-
-def _local_scale(H, point) -> float:
-    """How many times a short length at ``point`` grows under the homography ``H`` (the square
-    root of its Jacobian's determinant there)."""
-    import numpy as np
-
-    x = np.array([point[0], point[1], 1.0])
-    p = H @ x
-    J = (H[:2, :2] * p[2] - np.outer(p[:2], H[2, :2])) / p[2] ** 2
-    return float(np.sqrt(abs(np.linalg.det(J))))
 
 
 def score_heights(rows: list[dict], labels, truth: dict, masks: dict) -> dict:

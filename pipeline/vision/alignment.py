@@ -396,6 +396,26 @@ def _longer_blur(reference, view, overlap, which: str, sigma: float, max_sigma_p
     return best[1]
 
 
+def matched_on_reference(reference: np.ndarray, view: np.ndarray, H_ref_from_view: np.ndarray, *, max_width: int,
+                         max_samples: int = 20_000):  # fmt: skip
+    """Both views shrunk to at most ``max_width`` wide, and ``view`` warped into
+    ``reference``'s frame by ``H_ref_from_view`` with its exposure matched on their overlap
+    (:func:`fit_exposure` on ``max_samples`` pixels; none where they overlap on fewer than 100):
+    ``(S_ref, reference, matched, overlap)``, ``S_ref`` the scaling from the reference's pixels
+    to the shrunk ones."""
+    sizes = []
+    for image in (reference, view):
+        h, w = image.shape[:2]
+        ws, hs = working_size(w, h, max_width)
+        sizes.append((pixel_scaling(ws / w, hs / h), shrink_to_width(image, max_width)))
+    (S_ref, reference), (S_view, view) = sizes
+    H_ref_from_view = S_ref @ H_ref_from_view @ np.linalg.inv(S_view)
+    warped, overlap = warp_to_canvas(view, H_ref_from_view, Canvas(width=reference.shape[1], height=reference.shape[0]))
+    if overlap.sum() >= 100:
+        warped = zero_outside(fit_exposure(warped, reference, overlap, max_samples=max_samples).apply(warped), overlap)
+    return S_ref, reference, warped, overlap
+
+
 def alignment_difference(reference: np.ndarray, view: np.ndarray, H_ref_from_view: np.ndarray, *, max_width: int = 320) -> float:
     """The median, over the part of ``reference`` that ``view`` warped by ``H_ref_from_view``
     covers, of the largest channel's ``|reference - warped view|`` after the warped view's
@@ -406,17 +426,9 @@ def alignment_difference(reference: np.ndarray, view: np.ndarray, H_ref_from_vie
     the exposure is fitted on 5 000 of their pixels: a median needs no more (on the default
     world's three clicked pairs it is the same at 320 wide as at 640), and a 12 MP pair costs
     no more than a small one."""
-    sizes = []
-    for image in (reference, view):
-        h, w = image.shape[:2]
-        ws, hs = working_size(w, h, max_width)
-        sizes.append((pixel_scaling(ws / w, hs / h), shrink_to_width(image, max_width)))
-    (S_ref, reference), (S_view, view) = sizes
-    H_ref_from_view = S_ref @ H_ref_from_view @ np.linalg.inv(S_view)
-    warped, overlap = warp_to_canvas(view, H_ref_from_view, Canvas(width=reference.shape[1], height=reference.shape[0]))
+    _, reference, matched, overlap = matched_on_reference(reference, view, H_ref_from_view, max_width=max_width, max_samples=5_000)
     if overlap.sum() < 100:
         return float("inf")
-    matched = zero_outside(fit_exposure(warped, reference, overlap, max_samples=5_000).apply(warped), overlap)
     diff = cv2.absdiff(matched, reference)
     largest = diff.max(axis=2) if diff.ndim == 3 else diff
     return float(np.median(largest[overlap]))
