@@ -220,6 +220,28 @@ def test_a_homography_from_twelve_thousand_matches_fits_in_two_gigabytes(tmp_pat
     assert ok == "True" and float(err) < 0.05  # px: the true H's points, 0.3 px noise averaged over 12 000
 
 
+def test_gold_standard_jacobian_is_the_residuals_derivative(rng):
+    """The refinement's exact Jacobian against central differences of its residuals (the
+    definition), at a point away from the start, and zero outside its sparsity pattern."""
+    from pipeline.common.projective import normalization_transform
+    from pipeline.vision.geometry import gold_standard_problem
+
+    H = np.array([[1.1, 0.05, 30.0], [-0.02, 0.95, 12.0], [1e-4, -2e-4, 1.0]])
+    p1 = rng.uniform(0, 640, (7, 2))
+    p2 = apply_homography(H, p1) + rng.normal(0, 0.5, p1.shape)
+    T1, T2 = normalization_transform(p1), normalization_transform(p2)
+    n1, n2 = apply_homography(T1, p1), apply_homography(T2, p2)
+    Hn = T2 @ H @ np.linalg.inv(T1)
+    h0 = Hn.ravel() / np.linalg.norm(Hn)
+    residuals, jacobian, _ = gold_standard_problem(h0, n1, n2, T1[0, 0], T2[0, 0])
+    x = np.concatenate([rng.normal(0, 0.01, 8), (n1 + rng.normal(0, 0.01, n1.shape)).ravel()])
+    e = 1e-6
+    numeric = np.column_stack([(residuals(x + e * d) - residuals(x - e * d)) / (2 * e) for d in np.eye(len(x))])
+    exact = jacobian(x).toarray()
+    assert exact.shape == numeric.shape == (4 * 7, 8 + 2 * 7)
+    np.testing.assert_allclose(exact, numeric, rtol=1e-6, atol=1e-6 * np.abs(numeric).max())
+
+
 def test_local_scale_is_the_square_root_of_the_jacobians_determinant():
     """A homography's local scale against its Jacobian by central differences (the definition)."""
     from pipeline.common.projective import apply_homography, local_scale

@@ -195,6 +195,59 @@ def _tangent_basis(h: np.ndarray) -> np.ndarray:
     return vt[1:].T
 
 
+def gold_standard_problem(h0: np.ndarray, n1: np.ndarray, n2: np.ndarray, s1: float, s2: float):
+    """The least-squares problem of :func:`refine_homography_gold_standard`, in normalised
+    coordinates: ``(residuals, jacobian, unpack)`` of the parameters ``[a, x̂]``.
+
+    ``h0`` is the unit-norm starting ``Hn`` (raveled); ``n1``, ``n2`` the ``(N, 2)`` normalised
+    points; ``s1``, ``s2`` the normalisations' scales, which divide the residuals back into
+    pixels. ``Hn = h0 + basis @ a`` with ``a`` in the 8-dimensional tangent space at ``h0``;
+    ``x̂`` are the corrected first-image points. The residuals are ``(n1 - x̂) / s1`` and
+    ``(n2 - pi(Hn x̂)) / s2``; the Jacobian is their exact derivative, a sparse matrix (a point
+    touches only the 8 parameters of ``H`` and its own ``x̂``).
+    """
+    from scipy.sparse import csr_matrix
+
+    basis = _tangent_basis(h0)
+    n = len(n1)
+
+    def unpack(params):
+        h = h0 + basis @ params[:8]
+        return h.reshape(3, 3), params[8:].reshape(n, 2)
+
+    def residuals(params):
+        Hn, xh = unpack(params)
+        proj = to_homogeneous(xh) @ Hn.T
+        proj = proj[:, :2] / proj[:, 2:3]
+        return np.concatenate([((n1 - xh) / s1).ravel(), ((n2 - proj) / s2).ravel()])
+
+    # the pattern: the first image's rows 2i, 2i+1 touch x̂_i alone; the second image's touch
+    # the 8 parameters of H, then x̂_i
+    own = 8 + 2 * np.repeat(np.arange(n), 2)  # x̂_i's first column, for each of point i's two rows
+    rows = np.concatenate([np.arange(2 * n), np.repeat(2 * n + np.arange(2 * n), 10)])
+    cols = np.concatenate([8 + np.arange(2 * n), np.column_stack([np.tile(np.arange(8), (2 * n, 1)), own, own + 1]).ravel()])
+
+    def jacobian(params):
+        Hn, xh = unpack(params)
+        q = to_homogeneous(xh)
+        uvw = q @ Hn.T
+        w = uvw[:, 2:3]
+        proj = uvw[:, :2] / w
+        # d(u/w, v/w)/dh for h = Hn.ravel(): row k of Hn gives q/w to coordinate k, the last row
+        # -proj_k q/w
+        dproj_dh = np.zeros((n, 2, 9))
+        dproj_dh[:, 0, 0:3] = q / w
+        dproj_dh[:, 1, 3:6] = q / w
+        dproj_dh[:, :, 6:9] = -proj[:, :, None] * q[:, None, :] / w[:, :, None]
+        d_a = -(dproj_dh @ basis) / s2  # (n, 2, 8)
+        # d(u/w, v/w)/d(x, y) = (Hn[k, :2] - proj_k Hn[2, :2]) / w
+        d_x = -(Hn[None, :2, :2] - proj[:, :, None] * Hn[None, 2:3, :2]) / (w[:, :, None] * s2)  # (n, 2, 2)
+        values = np.concatenate([np.full(2 * n, -1.0 / s1), np.concatenate([d_a, d_x], 2).ravel()])
+        return csr_matrix((values, (rows, cols)), shape=(4 * n, 8 + 2 * n))
+
+    return residuals, jacobian, unpack
+
+
 def refine_homography_gold_standard(H0: np.ndarray, pts1: np.ndarray, pts2: np.ndarray) -> np.ndarray:
     """Maximum-likelihood ("gold standard") refinement of ``H`` (H&Z Algorithm 4.3).
 
@@ -217,44 +270,22 @@ def refine_homography_gold_standard(H0: np.ndarray, pts1: np.ndarray, pts2: np.n
     Work in Hartley-normalised coordinates for conditioning; residuals are scaled back to pixels
     so that the cost is the geometric error in each image. ``H`` is updated on the 8-dimensional
     tangent space of the unit sphere at the current estimate (no gauge freedom), and the sparse
-    Jacobian structure (each point touches ``H`` and its own ``x̂``) is passed to SciPy's
-    trust-region solver.
+    Jacobian (:func:`gold_standard_problem`: exact, each point touching ``H`` and its own ``x̂``)
+    is passed to SciPy's trust-region solver.
     """
     T1 = normalization_transform(pts1)
     T2 = normalization_transform(pts2)
-    s1, s2 = T1[0, 0], T2[0, 0]
     n1 = apply_homography(T1, pts1)
     n2 = apply_homography(T2, pts2)
     Hn0 = T2 @ H0 @ np.linalg.inv(T1)
     h0 = Hn0.ravel() / np.linalg.norm(Hn0)
-    basis = _tangent_basis(h0)
-    n = len(pts1)
-
-    def unpack(params):
-        h = h0 + basis @ params[:8]
-        return h.reshape(3, 3), params[8:].reshape(n, 2)
-
-    def residuals(params):
-        Hn, xh = unpack(params)
-        proj = to_homogeneous(xh) @ Hn.T
-        proj = proj[:, :2] / proj[:, 2:3]
-        return np.concatenate([((n1 - xh) / s1).ravel(), ((n2 - proj) / s2).ravel()])
+    residuals, jacobian, unpack = gold_standard_problem(h0, n1, n2, T1[0, 0], T2[0, 0])
 
     from scipy.optimize import least_squares  # here: 0.4 s to import, and only a refinement needs it
-    from scipy.sparse import lil_matrix
 
-    sparsity = lil_matrix((4 * n, 8 + 2 * n), dtype=int)
-    idx = np.arange(n)
-    for k in range(2):
-        sparsity[2 * idx + k, 8 + 2 * idx + k] = 1
-        sparsity[2 * n + 2 * idx + k, :8] = 1
-        sparsity[2 * n + 2 * idx + k, 8 + 2 * idx] = 1
-        sparsity[2 * n + 2 * idx + k, 8 + 2 * idx + 1] = 1
     x0 = np.concatenate([np.zeros(8), n1.ravel()])
     # consistent data converge in a handful of iterations; the cap bounds the time spent on data
     # that no homography explains (the fit then keeps its best point so far)
-    sol = least_squares(
-        residuals, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, max_nfev=100
-    )
+    sol = least_squares(residuals, x0, jac=jacobian, method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, max_nfev=100)
     Hn, _ = unpack(sol.x)
     return normalize_homography(np.linalg.inv(T2) @ Hn @ T1)
