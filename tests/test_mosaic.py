@@ -82,18 +82,28 @@ def test_psnr_in_integers_equals_the_floating_point_formula(rng):
         psnr(a.astype(float), b)
 
 
-def test_feather_bands_equal_the_whole_canvas_formula(rng):
-    """Blending a canvas taller than one band of rows gives the whole-canvas weighted mean."""
-    from pipeline.vision.mosaic import _BAND_ROWS, blend, feather_weights
+def test_feather_is_the_distance_weighted_mean(rng):
+    """The feathered canvas is (d1 w1 + d2 w2) / (d1 + d2), each image weighted by its pixels'
+    distance to its own border, rounded to 8 bits (within half a level and single precision's
+    error of the formula in double precision); each image where only it maps, zero where neither."""
+    from pipeline.vision.mosaic import blend, feather_weights
 
-    h, w = 2 * _BAND_ROWS + 37, 90
+    h, w = 300, 90
     w1, w2 = (rng.integers(0, 256, size=(h, w, 3), dtype=np.uint8) for _ in range(2))
     m1, m2 = np.zeros((h, w), bool), np.zeros((h, w), bool)
-    m1[:, :60], m2[40:, 30:] = True, True
+    m1[:250, :60], m2[40:, 30:] = True, True
+    w1[~m1], w2[~m2] = 0, 0
     d1, d2 = (feather_weights(m).astype(np.float64) for m in (m1, m2))
     a = np.divide(d1, d1 + d2, out=np.zeros_like(d1), where=d1 + d2 > 0)[..., None]
-    whole = np.clip(np.rint(a * w1 + (1 - a) * w2), 0, 255).astype(np.uint8)
-    np.testing.assert_array_equal(blend(w1, m1, w2, m2, "feather"), whole)
+    exact = a * w1 + (1 - a) * w2
+    out = blend(w1, m1, w2, m2, "feather")
+    assert out.dtype == np.uint8
+    assert np.abs(out - exact).max() <= 0.5 + 1e-3
+    np.testing.assert_array_equal(out[m1 & ~m2], w1[m1 & ~m2])
+    np.testing.assert_array_equal(out[m2 & ~m1], w2[m2 & ~m1])
+    assert not out[~m1 & ~m2].any()
+    with pytest.raises(TypeError, match="8-bit"):
+        blend(w1.astype(np.float64), m1, w2, m2, "feather")
 
 
 def test_feather_is_a_ramp_across_the_overlap():

@@ -71,10 +71,6 @@ def apply_gain(img: np.ndarray, gain: np.ndarray) -> np.ndarray:
     return np.stack([table[img[..., c], c] for c in range(img.shape[2])], axis=-1)
 
 
-#: canvas rows blended at a time
-_BAND_ROWS = 256
-
-
 def feather_weights(mask: np.ndarray) -> np.ndarray:
     """Distance of each valid pixel to the nearest invalid one or to the canvas edge (the
     feathering weight), float32."""
@@ -96,22 +92,13 @@ def blend(w1: np.ndarray, m1: np.ndarray, w2: np.ndarray, m2: np.ndarray, mode: 
         out[m1] = w1[m1]
         return out
     if mode == "feather":
-        d1, d2 = feather_weights(m1), feather_weights(m2)
-        # where one weight is zero the formula below gives the other image exactly: only the
-        # overlap is computed, band by band (a canvas of two 12-megapixel photographs is
-        # 25-45 MP x 3 channels, and whole-canvas floating-point temporaries would cost gigabytes)
-        out = w2.copy()
-        out = cv2.copyTo(w1, ((d1 > 0) & (d2 == 0)).view(np.uint8), out)
-        for r0 in range(0, out.shape[0], _BAND_ROWS):
-            rows = slice(r0, r0 + _BAND_ROWS)
-            both = (d1[rows] > 0) & (d2[rows] > 0)
-            if not both.any():
-                continue
-            e1 = d1[rows][both].astype(np.float64)
-            a = (e1 / (e1 + d2[rows][both]))[:, None]
-            band = a * w1[rows][both] + (1 - a) * w2[rows][both]
-            out[rows][both] = np.clip(np.rint(band), 0, 255)
-        return out
+        # (d1 w1 + d2 w2) / (d1 + d2) with d each image's distance to its own border: OpenCV's
+        # blendLinear computes it pixel by pixel, in single precision and rounded to 8 bits, so
+        # a canvas of two 12-megapixel photographs (25-45 MP x 3 channels) needs no canvas-sized
+        # floating-point temporaries; it is img1 or img2 where only one maps, zero where neither
+        if w1.dtype != np.uint8 or w2.dtype != np.uint8:
+            raise TypeError(f"feather blending: expected 8-bit images, got {w1.dtype} and {w2.dtype}")
+        return cv2.blendLinear(w1, w2, feather_weights(m1), feather_weights(m2))
     if mode == "multiband":
         # each image owns the pixels nearer its own centre than the other's (a distance-based
         # seam); the Laplacian pyramid spreads the transition over a width that grows with scale
