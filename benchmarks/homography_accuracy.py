@@ -6,7 +6,10 @@ standard) estimate leaves an expected RMS residual per coordinate of
 measurements). This prints, over random well-conditioned trials: that bound; the RMS residual of
 our refined fit (geometric error per coordinate, from the Sampson approximation); and the RMS
 error of each estimate (our DLT, our refined fit, cv2.findHomography) against the true H over a
-pixel grid.
+pixel grid. A second table times the refinement: SciPy's trust-region solver given the exact
+sparse Jacobian (``gold_standard_problem``, what the pipeline runs) beside the same solver
+estimating it by finite differences over its sparsity pattern, on one problem each, with the
+largest difference of the two fits over the pixel grid.
 
 Run from the repository root:  python benchmarks/homography_accuracy.py [--trials 200]
 Goal: refined residual within 2 % of the bound, and H error no worse than OpenCV's.
@@ -23,8 +26,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeline.common.projective import apply_homography  # noqa: E402
-from pipeline.vision.geometry import estimate_homography  # noqa: E402
+from pipeline.common.projective import apply_homography, normalization_transform  # noqa: E402
+from pipeline.vision.geometry import estimate_homography, gold_standard_problem  # noqa: E402
 
 
 def sampson_sq(H: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> np.ndarray:
@@ -64,6 +67,40 @@ def trial(rng, n: int, sigma: float):
     return res, h_err(dlt), h_err(ml), h_err(cvh)
 
 
+def refinement_times(rng, n: int, sigma: float, repeats: int = 7) -> tuple[float, float, float]:
+    """Median seconds of the gold-standard refinement of one noisy ``n``-point problem with
+    the exact Jacobian and with SciPy's finite differences over its pattern, and the largest
+    distance (px, over a pixel grid) between the two fitted homographies."""
+    import time
+
+    from scipy.optimize import least_squares
+
+    src = np.array([[0, 0], [639, 0], [639, 479], [0, 479]], np.float32)
+    H = cv2.getPerspectiveTransform(src, src + rng.uniform(-60, 60, (4, 2)).astype(np.float32))
+    x1 = rng.uniform([0, 0], [640, 480], (n, 2))
+    p1 = x1 + rng.normal(0, sigma, x1.shape)
+    p2 = apply_homography(H, x1) + rng.normal(0, sigma, x1.shape)
+    T1, T2 = normalization_transform(p1), normalization_transform(p2)
+    n1, n2 = apply_homography(T1, p1), apply_homography(T2, p2)
+    Hn0 = T2 @ estimate_homography(p1, p2).H @ np.linalg.inv(T1)
+    residuals, jacobian, unpack = gold_standard_problem(Hn0.ravel() / np.linalg.norm(Hn0), n1, n2, T1[0, 0], T2[0, 0])
+    x0 = np.concatenate([np.zeros(8), n1.ravel()])
+    settings = dict(method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12, max_nfev=100)
+    sides = {"exact": dict(jac=jacobian), "differences": dict(jac="2-point", jac_sparsity=jacobian(x0) != 0)}
+    fits, secs = {}, {}
+    for name, jac in sides.items():
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            sol = least_squares(residuals, x0, **jac, **settings)
+            times.append(time.perf_counter() - t0)
+        Hn, _ = unpack(sol.x)
+        fits[name], secs[name] = np.linalg.inv(T2) @ Hn @ T1, float(np.median(times))
+    grid = np.array([[x, y] for x in range(0, 640, 32) for y in range(0, 480, 32)], float)
+    gap = float(np.max(np.linalg.norm(apply_homography(fits["exact"], grid) - apply_homography(fits["differences"], grid), axis=1)))
+    return secs["exact"], secs["differences"], gap
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=200)
@@ -85,6 +122,12 @@ def main() -> None:
         print(
             f"| {n} | {bound:.4f} | {res:.4f} | {res / bound:.3f} | {h_dlt:.4f} | {h_ml:.4f} | {h_cv:.4f} | {'yes' if ok else 'NO'} |"
         )
+    print()
+    print("| N | refinement, exact Jacobian (ms) | refinement, finite differences (ms) | speed-up | largest fit difference (px) |")
+    print("|---:|---:|---:|---:|---:|")
+    for n in (12, 200, 1500):
+        exact, differences, gap = refinement_times(rng, n, args.sigma)
+        print(f"| {n} | {1e3 * exact:.1f} | {1e3 * differences:.1f} | {differences / exact:.1f} | {gap:.1e} |")
 
 
 if __name__ == "__main__":
