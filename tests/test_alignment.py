@@ -4,6 +4,8 @@ columns are swapped."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -131,3 +133,22 @@ def test_a_bright_floor_at_the_clip_is_not_counted_lost(rng):
     brighter = np.clip(np.round(texture * 0.6 * 1.4), 0, 255).astype(np.uint8)
     assert fit_exposure(np.clip(np.round(texture * 1.4), 0, 255).astype(np.uint8), darker, np.ones((200, 200), bool)).clipped > 0.5
     assert fit_exposure(brighter, darker, np.ones((200, 200), bool)).clipped == 0.0
+
+
+def test_a_blur_beyond_the_setting_is_refused_naming_the_blurred_file():
+    """refuse_blur: the file the match does not blur is the blurred one; the blur and the limit
+    are stated at 640 wide (a 1280-wide view's 2.4 px is 1.2 px there, its 2 px limit 1 px); a
+    blur at the search's end is refused whatever the limit, and no blur or one within passes."""
+    from pipeline.errors import InputFileError
+    from pipeline.vision.alignment import SharpnessMatch, refuse_blur
+
+    names, why = ("a/floor6.jpg", "a/floor7.jpg"), "why it matters"
+    over = SharpnessMatch(blurred="reference", sigma_px=2.4, before=10.0, after=5.0)
+    with pytest.raises(InputFileError, match=r"^a/floor7\.jpg is blurred: a/floor6\.jpg must be blurred by a Gaussian of 1\.20 px "
+                                             r"\(at 640 wide\).*beyond s\.max_blur_px 1: why it matters\. Take a/floor7\.jpg again"):
+        refuse_blur(over, 2.0, 2.0, names=names, key="s.max_blur_px", why=why)
+    view = SharpnessMatch(blurred="view", sigma_px=1.0, before=10.0, after=5.0, at_search_end=True)
+    with pytest.raises(InputFileError, match=r"^a/floor6\.jpg is blurred: a/floor7\.jpg must be blurred by a Gaussian of at least 1\.00 px"):
+        refuse_blur(view, 5.0, 1.0, names=names, key="s.max_blur_px", why=why)
+    refuse_blur(dataclasses.replace(over, sigma_px=2.0), 2.0, 2.0, names=names, key="s.max_blur_px", why=why)
+    refuse_blur(SharpnessMatch(blurred=None, sigma_px=0.0, before=1.0, after=1.0), 0.5, 1.0, names=names, key="k", why=why)

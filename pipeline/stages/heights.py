@@ -237,8 +237,7 @@ def _match_sharpness(img6, img7, pairs, max_blur_px: float, i):
 
     from pipeline.common.camera import REFERENCE_WIDTH_PX, px_scale
     from pipeline.common.projective import local_scale
-    from pipeline.errors import InputFileError
-    from pipeline.vision.alignment import MIN_SHARPNESS_GAIN, fit_sharpness, matched_on_reference
+    from pipeline.vision.alignment import MIN_SHARPNESS_GAIN, fit_sharpness, matched_on_reference, refuse_blur
     from pipeline.vision.geometry import estimate_homography
 
     scale = px_scale(img6.shape[1])
@@ -252,16 +251,11 @@ def _match_sharpness(img6, img7, pairs, max_blur_px: float, i):
     if m.blurred is None or (not m.at_search_end and m.after_round > m.before * (1.0 - MIN_SHARPNESS_GAIN)):
         log.info("sharpness: neither view blurred before the sweep")
         return img6, img7, None
-    sharp, blurred = (i.floor6, i.floor7) if m.blurred == "reference" else (i.floor7, i.floor6)
+    refuse_blur(m, max_blur_px * scale, scale, names=(str(i.floor6), str(i.floor7)), key="heights.max_blur_px",
+                why="the correlation of blurred views cannot resolve a small object's top (floor7 blurred by 4 px put the "
+                    "8-cm tin at 3.4 cm)")  # fmt: skip
+    sharp = i.floor6 if m.blurred == "reference" else i.floor7
     sigma = m.sigma_px / scale
-    if m.sigma_px > max_blur_px * scale or m.at_search_end:
-        least = "at least " if m.at_search_end else ""
-        raise InputFileError(
-            f"{blurred} is blurred: {sharp.name} must be blurred by a Gaussian of {least}{sigma:.2f} px (at 640 wide) to match it "
-            f"on the floor, beyond heights.max_blur_px {max_blur_px:g}: the correlation of blurred views cannot resolve a small "
-            f"object's top (floor7 blurred by 4 px put the 8-cm tin at 3.4 cm). Take {blurred.name} again, in focus and with "
-            "the camera still"
-        )
     if m.blurred == "reference":
         img6 = cv2.GaussianBlur(img6, (0, 0), m.sigma_px)
         applied = m.sigma_px

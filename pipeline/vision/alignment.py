@@ -21,7 +21,7 @@ import numpy as np
 from pipeline.common.camera import pixel_scaling, working_size
 from pipeline.vision.warp import Canvas, shrink_to_width, warp_to_canvas, zero_outside
 
-__all__ = ["ExposureMatch", "SharpnessMatch", "alignment_difference", "blur_kernel", "fit_exposure", "fit_sharpness"]
+__all__ = ["ExposureMatch", "SharpnessMatch", "alignment_difference", "blur_kernel", "fit_exposure", "fit_sharpness", "refuse_blur"]
 
 
 @dataclass(frozen=True)
@@ -215,6 +215,23 @@ class SharpnessMatch:
             text += (f" (applied as {self.sigma_major_px:.2f} px along {self.angle_deg:.0f} degrees from the image's x axis towards +y "
                      f"and {self.sigma_minor_px:.2f} px across, which matches the floors better)")  # fmt: skip
         return text
+
+
+def refuse_blur(match: SharpnessMatch, max_blur_px: float, scale: float, *, names: tuple[str, str], key: str, why: str) -> None:
+    """Refuse a sharpness match whose blur is wider than ``max_blur_px`` (in the match's
+    pixels, ``scale`` times those at 640 wide, in which the message states it), or at least the
+    widest searched: one photograph is too blurred for what the stage measures. ``names`` are
+    the reference's and the view's files, ``key`` the setting, ``why`` what such a blur costs."""
+    if match.blurred is None or (match.sigma_px <= max_blur_px and not match.at_search_end):
+        return
+    from pipeline.errors import InputFileError
+
+    sharp, blurred = names if match.blurred == "reference" else names[::-1]
+    round_blur = dataclasses.replace(match.scaled(1 / scale), sigma_major_px=None).describe()
+    raise InputFileError(
+        f"{blurred} is blurred: {sharp} must be blurred by {round_blur} (at 640 wide) to match it on the floor, beyond "
+        f"{key} {max_blur_px / scale:g}: {why}. Take {blurred} again, in focus and with the camera still"
+    )
 
 
 #: a blur is used only where it lowers the floor's difference by at least this share. Two sharp

@@ -39,7 +39,7 @@ from skimage.morphology import disk, remove_small_objects
 from pipeline.common.camera import REFERENCE_WIDTH_PX, pixel_scaling, px_scale, working_size
 from pipeline.common.projective import apply_homography, rms
 from pipeline.errors import DegenerateGeometryError, InputFileError
-from pipeline.vision.alignment import ExposureMatch, SharpnessMatch, fit_exposure, fit_sharpness
+from pipeline.vision.alignment import ExposureMatch, SharpnessMatch, fit_exposure, fit_sharpness, refuse_blur
 from pipeline.vision.warp import Canvas, resize_to, shrink_to_width, warp_to_canvas, zero_outside
 
 
@@ -473,22 +473,6 @@ def check_exposure(match: ExposureMatch, max_ratio: float, max_clipped: float) -
         )
 
 
-def check_sharpness(match: SharpnessMatch, max_blur_px: float, width: int) -> None:
-    """Refuse a sharpness match that needs a blur wider than ``max_blur_px`` (the working
-    views' pixels; ``width`` is theirs, and the message gives the blur at 640 wide): one
-    photograph is so blurred that matching it would blur a small object's difference away."""
-    if match.blurred is None or (match.sigma_px <= max_blur_px and not match.at_search_end):
-        return
-    sharp, blurred = ("floor6.jpg", "floor7.jpg") if match.blurred == "reference" else ("floor7.jpg", "floor6.jpg")
-    scale = px_scale(width)
-    raise InputFileError(
-        f"{blurred} is blurred: {sharp} must be blurred by {dataclasses.replace(match.scaled(1 / scale), sigma_major_px=None).describe()} (at 640 wide) to "
-        f"match its floor, beyond objects.max_blur_px {max_blur_px / scale:g} (the floor's difference "
-        f"{match.before:.1f} -> {match.after:.1f} levels); a blur that wide takes small objects out of the difference. "
-        f"Take {blurred} again, in focus and with the camera still"
-    )
-
-
 def require_overlap(overlap: np.ndarray, min_fraction: float) -> None:
     frac = float(overlap.mean())
     if frac < min_fraction:
@@ -722,7 +706,7 @@ def detect_objects_at(
     (:func:`fit_exposure`, refused by :func:`check_exposure` beyond ``max_exposure_ratio``
     or ``max_clipped_fraction``). With ``match_sharpness``, the sharper of floor6 and floor7
     warped is blurred to the other's sharpness for the difference (:func:`fit_sharpness`,
-    refused by :func:`check_sharpness` beyond ``max_blur_px``); the colours are the views'
+    refused by :func:`~pipeline.vision.alignment.refuse_blur` beyond ``max_blur_px``); the colours are the views'
     own.
 
     The parameters are those of :func:`tolerant_difference`, :func:`clean_difference`,
@@ -749,7 +733,9 @@ def detect_objects_at(
     sharpness, sharp6, sharp7 = None, img6, warp_7_to_6
     if match_sharpness:
         sharpness = fit_sharpness(img6, warp_7_to_6, overlap, max_sigma_px=1.5 * max_blur_px, cap=threshold)
-        check_sharpness(sharpness, max_blur_px, img6.shape[1])
+        refuse_blur(sharpness, max_blur_px, px_scale(img6.shape[1]), names=("floor6.jpg", "floor7.jpg"), key="objects.max_blur_px",
+                    why=f"the floor's difference {sharpness.before:.1f} -> {sharpness.after:.1f} levels; a blur that wide takes "
+                        "small objects out of the difference")  # fmt: skip
         sharp6, sharp7 = sharpness.apply(img6, warp_7_to_6, overlap)
         diff = zero_outside(cv2.absdiff(sharp7, sharp6), overlap)
     cleaned_input = tolerant_difference(sharp6, sharp7, overlap, align_tolerance_px) if align_tolerance_px else diff
