@@ -17,6 +17,7 @@ from pipeline.arm.pd_control import (
     closed_loop_system,
     damping_for_overshoot,
     design_joint,
+    interconnected_system,
     pd_controller,
     simulate,
     step_measures,
@@ -198,3 +199,49 @@ def test_step_measures_on_a_known_response():
     info = control.step_info(control.tf([wn**2], [1, 2 * zeta * wn, wn**2]), SettlingTimeThreshold=0.02)
     assert m["overshoot_pct"] == pytest.approx(info["Overshoot"], rel=1e-3)
     assert m["settling_time_s"] == pytest.approx(info["SettlingTime"], abs=0.01)
+
+
+@pytest.mark.parametrize("compensation, limit", [(False, None), (True, 0.5)])
+def test_closed_loop_is_the_interconnection_of_its_parts(arm, compensation, limit):
+    """The one-system closed loop against python-control's own interconnection of the arm and
+    the controller, on a move that saturates the current where a limit is set."""
+    ctrl = pd_controller(arm, [80.0, 60.0], [5.0, 4.0], gravity_compensation=compensation, current_limit=limit)
+    kw = dict(duration_s=1.5, dt_s=0.005, speed_limit=1e4)
+    qr = [0.5, 1.2]
+    ours = simulate(closed_loop_system(arm, ctrl), [0.1, -0.2], qr, **kw)
+    library = simulate(interconnected_system(arm, ctrl), [0.1, -0.2], qr, **kw)
+    if limit is not None:  # the limit is reached, so the saturation is exercised
+        assert np.max(np.abs(library.tau)) == pytest.approx(arm.N * arm.kt * limit)
+    for a, b in ((ours.q, library.q), (ours.w, library.w), (ours.tau, library.tau)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(1.0, np.abs(b).max()))
+
+
+@pytest.mark.parametrize(
+    "torque",
+    [
+        lambda t: 750000.0 * np.exp(-5 * t) - 5000.0,  # the longest labels before powers of ten
+        lambda t: -0.00025 * np.exp(-3 * t),  # and before them on the small side
+        lambda t: 12345.0 + 1e-3 * t,  # nearly constant: matplotlib adds an offset text
+        lambda t: 3e7 * np.cos(t),  # powers of ten
+    ],
+)
+def test_the_step_figure_keeps_every_label_inside_its_own_place(torque):
+    """The step-response figure's axes have fixed margins instead of ``tight_layout``: every
+    axes, with its tick labels, axis label and offset text, lies inside the figure and clear of
+    the other axes and of the title, whatever the torques."""
+    from pipeline.arm.plots import step_response_plot
+
+    t = np.arange(0.0, 4.0005, 0.002)
+    xy = np.stack([-12.5 + 22.5 * (1 - np.exp(-5 * t)), 27.5 * (1 - np.exp(-3 * t))], axis=1)
+    q = np.stack([-170.0 + 340.0 * (1 - np.exp(-4 * t)), 90.0 * (1 - np.exp(-2 * t))], axis=1)
+    tau = np.stack([torque(t), -torque(t)], axis=1)
+    title = "target_a_long_target_name: Kp = [1234.57, 78.9], Kd = [12.35, 4.56]"
+    fig = step_response_plot(title, t, xy, (10.0, 27.5), q, (170.0, 90.0), tau, "cm", "kg cm^2 / s^2")
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    boxes = [ax.get_tightbbox(renderer) for ax in fig.axes] + [fig._suptitle.get_window_extent(renderer)]
+    for box in boxes:
+        assert box.x0 >= 0 and box.y0 >= 0 and box.x1 <= fig.bbox.x1 and box.y1 <= fig.bbox.y1, box
+    for i in range(len(boxes)):
+        for j in range(i + 1, len(boxes)):
+            assert not boxes[i].overlaps(boxes[j]), (i, j, boxes[i], boxes[j])

@@ -15,8 +15,9 @@ Gains are placed for a damping ratio from the overshoot spec and a natural frequ
 Optional gravity compensation adds ``G(q) / (N kt)`` to the current; an optional current
 limit saturates it.
 
-The nonlinear closed loop (arm, motors, PD, compensation) is a ``control.nlsys`` pair joined
-with ``control.interconnect`` and simulated with ``control.input_output_response``.
+The nonlinear closed loop (arm, motors, PD, compensation) is a ``control.nlsys`` pair, joined
+into one ``nlsys`` (the system ``control.interconnect`` makes of them, which the tests check) and
+simulated with ``control.input_output_response``.
 """
 
 from __future__ import annotations
@@ -172,10 +173,34 @@ def pd_controller(
 
 
 def closed_loop_system(p: ArmParameters, controller: control.NonlinearIOSystem, *, friction: bool = True):
-    """Arm and controller joined by ``control.interconnect``; input ``r1, r2``."""
+    """The arm under ``controller`` as one ``control.nlsys``: input ``r1, r2``, output the state
+    and the torques ``tau1, tau2``.
+
+    It is the system ``control.interconnect([arm, controller], ...)`` builds (the controller's
+    state inputs on the arm's outputs, its torques on the arm's inputs), written as one update
+    and one output that call the two parts' own functions: the interconnection solves its
+    connections again at every call, which made up more than half of each simulation's time.
+    ``interconnected_system`` builds it the library's way; the tests hold the two equal.
+    """
     arm = arm_system(p, friction=friction)
+    step, torque = arm.updfcn, controller.outfcn
+
+    def update(t, x, r, params):
+        return step(t, x, torque(t, None, np.concatenate([x, r]), params), params)
+
+    def output(t, x, r, params):
+        return np.concatenate([x, torque(t, None, np.concatenate([x, r]), params)])
+
+    return control.nlsys(
+        update, output, inputs=["r1", "r2"], outputs=STATES + ["tau1", "tau2"], states=STATES, name="arm_pd"
+    )
+
+
+def interconnected_system(p: ArmParameters, controller: control.NonlinearIOSystem, *, friction: bool = True):
+    """Arm and controller joined by ``control.interconnect`` (connections by signal name);
+    input ``r1, r2``. The same system as :func:`closed_loop_system`, more slowly."""
     return control.interconnect(
-        [arm, controller],
+        [arm_system(p, friction=friction), controller],
         inputs=["r1", "r2"],
         outputs=STATES + ["tau1", "tau2"],
         name="arm_pd",

@@ -10,7 +10,19 @@ from pipeline.common.figure import to_rgb as _to_rgb
 
 def step_response_figure(title: str, t, xy, xy_ref, q_deg, q_ref_deg, tau, unit: str, torque_unit: str) -> np.ndarray:
     """Actual against desired x and y (the seed's figures 14-17), joint angles and torques."""
+    return _to_rgb(step_response_plot(title, t, xy, xy_ref, q_deg, q_ref_deg, tau, unit, torque_unit))
+
+
+#: where the step-response figure's axes go: fixed, and wide enough for the widest tick labels
+#: matplotlib writes out before it turns to an offset or powers of ten (seven characters, such
+#: as ``-750000`` or ``0.00025``), so the figure needs no ``tight_layout`` (a third of its time)
+STEP_MARGINS = {"left": 0.085, "right": 0.985, "bottom": 0.08, "top": 0.925, "wspace": 0.3, "hspace": 0.1}
+
+
+def step_response_plot(title: str, t, xy, xy_ref, q_deg, q_ref_deg, tau, unit: str, torque_unit: str):
+    """The matplotlib ``Figure`` of :func:`step_response_figure`, not yet drawn."""
     fig = _figure(figsize=(10, 6.5), dpi=100)
+    fig.subplots_adjust(**STEP_MARGINS)
     axes = fig.subplots(2, 2, sharex=True)
     for k, (ax, name) in enumerate(zip(axes[0], ("x", "y"))):
         ax.plot(t, xy[:, k], label=f"actual {name}")
@@ -34,8 +46,7 @@ def step_response_figure(title: str, t, xy, xy_ref, q_deg, q_ref_deg, tau, unit:
     for ax in axes[1]:
         ax.set_xlabel("time (s)")
     fig.suptitle(title)
-    fig.tight_layout()
-    return _to_rgb(fig)
+    return fig
 
 
 def message_figure(title: str, text: str) -> np.ndarray:
