@@ -166,13 +166,18 @@ def log_series(
 
 def log_arm_motion(rec: rr.RecordingStream, entity: str, timeline: str, t: np.ndarray, joints: np.ndarray) -> None:
     """The arm as a line strip (base, elbow, hand) in its plane ``z = 0`` at each time ``t``:
-    ``joints`` is (T, 3, 2), shown in 3-D so that the plane's ``y`` points up."""
-    for ti, strip in zip(t, joints):
-        rec.set_time(timeline, duration=float(ti))
-        pts = np.column_stack([strip, np.zeros(len(strip))])
-        rec.log(
-            entity, rr.LineStrips3D([pts], colors=(255, 160, 0), radii=0.004 * float(np.ptp(joints[..., 0]) + 1e-9))
-        )
+    ``joints`` is (T, 3, 2), shown in 3-D so that the plane's ``y`` points up. The strips are
+    sent as one column (a ``log`` call per time step took most of the recording's time); the
+    colour and the width, the same at every time, once."""
+    joints = np.asarray(joints, dtype=np.float64)
+    strips = np.concatenate([joints, np.zeros(joints.shape[:2] + (1,))], axis=2)
+    radius = 0.004 * float(np.ptp(joints[..., 0]) + 1e-9)
+    rec.log(entity, rr.LineStrips3D.from_fields(colors=(255, 160, 0), radii=radius), static=True)
+    rec.send_columns(
+        entity,
+        indexes=[rr.TimeColumn(timeline, duration=np.asarray(t, dtype=np.float64))],
+        columns=rr.LineStrips3D.columns(strips=list(strips)),
+    )
 
 
 def log_heatmap(rec: rr.RecordingStream, entity: str, values: np.ndarray) -> None:

@@ -177,6 +177,31 @@ def test_large_images_are_recorded_as_jpeg_and_small_ones_as_they_are(tmp_path):
     assert bytes(np.asarray(raw.column("Image:buffer").to_pylist()[0][0], np.uint8)) == small.tobytes()
 
 
+def test_the_arm_motion_is_one_strip_per_time_step_in_its_plane(tmp_path):
+    """A recorded arm motion reads back as the joints given, with z = 0, one strip per time step
+    on its timeline, and its colour and width once, for every time."""
+    import rerun.chunk as rrc
+
+    from pipeline import record
+
+    t = np.array([0.0, 0.02, 0.04, 0.06])
+    joints = np.random.default_rng(1).normal(size=(len(t), 3, 2))
+    with record.recording(tmp_path / "r.rrd", scene="s", stage="control") as rec:
+        record.log_arm_motion(rec, "/control/a/arm", "sim_time", t, joints)
+    chunks = [c.to_record_batch() for c in rrc.RrdReader(tmp_path / "r.rrd").stream() if c.entity_path == "/control/a/arm"]
+    timed = [b for b in chunks if "sim_time" in b.schema.names]
+    static = [b for b in chunks if "sim_time" not in b.schema.names]
+    assert len(timed) == 1 and len(static) == 1
+    times = [d.total_seconds() for d in timed[0].column("sim_time").to_pylist()]
+    np.testing.assert_allclose(times, t, atol=1e-6)
+    strips = np.array(timed[0].column("LineStrips3D:strips").to_pylist())  # (T, 1 strip, 3, 3)
+    assert strips.shape == (len(t), 1, 3, 3)
+    np.testing.assert_allclose(strips[:, 0, :, :2], joints, rtol=1e-6)  # stored in float32
+    np.testing.assert_array_equal(strips[:, 0, :, 2], 0.0)
+    assert static[0].column("LineStrips3D:radii").to_pylist() == [[pytest.approx(0.004 * np.ptp(joints[..., 0]))]]
+    assert len(static[0].column("LineStrips3D:colors").to_pylist()) == 1
+
+
 def test_colour_maps_scale_values_like_the_clipped_formula(rng):
     """The recordings' 8-bit levels are ``clip(255 v / top, 0, 255)`` cast to uint8 (NumPy's
     own formula), in float64 and in float32."""
