@@ -102,7 +102,7 @@ STAGE = Stage(
         "rrd": recording(),
     },
     memory=Memory(500),
-    work=Work(3.5),  # 3.4 s: five simulations and their figures (benchmarks/README.md)
+    work=Work(2.4),  # 2.4 s: five simulations and their figures (benchmarks/README.md)
 )
 
 
