@@ -170,12 +170,17 @@ def log_arm_motion(rec: rr.RecordingStream, entity: str, timeline: str, t: np.nd
     sent as one column (a ``log`` call per time step took most of the recording's time); the
     colour and the width, the same at every time, once."""
     joints = np.asarray(joints, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[1:] != (3, 2) or len(joints) != len(t):
+        raise ValueError(f"an arm motion is (T, 3, 2) joints at T times: got joints {joints.shape}, times {t.shape}")
+    if not len(t):
+        return
     strips = np.concatenate([joints, np.zeros(joints.shape[:2] + (1,))], axis=2)
     radius = 0.004 * float(np.ptp(joints[..., 0]) + 1e-9)
     rec.log(entity, rr.LineStrips3D.from_fields(colors=(255, 160, 0), radii=radius), static=True)
     rec.send_columns(
         entity,
-        indexes=[rr.TimeColumn(timeline, duration=np.asarray(t, dtype=np.float64))],
+        indexes=[rr.TimeColumn(timeline, duration=t)],
         columns=rr.LineStrips3D.columns(strips=list(strips)),
     )
 

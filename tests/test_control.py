@@ -213,30 +213,47 @@ def test_closed_loop_is_the_interconnection_of_its_parts(arm, compensation, limi
     if limit is not None:  # the limit is reached, so the saturation is exercised
         assert np.max(np.abs(library.tau)) == pytest.approx(arm.N * arm.kt * limit)
     for a, b in ((ours.q, library.q), (ours.w, library.w), (ours.tau, library.tau)):
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(1.0, np.abs(b).max()))
+        np.testing.assert_array_equal(a, b)  # the same arithmetic in the same order
+
+
+def test_the_closed_loop_refuses_a_controller_it_cannot_wire(arm):
+    """The one-system loop wires the controller by position, so it checks the controller's
+    signals first (``control.interconnect`` would wire them by name)."""
+    swapped = control.nlsys(
+        None, lambda t, x, u, params: u[:2], inputs=["r1", "r2", "q1", "q2", "w1", "w2"], outputs=["tau1", "tau2"]
+    )
+    with pytest.raises(ValueError, match="inputs q1, q2, w1, w2, r1, r2"):
+        closed_loop_system(arm, swapped)
+    dynamic = control.nlsys(
+        lambda t, x, u, params: -x, lambda t, x, u, params: u[:2], states=1,
+        inputs=["q1", "q2", "w1", "w2", "r1", "r2"], outputs=["tau1", "tau2"],
+    )  # fmt: skip
+    with pytest.raises(ValueError, match="1 states"):
+        closed_loop_system(arm, dynamic)
 
 
 @pytest.mark.parametrize(
-    "torque",
+    "signal",
     [
         lambda t: 750000.0 * np.exp(-5 * t) - 5000.0,  # the longest labels before powers of ten
         lambda t: -0.00025 * np.exp(-3 * t),  # and before them on the small side
+        lambda t: -12.5 + 0.01 * (1 - np.exp(-3 * t)),  # a coordinate that barely moves
+        lambda t: -0.125 + 1e-4 * (1 - np.exp(-3 * t)),  # the same in metres
         lambda t: 12345.0 + 1e-3 * t,  # nearly constant: matplotlib adds an offset text
         lambda t: 3e7 * np.cos(t),  # powers of ten
     ],
 )
-def test_the_step_figure_keeps_every_label_inside_its_own_place(torque):
+def test_the_step_figure_keeps_every_label_inside_its_own_place(signal):
     """The step-response figure's axes have fixed margins instead of ``tight_layout``: every
     axes, with its tick labels, axis label and offset text, lies inside the figure and clear of
-    the other axes and of the title, whatever the torques."""
+    the other axes and of the title, whatever the positions, angles and torques (each panel is
+    given the signal, and its negation)."""
     from pipeline.arm.plots import step_response_plot
 
     t = np.arange(0.0, 4.0005, 0.002)
-    xy = np.stack([-12.5 + 22.5 * (1 - np.exp(-5 * t)), 27.5 * (1 - np.exp(-3 * t))], axis=1)
-    q = np.stack([-170.0 + 340.0 * (1 - np.exp(-4 * t)), 90.0 * (1 - np.exp(-2 * t))], axis=1)
-    tau = np.stack([torque(t), -torque(t)], axis=1)
+    both = np.stack([signal(t), -signal(t)], axis=1)
     title = "target_a_long_target_name: Kp = [1234.57, 78.9], Kd = [12.35, 4.56]"
-    fig = step_response_plot(title, t, xy, (10.0, 27.5), q, (170.0, 90.0), tau, "cm", "kg cm^2 / s^2")
+    fig = step_response_plot(title, t, both, both[-1], both, both[-1], both, "cm", "kg cm^2 / s^2")
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
     boxes = [ax.get_tightbbox(renderer) for ax in fig.axes] + [fig._suptitle.get_window_extent(renderer)]

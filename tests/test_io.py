@@ -200,6 +200,8 @@ def test_the_arm_motion_is_one_strip_per_time_step_in_its_plane(tmp_path):
     np.testing.assert_array_equal(strips[:, 0, :, 2], 0.0)
     assert static[0].column("LineStrips3D:radii").to_pylist() == [[pytest.approx(0.004 * np.ptp(joints[..., 0]))]]
     assert len(static[0].column("LineStrips3D:colors").to_pylist()) == 1
+    with pytest.raises(ValueError, match=r"joints \(4, 3, 2\), times \(3,\)"):
+        record.log_arm_motion(rec, "/control/b/arm", "sim_time", t[:3], joints)
 
 
 def test_colour_maps_scale_values_like_the_clipped_formula(rng):

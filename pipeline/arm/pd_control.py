@@ -182,6 +182,12 @@ def closed_loop_system(p: ArmParameters, controller: control.NonlinearIOSystem, 
     connections again at every call, which made up more than half of each simulation's time.
     ``interconnected_system`` builds it the library's way; the tests hold the two equal.
     """
+    wiring = (controller.nstates, controller.input_labels, controller.output_labels)
+    if wiring != (0, STATES + ["r1", "r2"], ["tau1", "tau2"]):
+        raise ValueError(
+            "closed_loop_system joins a static controller with inputs q1, q2, w1, w2, r1, r2 and outputs "
+            f"tau1, tau2 (such as pd_controller's); got {wiring[0]} states, inputs {wiring[1]}, outputs {wiring[2]}"
+        )
     arm = arm_system(p, friction=friction)
     step, torque = arm.updfcn, controller.outfcn
 

@@ -13,10 +13,11 @@ def step_response_figure(title: str, t, xy, xy_ref, q_deg, q_ref_deg, tau, unit:
     return _to_rgb(step_response_plot(title, t, xy, xy_ref, q_deg, q_ref_deg, tau, unit, torque_unit))
 
 
-#: where the step-response figure's axes go: fixed, and wide enough for the widest tick labels
-#: matplotlib writes out before it turns to an offset or powers of ten (seven characters, such
-#: as ``-750000`` or ``0.00025``), so the figure needs no ``tight_layout`` (a third of its time)
-STEP_MARGINS = {"left": 0.085, "right": 0.985, "bottom": 0.08, "top": 0.925, "wspace": 0.3, "hspace": 0.1}
+#: where the step-response figure's axes go: fixed, and wide enough on every panel for the
+#: widest tick labels matplotlib writes out before it turns to an offset or powers of ten (up to
+#: eight characters: ``-750000``, ``-0.00025``, ``-0.12502``), so the figure needs no
+#: ``tight_layout`` (a third of its time); the tests draw such labels on every panel
+STEP_MARGINS = {"left": 0.105, "right": 0.985, "bottom": 0.08, "top": 0.925, "wspace": 0.3, "hspace": 0.1}
 
 
 def step_response_plot(title: str, t, xy, xy_ref, q_deg, q_ref_deg, tau, unit: str, torque_unit: str):
