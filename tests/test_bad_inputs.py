@@ -47,6 +47,17 @@ def _edit_csv(fn):
     return mutate
 
 
+def _swap_floor_columns(name: str):
+    """Swap the last two columns (the floor coordinates) of every row of a clicked table."""
+
+    def mutate(folder: Path, cfg: dict) -> None:
+        path = folder / "correspondences" / name
+        head, *rows = [r for r in path.read_text().splitlines() if r.strip()]
+        path.write_text("\n".join([head] + [",".join((c := r.split(","))[:2] + [c[3], c[2]]) for r in rows]) + "\n")
+
+    return mutate
+
+
 def _cfg(patch: dict):
     def mutate(folder: Path, cfg: dict) -> None:
         for key, value in patch.items():
@@ -270,6 +281,20 @@ CASES = [
         _edit_csv(lambda lines: [lines[0]] + [",".join(r.split(",")[2:] + r.split(",")[:2]) for r in lines[1:] if r.strip()]),
         [f"{D}/sec2_3.mat"],
         ["floor2_floor3.csv", "the columns look swapped", "x1,y1 must be the points in the first image"],
+        "correspondences",
+    ),
+    (
+        "world X and Y swapped",
+        _swap_floor_columns("floor6_world.csv"),
+        [f"{D}/sec3_3.mat"],
+        ["floor6_world.csv", "coordinates are mirrored", "Are the X and Y columns swapped"],
+        "objects",
+    ),
+    (
+        "tile i and j swapped",
+        _swap_floor_columns("floor2_tiles.csv"),
+        [f"{D}/floor2_to_top.jpg"],
+        ["floor2_tiles.csv", "coordinates are mirrored", "Are the i and j columns swapped"],
         "correspondences",
     ),
     (

@@ -244,11 +244,49 @@ def test_gold_standard_jacobian_is_the_residuals_derivative(rng):
 
 def test_local_scale_is_the_square_root_of_the_jacobians_determinant():
     """A homography's local scale against its Jacobian by central differences (the definition)."""
-    from pipeline.common.projective import apply_homography, local_scale
+    from pipeline.common.projective import apply_homography, local_jacobian, local_scale
 
     H = np.array([[2.0, 0.1, 3.0], [0.05, 1.5, 2.0], [1e-3, 2e-4, 1.0]])
     p, e = np.array([100.0, 50.0]), 1e-4
     f = lambda q: apply_homography(H, np.asarray(q)[None])[0]  # noqa: E731
     J = np.column_stack([(f(p + [e, 0]) - f(p - [e, 0])) / (2 * e), (f(p + [0, e]) - f(p - [0, e])) / (2 * e)])
+    np.testing.assert_allclose(local_jacobian(H, p), J, rtol=1e-7)
     assert local_scale(H, p) == pytest.approx(float(np.sqrt(abs(np.linalg.det(J)))), rel=1e-7)
     assert local_scale(np.diag([2.0, 2.0, 1.0]), (5.0, 7.0)) == pytest.approx(2.0)
+
+
+def _look_at(centre, target, x_dir=None) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's ``R, t`` of a camera at ``centre`` looking at ``target`` (x right, y down)."""
+    z = np.subtract(target, centre) / np.linalg.norm(np.subtract(target, centre))
+    x = np.cross(z, [0.0, 0.0, 1.0]) if x_dir is None else np.asarray(x_dir, float)
+    x /= np.linalg.norm(x)
+    R = np.array([x, np.cross(z, x), z])
+    return R, -R @ np.asarray(centre, float)
+
+
+def test_floor_coordinates_are_refused_where_mirrored(tmp_path):
+    """Floor points projected by OpenCV from a camera above a z-up floor: the coordinates as
+    given, and turned half a turn (both negated), are accepted; swapped, or one negated, they
+    are a mirror image of the floor, and refused."""
+    import cv2
+
+    from pipeline.errors import InputFileError
+    from pipeline.stages._inputs import check_floor_handedness
+
+    floor = np.array([[x, y] for x in (0.0, 0.31, 0.62, 0.93) for y in (0.0, 0.31, 0.62)]) + [0.2, 1.0]
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    cameras = [
+        _look_at([0.6, -0.5, 1.2], [0.6, 1.5, 0.0]),  # ahead and down
+        _look_at([2.5, 0.2, 0.6], [0.6, 1.3, 0.0]),  # low, from the side, diagonally
+        _look_at([0.65, 1.3, 1.5], [0.65, 1.3, 0.0], x_dir=[np.cos(1.3), np.sin(1.3), 0.0]),  # straight down, turned
+    ]
+    floor3 = np.column_stack([floor, np.zeros(len(floor))])
+    path = tmp_path / "floor6_world.csv"
+    for R, t in cameras:
+        assert np.all((R @ floor3.T + t[:, None])[2] > 0)  # every point in front of the camera
+        xy = cv2.projectPoints(floor3, cv2.Rodrigues(R)[0], t, K, None)[0][:, 0]
+        check_floor_handedness(path, xy, floor, ("X", "Y"))
+        check_floor_handedness(path, xy, -floor, ("X", "Y"))
+        for mirrored in (floor[:, ::-1], floor * [-1.0, 1.0], floor * [1.0, -1.0]):
+            with pytest.raises(InputFileError, match=r"floor6_world.csv: the X, Y coordinates are mirrored"):
+                check_floor_handedness(path, xy, mirrored, ("X", "Y"))

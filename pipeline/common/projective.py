@@ -68,12 +68,16 @@ def apply_homography(H: np.ndarray, pts) -> np.ndarray:
     return out
 
 
+def local_jacobian(H: np.ndarray, point) -> np.ndarray:
+    """The 2 x 2 Jacobian of the homography ``H`` at ``point`` ``(x, y)``: ``d(H x) / dx``."""
+    p = H @ np.array([point[0], point[1], 1.0])
+    return (H[:2, :2] * p[2] - np.outer(p[:2], H[2, :2])) / p[2] ** 2
+
+
 def local_scale(H: np.ndarray, point) -> float:
     """How many times a short length at ``point`` ``(x, y)`` grows under the homography ``H``:
     the square root of the determinant of its Jacobian there."""
-    p = H @ np.array([point[0], point[1], 1.0])
-    J = (H[:2, :2] * p[2] - np.outer(p[:2], H[2, :2])) / p[2] ** 2
-    return float(np.sqrt(abs(np.linalg.det(J))))
+    return float(np.sqrt(abs(np.linalg.det(local_jacobian(H, point)))))
 
 
 def normalize_homography(H: np.ndarray) -> np.ndarray:

@@ -81,7 +81,37 @@ def load_image_to_plane(path: Path, columns: tuple[str, ...], shape, cfg, plane:
         outside_tolerance_px=cfg.outside_tolerance_px,
     )
     check_point_set(table[:, 2:], source=str(path), what=plane, collinearity_tol=cfg.collinearity_tol)
+    check_floor_handedness(path, table[:, :2], table[:, 2:], columns[-2:])
     return table[:, :2].copy(), table[:, 2:].copy()
+
+
+def check_floor_handedness(path: Path, xy: np.ndarray, floor: np.ndarray, columns: tuple[str, ...]) -> None:
+    """Refuse floor coordinates that are mirrored as the camera sees them.
+
+    The world has ``z`` up (README, Conventions), so the floor is seen from above: there ``+Y``
+    is ``+X`` turned a quarter turn counter-clockwise. A camera looking down on it sees that
+    turn clockwise in the image, whose ``y`` runs down: the homography from the image to the
+    floor reverses orientation, and its Jacobian's determinant is negative at every image point
+    of the floor. Swapping the two floor columns, or negating one, mirrors the floor, and the
+    determinant comes out positive everywhere. Everything fitted from such a frame would come
+    out mirrored too: the top view, the world map, and the heights above a floor whose ``z``
+    points down.
+    """
+    from pipeline.common.projective import local_jacobian, normalized_dlt
+    from pipeline.errors import InputFileError
+
+    if len(xy) < 4:
+        return  # the fit refuses it, with its own message
+    H, _ = normalized_dlt(xy, floor)
+    dets = np.array([np.linalg.det(local_jacobian(H, p)) for p in xy])
+    if np.all(dets > 0):
+        a, b = columns
+        raise InputFileError(
+            f"{path}: the {a}, {b} coordinates are mirrored as the image shows the floor: seen from above, +{b} must be "
+            f"+{a} turned a quarter turn counter-clockwise (the world has z up, README: Conventions), which a camera "
+            f"looking down shows as clockwise; in this image it is counter-clockwise. Are the {a} and {b} columns swapped, "
+            f"or one of them negated? Swap them (or negate one) and run again"
+        )
 
 
 def load_tile_corners(path: Path, shape, cfg) -> tuple[np.ndarray, np.ndarray]:
