@@ -198,8 +198,9 @@ def _reference_calibration(files):
 def test_opencv_sample_photographs_through_the_pipeline(tmp_path):
     """A user's folder of real photographs: kind calibration, a glob, the board in config, with
     the detector and window the direct calibration of the data's README uses (quad detector,
-    cornerSubPix winSize 11). The result agrees with that direct cv2.calibrateCamera on the same
-    images within 0.5 %."""
+    cornerSubPix winSize 11), and, as it does, every view kept: left02.jpg's misplaced corners
+    (6 times the median view's RMS) would be refused at the default outlier_rms_factor of 3.
+    The result agrees with that direct cv2.calibrateCamera on the same images within 0.5 %."""
     from tests.conftest import shared_data, snakemake, write_config
 
     folder = shared_data("opencv_chessboard")
@@ -217,6 +218,7 @@ def test_opencv_sample_photographs_through_the_pipeline(tmp_path):
                 "detector": "classic",
                 "winx": 11,
                 "winy": 11,
+                "outlier_rms_factor": 10.0,
             },
         },
     )
@@ -449,6 +451,37 @@ def test_opencv_samples_with_inner_corners_for_squares_are_refused_with_the_hint
     assert wrong >= 1  # the detections the grid check turns away
     assert msg.startswith(f"0 usable view(s) of {len(files)}"), msg
     assert msg.endswith("these count squares, not inner corners: did you mean 10 x 7?"), msg
+
+
+def test_an_outlier_view_is_refused_when_not_dropped():
+    """The same samples and detector without drop_outlier_views: the calibration is refused,
+    naming each view whose RMS in a direct cv2.calibrateCameraExtended exceeds 3 x the median
+    (and the floor of a sharp board's 0.5 px) and telling the way out."""
+    from pipeline.stages.calibration import OUTLIER_FLOOR_PX, intrinsics
+    from pipeline.vision.calibration import CalibrationError
+    from tests.conftest import shared_data
+
+    files = sorted(shared_data("opencv_chessboard").glob("left*.jpg"))
+    obj = board_points((9, 6), 1.0).astype(np.float32)
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
+    imgs = []
+    for f in files:
+        g = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
+        ok, c = cv2.findChessboardCorners(g, (9, 6))
+        assert ok, f
+        imgs.append(cv2.cornerSubPix(g, c, (11, 11), (-1, -1), crit))
+    *_, per_view = cv2.calibrateCameraExtended([obj] * len(imgs), imgs, (640, 480), None, None)
+    per_view = per_view.ravel()
+    out = [f.name for f, e in zip(files, per_view) if e > 3.0 * np.median(per_view) and e > OUTLIER_FLOOR_PX]
+    assert out  # else this test shows nothing
+    with pytest.raises(CalibrationError) as err:
+        intrinsics(files, _sample_config(detector="classic", winx=11, winy=11))
+    msg = str(err.value)
+    named = sorted(f.name for f in files if f"{f} (" in msg)
+    assert named == sorted(out), msg
+    assert "calibration.outlier_rms_factor = 3" in msg and "calibration.drop_outlier_views: true" in msg
+    # the sector detector finds the same boards to within 1.5 times the median: nothing refused
+    assert intrinsics(files, _sample_config()).cal.rms_px < 0.5
 
 
 def test_drop_outlier_views_refits_without_the_views_above_the_factor():

@@ -799,7 +799,8 @@ def test_per_scene_settings_in_one_config(built, tmp_path):
     for k in range(1, 9):
         shutil.copy2(scene / f"check{k}.jpg", checks / f"view_{k}.jpg")
     opencv_board = {"images_glob": "left*.jpg", "squares_x": 10, "squares_y": 7, "square_mm": 1.0,
-                    "corner_order": "opencv", "detector": "classic", "winx": 11, "winy": 11}  # fmt: skip
+                    "corner_order": "opencv", "detector": "classic", "winx": 11, "winy": 11,
+                    "outlier_rms_factor": 10.0}  # every view, as the data's README: left02.jpg is 6 x the median  # fmt: skip
     data = {
         "scenes": {
             **pano,

@@ -84,7 +84,7 @@ class CalibrationConfig(Section):
     focal_range_widths: tuple[float, float] = (0.2, 25.0)
     #: re-fit once without the views whose RMS exceeds ``outlier_rms_factor`` times the median
     #: view RMS (named in the log and the metrics); off by default, since the seed calibrates
-    #: from every view
+    #: from every view: then such a view (above 0.5 px at 640 wide too) is refused, named
     drop_outlier_views: bool = False
     #: three times the median: views whose corners are found well stay within 1.5 times (OpenCV's
     #: samples with the sector detector: 1.3 times at most), while the quad detector's misplaced
@@ -259,6 +259,8 @@ def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the sce
     n_found, dropped = len(views), {}
     if cfg.drop_outlier_views:
         views, cal, dropped = _drop_outliers(obj, views, size, cal, cfg)
+    else:
+        _refuse_outliers(views, cal, cfg, px_scale(size[0]))
     limits = FitLimits(cfg.max_rms_px, cfg.max_view_rms_px, cfg.focal_range_widths, px_scale=px_scale(size[0]))
     problems = fit_problems(cal, size, limits, [v[0].name for v in views])
     if problems:
@@ -288,6 +290,35 @@ def _board_hint(files: list[Path], cfg: CalibrationConfig, n_found: int) -> str:
     counts = count_boards((io.read_image(f, color=False) for f in files), sizes, cfg.detector, max_width_px=cfg.max_width_px)
     hint = board_size_hint(given, n_found, counts, len(files))
     return f"; {hint}" if hint else ""
+
+
+#: a view is an outlier only above this RMS too (px at 640 wide): the top of what the corners
+#: of a sharp, flat board give (``max_rms_px``'s note), so that views all found to a few
+#: hundredths of a pixel are not refused for differing by a few times
+OUTLIER_FLOOR_PX = 0.5
+
+
+def _refuse_outliers(views: list, cal, cfg: CalibrationConfig, scale: float) -> None:
+    """Refuse a fit in which a view's RMS exceeds ``outlier_rms_factor`` times the median view's
+    (and :data:`OUTLIER_FLOOR_PX`): one blurred, shaken or mis-detected view pulls every
+    parameter, while the absolute limits still pass it (``calibration.drop_outlier_views``
+    re-fits without such views instead)."""
+    import numpy as np
+
+    from pipeline.vision.calibration import CalibrationError, outlier_views
+
+    rms = cal.per_view_rms_px
+    median = float(np.median(rms))
+    out = [k for k in outlier_views(rms, cfg.outlier_rms_factor) if rms[k] > OUTLIER_FLOOR_PX * scale]
+    if out:
+        listed = ", ".join(f"{views[k][0]} ({rms[k]:.2f} px, {rms[k] / median:.1f} times)" for k in out)
+        raise CalibrationError(
+            f"{listed}: the RMS reprojection error is more than calibration.outlier_rms_factor = "
+            f"{cfg.outlier_rms_factor:g} times the median view's {median:.3f} px (and above {OUTLIER_FLOOR_PX * scale:.2f} px, "
+            "what a sharp, flat board reaches): a blurred or shaken photograph, a bent board or misplaced corners, which "
+            "pull the whole calibration. Take the view again or leave it out, or set calibration.drop_outlier_views: true "
+            "to calibrate without such views"
+        )
 
 
 def _drop_outliers(obj, views: list, size, cal, cfg: CalibrationConfig):
