@@ -203,6 +203,14 @@ CASES = [
         None,
     ),
     (
+        "a photograph saved as PNG, with the name to give it",
+        lambda folder, cfg: io.write_image(folder / "floor6.png", io.read_image(folder / "floor6.jpg"))
+        or (folder / "floor6.jpg").unlink(),
+        [f"{D}/sec2_3.mat"],
+        ["1 file(s) missing from", "floor6.jpg (there is floor6.png: rename it floor6.jpg; an image is read by what it holds"],
+        None,
+    ),
+    (
         "clicks missing, with the setting that replaces them",
         _file("correspondences/floor2_floor3.csv", Path.unlink),
         [f"{D}/sec2_3.mat"],

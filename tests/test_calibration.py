@@ -767,3 +767,24 @@ def test_red_marker_test_is_exact_in_saturating_uint8():
     img[30:40, 40:50] = (200, 100, 0)  # r = 2 g: not red
     img[40:50, 10:20] = (250, 130, 0)  # 2 g = 260 > r: not red (a wrapping uint8 sum gives 4)
     np.testing.assert_allclose(red_marker(img), [[14.5, 14.5]])
+
+
+def test_the_views_glob_matches_letters_in_either_case(tmp_path):
+    """``images_glob`` finds a camera's upper-case ``.JPG`` too: the pattern made any-case
+    matches a name exactly where the lower-cased pattern matches the lower-cased name (fnmatch's
+    own rule), and Path.glob with it finds those files and no others."""
+    import fnmatch
+
+    from pipeline.stages.calibration import any_case
+
+    names = ["check1.jpg", "check2.JPG", "Check3.Jpg", "check4.png", "checkx.jpg", "IMG_0001.JPG", "notes.txt", "a[b.jpg"]
+    for pattern in ("check[0-9]*.jpg", "*.jpg", "*.JPG", "IMG_*.jpg", "[!c]*", "[a-d]*", "[!A-C]*", "check?.jp*", "a[b.jpg"):
+        for name in names:
+            assert fnmatch.fnmatchcase(name, any_case(pattern)) == fnmatch.fnmatchcase(name.lower(), pattern.lower()), (
+                pattern,
+                name,
+            )
+    for name in names:
+        (tmp_path / name).write_text("x")
+    found = sorted(p.name for p in tmp_path.glob(any_case("check[0-9]*.jpg")))
+    assert found == ["Check3.Jpg", "check1.jpg", "check2.JPG"]

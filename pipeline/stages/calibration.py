@@ -41,7 +41,8 @@ MIN_SQUARES = 4
 class CalibrationConfig(Section):
     """Checkerboard calibration, extrinsics and projection (seed 000 §4)."""
 
-    #: the calibration photographs in the scene folder (the seed's check1..check8)
+    #: the calibration photographs in the scene folder (the seed's check1..check8); letters
+    #: match either case, so that a camera's .JPG is one too
     images_glob: str = "check[0-9]*.jpg"
     #: squares of the printed board (the seed's 5 x 7 squares of 30 mm); OpenCV's detectors need
     #: at least 3 inner corners, 4 squares, on each side
@@ -139,8 +140,56 @@ def _views(ctx) -> list[str]:
         return list(layout.CHECKS)
     pattern = ctx.section("calibration").images_glob
     base = Path(ctx.scene_dir)
-    found = sorted(str(p.relative_to(base)) for p in base.glob(pattern))
+    found = sorted(str(p.relative_to(base)) for p in base.glob(any_case(pattern)) if p.is_file())
     return found or [pattern]
+
+
+def _other_case(c: str) -> str:
+    """``c`` in the other case, or ``""`` where it has none of one character."""
+    o = c.lower() if c.isupper() else c.upper()
+    return o if len(o) == 1 and o != c else ""
+
+
+def _any_case_set(body: str) -> str:
+    """The characters of a ``[...]`` set (without its brackets and ``!``) with each letter and
+    each range of letters in the other case too (``a-z`` -> ``a-zA-Z``)."""
+    out, k = [], 0
+    while k < len(body):
+        if k + 2 < len(body) and body[k + 1] == "-":
+            a, b = body[k], body[k + 2]
+            out.append(f"{a}-{b}")
+            if _other_case(a) and _other_case(b) and a.isupper() == b.isupper():
+                out.append(f"{_other_case(a)}-{_other_case(b)}")
+            k += 3
+        else:
+            out.append(body[k] + _other_case(body[k]))
+            k += 1
+    return "".join(out)
+
+
+def any_case(pattern: str) -> str:
+    """``pattern`` with each letter matching either case (``*.jpg`` -> ``*.[jJ][pP][gG]``,
+    ``[!c]`` -> ``[!cC]``), so that a camera's ``IMG_0001.JPG`` is not left out of ``*.jpg``
+    (Python 3.11's ``Path.glob`` has no ``case_sensitive``)."""
+    out, k = [], 0
+    while k < len(pattern):
+        c = pattern[k]
+        if c == "[":
+            end = k + 1 + (pattern[k + 1 : k + 2] == "!")
+            end = pattern.find("]", end + 1)  # a ']' first in the set is one of its characters
+            if end > 0:
+                neg = pattern[k + 1 : k + 2] == "!"
+                out.append("[" + "!" * neg + _any_case_set(pattern[k + 1 + neg : end]) + "]")
+                k = end + 1
+                continue
+        if c == "[":
+            out.append("[[]")  # a '[' that opens no set is itself
+        elif _other_case(c):
+            out.append(f"[{c}{_other_case(c)}]")
+        else:
+            out.append(c)
+        k += 1
+    return "".join(out)
 
 
 def _floore(ctx) -> bool:

@@ -46,6 +46,13 @@ def _missing_hint(path: Path, folder: Path, instead: str | None = None) -> str:
     same_case = [n for n in there if n.lower() == path.name.lower()]
     if same_case:
         return f"{name} (there is {same_case[0]}: file names are case-sensitive)"
+    if path.suffix.lower() in _IMAGE_SUFFIXES:
+        other = [n for n in there if Path(n).stem == path.stem and Path(n).suffix.lower() in _IMAGE_SUFFIXES]
+        if other:
+            return (
+                f"{name} (there is {other[0]}: rename it {path.name}; an image is read by what it holds, "
+                "whatever its name ends with)"
+            )
     if instead:
         return f"{name} (or set {instead})"
     close = difflib.get_close_matches(path.name, there, n=1, cutoff=0.8)
