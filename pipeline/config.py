@@ -18,6 +18,7 @@ to the field.
 
 from __future__ import annotations
 
+import difflib
 import json
 import re
 import reprlib
@@ -226,6 +227,13 @@ def _echo(value, limit: int = 160) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def _missing_source(entry: dict) -> str:
+    """What a scene entry without a ``source`` key lacks, with the key it may have misspelt."""
+    close = difflib.get_close_matches("source", [str(k) for k in entry], n=1, cutoff=0.6)
+    hint = f"; is {close[0]!r} a misspelling of it?" if close else ""
+    return f"no 'source' key: every scene needs source: synthetic or source: folder{hint}"
+
+
 def _format_errors(err: ValidationError, source: str) -> str:
     lines = [f"{source}: {err.error_count()} invalid value(s):"]
     for e in err.errors():
@@ -237,6 +245,14 @@ def _format_errors(err: ValidationError, source: str) -> str:
         if e["type"] == "extra_forbidden":
             msg = "unknown key (check its spelling; see config.yaml for the allowed keys)"
         got = e.get("input")
+        if e["type"] == "union_tag_not_found" and isinstance(got, dict):  # a scene without its source
+            msg = _missing_source(got)
+        elif e["type"] == "union_tag_invalid" and isinstance(got, dict):
+            tags = ("synthetic", "folder")
+            close = difflib.get_close_matches(str(got.get("source")), tags, n=1, cutoff=0.6)
+            loc += ".source"
+            msg = f"{got.get('source')!r} is neither synthetic nor folder" + (f"; did you mean {close[0]}?" if close else "")
+            got = got.get("source")
         shown = "" if e["type"] in ("missing", "extra_forbidden") else f" (got {_echo(got)})"
         lines.append(f"  {loc or '<top level>'}: {msg}{shown}")
     return "\n".join(lines)

@@ -40,7 +40,11 @@ def test_shipped_config_validates():
         ({"warps": {"h1": [[1, 0, 0], [0, 1, 0]]}}, "warps.h1", ""),
         ({"warps": {"h2": [[1, 0, 0], [0, 1, 0], [0, 0, 0]]}}, "warps.h2", "singular"),
         ({"scenes": {"s": {"source": "synthetic", "seed": -1}}}, "scenes.s.seed", "greater than or equal to 0"),
-        ({"scenes": {"s": {"source": "tape"}}}, "scenes.s", "tag"),
+        ({"scenes": {"s": {"source": "tape"}}}, "scenes.s.source", "'tape' is neither synthetic nor folder"),
+        ({"scenes": {"s": {"source": "folde"}}}, "scenes.s.source", "did you mean folder?"),
+        ({"scenes": {"s": {"sorce": "folder", "path": "."}}}, "scenes.s", "no 'source' key: every scene needs source"),
+        ({"scenes": {"s": {"sorce": "folder", "path": "."}}}, "scenes.s", "is 'sorce' a misspelling of it?"),
+        ({"scenes": {"s": {"path": "."}}}, "scenes.s", "no 'source' key"),
         ({"scenes": {}}, "scenes", "at least 1"),
         ({"scenes": {"bad name": {"source": "synthetic"}}}, "scenes", "scene name"),
         # the sheet's axes in the photograph: a direction, and two that are not one line
