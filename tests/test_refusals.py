@@ -278,7 +278,11 @@ def test_missing_files_get_a_hint(tmp_path):
     (tmp_path / "floor1.JPG").write_bytes(b"x")
     (tmp_path / "floor6.jpeg").write_bytes(b"x")
     assert _missing_hint(tmp_path / "floor1.jpg", tmp_path) == "floor1.jpg (there is floor1.JPG: file names are case-sensitive)"
-    assert _missing_hint(tmp_path / "floor6.jpg", tmp_path) == "floor6.jpg (did you mean floor6.jpeg?)"
+    assert _missing_hint(tmp_path / "floor6.jpg", tmp_path) == (
+        "floor6.jpg (there is floor6.jpeg: rename it floor6.jpg; an image is read by what it holds, whatever its name ends with)"
+    )
+    (tmp_path / "floor2_floor3.cvs").write_bytes(b"x")
+    assert _missing_hint(tmp_path / "floor2_floor3.csv", tmp_path) == "floor2_floor3.csv (did you mean floor2_floor3.cvs?)"
     assert _missing_hint(tmp_path / "check[0-9]*.jpg", tmp_path) == "check[0-9]*.jpg (no file matches this pattern)"
 
 

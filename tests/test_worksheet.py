@@ -57,6 +57,32 @@ def test_wrong_orientation_is_caught_by_the_residual_check():
         fit_sheet_homography(flipped, CM, max_residual_cm=0.6)
 
 
+@pytest.mark.parametrize(
+    "turn, x_dir, y_dir",
+    [
+        (lambda x, y: (719 - y, x), [0, 1], [1, 0]),  # the webcam's photograph turned a quarter turn clockwise
+        (lambda x, y: (1279 - x, 719 - y), [-1, 0], [0, 1]),  # half a turn
+        (lambda x, y: (1279 - x, y), [-1, 0], [0, -1]),  # mirrored left-right
+    ],
+)
+def test_a_turned_photograph_is_refused_with_the_orientation_that_fits(turn, x_dir, y_dir):
+    """The seed's nine circle centres (its printed pixels, x right and y up on the sheet) in a
+    photograph turned or mirrored: with the seed's orientation the fit is refused, and the
+    message names the orientation the turn itself gives (where the sheet's axes went), with
+    which the same call fits."""
+    from pipeline.vision.worksheet import Shape, fit_reference_circles
+
+    px = np.array([turn(x, y) for x, y in apply_homography(compute_homography(CM, PX), CM)], float)
+    shapes = [Shape("blue", "circle", tuple(p), 300, 0.9) for p in px]
+    kw = dict(max_residual_cm=0.6, source="sheet.jpg")
+    with pytest.raises(DegenerateGeometryError) as err:
+        fit_reference_circles(shapes, CM, x_dir_px=(1.0, 0.0), y_dir_px=(0.0, -1.0), **kw)
+    assert str(err.value).startswith("sheet.jpg: reference circle")
+    assert f"The circles do fit with worksheet.x_dir_px: {x_dir}, worksheet.y_dir_px: {y_dir} (" in str(err.value)
+    ordered, est = fit_reference_circles(shapes, CM, x_dir_px=x_dir, y_dir_px=y_dir, **kw)
+    assert np.max(est.residuals_px) < 0.6
+
+
 @pytest.fixture(scope="module")
 def sheet():
     return build_worksheet(seed=1, sensor=SensorModel(noise_sigma=2.0, supersample=2, vignetting=0.15))

@@ -254,4 +254,32 @@ def fit_reference_circles(
             f"{source}: found {len(blue)} blue circles; expected exactly {len(refs_cm)} reference circles{hint}"
         )
     ordered = order_reference_circles(blue, refs_cm, x_dir_px=x_dir_px, y_dir_px=y_dir_px)
-    return ordered, fit_sheet_homography(ordered, refs_cm, max_residual_cm=max_residual_cm)
+    try:
+        return ordered, fit_sheet_homography(ordered, refs_cm, max_residual_cm=max_residual_cm)
+    except DegenerateGeometryError as err:
+        fits = _fitting_orientations(blue, refs_cm, max_residual_cm)
+        if not fits:
+            raise
+        named = " or ".join(f"worksheet.x_dir_px: {list(x)}, worksheet.y_dir_px: {list(y)}" for x, y in fits)
+        raise DegenerateGeometryError(
+            f"{source}: {err}. The circles do fit with {named} (the photograph turned or mirrored from the "
+            "orientation given): set that, if it is how the photograph was taken"
+        ) from None
+
+
+#: the orientations a photograph of the sheet is tried in when the one given does not fit: the
+#: sheet's +x and +y along the image's axes, turned by quarter turns and mirrored
+_AXES = ((1, 0), (0, 1), (-1, 0), (0, -1))
+ORIENTATIONS = [(x, y) for x in _AXES for y in _AXES if x[0] * y[0] + x[1] * y[1] == 0]
+
+
+def _fitting_orientations(blue: np.ndarray, refs_cm: np.ndarray, max_residual_cm: float) -> list:
+    """The :data:`ORIENTATIONS` in which the circles order and fit within ``max_residual_cm``."""
+    fits = []
+    for x, y in ORIENTATIONS:
+        try:
+            fit_sheet_homography(order_reference_circles(blue, refs_cm, x_dir_px=x, y_dir_px=y), refs_cm, max_residual_cm=max_residual_cm)
+        except (DegenerateGeometryError, ValueError):
+            continue
+        fits.append((x, y))
+    return fits
