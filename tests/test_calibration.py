@@ -453,15 +453,10 @@ def test_opencv_samples_with_inner_corners_for_squares_are_refused_with_the_hint
     assert msg.endswith("these count squares, not inner corners: did you mean 10 x 7?"), msg
 
 
-def test_an_outlier_view_is_refused_when_not_dropped():
-    """The same samples and detector without drop_outlier_views: the calibration is refused,
-    naming each view whose RMS in a direct cv2.calibrateCameraExtended exceeds 3 x the median
-    (and the floor of a sharp board's 0.5 px) and telling the way out."""
-    from pipeline.stages.calibration import OUTLIER_FLOOR_PX, intrinsics
-    from pipeline.vision.calibration import CalibrationError
-    from tests.conftest import shared_data
-
-    files = sorted(shared_data("opencv_chessboard").glob("left*.jpg"))
+def _quad_views(files):
+    """OpenCV's own calibration of its samples with the quad detector and an 11 x 11
+    cornerSubPix window: the board points, each view's corners and each view's RMS
+    (cv2.calibrateCameraExtended)."""
     obj = board_points((9, 6), 1.0).astype(np.float32)
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
     imgs = []
@@ -471,7 +466,19 @@ def test_an_outlier_view_is_refused_when_not_dropped():
         assert ok, f
         imgs.append(cv2.cornerSubPix(g, c, (11, 11), (-1, -1), crit))
     *_, per_view = cv2.calibrateCameraExtended([obj] * len(imgs), imgs, (640, 480), None, None)
-    per_view = per_view.ravel()
+    return obj, imgs, per_view.ravel()
+
+
+def test_an_outlier_view_is_refused_when_not_dropped():
+    """The same samples and detector without drop_outlier_views: the calibration is refused,
+    naming each view whose RMS in a direct cv2.calibrateCameraExtended exceeds 3 x the median
+    (and the floor of a sharp board's 0.5 px) and telling the way out."""
+    from pipeline.stages.calibration import OUTLIER_FLOOR_PX, intrinsics
+    from pipeline.vision.calibration import CalibrationError
+    from tests.conftest import shared_data
+
+    files = sorted(shared_data("opencv_chessboard").glob("left*.jpg"))
+    *_, per_view = _quad_views(files)
     out = [f.name for f, e in zip(files, per_view) if e > 3.0 * np.median(per_view) and e > OUTLIER_FLOOR_PX]
     assert out  # else this test shows nothing
     with pytest.raises(CalibrationError) as err:
@@ -493,16 +500,7 @@ def test_drop_outlier_views_refits_without_the_views_above_the_factor():
 
     files = sorted(shared_data("opencv_chessboard").glob("left*.jpg"))
     cfg = _sample_config(detector="classic", winx=11, winy=11, drop_outlier_views=True)
-    obj = board_points((9, 6), 1.0).astype(np.float32)
-    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
-    imgs = []
-    for f in files:
-        g = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
-        ok, c = cv2.findChessboardCorners(g, (9, 6))
-        assert ok, f
-        imgs.append(cv2.cornerSubPix(g, c, (11, 11), (-1, -1), crit))
-    *_, per_view = cv2.calibrateCameraExtended([obj] * len(imgs), imgs, (640, 480), None, None)
-    per_view = per_view.ravel()
+    obj, imgs, per_view = _quad_views(files)
     out = per_view > 3.0 * np.median(per_view)
     assert out.any()  # else this test shows nothing
     fit = intrinsics(files, cfg)
