@@ -110,7 +110,8 @@ def check_floor_handedness(path: Path, xy: np.ndarray, floor: np.ndarray, column
             f"{path}: the {a}, {b} coordinates are mirrored as the image shows the floor: seen from above, +{b} must be "
             f"+{a} turned a quarter turn counter-clockwise (the world has z up, README: Conventions), which a camera "
             f"looking down shows as clockwise; in this image it is counter-clockwise. Are the {a} and {b} columns swapped, "
-            f"or one of them negated? Swap them (or negate one) and run again"
+            f"or one of them negated? Swap them (or negate one) and run again. (A photograph that is itself mirrored, as "
+            "a front camera's can be, is refused too: no camera takes one; turn it back)"
         )
 
 
