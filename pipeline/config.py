@@ -248,11 +248,10 @@ def _format_errors(err: ValidationError, source: str) -> str:
         if e["type"] == "union_tag_not_found" and isinstance(got, dict):  # a scene without its source
             msg = _missing_source(got)
         elif e["type"] == "union_tag_invalid" and isinstance(got, dict):
-            tags = ("synthetic", "folder")
-            close = difflib.get_close_matches(str(got.get("source")), tags, n=1, cutoff=0.6)
-            loc += ".source"
-            msg = f"{got.get('source')!r} is neither synthetic nor folder" + (f"; did you mean {close[0]}?" if close else "")
-            got = got.get("source")
+            got, loc = got.get("source"), loc + ".source"
+            close = difflib.get_close_matches(str(got).lower(), ("synthetic", "folder"), n=1, cutoff=0.6)
+            msg = "empty" if got is None else "neither synthetic nor folder"
+            msg += f"; did you mean {close[0]}?" if close else ""
         shown = "" if e["type"] in ("missing", "extra_forbidden") else f" (got {_echo(got)})"
         lines.append(f"  {loc or '<top level>'}: {msg}{shown}")
     return "\n".join(lines)

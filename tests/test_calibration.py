@@ -487,21 +487,22 @@ def test_an_outlier_view_is_refused_when_not_dropped():
     named = sorted(f.name for f in files if f"{f} (" in msg)
     assert named == sorted(out), msg
     assert "calibration.outlier_rms_factor = 3" in msg and "calibration.drop_outlier_views: true" in msg
+    assert "calibration.detector: sb" in msg
     # the sector detector finds the same boards to within 1.5 times the median: nothing refused
     assert intrinsics(files, _sample_config()).cal.rms_px < 0.5
 
 
 def test_drop_outlier_views_refits_without_the_views_above_the_factor():
     """The quad detector with an 11 x 11 window on OpenCV's samples: the views whose RMS in a
-    direct cv2.calibrateCameraExtended exceeds 3 x the median are dropped, and the re-fit equals
-    a direct calibration of the rest."""
-    from pipeline.stages.calibration import intrinsics
+    direct cv2.calibrateCameraExtended exceeds 3 x the median (and a sharp board's 0.5 px) are
+    dropped, and the re-fit equals a direct calibration of the rest."""
+    from pipeline.stages.calibration import OUTLIER_FLOOR_PX, intrinsics
     from tests.conftest import shared_data
 
     files = sorted(shared_data("opencv_chessboard").glob("left*.jpg"))
     cfg = _sample_config(detector="classic", winx=11, winy=11, drop_outlier_views=True)
     obj, imgs, per_view = _quad_views(files)
-    out = per_view > 3.0 * np.median(per_view)
+    out = (per_view > 3.0 * np.median(per_view)) & (per_view > OUTLIER_FLOOR_PX)
     assert out.any()  # else this test shows nothing
     fit = intrinsics(files, cfg)
     assert sorted(fit.dropped) == sorted(f.name for f, o in zip(files, out) if o)

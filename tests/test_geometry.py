@@ -290,3 +290,41 @@ def test_floor_coordinates_are_refused_where_mirrored(tmp_path):
         for mirrored in (floor[:, ::-1], floor * [-1.0, 1.0], floor * [1.0, -1.0]):
             with pytest.raises(InputFileError, match=r"floor6_world.csv: the X, Y coordinates are mirrored"):
                 check_floor_handedness(path, xy, mirrored, ("X", "Y"))
+
+
+def test_the_floor_handedness_holds_for_noisy_clicks_near_the_horizon():
+    """A camera 0.3-1.5 m above the floor looking almost level, 4-12 points clicked to 1 px
+    anywhere from 0.5 to 30 m away (OpenCV's projection, with a strong barrel in half of the
+    sets): points near the horizon are a few pixels apart, yet no set given right is refused,
+    and at most 1 % of the swapped or negated ones pass."""
+    import cv2
+
+    from pipeline.errors import InputFileError
+    from pipeline.stages._inputs import check_floor_handedness
+
+    rng = np.random.default_rng(7)
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    tried = refused = mirrored = passed = 0
+    while tried < 300:
+        h, n = rng.choice([0.3, 0.8, 1.5]), int(rng.integers(4, 13))
+        R, t = _look_at([0.0, 0.0, h], [0.0, 50.0, rng.uniform(0.0, 0.9) * h])
+        floor = np.column_stack([rng.uniform(-3, 3, n), rng.uniform(0.5, 30.0, n)])
+        floor3 = np.column_stack([floor, np.zeros(n)])
+        dist = np.array([-0.35, 0.1, 0, 0, 0]) if tried % 2 else None
+        xy = cv2.projectPoints(floor3, cv2.Rodrigues(R)[0], t, K, dist)[0][:, 0] + rng.normal(0, 1.0, (n, 2))
+        if np.any((R @ floor3.T + t[:, None])[2] < 0.1) or np.any(xy < 0) or np.any(xy > [639, 479]):
+            continue
+        tried += 1
+        try:
+            check_floor_handedness("f.csv", xy, floor, ("X", "Y"))
+        except InputFileError:
+            refused += 1
+        for wrong in (floor[:, ::-1], floor * [-1.0, 1.0]):
+            mirrored += 1
+            try:
+                check_floor_handedness("f.csv", xy, wrong, ("X", "Y"))
+                passed += 1
+            except InputFileError:
+                pass
+    assert refused == 0
+    assert passed <= 0.01 * mirrored, (passed, mirrored)

@@ -90,21 +90,35 @@ def check_floor_handedness(path: Path, xy: np.ndarray, floor: np.ndarray, column
 
     The world has ``z`` up (README, Conventions), so the floor is seen from above: there ``+Y``
     is ``+X`` turned a quarter turn counter-clockwise. A camera looking down on it sees that
-    turn clockwise in the image, whose ``y`` runs down: the homography from the image to the
-    floor reverses orientation, and its Jacobian's determinant is negative at every image point
-    of the floor. Swapping the two floor columns, or negating one, mirrors the floor, and the
-    determinant comes out positive everywhere. Everything fitted from such a frame would come
-    out mirrored too: the top view, the world map, and the heights above a floor whose ``z``
-    points down.
+    turn clockwise in the image, whose ``y`` runs down: a perspective view of the floor, in
+    front of the camera, reverses the orientation of every triangle of floor points. Swapping
+    the two floor columns, or negating one, mirrors the floor, and the triangles keep theirs.
+    Everything fitted from such a frame would come out mirrored too: the top view, the world
+    map, and the heights above a floor whose ``z`` points down.
+
+    The triangles of the points vote, each by the product of its signed areas in the image and
+    on the floor, so that the large ones decide: clicks a few pixels off can only turn
+    triangles of a few pixels, near the horizon or of points almost on one line. No fit is
+    needed, so a fit that noise near the horizon makes poor cannot turn the answer. The file is
+    refused where the mirrored triangles outweigh the others three times over, not on a near
+    tie (points all in a band a few pixels high by the horizon, where clicks decide nothing).
     """
-    from pipeline.common.projective import local_jacobian, normalized_dlt
+    from itertools import combinations
+
     from pipeline.errors import InputFileError
 
-    if len(xy) < 4:
-        return  # the fit refuses it, with its own message
-    H, _ = normalized_dlt(xy, floor)
-    dets = np.array([np.linalg.det(local_jacobian(H, p)) for p in xy])
-    if np.all(dets > 0):
+    xy, floor = np.asarray(xy, float), np.asarray(floor, float)
+    keep = np.linspace(0, len(xy) - 1, min(len(xy), 40)).round().astype(int)  # 9880 triangles at most
+    tri = np.array(list(combinations(np.unique(keep), 3)))
+    if not len(tri):
+        return
+
+    def areas(p):
+        a, b, c = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+        return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+
+    votes = areas(xy) * areas(floor)
+    if votes[votes > 0].sum() > -3.0 * votes[votes < 0].sum():  # clearly mirrored, not a near tie of noise
         a, b = columns
         raise InputFileError(
             f"{path}: the {a}, {b} coordinates are mirrored as the image shows the floor: seen from above, +{b} must be "

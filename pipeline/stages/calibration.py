@@ -84,8 +84,8 @@ class CalibrationConfig(Section):
     #: 2.3-degree field of view (a 900 mm lens on a 36 mm wide sensor)
     focal_range_widths: tuple[float, float] = (0.2, 25.0)
     #: re-fit once without the views whose RMS exceeds ``outlier_rms_factor`` times the median
-    #: view RMS (named in the log and the metrics); off by default, since the seed calibrates
-    #: from every view: then such a view (above 0.5 px at 640 wide too) is refused, named
+    #: view RMS and 0.5 px at 640 wide (named in the log and the metrics); off by default, since
+    #: the seed calibrates from every view: then such a view is refused, named
     drop_outlier_views: bool = False
     #: three times the median: views whose corners are found well stay within 1.5 times (OpenCV's
     #: samples with the sector detector: 1.3 times at most), while the quad detector's misplaced
@@ -354,30 +354,45 @@ def _refuse_outliers(views: list, cal, cfg: CalibrationConfig, scale: float) -> 
     re-fits without such views instead)."""
     import numpy as np
 
-    from pipeline.vision.calibration import CalibrationError, outlier_views
+    from pipeline.vision.calibration import CalibrationError
 
     rms = cal.per_view_rms_px
     median = float(np.median(rms))
-    out = [k for k in outlier_views(rms, cfg.outlier_rms_factor) if rms[k] > OUTLIER_FLOOR_PX * scale]
+    out = _outliers(rms, cfg, scale)
     if out:
         listed = ", ".join(f"{views[k][0]} ({rms[k]:.2f} px, {rms[k] / median:.1f} times)" for k in out)
+        detector = (
+            " (or try calibration.detector: sb: the classic quad detector misplaces corners more often)"
+            if cfg.detector == "classic"
+            else ""
+        )
         raise CalibrationError(
             f"{listed}: the RMS reprojection error is more than calibration.outlier_rms_factor = "
             f"{cfg.outlier_rms_factor:g} times the median view's {median:.3f} px (and above {OUTLIER_FLOOR_PX * scale:.2f} px, "
             "what a sharp, flat board reaches): a blurred or shaken photograph, a bent board or misplaced corners, which "
             "pull the whole calibration. Take the view again or leave it out, or set calibration.drop_outlier_views: true "
-            "to calibrate without such views"
+            f"to calibrate without such views{detector}"
         )
+
+
+def _outliers(rms, cfg: CalibrationConfig, scale: float) -> list[int]:
+    """The views whose RMS exceeds ``outlier_rms_factor`` times the median and
+    :data:`OUTLIER_FLOOR_PX` (times ``scale``, the image width over 640): the views refused,
+    or with ``drop_outlier_views`` dropped."""
+    from pipeline.vision.calibration import outlier_views
+
+    return [k for k in outlier_views(rms, cfg.outlier_rms_factor) if rms[k] > OUTLIER_FLOOR_PX * scale]
 
 
 def _drop_outliers(obj, views: list, size, cal, cfg: CalibrationConfig):
     """The views, calibration and dropped views ``{name: RMS}`` after one re-fit without the
-    views whose RMS exceeds ``outlier_rms_factor`` times the median."""
+    views whose RMS exceeds ``outlier_rms_factor`` times the median (:func:`_outliers`)."""
     import numpy as np
 
-    from pipeline.vision.calibration import CalibrationError, calibrate, outlier_views
+    from pipeline.common.camera import px_scale
+    from pipeline.vision.calibration import CalibrationError, calibrate
 
-    out = outlier_views(cal.per_view_rms_px, cfg.outlier_rms_factor)
+    out = _outliers(cal.per_view_rms_px, cfg, px_scale(size[0]))
     if not out:
         return views, cal, {}
     dropped = {views[k][0].name: cal.per_view_rms_px[k] for k in out}
