@@ -177,14 +177,15 @@ def any_case(pattern: str) -> str:
         if c == "[":
             end = k + 1 + (pattern[k + 1 : k + 2] == "!")
             end = pattern.find("]", end + 1)  # a ']' first in the set is one of its characters
-            if end > 0:
-                neg = pattern[k + 1 : k + 2] == "!"
-                out.append("[" + "!" * neg + _any_case_set(pattern[k + 1 + neg : end]) + "]")
-                k = end + 1
+            if end < 0:
+                out.append("[[]")  # a '[' that opens no set is itself
+                k += 1
                 continue
-        if c == "[":
-            out.append("[[]")  # a '[' that opens no set is itself
-        elif _other_case(c):
+            neg = pattern[k + 1 : k + 2] == "!"
+            out.append("[" + "!" * neg + _any_case_set(pattern[k + 1 + neg : end]) + "]")
+            k = end + 1
+            continue
+        if _other_case(c):
             out.append(f"[{c}{_other_case(c)}]")
         else:
             out.append(c)
@@ -305,12 +306,12 @@ def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the sce
             f"calibration.min_views = {cfg.min_views} are needed" + _board_hint(files, cfg, len(views))
         )
     cal = calibrate([obj] * len(views), [v[2] for v in views], size, cfg.distortion_model)
-    n_found, dropped = len(views), {}
+    n_found, dropped, scale = len(views), {}, px_scale(size[0])
     if cfg.drop_outlier_views:
-        views, cal, dropped = _drop_outliers(obj, views, size, cal, cfg)
+        views, cal, dropped = _drop_outliers(obj, views, size, cal, cfg, scale)
     else:
-        _refuse_outliers(views, cal, cfg, px_scale(size[0]))
-    limits = FitLimits(cfg.max_rms_px, cfg.max_view_rms_px, cfg.focal_range_widths, px_scale=px_scale(size[0]))
+        _refuse_outliers(views, cal, cfg, scale)
+    limits = FitLimits(cfg.max_rms_px, cfg.max_view_rms_px, cfg.focal_range_widths, px_scale=scale)
     problems = fit_problems(cal, size, limits, [v[0].name for v in views])
     if problems:
         hint = _board_hint(files, cfg, n_found) or (
@@ -384,15 +385,15 @@ def _outliers(rms, cfg: CalibrationConfig, scale: float) -> list[int]:
     return [k for k in outlier_views(rms, cfg.outlier_rms_factor) if rms[k] > OUTLIER_FLOOR_PX * scale]
 
 
-def _drop_outliers(obj, views: list, size, cal, cfg: CalibrationConfig):
+def _drop_outliers(obj, views: list, size, cal, cfg: CalibrationConfig, scale: float):
     """The views, calibration and dropped views ``{name: RMS}`` after one re-fit without the
-    views whose RMS exceeds ``outlier_rms_factor`` times the median (:func:`_outliers`)."""
+    views whose RMS exceeds ``outlier_rms_factor`` times the median (:func:`_outliers`;
+    ``scale``: the image width over 640)."""
     import numpy as np
 
-    from pipeline.common.camera import px_scale
     from pipeline.vision.calibration import CalibrationError, calibrate
 
-    out = _outliers(cal.per_view_rms_px, cfg, px_scale(size[0]))
+    out = _outliers(cal.per_view_rms_px, cfg, scale)
     if not out:
         return views, cal, {}
     dropped = {views[k][0].name: cal.per_view_rms_px[k] for k in out}
