@@ -83,15 +83,16 @@ def lattice_hash01(i, j, seed: int, channel: int = 0) -> np.ndarray:
 
 
 def value_noise(u: np.ndarray, v: np.ndarray, scale: float, seed: int, channel: int = 0) -> np.ndarray:
-    """Smooth lattice noise in [0, 1) with feature size ``scale`` (same units as ``u``, ``v``)."""
-    x = u / scale
-    y = v / scale
+    """Smooth lattice noise in [0, 1) with feature size ``scale`` (same units as ``u``, ``v``):
+    the hashes of the four lattice points around ``(u, v) / scale``, interpolated with the
+    smoothstep ``f^2 (3 - 2 f)`` of the fractions. Computed in place, in the formula's own order
+    of operations (the same values as writing it out; about a third fewer passes over memory)."""
+    x = np.divide(u, scale)
+    y = np.divide(v, scale)
     i0 = np.floor(x)
     j0 = np.floor(y)
-    fx = x - i0
-    fy = y - j0
-    fx = fx * fx * (3 - 2 * fx)
-    fy = fy * fy * (3 - 2 * fy)
+    fx = _smoothstep(np.subtract(x, i0, out=x))
+    fy = _smoothstep(np.subtract(y, j0, out=y))
     i0 = i0.astype(np.int64)
     j0 = j0.astype(np.int64)
     found = _lattice_table(i0, j0, 1, seed, channel)
@@ -102,8 +103,31 @@ def value_noise(u: np.ndarray, v: np.ndarray, scale: float, seed: int, channel: 
         d = hash01(i0 + 1, j0 + 1, seed, channel)
     else:  # the same hashes, each lattice point's once
         table, idx, nj = found
-        a, b, c, d = table[idx], table[idx + nj], table[idx + 1], table[idx + nj + 1]
-    return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
+        a = table[idx]
+        c = table[np.add(idx, 1, out=idx)]
+        d = table[np.add(idx, nj, out=idx)]
+        b = table[np.subtract(idx, 1, out=idx)]
+    # (a (1 - fx) + b fx) (1 - fy) + (c (1 - fx) + d fx) fy
+    gx = np.subtract(1.0, fx)
+    a *= gx
+    b *= fx
+    a += b
+    c *= gx
+    d *= fx
+    c += d
+    c *= fy
+    a *= np.subtract(1.0, fy)
+    a += c
+    return a
+
+
+def _smoothstep(f: np.ndarray) -> np.ndarray:
+    """``f * f * (3 - 2 * f)``, evaluated in that order, overwriting ``f``."""
+    g = f * f
+    f *= 2.0
+    np.subtract(3.0, f, out=f)
+    f *= g
+    return f
 
 
 @dataclass(frozen=True)
@@ -128,22 +152,35 @@ class TileFloor:
         s = self.tile_size_m
         i = np.floor(u / s)
         j = np.floor(v / s)
-        fu = u - i * s
-        fv = v - j * s
-        edge = np.minimum(np.minimum(fu, s - fu), np.minimum(fv, s - fv))
         ii = i.astype(np.int64)
         jj = j.astype(np.int64)
+        # the distance to the nearest tile edge, min(fu, s - fu, fv, s - fv) with fu = u - i s
+        fu = u - np.multiply(i, s, out=i)
+        fv = v - np.multiply(j, s, out=j)
+        edge = np.minimum(fu, np.subtract(s, fu, out=i), out=i)
+        np.minimum(edge, fv, out=edge)
+        np.minimum(edge, np.subtract(s, fv, out=fv), out=edge)
         base = srgb_to_linear(self.base_srgb)
-        tile = np.empty(u.shape + (3,))
         *tints, lum = lattice_hashes(ii, jj, self.seed, (0, 1, 2, 3))
         lum = 1 + self.tile_variation * (2 * lum - 1)
+        fine = value_noise(u, v, self.mottle_scale_m, self.seed, 11)
+        fine += 0.5 * value_noise(u, v, self.mottle_scale_m / 2.7, self.seed, 12)
+        # 1 + mottle (fine / 1.5 - 0.5), the glaze's factor on each channel
+        fine /= 1.5
+        fine -= 0.5
+        fine *= self.mottle
+        fine += 1
+        tile = np.empty(u.shape + (3,))
         for c in range(3):
-            tint = 1 + 0.25 * self.tile_variation * (2 * tints[c] - 1)
-            tile[..., c] = base[c] * lum * tint
-        fine = value_noise(u, v, self.mottle_scale_m, self.seed, 11) + 0.5 * value_noise(
-            u, v, self.mottle_scale_m / 2.7, self.seed, 12
-        )
-        tile *= (1 + self.mottle * (fine / 1.5 - 0.5))[..., None]
+            # base lum tint (1 + mottle ...), in that order
+            tint = tints[c]
+            tint *= 2
+            tint -= 1
+            tint *= 0.25 * self.tile_variation
+            tint += 1
+            tint *= base[c] * lum
+            tint *= fine
+            tile[..., c] = tint
         in_grout = edge < self.grout_m / 2  # a few percent of the floor: its noise only there
         noise = value_noise(u[in_grout], v[in_grout], 0.004, self.seed, 13)
         tile[in_grout] = srgb_to_linear(self.grout_srgb) * (1 + 0.3 * (noise - 0.5))[..., None]
