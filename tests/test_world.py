@@ -244,6 +244,38 @@ def test_culling_gives_the_same_image_as_testing_every_ray(monkeypatch):
     assert (culled[0][1] > 0).any() and (culled[1][1] > 0).any()  # objects and the board are in view
 
 
+def test_rectangles_tested_together_give_each_rectangles_own_test():
+    """_inside_rects compares only the points inside the rectangle bounding all of them; each
+    mask equals _inside_rect's for its rectangle alone: overlapping, disjoint and degenerate
+    rectangles, points on their edges and NaN points. shadow_candidates with a point above
+    the light (projected nowhere, so a candidate of every bounded primitive) as well."""
+    from pipeline.render import raycast
+    from pipeline.render.floore import cluttered_scene
+
+    rng = np.random.default_rng(4)
+    xy = rng.uniform(-2, 2, (5000, 2))
+    xy[:10] = np.nan
+    xy[10:20] = [0.5, -1.0]  # on the first rectangle's corner
+    rects = [(np.array([[0.5, -1.0], [1.5, 0.2]]), 0.0), (np.array([[1.0, 0.0], [1.2, 0.1]]), 0.05),
+             (np.array([[-1.9, 1.0], [-1.0, 1.9], [-1.5, 1.2]]), 1e-3), (np.array([[0.3, 0.3], [0.3, 0.3]]), 0.0)]  # fmt: skip
+    for got, (pts, pad) in zip(raycast._inside_rects(xy[:, 0], xy[:, 1], rects), rects):
+        np.testing.assert_array_equal(got, raycast._inside_rect(xy, pts, pad))
+    assert raycast._inside_rects(xy[:, 0], xy[:, 1], []) == []
+    scene = cluttered_scene(0.31, 0)
+    L = np.asarray(scene.light.position)
+    points = np.column_stack([rng.uniform(0, 2.5, (400, 2)), rng.uniform(0, 0.3, 400)])
+    points[0] = L + [0.1, 0.0, 0.5]
+    masks = raycast.shadow_candidates(scene.primitives, L, points)
+    for prim, mask in zip(scene.primitives[1:], masks[1:]):
+        c = prim.corners()
+        qc = L[:2] + (c[:, :2] - L[:2]) * (L[2] / (L[2] - c[:, 2]))[:, None]
+        q = L[:2] + (points[:, :2] - L[:2]) * (L[2] / (L[2] - points[:, 2]))[:, None]
+        expected = raycast._inside_rect(q, qc, 1e-6 * (1.0 + np.abs(qc).max()))
+        expected[0] = True
+        np.testing.assert_array_equal(mask, expected)
+        assert 0 < mask.sum() < len(points)
+
+
 def _over_and_whole(base, added, cam, supersample=2, edge=4):
     """render_over of ``added`` on ``base``'s backdrop, the whole scene's render, the backdrop
     and the pixels changed_pixels marks."""

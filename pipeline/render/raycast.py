@@ -191,6 +191,25 @@ def _inside_rect(xy: np.ndarray, pts: np.ndarray, pad: float) -> np.ndarray:
     return (xy[:, 0] >= lo[0]) & (xy[:, 0] <= hi[0]) & (xy[:, 1] >= lo[1]) & (xy[:, 1] <= hi[1])
 
 
+def _inside_rects(x: np.ndarray, y: np.ndarray, rects: list) -> list:
+    """For each ``(pts, pad)`` of ``rects``, :func:`_inside_rect` of the points ``(x, y)``: the
+    same comparisons, made only for the points inside the rectangle bounding them all (most
+    samples of a view lie outside every object's rectangle)."""
+    boxes = [(pts.min(axis=0) - pad, pts.max(axis=0) + pad) for pts, pad in rects]
+    if not boxes:
+        return []
+    lo = np.min([b[0] for b in boxes], axis=0)
+    hi = np.max([b[1] for b in boxes], axis=0)
+    near = np.flatnonzero((x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]))
+    xs, ys = x[near], y[near]
+    out = []
+    for blo, bhi in boxes:
+        mask = np.zeros(len(x), dtype=bool)
+        mask[near] = (xs >= blo[0]) & (xs <= bhi[0]) & (ys >= blo[1]) & (ys <= bhi[1])
+        out.append(mask)
+    return out
+
+
 def _ideal_projection(camera: PinholeCamera, points: np.ndarray) -> np.ndarray | None:
     """Ideal (undistorted) pixel positions ``(N, 2)`` of world points, ``None`` when one lies
     behind the camera (or on its plane)."""
@@ -205,15 +224,15 @@ def primary_candidates(primitives, camera: PinholeCamera, ideal: np.ndarray) -> 
     inside the image rectangle bounding its projected corners (a convex solid projects inside
     the hull of its corners' projections), with a pixel's margin. ``None``: test every ray
     (an unbounded primitive, or one reaching behind the camera)."""
-    out = []
+    out, rects = [], []
     for prim in primitives:
         c = _corners(prim)
-        if c is None:
-            out.append(None)
-            continue
-        px = _ideal_projection(camera, c)
-        out.append(None if px is None else _inside_rect(ideal, px, 1.0))
-    return out
+        px = None if c is None else _ideal_projection(camera, c)
+        out.append(None if px is None else len(rects))
+        if px is not None:
+            rects.append((px, 1.0))
+    masks = _inside_rects(ideal[:, 0], ideal[:, 1], rects)
+    return [None if k is None else masks[k] for k in out]
 
 
 def shadow_candidates(primitives, light_position, points: np.ndarray) -> list:
@@ -229,8 +248,17 @@ def shadow_candidates(primitives, light_position, points: np.ndarray) -> list:
         s = L[2] / (L[2] - P[:, 2])
         return L[:2] + (P[:, :2] - L[:2]) * s[:, None]
 
-    below = q = None  # the points' projections, once a bounded primitive needs them
-    out = []
+    def to_floor_xy(P):  # to_floor's values, a coordinate at a time (twice as fast)
+        s = L[2] / (L[2] - P[:, 2])
+        x = P[:, 0] - L[0]
+        x *= s
+        x += L[0]
+        y = P[:, 1] - L[1]
+        y *= s
+        y += L[1]
+        return x, y
+
+    out, rects = [], []  # per primitive its mask, or the index of its rectangle in rects
     for prim in primitives:
         c = _corners(prim)
         if c is None and isinstance(prim, TexturedPlane):
@@ -243,17 +271,19 @@ def shadow_candidates(primitives, light_position, points: np.ndarray) -> list:
         if c is None or np.any(c[:, 2] >= L[2] - 1e-3):
             out.append(None)
             continue
-        if q is None:
-            below = points[:, 2] < L[2] - 1e-6
-            if below.all():  # the usual case: every point below the light, no gathering
-                q = to_floor(points)
-            else:
-                q = np.zeros((len(points), 2))
-                q[below] = to_floor(points[below])
         qc = to_floor(c)
-        pad = 1e-6 * (1.0 + np.abs(qc).max())
-        out.append(~below | _inside_rect(q, qc, pad))
-    return out
+        out.append(len(rects))
+        rects.append((qc, 1e-6 * (1.0 + np.abs(qc).max())))
+    if not rects:
+        return out
+    below = points[:, 2] < L[2] - 1e-6
+    if below.all():  # the usual case: every point below the light, no gathering
+        masks = _inside_rects(*to_floor_xy(points), rects)
+    else:
+        x, y = np.zeros(len(points)), np.zeros(len(points))
+        x[below], y[below] = to_floor_xy(points[below])
+        masks = [~below | m for m in _inside_rects(x, y, rects)]
+    return [masks[m] if isinstance(m, int) else m for m in out]
 
 
 def shade(scene: Scene, origins: np.ndarray, dirs: np.ndarray, candidates=None) -> tuple[np.ndarray, np.ndarray]:
