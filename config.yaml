@@ -193,6 +193,7 @@ calibration:
   uncertainty_distance_m: 1.0      # map the projection uncertainty here and at infinity (Floor-E's floor is ~1 m away)
   uncertainty_grid: [40, 30]       # grid points (columns, rows) of the maps
   cross_validation_tolerance: 3.5  # the halves' RMS difference agrees up to this many times the predicted one
+  frames_scale_tol: 0.1            # the §3.3 floor frame (floor6_world.csv) in metres as the board measures them, within 10 %
 
 # Seed 001: the webcam photograph of the printed worksheet (synthetic worksheet scenes only).
 render_worksheet:

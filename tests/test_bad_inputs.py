@@ -58,6 +58,18 @@ def _swap_floor_columns(name: str):
     return mutate
 
 
+def _scale_floor_columns(name: str, factor: float):
+    """Multiply the floor coordinates (the last two columns) of every row by ``factor``."""
+
+    def mutate(folder: Path, cfg: dict) -> None:
+        path = folder / "correspondences" / name
+        head, *rows = [r for r in path.read_text().splitlines() if r.strip()]
+        scaled = [",".join((c := r.split(","))[:2] + [f"{float(v) * factor:.6f}" for v in c[2:]]) for r in rows]
+        path.write_text("\n".join([head] + scaled) + "\n")
+
+    return mutate
+
+
 def _cfg(patch: dict):
     def mutate(folder: Path, cfg: dict) -> None:
         for key, value in patch.items():
@@ -297,6 +309,13 @@ CASES = [
         [f"{D}/sec3_3.mat"],
         ["floor6_world.csv", "coordinates are mirrored", "Are the X and Y columns swapped"],
         "objects",
+    ),
+    (
+        "world X and Y in centimetres",
+        _scale_floor_columns("floor6_world.csv", 100.0),
+        ["results/bad/metrics/hummingbird.json"],
+        ["floor6_world.csv", "numbers look like centimetres", "calibration.frames_scale_tol = 0.1", "X, Y must be metres"],
+        "hummingbird",
     ),
     (
         "tile i and j swapped",

@@ -787,3 +787,36 @@ def test_the_views_glob_matches_letters_in_either_case(tmp_path):
         (tmp_path / name).write_text("x")
     found = sorted(p.name for p in tmp_path.glob(any_case("check[0-9]*.jpg")))
     assert found == ["Check3.Jpg", "check1.jpg", "check2.JPG"]
+
+
+def test_the_floor_frames_scale_is_the_ratio_of_their_units_and_a_wrong_unit_is_refused():
+    """cross_check_frames on an exact image -> floor homography (K [r1 r2 t] of a camera looking
+    down at the board's plane, in metres): frames_scale 1 and no disagreement; the same frame
+    in centimetres, millimetres or feet gives 0.01, 0.001 or 0.3048 (a mathematical identity),
+    which the hummingbird stage refuses, naming the unit; a scale within the tolerance passes."""
+    from pipeline.stages.calibration import CalibrationConfig
+    from pipeline.stages.hummingbird import check_frames_scale
+    from pipeline.errors import InputFileError
+    from pipeline.vision.calibration import cross_check_frames
+
+    K = np.array([[460.0, 0, 319.5], [0, 460.0, 239.5], [0, 0, 1]])
+    R = rotation_xyz(np.radians(-125.0), np.radians(4.0), np.radians(10.0))  # looking down and ahead
+    t = np.array([-100.0, 150.0, 900.0])  # mm, the board's units
+    H_px_from_m = K @ np.column_stack([R[:, 0], R[:, 1], t / 1000.0])
+    H_m = np.linalg.inv(H_px_from_m)  # image -> floor (m), exact
+    cfg = CalibrationConfig()
+    for units_per_m, unit in ((1.0, None), (100.0, "centimetres"), (1000.0, "millimetres"), (1 / 0.3048, "feet")):
+        out = cross_check_frames(np.diag([units_per_m, units_per_m, 1.0]) @ H_m, K, np.zeros(5), R, t, (480, 640), None, None)
+        np.testing.assert_allclose(out["frames_scale"], 1.0 / units_per_m, rtol=1e-9)
+        if unit is None:
+            assert out["floor_frames_disagreement_rms_m"] < 1e-9
+            check_frames_scale(out["frames_scale"], cfg, "clicks", "scene/correspondences/floor6_world.csv", "s")
+            continue
+        with pytest.raises(InputFileError, match=rf"floor6_world.csv: .*frames_scale_tol = 0.1; its numbers look like {unit}"):
+            check_frames_scale(out["frames_scale"], cfg, "clicks", "scene/correspondences/floor6_world.csv", "s")
+    check_frames_scale(1.09, cfg, "clicks", "f.csv", "s")  # within 10 %
+    with pytest.raises(InputFileError, match=r"one unit of its floor frame is 1.2 m.*calibration.square_mm") as e:
+        check_frames_scale(1.2, cfg, "board", "f.csv", "s")  # no unit is near: none named
+    assert "look like" not in str(e.value) and "objects.world: board" in str(e.value)
+    with pytest.raises(InputFileError, match="one unit of its floor frame is nan m"):
+        check_frames_scale(float("nan"), cfg, "clicks", "f.csv", "s")

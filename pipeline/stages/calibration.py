@@ -104,6 +104,11 @@ class CalibrationConfig(Section):
     #: 8 board poses in each half, 300 draws) the ratio has an RMS of 1.0, a median of 0.6, and
     #: stays below 3.5 in 99 % of draws (a difference of two draws has few degrees of freedom)
     cross_validation_tolerance: float = Field(3.5, gt=1.0, le=100.0)
+    #: the hummingbird stage refuses a §3.3 floor frame (floor6_world.csv's X, Y) whose scale
+    #: differs from the calibrated board's by more than this fraction: coordinates in
+    #: centimetres, millimetres or feet, or a wrong square_mm (the rendered worlds agree within
+    #: a few tenths of a percent)
+    frames_scale_tol: float = Field(0.1, gt=0.0, le=10.0)
 
 
     @field_validator("images_glob")

@@ -15,6 +15,8 @@ points once the rigid transform between them is fitted (with the truth, that tra
 from __future__ import annotations
 
 import logging
+import math
+from pathlib import Path
 
 from pipeline import layout
 from pipeline.stages.calibration import CalibrationConfig
@@ -78,9 +80,43 @@ def run(job) -> None:
     H_world = np.asarray(io.read_mat(i.sec3)["H"])
     frame = job.params.get("world_frame", "clicks")
     out.update(cross_check_frames(H_world, K, dist, R, t, (h, w), truth["floore"], truth["calibration"], frame))
-    log.info("the §3.3 floor frame and the board's disagree by %.4f m RMS on floor points", out["floor_frames_disagreement_rms_m"])
+    check_frames_scale(out["frames_scale"], cfg, frame, Path(i.floor6).parent / layout.FLOOR6_WORLD_CSV, job.scene)
+    log.info("the §3.3 floor frame and the board's disagree by %.4f m RMS on floor points (scales %.4f to 1)",
+             out["floor_frames_disagreement_rms_m"], out["frames_scale"])  # fmt: skip
     io.write_json(job.outputs.metrics, out)
     _record(job, io.read_image(i.floor6), labels, pt, out)
+
+
+#: units a floor frame is often given in by mistake, and their metres
+_UNITS = {"centimetres": 0.01, "millimetres": 0.001, "feet": 0.3048, "inches": 0.0254, "decimetres": 0.1}
+
+
+def check_frames_scale(scale: float, cfg: CalibrationConfig, frame: str, clicks_path, scene: str) -> None:
+    """Refuse a §3.3 floor frame whose scale is not the calibrated board's: ``scale`` is board
+    metres per §3.3 unit (:func:`pipeline.vision.calibration.cross_check_frames`), which must
+    be 1 within ``calibration.frames_scale_tol``. The message names the file of the frame
+    (``clicks_path``, or the board of scene ``scene``) and the unit its numbers seem to be in."""
+    from pipeline.errors import InputFileError
+
+    tol = cfg.frames_scale_tol
+    if abs(scale - 1.0) <= tol:
+        return
+    seems = ""
+    if scale > 0 and math.isfinite(scale):
+        unit = min(_UNITS, key=lambda u: abs(math.log(scale / _UNITS[u])))
+        if abs(math.log(scale / _UNITS[unit])) < math.log(1.0 + tol):
+            seems = f"; its numbers look like {unit} ({_UNITS[unit]:g} m each)"
+    if frame == "board":
+        source = f"the board frame the objects stage found in check_ext.jpg (objects.world: board) of scene {scene!r}"
+        fix = "is calibration.square_mm the printed squares' size?"
+    else:
+        source = str(clicks_path)
+        fix = "its X, Y must be metres (README: Conventions); or is calibration.square_mm not the printed squares' size?"
+    raise InputFileError(
+        f"{source}: one unit of its floor frame is {scale:.4g} m as the calibrated camera measures the floor "
+        f"(check_ext's board of {cfg.square_mm:g} mm squares), not 1 m within calibration.frames_scale_tol = {tol:g}{seems}: "
+        f"{fix} The world map and sec3_3.mat of this run are in that frame's units."
+    )
 
 
 def _record(job, floor6, labels, pt, out) -> None:

@@ -581,7 +581,8 @@ def cross_check_frames(
     H_world: np.ndarray, K, dist, R, t, shape, truth: dict | None, cal_truth: dict | None, world_frame: str = "clicks"
 ) -> dict:
     """Disagreement of the §3.3 floor homography (m) and the calibrated camera (board frame) on
-    floor points, after fitting the rigid transform between the two frames. ``world_frame``
+    floor points, after fitting the rigid transform between the two frames, and the ratio of
+    the two frames' scales (``frames_scale``: board metres per §3.3 unit). ``world_frame``
     is the §3.3 frame: ``clicks``, the tile frame (the truth gives the transform expected
     between the two), or ``board`` (objects.world: board: the same board, so the identity)."""
     from pipeline.common.projective import apply_homography, rms
@@ -593,6 +594,9 @@ def cross_check_frames(
     Rf, tf = fit_rigid_2d(tile, board)
     resid = np.linalg.norm(tile @ Rf.T + tf - board, axis=1)
     out = {
+        # the spread of the points in the board's frame over their spread in the §3.3 frame:
+        # 1 where both frames are in metres; 0.01 where the §3.3 one is in centimetres
+        "frames_scale": float(np.sqrt(((board - board.mean(axis=0)) ** 2).sum() / ((tile - tile.mean(axis=0)) ** 2).sum())),
         "frames_rotation_deg": float(np.degrees(np.arctan2(Rf[1, 0], Rf[0, 0]))),
         "frames_translation_m": tf,
         "floor_frames_disagreement_rms_m": rms(resid),
