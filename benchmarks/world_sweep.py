@@ -105,6 +105,10 @@ GOALS = (
     Metric("hummingbird", "floor frames translation error (m)", lambda m: m.get("frames_translation_error_m")),
     Metric("hummingbird", "floor frames rotation error (deg)", lambda m: m.get("frames_rotation_error_deg")),
     Metric(
+        "hummingbird", "floor frames scale, |1 - s|", lambda m: None if m.get("frames_scale") is None else abs(1.0 - m["frames_scale"]),
+        goal=0.1, goal_source="calibration.frames_scale_tol: refused beyond it",
+    ),
+    Metric(
         "hummingbird", "hummingbird object wrong",
         lambda m: None if m.get("hummingbird_true_object") is None else int(not m["hummingbird_correct"]),
         goal=0, goal_source="seed 000 §4.3 (worlds where the point hides an object)",

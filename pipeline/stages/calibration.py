@@ -106,8 +106,8 @@ class CalibrationConfig(Section):
     cross_validation_tolerance: float = Field(3.5, gt=1.0, le=100.0)
     #: the hummingbird stage refuses a §3.3 floor frame (floor6_world.csv's X, Y) whose scale
     #: differs from the calibrated board's by more than this fraction: coordinates in
-    #: centimetres, millimetres or feet, or a wrong square_mm (the rendered worlds agree within
-    #: a few tenths of a percent)
+    #: centimetres, millimetres or feet, or a wrong square_mm (the default world's clicked frame:
+    #: 0.7 % off; generated worlds in benchmarks/README.md)
     frames_scale_tol: float = Field(0.1, gt=0.0, le=10.0)
 
 
