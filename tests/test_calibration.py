@@ -815,8 +815,10 @@ def test_the_floor_frames_scale_is_the_ratio_of_their_units_and_a_wrong_unit_is_
         with pytest.raises(InputFileError, match=rf"floor6_world.csv: .*frames_scale_tol = 0.1; its numbers look like {unit}"):
             check_frames_scale(out["frames_scale"], cfg, "clicks", "scene/correspondences/floor6_world.csv", "s")
     check_frames_scale(1.09, cfg, "clicks", "f.csv", "s")  # within 10 %
-    with pytest.raises(InputFileError, match=r"one unit of its floor frame is 1.2 m.*calibration.square_mm") as e:
-        check_frames_scale(1.2, cfg, "board", "f.csv", "s")  # no unit is near: none named
-    assert "look like" not in str(e.value) and "objects.world: board" in str(e.value)
+    with pytest.raises(InputFileError, match=r"f.csv: one unit of its floor frame is 1.2 m.*calibration.square_mm") as e:
+        check_frames_scale(1.2, cfg, "clicks", "f.csv", "s")  # no unit is near: none named
+    assert "look like" not in str(e.value)
+    with pytest.raises(InputFileError, match=r"objects.world: board.*objects.board_lattice"):
+        check_frames_scale(1.2, cfg, "board", "f.csv", "s")
     with pytest.raises(InputFileError, match="one unit of its floor frame is nan m"):
         check_frames_scale(float("nan"), cfg, "clicks", "f.csv", "s")

@@ -108,7 +108,10 @@ def check_frames_scale(scale: float, cfg: CalibrationConfig, frame: str, clicks_
             seems = f"; its numbers look like {unit} ({_UNITS[unit]:g} m each)"
     if frame == "board":
         source = f"the board frame the objects stage found in check_ext.jpg (objects.world: board) of scene {scene!r}"
-        fix = "is calibration.square_mm the printed squares' size?"
+        fix = (
+            "both frames measure check_ext's board, so the likely cause is the lattice the objects stage fitted to "
+            "floor6's tiles (objects.board_lattice: false does without it) or check_ext taken from another position."
+        )
     else:
         source = str(clicks_path)
         fix = "its X, Y must be metres (README: Conventions); or is calibration.square_mm not the printed squares' size?"
