@@ -318,6 +318,13 @@ CASES = [
         "hummingbird",
     ),
     (
+        "unmarked board order on a board that looks the same turned half around",
+        _cfg({"calibration": {"corner_order": "opencv"}}),
+        ["results/bad/metrics/hummingbird.json"],
+        ["floor6_world.csv", "frames_disagreement_tol = 0.1: one of the two frames is mirrored", "corner_order: opencv"],
+        "hummingbird",
+    ),
+    (
         "tile i and j swapped",
         _swap_floor_columns("floor2_tiles.csv"),
         [f"{D}/floor2_to_top.jpg"],

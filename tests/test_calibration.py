@@ -822,3 +822,41 @@ def test_the_floor_frames_scale_is_the_ratio_of_their_units_and_a_wrong_unit_is_
         check_frames_scale(1.2, cfg, "board", "f.csv", "s")
     with pytest.raises(InputFileError, match="one unit of its floor frame is nan m"):
         check_frames_scale(float("nan"), cfg, "clicks", "f.csv", "s")
+    # a frame in the scene's tiles: 0.31 m is within 10 % of a foot as well, so both are named
+    with pytest.raises(InputFileError, match=r"look like tiles \(0.31 m, the scene's tile_size_m\) or feet \(0.3048 m each\)"):
+        check_frames_scale(0.31, cfg, "clicks", "f.csv", "s", tile_size_m=0.31)
+
+
+def test_a_mirrored_floor_frame_disagrees_with_the_board_by_its_spread_and_is_refused():
+    """cross_check_frames on the exact image -> floor homography of the test above: moved by a
+    rigid motion the §3.3 frame agrees with the board's (relative disagreement 0); mirrored (Y
+    negated) no rigid motion takes one onto the other, and the residual of the best is the
+    points' spread times sqrt(1 - cos^2 of the fit): of order 1, refused by
+    check_frames_agree, which names the file and the opencv corner order where it is used."""
+    from pipeline.errors import InputFileError
+    from pipeline.stages.calibration import CalibrationConfig
+    from pipeline.stages.hummingbird import check_frames_agree
+    from pipeline.vision.calibration import cross_check_frames
+
+    K = np.array([[460.0, 0, 319.5], [0, 460.0, 239.5], [0, 0, 1]])
+    R = rotation_xyz(np.radians(-125.0), np.radians(4.0), np.radians(10.0))
+    t = np.array([-100.0, 150.0, 900.0])
+    H_m = np.linalg.inv(K @ np.column_stack([R[:, 0], R[:, 1], t / 1000.0]))
+    c, s_ = np.cos(0.7), np.sin(0.7)
+    moved = np.array([[c, -s_, 2.0], [s_, c, -1.5], [0, 0, 1.0]]) @ H_m  # turned and shifted: rigid
+    mirrored = np.diag([1.0, -1.0, 1.0]) @ H_m
+    cfg = CalibrationConfig()
+    out = cross_check_frames(moved, K, np.zeros(5), R, t, (480, 640), None, None)
+    assert out["floor_frames_disagreement_rel"] < 1e-9
+    check_frames_agree(out["floor_frames_disagreement_rel"], out["floor_frames_disagreement_rms_m"], cfg, "clicks", "w.csv", "s")
+    out = cross_check_frames(mirrored, K, np.zeros(5), R, t, (480, 640), None, None)
+    np.testing.assert_allclose(out["frames_scale"], 1.0, rtol=1e-9)  # a mirror keeps the scale: only this check sees it
+    assert out["floor_frames_disagreement_rel"] > 0.5
+    with pytest.raises(InputFileError, match=r"^w.csv: .*frames_disagreement_tol = 0.1: one of the two frames is mirrored") as e:
+        check_frames_agree(out["floor_frames_disagreement_rel"], out["floor_frames_disagreement_rms_m"], cfg, "clicks", "w.csv", "s")
+    assert "corner_order: opencv" not in str(e.value)
+    with pytest.raises(InputFileError, match=r"corner_order: opencv, OpenCV may start the corners at another corner"):
+        check_frames_agree(0.6, 0.3, CalibrationConfig(corner_order="opencv"), "clicks", "w.csv", "s")
+    with pytest.raises(InputFileError, match="nan of the points' spread"):
+        check_frames_agree(float("nan"), float("nan"), cfg, "clicks", "w.csv", "s")
+

@@ -219,6 +219,27 @@ def test_a_hummingbird_outside_floor6_hides_nothing(hummingbird_mm):
     assert out["hummingbird_object"] == "box"
 
 
+@pytest.mark.parametrize("pt", [(64.0, 25.0), (-0.6, 25.0), (25.0, 1e6), (np.nan, 25.0)], ids=["right", "left", "below", "nan"])
+def test_a_hummingbird_pixel_outside_floor6_hides_no_blob(pt):
+    """The hummingbird's pixel outside floor6 (by the calibration: a wrong hummingbird_mm or
+    board frame) falls on no blob: the answer is none and not the nearest blob, however near;
+    right where the true point is outside the view as well."""
+    from pipeline.vision.calibration import hidden_object
+
+    cam = REFERENCE.camera("floor6", 64, 48, 46.0)
+    labels = np.zeros((48, 64), np.uint8)
+    labels[:, 40:] = 1  # a blob along the right edge, next to the first pixel
+    masks = {"floor6/box": np.ones((48, 64), bool)}
+    truth = {"objects": [{"name": "box"}], "views": {"floor6": cam.to_dict()}}
+    cal_truth = {"ext_board_origin_floor_m": [0.95, -0.55, 0.0], "ext_board_R_floor_from_board": np.eye(3).tolist()}
+    out = hidden_object(np.asarray(pt), (50_000.0, 0.0, 0.0), labels, truth, cal_truth, masks)
+    assert out["hummingbird_in_view"] is False
+    assert out["hummingbird_object"] is None and out["hummingbird_blob"] is None
+    assert out["hummingbird_true_object"] is None and out["hummingbird_correct"] is True
+    inside = hidden_object(np.array([63.0, 25.0]), (50_000.0, 0.0, 0.0), labels, None, None, None)
+    assert inside["hummingbird_in_view"] is True and inside["hummingbird_blob"] == 1
+
+
 def test_culling_gives_the_same_image_as_testing_every_ray(monkeypatch):
     """The ray caster intersects a bounded primitive only with the rays that can reach it; with
     every ray tested instead (the candidates forced to None), a generated room's cluttered view

@@ -43,7 +43,11 @@ STAGE = Stage(
     memory=Memory(300, 60),
     work=Work(0.1, 0.05),  # 0.07 s at 0.3 MP, 0.5-0.7 s at 11 MP (benchmarks/README.md)
     # the frame sec3_3.mat's H maps to (objects.world), for the truth's cross-check of the frames
-    params=lambda ctx: {"world_frame": ctx.section("objects").world},
+    # and the scene's tiles, where it gives their size, for the refusal of a frame in tile units
+    params=lambda ctx: {
+        "world_frame": ctx.section("objects").world,
+        "tile_size_m": ctx.scene.tile_size_m if ctx.synthetic or "tile_size_m" in ctx.scene.model_fields_set else None,
+    },
 )
 
 
@@ -80,7 +84,11 @@ def run(job) -> None:
     H_world = np.asarray(io.read_mat(i.sec3)["H"])
     frame = job.params.get("world_frame", "clicks")
     out.update(cross_check_frames(H_world, K, dist, R, t, (h, w), truth["floore"], truth["calibration"], frame))
-    check_frames_scale(out["frames_scale"], cfg, frame, Path(i.floor6).parent / layout.FLOOR6_WORLD_CSV, job.scene)
+    clicks_path = Path(i.floor6).parent / layout.FLOOR6_WORLD_CSV
+    check_frames_scale(out["frames_scale"], cfg, frame, clicks_path, job.scene, job.params.get("tile_size_m"))
+    check_frames_agree(out["floor_frames_disagreement_rel"], out["floor_frames_disagreement_rms_m"], cfg, frame, clicks_path, job.scene)
+    if not out["hummingbird_in_view"]:
+        log.info("the hummingbird's pixel is outside floor6's %d x %d image: it hides no object there", w, h)
     log.info("the §3.3 floor frame and the board's disagree by %.4f m RMS on floor points (scales %.4f to 1)",
              out["floor_frames_disagreement_rms_m"], out["frames_scale"])  # fmt: skip
     io.write_json(job.outputs.metrics, out)
@@ -91,34 +99,79 @@ def run(job) -> None:
 _UNITS = {"centimetres": 0.01, "millimetres": 0.001, "feet": 0.3048, "inches": 0.0254, "decimetres": 0.1}
 
 
-def check_frames_scale(scale: float, cfg: CalibrationConfig, frame: str, clicks_path, scene: str) -> None:
+def check_frames_scale(
+    scale: float, cfg: CalibrationConfig, frame: str, clicks_path, scene: str, tile_size_m: float | None = None
+) -> None:
     """Refuse a §3.3 floor frame whose scale is not the calibrated board's: ``scale`` is board
     metres per §3.3 unit (:func:`pipeline.vision.calibration.cross_check_frames`), which must
     be 1 within ``calibration.frames_scale_tol``. The message names the file of the frame
-    (``clicks_path``, or the board of scene ``scene``) and the unit its numbers seem to be in."""
+    (``clicks_path``, or the board of scene ``scene``) and the units its numbers seem to be in
+    (the scene's tiles of ``tile_size_m`` among them: feet and 0.31 m tiles are hard to tell)."""
     from pipeline.errors import InputFileError
 
     tol = cfg.frames_scale_tol
     if abs(scale - 1.0) <= tol:
         return
     seems = ""
+    units = dict(_UNITS)
+    if tile_size_m:
+        units[f"tiles ({tile_size_m:g} m, the scene's tile_size_m)"] = tile_size_m
     if scale > 0 and math.isfinite(scale):
-        unit = min(_UNITS, key=lambda u: abs(math.log(scale / _UNITS[u])))
-        if abs(math.log(scale / _UNITS[unit])) < math.log(1.0 + tol):
-            seems = f"; its numbers look like {unit} ({_UNITS[unit]:g} m each)"
+        near = sorted((abs(math.log(scale / m)), u) for u, m in units.items() if abs(math.log(scale / m)) < math.log(1.0 + tol))
+        if near:
+            seems = "; its numbers look like " + " or ".join(
+                u if u.startswith("tiles") else f"{u} ({units[u]:g} m each)" for _, u in near
+            )
+    source = _frame_source(frame, clicks_path, scene)
     if frame == "board":
-        source = f"the board frame the objects stage found in check_ext.jpg (objects.world: board) of scene {scene!r}"
         fix = (
             "both frames measure check_ext's board, so the likely cause is the lattice the objects stage fitted to "
             "floor6's tiles (objects.board_lattice: false does without it) or check_ext taken from another position."
         )
     else:
-        source = str(clicks_path)
         fix = "its X, Y must be metres (README: Conventions); or is calibration.square_mm not the printed squares' size?"
     raise InputFileError(
         f"{source}: one unit of its floor frame is {scale:.4g} m as the calibrated camera measures the floor "
         f"(check_ext's board of {cfg.square_mm:g} mm squares), not 1 m within calibration.frames_scale_tol = {tol:g}{seems}: "
         f"{fix} The world map and sec3_3.mat of this run are in that frame's units."
+    )
+
+
+def _frame_source(frame: str, clicks_path, scene: str) -> str:
+    if frame == "board":
+        return f"the board frame the objects stage found in check_ext.jpg (objects.world: board) of scene {scene!r}"
+    return str(clicks_path)
+
+
+def check_frames_agree(rel: float, rms_m: float, cfg: CalibrationConfig, frame: str, clicks_path, scene: str) -> None:
+    """Refuse a §3.3 floor frame that no rigid motion takes onto the calibrated board's: their
+    RMS disagreement on floor6's floor, ``rel`` of the points' spread (``rms_m`` metres; see
+    :func:`pipeline.vision.calibration.cross_check_frames`), must be at most
+    ``calibration.frames_disagreement_tol``. A mirrored frame gives about 1."""
+    from pipeline.errors import InputFileError
+
+    tol = cfg.frames_disagreement_tol
+    if rel <= tol:  # NaN refused
+        return
+    causes = []
+    if frame == "board":
+        causes.append("the lattice the objects stage fitted to floor6's tiles (objects.board_lattice: false does without it)")
+    else:
+        causes.append("X and Y swapped or one of them negated in some rows, or clicks on other tile corners than their X, Y")
+    if cfg.corner_order == "opencv":
+        causes.insert(0, 
+            "check_ext's board frame: with calibration.corner_order: opencv, OpenCV may start the corners at another "
+            "corner of the board than the one its frame was measured from (a board that looks the same turned "
+            "half around cannot tell them apart; a red dot beside corner 1 and corner_order: marker can)"
+        )
+    else:
+        causes.append("check_ext.jpg taken from another camera position than floor6.jpg")
+    raise InputFileError(
+        f"{_frame_source(frame, clicks_path, scene)}: its floor frame and the calibrated camera's (check_ext's board) "
+        f"disagree on floor6's floor by {rms_m:.3g} m RMS once the rigid motion between them is fitted, "
+        f"{rel:.2g} of the points' spread, more than calibration.frames_disagreement_tol = {tol:g}: one of the two "
+        f"frames is mirrored or bent. Likely: {'; or '.join(causes)}. The world map and sec3_3.mat of this run are "
+        "in the §3.3 frame."
     )
 
 

@@ -545,12 +545,18 @@ def hidden_object(pt, hummingbird_mm, labels: np.ndarray, truth: dict | None, ca
     """Seed 000 §4.3: the floor6 blob (``labels``) the hummingbird's pixel ``pt`` falls on, or
     the nearest, named by the truth's object masks where they exist; with the truth also the
     object really behind the hummingbird (projected with the true camera) and whether the
-    answer is right."""
-    from pipeline.common.camera import PinholeCamera, project_points
-
+    answer is right. A pixel outside floor6 hides no blob of it (``hummingbird_in_view``
+    false): the nearest one could lie hundreds of pixels away."""
     n = int(labels.max())
-    if n == 0:
-        return {"hummingbird_object": None, "hummingbird_blob": None, "hummingbird_blob_distance_px": None}
+    h, w = labels.shape
+    in_image = bool(np.all(np.isfinite(pt))) and 0 <= round(float(pt[0])) < w and 0 <= round(float(pt[1])) < h
+    none = {"hummingbird_object": None, "hummingbird_blob": None, "hummingbird_blob_distance_px": None}
+    if n == 0 or not in_image:
+        out = {"hummingbird_in_view": in_image, **none}
+        if truth is not None and cal_truth is not None and masks is not None:
+            behind = _truly_behind(hummingbird_mm, labels.shape, truth, cal_truth, masks)
+            out.update(hummingbird_true_object=behind, hummingbird_correct=behind is None)
+        return out
     ys, xs = np.nonzero(labels)
     d = np.hypot(xs - pt[0], ys - pt[1])
     k = int(np.argmin(d))
@@ -562,27 +568,37 @@ def hidden_object(pt, hummingbird_mm, labels: np.ndarray, truth: dict | None, ca
         overlap = {o["name"]: int(np.count_nonzero(region & masks[f"floor6/{o['name']}"])) for o in truth["objects"]}
         if max(overlap.values()) > 0:
             name = max(overlap, key=overlap.get)
-        cam = PinholeCamera.from_dict(truth["views"]["floor6"])
-        o = np.asarray(cal_truth["ext_board_origin_floor_m"])
-        hb_world = o + _floor_from_board(cal_truth) @ (np.asarray(hummingbird_mm) / 1000.0)
-        xy = project_points(cam, hb_world[None])[0]
-        h, w = labels.shape
-        in_view = bool(np.all(np.isfinite(xy))) and 0 <= round(xy[0]) < w and 0 <= round(xy[1]) < h
-        px = np.rint(xy).astype(int) if in_view else None
-        # outside floor6's view the hummingbird hides nothing there
-        behind = [ob["name"] for ob in truth["objects"] if in_view and masks[f"floor6/{ob['name']}"][px[1], px[0]]]
-        out["hummingbird_true_object"] = behind[0] if behind else None
-        out["hummingbird_correct"] = bool(behind) and behind[0] == name
-    out.update(hummingbird_object=name, hummingbird_blob=blob, hummingbird_blob_distance_px=float(d[k]))
+        behind = _truly_behind(hummingbird_mm, labels.shape, truth, cal_truth, masks)
+        out["hummingbird_true_object"] = behind
+        out["hummingbird_correct"] = behind is not None and behind == name
+    out.update(hummingbird_in_view=True, hummingbird_object=name, hummingbird_blob=blob, hummingbird_blob_distance_px=float(d[k]))
     return out
+
+
+def _truly_behind(hummingbird_mm, shape, truth: dict, cal_truth: dict, masks: dict) -> str | None:
+    """The object whose true floor6 mask holds the hummingbird's pixel as the true camera
+    projects it, or ``None`` (no object there, or outside floor6's view)."""
+    from pipeline.common.camera import PinholeCamera, project_points
+
+    cam = PinholeCamera.from_dict(truth["views"]["floor6"])
+    o = np.asarray(cal_truth["ext_board_origin_floor_m"])
+    hb_world = o + _floor_from_board(cal_truth) @ (np.asarray(hummingbird_mm) / 1000.0)
+    xy = project_points(cam, hb_world[None])[0]
+    h, w = shape
+    if not (bool(np.all(np.isfinite(xy))) and 0 <= round(xy[0]) < w and 0 <= round(xy[1]) < h):
+        return None
+    px = np.rint(xy).astype(int)
+    behind = [ob["name"] for ob in truth["objects"] if masks[f"floor6/{ob['name']}"][px[1], px[0]]]
+    return behind[0] if behind else None
 
 
 def cross_check_frames(
     H_world: np.ndarray, K, dist, R, t, shape, truth: dict | None, cal_truth: dict | None, world_frame: str = "clicks"
 ) -> dict:
     """Disagreement of the §3.3 floor homography (m) and the calibrated camera (board frame) on
-    floor points, after fitting the rigid transform between the two frames, and the ratio of
-    the two frames' scales (``frames_scale``: board metres per §3.3 unit). ``world_frame``
+    floor points, after fitting the rigid transform between the two frames (in metres and
+    relative to the points' spread), and the ratio of the two frames' scales (``frames_scale``:
+    board metres per §3.3 unit). ``world_frame``
     is the §3.3 frame: ``clicks``, the tile frame (the truth gives the transform expected
     between the two), or ``board`` (objects.world: board: the same board, so the identity)."""
     from pipeline.common.projective import apply_homography, rms
@@ -601,6 +617,9 @@ def cross_check_frames(
         "frames_translation_m": tf,
         "floor_frames_disagreement_rms_m": rms(resid),
         "floor_frames_disagreement_max_m": float(resid.max()),
+        # the RMS disagreement over the RMS distance of the points from their centre (board
+        # metres): a few thousandths where the frames agree, about 1 where one is mirrored
+        "floor_frames_disagreement_rel": rms(resid) / float(np.sqrt(((board - board.mean(axis=0)) ** 2).sum(axis=1).mean())),
     }
     if truth is not None and cal_truth is not None:
         # the tile frame has its axes along the floor's x, y; the board's are turned about z by R:
