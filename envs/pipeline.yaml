@@ -16,3 +16,4 @@ dependencies:
       - scipy==1.17.1
       - PyYAML==6.0.4
       - matplotlib==3.11.2
+      - Pygments==2.21.0

@@ -168,3 +168,19 @@ def test_the_conda_environment_pins_the_projects_dependencies():
     env = yaml.safe_load((ROOT / "envs" / "pipeline.yaml").read_text())
     pip = next(d["pip"] for d in env["dependencies"] if isinstance(d, dict))
     assert sorted(pip) == sorted(deps)
+
+
+def test_the_projects_install_has_what_snakemakes_report_needs():
+    """The README's `snakemake --report` needs Snakemake's "reports" extra (as Snakemake's own
+    metadata lists it), which the README's install (`pip install -e .`, without the tests'
+    extra, whose pytest brings Pygments) must give."""
+    import re
+    from importlib.metadata import requires
+
+    def name(req: str) -> str:
+        return re.split(r"[ ;<>=!~\[]", req, maxsplit=1)[0].lower()
+
+    deps = {name(d) for d in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]}
+    reports = {name(r) for r in requires("snakemake") if re.search(r"extra\s*==\s*['\"]reports['\"]", r)}
+    assert reports, "Snakemake's metadata names no 'reports' extra"
+    assert reports <= deps, reports - deps
