@@ -64,6 +64,7 @@ homography:
   collinearity_tol: 0.001
   jpeg_quality: 95
   max_output_pixels: 40000000
+  max_click_rms_px: 3.0  # clicked floor2_floor3 pairs further off (px at 640 wide) are refused, naming the worst pair
 
 # The three warps of floor1.jpg (seed 000 §2.2).
 warps:

@@ -47,6 +47,17 @@ def _edit_csv(fn):
     return mutate
 
 
+def _move_pair(row: int, dx: float):
+    """Move the x2 of one data row (from 0) of floor2_floor3.csv by ``dx`` px: a mis-click."""
+
+    def fn(lines: list[str]) -> list[str]:
+        c = lines[row + 1].split(",")
+        c[2] = f"{float(c[2]) + dx:.4f}"
+        return lines[: row + 1] + [",".join(c)] + lines[row + 2 :]
+
+    return _edit_csv(fn)
+
+
 def _swap_floor_columns(name: str):
     """Swap the last two columns (the floor coordinates) of every row of a clicked table."""
 
@@ -316,6 +327,13 @@ CASES = [
         ["results/bad/metrics/hummingbird.json"],
         ["floor6_world.csv", "numbers look like centimetres", "calibration.frames_scale_tol = 0.1", "X, Y must be metres"],
         "hummingbird",
+    ),
+    (
+        "one clicked pair 40 px off",
+        _move_pair(4, 40.0),
+        [f"{D}/sec2_3.mat", f"{D}/floor_2_to_3.jpg"],
+        ["floor2_floor3.csv: the clicked pairs are", "homography.max_click_rms_px = 3", "the pair the others place worst is the 5th"],
+        "homography",
     ),
     (
         "unmarked board order on a board that looks the same turned half around",

@@ -328,3 +328,24 @@ def test_the_floor_handedness_holds_for_noisy_clicks_near_the_horizon():
                 pass
     assert refused == 0
     assert passed <= 0.01 * mirrored, (passed, mirrored)
+
+
+def test_the_pair_the_others_place_worst_is_the_one_moved():
+    """worst_left_out on exact correspondences of a known homography with one pair's second
+    point moved by d: the homography of the others is the true one, so that pair is found and
+    its error is d (to the DLT's rounding); with fewer than 6 pairs there is none."""
+    from pipeline.common.projective import apply_homography
+    from pipeline.vision.geometry import click_error_px, estimate_homography, worst_left_out
+
+    H = np.array([[0.9, 0.2, 30.0], [-0.1, 1.1, 12.0], [3e-4, 2e-4, 1.0]])
+    rng = np.random.default_rng(7)
+    pts1 = rng.uniform([0, 0], [640, 480], size=(12, 2))
+    pts2 = apply_homography(H, pts1)
+    for k in (0, 5, 11):
+        moved = pts2.copy()
+        moved[k] += [30.0, -40.0]
+        found, error = worst_left_out(pts1, moved)
+        assert found == k and abs(error - 50.0) < 1e-6
+    assert worst_left_out(pts1[:5], pts2[:5]) is None
+    est = estimate_homography(pts1, pts2)
+    assert click_error_px(est.residuals_px) < 1e-6 and click_error_px(est.residuals_px[:4]) is None

@@ -204,7 +204,7 @@ def run(job) -> None:
         o.points,
         {
             "floor2_floor3": {
-                "pts1": pts2, "pts2": pts3, "source": source,
+                "pts1": pts2, "pts2": pts3, "source": source, "method": stats["source"],
                 # a homography refined by direct alignment is not a fit of these points alone
                 **({"H": H_auto} if stats.get("photometric_refined") else {}),
             },  # fmt: skip

@@ -37,6 +37,13 @@ class HomographyConfig(Section):
     collinearity_tol: float = Field(1e-3, gt=0.0, lt=1.0)
     jpeg_quality: JpegQuality = 95
     max_output_pixels: MaxOutputPixels = 40_000_000
+    #: clicked pairs are refused where they are further off than this (px at 640 wide; in a
+    #: wider floor3, that many times its width / 640): the RMS the true homography would leave
+    #: on them, from their fit's (:func:`pipeline.vision.geometry.click_error_px`), and the
+    #: pair the others place worst is named. The default world's 12 clicks (0.5 px of noise):
+    #: 0.76 px; with one pair's x2 10, 20 or 40 px off: 2.2-3.2, 4.3-6.1 or 8.4-12.0 px (the
+    #: first, fifth or last pair). Automatic matches are not checked here
+    max_click_rms_px: float = Field(3.0, gt=0.0, le=100.0)
 
 
 
@@ -86,6 +93,8 @@ def run(job) -> None:
         est = with_aligned_homography(est, np.asarray(pts["H"], float), pts1, pts2)
     H = est.H
     log.info("fitted H (%s) on %d points, transfer RMS %.3f px", est.method, est.n_points, rms(est.residuals_px))
+    if pts.get("method") == "manual":
+        check_clicks(est, pts1, pts2, img3.shape[1], cfg.max_click_rms_px, pts["source"])
     H_cv, _ = cv2.findHomography(pts1, pts2, 0)
     canvas = warped_canvas(img2.shape, H, max_pixels=cfg.max_output_pixels, include_frame=img3.shape)
     warped, valid = warp_to_canvas(img2, H, canvas)
@@ -119,6 +128,38 @@ def run(job) -> None:
     io.write_image(o.warp, warped, jpeg_quality=cfg.jpeg_quality)
     io.write_json(o.metrics, metrics)
     _record(job, img2, img3, pts1, pts2, est.method, H, warped, canvas, truth)
+
+
+def check_clicks(est, pts1, pts2, width: int, max_rms: float, source: str) -> None:
+    """Refuse clicked pairs further off than ``max_rms`` px at 640 wide (the second view
+    ``width`` px wide): their :func:`~pipeline.vision.geometry.click_error_px`, naming the pair
+    the others place worst (:func:`~pipeline.vision.geometry.worst_left_out`)."""
+    from pipeline.common.camera import px_scale
+    from pipeline.errors import InputFileError
+    from pipeline.vision.geometry import click_error_px, worst_left_out
+
+    error = click_error_px(est.residuals_px)
+    scale = px_scale(width)
+    if error is None or error / scale <= max_rms:
+        return
+    unit = "px" if scale == 1.0 else f"px at 640 wide ({width} px: x {scale:.2f})"
+    worst = worst_left_out(pts1, pts2)
+    which = ""
+    if worst is not None:
+        k, e = worst
+        (x1, y1), (x2, y2) = pts1[k], pts2[k]
+        which = (f"; the pair the others place worst is the {_ordinal(k + 1)} (x1, y1, x2, y2 = {x1:g}, {y1:g}, {x2:g}, "
+                 f"{y2:g}): {e:.1f} px from where the homography of the others puts it")  # fmt: skip
+    raise InputFileError(
+        f"{source}: the clicked pairs are {error / scale:.2f} {unit} off (the RMS their homography leaves, for its 8 "
+        f"parameters), more than homography.max_click_rms_px = {max_rms:g}{which}. Click it again, or remove it "
+        "(each pair must show the same floor point in both views)"
+    )
+
+
+def _ordinal(n: int) -> str:
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
 
 
 def _record(job, img2, img3, pts1, pts2, method, H, warped, canvas, truth) -> None:

@@ -507,15 +507,10 @@ def _loose(i, loose, max_rms: float, width: int) -> str:
 
 
 def click_error_px(est) -> float | None:
-    """How far off a homography's clicked points are, as the RMS transfer error the true
-    homography would leave on them: their fit's RMS, which the fit's 8 parameters make smaller,
-    times sqrt(2n / (2n - 8)) for n points, which is sqrt(2) times the noise per coordinate
-    (:func:`~pipeline.vision.geometry.residual_sigma`; px of the second image). ``None`` for 4
-    points, which any homography fits exactly: nothing tells their error."""
-    from pipeline.vision.geometry import residual_sigma
+    """:func:`pipeline.vision.geometry.click_error_px` of a fit's residuals."""
+    from pipeline.vision.geometry import click_error_px as error_of
 
-    sigma = residual_sigma(est.residuals_px)
-    return None if sigma is None else sigma * 2.0**0.5
+    return error_of(est.residuals_px)
 
 
 def _refined_clicks(i, img6, img7, p6, p7, clicked, loose, corr: CorrespondencesConfig, refine: bool, max_rms: float):

@@ -69,6 +69,37 @@ def residual_sigma(residuals_px: np.ndarray) -> float | None:
     return None if dof <= 0 else float(np.sqrt(np.sum(r**2) / dof))
 
 
+def click_error_px(residuals_px: np.ndarray) -> float | None:
+    """How far off a homography's clicked points are, as the RMS transfer error the true
+    homography would leave on them: their fit's RMS, which the fit's 8 parameters make smaller,
+    times sqrt(2n / (2n - 8)) for n points, which is sqrt(2) times the noise per coordinate
+    (:func:`residual_sigma`; px of the second image). ``None`` for 4 points, which any
+    homography fits exactly: nothing tells their error."""
+    sigma = residual_sigma(residuals_px)
+    return None if sigma is None else sigma * 2.0**0.5
+
+
+def worst_left_out(pts1: np.ndarray, pts2: np.ndarray) -> tuple[int, float] | None:
+    """The correspondence the others place worst: for each of the ``n`` pairs, the transfer
+    error (px of image 2) of the DLT homography of the other ``n - 1``; its index and error.
+    ``None`` for fewer than 6 pairs (5 fit any homography up to one constraint: a wrong pair
+    among them cannot be told from a right one) or where no fit of the others exists."""
+    pts1, pts2 = np.asarray(pts1, np.float64), np.asarray(pts2, np.float64)
+    n = len(pts1)
+    if n < 6:
+        return None
+    errors = np.full(n, np.nan)
+    for k in range(n):
+        keep = np.arange(n) != k
+        est = estimate_homography(pts1[keep], pts2[keep])
+        if est:
+            errors[k] = transfer_errors(est.H, pts1[k : k + 1], pts2[k : k + 1])[0]
+    if not np.isfinite(errors).any():
+        return None
+    k = int(np.nanargmax(errors))
+    return k, float(errors[k])
+
+
 
 @dataclass(frozen=True)
 class HomographyEstimate:
