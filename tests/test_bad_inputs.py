@@ -58,6 +58,20 @@ def _move_pair(row: int, dx: float):
     return _edit_csv(fn)
 
 
+def _tile_off_by_one(row: int):
+    """Give one data row (from 0) of floor2_tiles.csv the i of its neighbour: i + 1."""
+
+    def mutate(folder: Path, cfg: dict) -> None:
+        path = folder / "correspondences" / "floor2_tiles.csv"
+        lines = path.read_text().splitlines()
+        c = lines[row + 1].split(",")
+        c[2] = str(int(float(c[2])) + 1)
+        lines[row + 1] = ",".join(c)
+        path.write_text("\n".join(lines) + "\n")
+
+    return mutate
+
+
 def _swap_floor_columns(name: str):
     """Swap the last two columns (the floor coordinates) of every row of a clicked table."""
 
@@ -332,8 +346,15 @@ CASES = [
         "one clicked pair 40 px off",
         _move_pair(4, 40.0),
         [f"{D}/sec2_3.mat", f"{D}/floor_2_to_3.jpg"],
-        ["floor2_floor3.csv: the clicked pairs are", "homography.max_click_rms_px = 3", "the pair the others place worst is the 5th"],
+        ["floor2_floor3.csv: the clicked pairs are", "homography.max_click_rms_px = 3", "without the 5th pair (x1, y1, x2, y2 = "],
         "homography",
+    ),
+    (
+        "one tile corner given its neighbour's i",
+        _tile_off_by_one(1),
+        [f"{D}/floor2_to_top.jpg"],
+        ["floor2_tiles.csv: the clicked tile corners fit a floor of square tiles to", "overhead.max_corner_rms_tiles = 0.1", "without the corner at x, y = 75.5138, 129.001 (i, j = 3, 1)", "are its i, j those of a neighbouring corner?"],
+        "overhead",
     ),
     (
         "unmarked board order on a board that looks the same turned half around",

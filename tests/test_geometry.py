@@ -330,12 +330,13 @@ def test_the_floor_handedness_holds_for_noisy_clicks_near_the_horizon():
     assert passed <= 0.01 * mirrored, (passed, mirrored)
 
 
-def test_the_pair_the_others_place_worst_is_the_one_moved():
-    """worst_left_out on exact correspondences of a known homography with one pair's second
-    point moved by d: the homography of the others is the true one, so that pair is found and
-    its error is d (to the DLT's rounding); with fewer than 6 pairs there is none."""
+def test_the_pair_without_which_the_others_agree_is_the_one_moved():
+    """most_discordant on exact correspondences of a known homography with one pair's second
+    point moved: without it the others are exact (RMS 0 to the DLT's rounding), without any
+    other the moved pair is left in and bends the fit, so it is the one named; with fewer than
+    6 pairs there is none."""
     from pipeline.common.projective import apply_homography
-    from pipeline.vision.geometry import click_error_px, estimate_homography, worst_left_out
+    from pipeline.vision.geometry import click_error_px, estimate_homography, most_discordant
 
     H = np.array([[0.9, 0.2, 30.0], [-0.1, 1.1, 12.0], [3e-4, 2e-4, 1.0]])
     rng = np.random.default_rng(7)
@@ -344,8 +345,8 @@ def test_the_pair_the_others_place_worst_is_the_one_moved():
     for k in (0, 5, 11):
         moved = pts2.copy()
         moved[k] += [30.0, -40.0]
-        found, error = worst_left_out(pts1, moved)
-        assert found == k and abs(error - 50.0) < 1e-6
-    assert worst_left_out(pts1[:5], pts2[:5]) is None
+        found, others = most_discordant(pts1, moved)
+        assert found == k and others < 1e-6
+    assert most_discordant(pts1[:5], pts2[:5]) is None
     est = estimate_homography(pts1, pts2)
     assert click_error_px(est.residuals_px) < 1e-6 and click_error_px(est.residuals_px[:4]) is None

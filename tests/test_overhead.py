@@ -47,3 +47,29 @@ def test_too_fine_a_resolution_is_refused(camera):
     ij, xy = corners(camera)
     with pytest.raises(CanvasTooLargeError, match="more than the limit of"):
         fit_top_view(xy, ij, tile_size_m=0.31, px_per_m=5000, margin_m=0.1, max_pixels=10**7)
+
+
+def test_a_tile_corner_given_its_neighbours_indices_is_refused_and_named():
+    """check_corners on the exact image positions of a 4 x 3 grid of tile corners (a homography
+    of the floor): they fit the tiles exactly and pass; with one corner's i one tile off, that
+    corner is named, without which the others agree exactly."""
+    from pipeline.common.projective import apply_homography, rms
+    from pipeline.errors import InputFileError
+    from pipeline.stages.overhead import check_corners
+    from pipeline.vision.overhead import fit_top_view
+
+    H_img_from_floor = np.array([[900.0, 120.0, 100.0], [-40.0, 300.0, 400.0], [0.05, 0.9, 1.0]])
+    ij = np.array([(i, j) for i in range(4) for j in range(3)])
+    xy = apply_homography(H_img_from_floor, ij * 0.31)
+
+    def fit_rms(indices):
+        view = fit_top_view(xy, indices, tile_size_m=0.31, px_per_m=100.0, margin_m=0.0, max_pixels=10**8, refine=True)
+        return rms(view.fit.residuals_px)
+
+    check_corners(fit_rms(ij), xy, ij, 0.31, 0.1, "t.csv")
+    wrong = ij.copy()
+    wrong[5, 0] += 1
+    with pytest.raises(InputFileError, match=r"^t.csv: .*max_corner_rms_tiles = 0.1; without the corner at "
+                       rf"x, y = {xy[5, 0]:g}, {xy[5, 1]:g} \(i, j = {wrong[5, 0]}, {wrong[5, 1]}\) the other 11 agree to "
+                       r"\d(\.\d+)?e-\d+ tiles RMS"):  # fmt: skip
+        check_corners(fit_rms(wrong), xy, wrong, 0.31, 0.1, "t.csv")

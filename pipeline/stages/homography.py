@@ -40,7 +40,7 @@ class HomographyConfig(Section):
     #: clicked pairs are refused where they are further off than this (px at 640 wide; in a
     #: wider floor3, that many times its width / 640): the RMS the true homography would leave
     #: on them, from their fit's (:func:`pipeline.vision.geometry.click_error_px`), and the
-    #: pair the others place worst is named. The default world's 12 clicks (0.5 px of noise):
+    #: pair without which the others agree best is named. The default world's 12 clicks (0.5 px of noise):
     #: 0.76 px; with one pair's x2 10, 20 or 40 px off: 2.2-3.2, 4.3-6.1 or 8.4-12.0 px (the
     #: first, fifth or last pair). Automatic matches are not checked here
     max_click_rms_px: float = Field(3.0, gt=0.0, le=100.0)
@@ -133,23 +133,23 @@ def run(job) -> None:
 def check_clicks(est, pts1, pts2, width: int, max_rms: float, source: str) -> None:
     """Refuse clicked pairs further off than ``max_rms`` px at 640 wide (the second view
     ``width`` px wide): their :func:`~pipeline.vision.geometry.click_error_px`, naming the pair
-    the others place worst (:func:`~pipeline.vision.geometry.worst_left_out`)."""
+    without which the others agree best (:func:`~pipeline.vision.geometry.most_discordant`)."""
     from pipeline.common.camera import px_scale
     from pipeline.errors import InputFileError
-    from pipeline.vision.geometry import click_error_px, worst_left_out
+    from pipeline.vision.geometry import click_error_px, most_discordant
 
     error = click_error_px(est.residuals_px)
     scale = px_scale(width)
     if error is None or error / scale <= max_rms:
         return
     unit = "px" if scale == 1.0 else f"px at 640 wide ({width} px: x {scale:.2f})"
-    worst = worst_left_out(pts1, pts2)
+    worst = most_discordant(pts1, pts2)
     which = ""
     if worst is not None:
-        k, e = worst
+        k, others = worst
         (x1, y1), (x2, y2) = pts1[k], pts2[k]
-        which = (f"; the pair the others place worst is the {_ordinal(k + 1)} (x1, y1, x2, y2 = {x1:g}, {y1:g}, {x2:g}, "
-                 f"{y2:g}): {e:.1f} px from where the homography of the others puts it")  # fmt: skip
+        which = (f"; without the {_ordinal(k + 1)} pair (x1, y1, x2, y2 = {x1:g}, {y1:g}, {x2:g}, {y2:g}) the other "
+                 f"{len(pts1) - 1} agree to {others / scale:.2f} {unit} RMS")  # fmt: skip
     raise InputFileError(
         f"{source}: the clicked pairs are {error / scale:.2f} {unit} off (the RMS their homography leaves, for its 8 "
         f"parameters), more than homography.max_click_rms_px = {max_rms:g}{which}. Click it again, or remove it "

@@ -36,6 +36,11 @@ class OverheadConfig(Section):
     refine: bool = True
     max_output_pixels: MaxOutputPixels = 40_000_000
     jpeg_quality: JpegQuality = 95
+    #: clicked tile corners whose fit to the floor's tiles leaves more than this RMS (in tiles:
+    #: the residual on the floor over tile_size_m) are refused, naming the corner without
+    #: which the others agree best (a corner given the i or j of its neighbour). The default
+    #: world's 12 corners: 0.013 tiles; with one of them a tile off: 0.16-0.27 tiles
+    max_corner_rms_tiles: float = Field(0.1, gt=0.0, le=10.0)
 
 
 
@@ -75,6 +80,8 @@ def run(job) -> None:
     view = fit_top_view(
         xy, ij, tile_size_m=tile, px_per_m=cfg.px_per_m, margin_m=cfg.margin_m, max_pixels=cfg.max_output_pixels, refine=cfg.refine
     )
+    if clicks.get("method", "manual") == "manual":
+        check_corners(rms(view.fit.residuals_px), xy, ij, tile, cfg.max_corner_rms_tiles, clicks.get("source", "floor2_tiles.csv"))
     H = view.H_top_from_img
     top, valid = warp_to_canvas(img, H, view.canvas, reference_point=xy.mean(axis=0))
     log.info("top view %d x %d px at %.0f px/m from %d tile corners", view.canvas.width, view.canvas.height, cfg.px_per_m, len(xy))
@@ -103,6 +110,29 @@ def run(job) -> None:
     io.write_image(job.outputs.top, top, jpeg_quality=cfg.jpeg_quality)
     io.write_json(job.outputs.metrics, metrics)
     _record(job, img, top, xy, ij, view, tile)
+
+
+def check_corners(rms_m: float, xy, ij, tile: float, max_rms_tiles: float, source: str) -> None:
+    """Refuse clicked tile corners (``xy`` px, tile indices ``ij``) whose fit to the tiles of
+    ``tile`` m leaves ``rms_m`` more than ``max_rms_tiles`` tiles, naming the corner without
+    which the others agree best (:func:`~pipeline.vision.geometry.most_discordant`)."""
+    from pipeline.errors import InputFileError
+    from pipeline.vision.geometry import most_discordant
+
+    if rms_m / tile <= max_rms_tiles:  # NaN refused
+        return
+    which = ""
+    worst = most_discordant(xy, ij * tile)
+    if worst is not None:
+        k, others = worst
+        (x, y), (i, j) = xy[k], ij[k]
+        which = (f"; without the corner at x, y = {x:g}, {y:g} (i, j = {i}, {j}) the other {len(xy) - 1} agree to "
+                 f"{others / tile:.3g} tiles RMS: are its i, j those of a neighbouring corner?")  # fmt: skip
+    raise InputFileError(
+        f"{source}: the clicked tile corners fit a floor of square tiles to {rms_m / tile:.3g} tiles RMS "
+        f"({rms_m:.3g} m with tile_size_m = {tile:g}), more than overhead.max_corner_rms_tiles = {max_rms_tiles:g}{which} "
+        "(each row's i, j are the tile indices of the corner clicked at x, y)"
+    )
 
 
 def _record(job, img, top, xy, ij, view, tile) -> None:

@@ -79,25 +79,29 @@ def click_error_px(residuals_px: np.ndarray) -> float | None:
     return None if sigma is None else sigma * 2.0**0.5
 
 
-def worst_left_out(pts1: np.ndarray, pts2: np.ndarray) -> tuple[int, float] | None:
-    """The correspondence the others place worst: for each of the ``n`` pairs, the transfer
-    error (px of image 2) of the DLT homography of the other ``n - 1``; its index and error.
-    ``None`` for fewer than 6 pairs (5 fit any homography up to one constraint: a wrong pair
-    among them cannot be told from a right one) or where no fit of the others exists."""
+def most_discordant(pts1: np.ndarray, pts2: np.ndarray) -> tuple[int, float] | None:
+    """The correspondence without which the others agree best (a deletion diagnostic): for
+    each of the ``n`` pairs, the RMS transfer error (px of image 2) the DLT homography of the
+    other ``n - 1`` leaves on them; the index of the smallest and that RMS. A wrong pair
+    among right ones is the one whose removal leaves them agreeing (predicting the left-out
+    pair instead named the wrong one in 5 of 42 mislabelled tile corners of a 320 x 240 view:
+    a wrong pair bends the others' homography most where it extrapolates). ``None`` for fewer
+    than 6 pairs (any 4 fit exactly: nothing is left to compare) or where no fit of the others
+    exists."""
     pts1, pts2 = np.asarray(pts1, np.float64), np.asarray(pts2, np.float64)
     n = len(pts1)
     if n < 6:
         return None
-    errors = np.full(n, np.nan)
+    spread = np.full(n, np.nan)
     for k in range(n):
         keep = np.arange(n) != k
         est = estimate_homography(pts1[keep], pts2[keep])
         if est:
-            errors[k] = transfer_errors(est.H, pts1[k : k + 1], pts2[k : k + 1])[0]
-    if not np.isfinite(errors).any():
+            spread[k] = float(np.sqrt(np.mean(transfer_errors(est.H, pts1[keep], pts2[keep]) ** 2)))
+    if not np.isfinite(spread).any():
         return None
-    k = int(np.nanargmax(errors))
-    return k, float(errors[k])
+    k = int(np.nanargmin(spread))
+    return k, float(spread[k])
 
 
 
