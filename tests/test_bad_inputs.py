@@ -72,6 +72,12 @@ def _tile_off_by_one(row: int):
     return mutate
 
 
+def _grey_in_colour(path: Path) -> None:
+    """A black-and-white filter's photograph: the same picture, grey, in three channels."""
+    grey = io.read_image(path, color=False)
+    io.write_image(path, np.repeat(grey[..., None], 3, axis=2))
+
+
 def _swap_floor_columns(name: str):
     """Swap the last two columns (the floor coordinates) of every row of a clicked table."""
 
@@ -355,6 +361,13 @@ CASES = [
         [f"{D}/floor2_to_top.jpg"],
         ["floor2_tiles.csv: the clicked tile corners fit a floor of square tiles to", "overhead.max_corner_rms_tiles = 0.1", "without the corner at x, y = 75.5138, 129.001 (i, j = 3, 1)", "are its i, j those of a neighbouring corner?"],
         "overhead",
+    ),
+    (
+        "floor6 a grey picture in colour channels",
+        _file("floor6.jpg", _grey_in_colour),
+        [f"{D}/sec3_3.mat", f"{D}/diffImage.jpg"],
+        ["floor6.jpg: a grey picture in colour channels", "the objects are found by their colour"],
+        "objects",
     ),
     (
         "unmarked board order on a board that looks the same turned half around",

@@ -264,6 +264,8 @@ def load_views(i, corr: CorrespondencesConfig):
             f"{i.floor7}: size {img7.shape[1]} x {img7.shape[0]} differs from "
             f"{i.floor6.name}'s {img6.shape[1]} x {img6.shape[0]}; the two views must come from one camera"
         )
+    check_colour(img6, i.floor6)
+    check_colour(img7, i.floor7)
     check_two_photographs(img6, img7, i.floor6, i.floor7)
     p6, p7 = load_pairs(i.pairs, img6, img7, corr) if i.pairs is not None else (None, None)
     world = load_image_to_plane(i.world, WORLD_COLUMNS, img6.shape, corr, "world") if i.world is not None else None
@@ -383,6 +385,34 @@ def check_upright(H_world_from_6, floor_xy, shape, max_roll_deg: float, floor6, 
 #: at their full size: two photographs differ by their sensor noise alone on most pixels
 SAME_PHOTOGRAPH_SHARE = 0.99
 SAME_PHOTOGRAPH_LEVELS = 2
+
+
+#: a view has colour where at least this share of its pixels (every fourth row and column)
+#: have channels that differ by more than :data:`COLOUR_LEVELS`: a grey picture saved in three
+#: channels (a phone's black-and-white filter) has none, JPEG's rounding included; the default
+#: world's views 98 %, the Oxford pairs' photographs 57-94 %
+COLOUR_SHARE = 0.01
+COLOUR_LEVELS = 8
+
+
+def check_colour(img, path) -> None:
+    """Refuse a view without colour: the objects are told from the floor, and from each other,
+    by their colour (CIELAB chroma and hue, :mod:`pipeline.vision.detection`), which a grey
+    picture in three equal channels does not have; its blobs would all be dropped as ghosts,
+    with no object found and no error."""
+    import numpy as np
+
+    from pipeline.errors import InputFileError
+
+    few = img[::4, ::4]
+    spread = few.max(axis=2).astype(np.int16) - few.min(axis=2)
+    share = float(np.count_nonzero(spread > COLOUR_LEVELS)) / spread.size
+    if share < COLOUR_SHARE:
+        raise InputFileError(
+            f"{path}: a grey picture in colour channels: only {100 * share:.2f}% of its pixels have channels more than "
+            f"{COLOUR_LEVELS} levels apart (a colour photograph: most); the objects are found by their colour, so use the "
+            "camera's colour photograph (no black-and-white filter)"
+        )
 
 
 def check_two_photographs(img6, img7, floor6, floor7) -> None:
