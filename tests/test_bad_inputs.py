@@ -370,6 +370,13 @@ CASES = [
         "objects",
     ),
     (
+        "a calibration view copied beside itself",
+        lambda folder, cfg: shutil.copyfile(folder / "check2.jpg", folder / "check2 (copy).jpg"),
+        [f"{D}/sec4_1.mat"],
+        ["check2", "the board lies where it does in check2", "the same photograph twice", "calibration.images_glob"],
+        "calibration",
+    ),
+    (
         "unmarked board order on a board that looks the same turned half around",
         _cfg({"calibration": {"corner_order": "opencv"}}),
         ["results/bad/metrics/hummingbird.json"],

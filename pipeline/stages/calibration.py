@@ -311,6 +311,7 @@ def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the sce
             skipped.append(f.name)
             continue
         views.append((f, img, corners))
+    _refuse_repeated_views(views, px_scale(size[0]))
     if len(views) < cfg.min_views:
         raise CalibrationError(
             f"{len(views)} usable view(s) of {len(files)} ({', '.join(skipped) or 'none'} without a board); "
@@ -334,6 +335,33 @@ def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the sce
         )
     log.info("calibrated from %d views: RMS %.3f px, fx %.2f, fy %.2f", len(views), cal.rms_px, cal.K[0, 0], cal.K[1, 1])
     return Fit(obj, views, skipped, dropped, size, cal)
+
+
+#: two views whose board corners lie within this RMS distance of each other (px at 640 wide)
+#: show one pose: a copy of a photograph, or two shots of a board that did not move (the
+#: detector's own noise between two such shots is a few hundredths of a pixel)
+REPEATED_VIEW_PX = 0.25
+
+
+def _refuse_repeated_views(views: list, scale: float) -> None:
+    """Refuse two views of one board pose: a calibration counts each view as new evidence, so
+    a copy (``check2 (copy).jpg``, picked up by ``images_glob``) makes its uncertainty look
+    smaller than it is and adds nothing to the fit. Corners are compared in both orders (an
+    unmarked board's may run from the other end)."""
+    import numpy as np
+
+    from pipeline.vision.calibration import CalibrationError
+
+    for b in range(1, len(views)):
+        for a in range(b):
+            ca, cb = views[a][2].reshape(-1, 2), views[b][2].reshape(-1, 2)
+            d = min(float(np.sqrt(np.mean(np.sum((ca - c) ** 2, axis=1)))) for c in (cb, cb[::-1]))
+            if d <= REPEATED_VIEW_PX * scale:
+                raise CalibrationError(
+                    f"{views[b][0]}: the board lies where it does in {views[a][0].name} (its corners within {d:.3f} px "
+                    "RMS): the same photograph twice, or two shots of a board that did not move. A view adds to the "
+                    "calibration only from another pose: remove one, or narrow calibration.images_glob"
+                )
 
 
 def _board_hint(files: list[Path], cfg: CalibrationConfig, n_found: int) -> str:
