@@ -83,11 +83,28 @@ JpegQuality = Annotated[int, Field(ge=10, le=100)]
 MaxOutputPixels = Annotated[int, Field(ge=1000, le=2_000_000_000)]
 
 
+def check_matrix_shape(value):
+    """Before a 3 x 3 matrix is validated: refuse another shape in one message (pydantic's
+    own names a missing element, ``h1.2: Field required``, for a matrix of two rows)."""
+    if isinstance(value, (list, tuple)):
+        rows = [len(r) if isinstance(r, (list, tuple)) else None for r in value]
+        if len(rows) != 3 or any(n != 3 for n in rows):
+            if any(n is None for n in rows):
+                given = "a list of numbers, not of rows"
+            elif len(rows) != 3:
+                given = f"{len(rows)} row(s)"
+            else:
+                given = f"rows of {', '.join(map(str, rows))} numbers"
+            raise ValueError(f"must be 3 rows of 3 numbers, [[a, b, c], [d, e, f], [g, h, i]]; got {given}")
+    return value
+
+
 def check_homography(H: Matrix3) -> Matrix3:
     arr = np.asarray(H, dtype=np.float64)
     if not np.all(np.isfinite(arr)):
         raise ValueError("must hold finite numbers only")
-    if abs(np.linalg.det(arr)) < 1e-12 * np.linalg.norm(arr) ** 3:
+    # <=: an all-zero matrix (det 0, norm 0) is singular as well
+    if abs(np.linalg.det(arr)) <= 1e-12 * np.linalg.norm(arr) ** 3:
         raise ValueError(f"is singular (det {np.linalg.det(arr):.3g}); a homography must be invertible")
     return H
 

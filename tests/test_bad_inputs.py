@@ -377,6 +377,15 @@ CASES = [
         "calibration",
     ),
     (
+        "four clicked pairs that send floor2 beyond the horizon",
+        # the first four pairs, the last two second points swapped: a homography that folds floor2
+        _edit_csv(lambda lines: lines[:3] + [",".join(lines[3].split(",")[:2] + lines[4].split(",")[2:]),
+                                             ",".join(lines[4].split(",")[:2] + lines[3].split(",")[2:])]),  # fmt: skip
+        [f"{D}/sec2_3.mat"],
+        ["floor2_floor3.csv: the homography of its 4 pairs: H sends", "nothing tells a mis-click", "click 8 or more"],
+        "homography",
+    ),
+    (
         "unmarked board order on a board that looks the same turned half around",
         _cfg({"calibration": {"corner_order": "opencv"}}),
         ["results/bad/metrics/hummingbird.json"],

@@ -37,8 +37,12 @@ def test_shipped_config_validates():
         ({"objects": {"max_blur_px": 0.2}}, "objects.max_blur_px", "greater than or equal to 0.5"),
         ({"heights": {"max_blur_px": 0}}, "heights.max_blur_px", "greater than or equal to 0.5"),
         ({"objects": {"match_sharpness": "maybe"}}, "objects.match_sharpness", "boolean"),
-        ({"warps": {"h1": [[1, 0, 0], [0, 1, 0]]}}, "warps.h1", ""),
+        ({"warps": {"h1": [[1, 0, 0], [0, 1, 0]]}}, "warps.h1", "must be 3 rows of 3 numbers"),
+        ({"warps": {"h1": [[1, 0], [0, 1], [0, 0]]}}, "warps.h1", "got rows of 2, 2, 2 numbers"),
+        ({"warps": {"h1": [1, 0, 0, 0, 1, 0, 0, 0, 1]}}, "warps.h1", "a list of numbers, not of rows"),
         ({"warps": {"h2": [[1, 0, 0], [0, 1, 0], [0, 0, 0]]}}, "warps.h2", "singular"),
+        # det 0 and norm 0: it used to pass (0 < 0 is false) and fail in the warps stage
+        ({"warps": {"h2": [[0, 0, 0], [0, 0, 0], [0, 0, 0]]}}, "warps.h2", "singular"),
         ({"scenes": {"s": {"source": "synthetic", "seed": -1}}}, "scenes.s.seed", "greater than or equal to 0"),
         ({"scenes": {"s": {"source": "tape"}}}, "scenes.s.source", "neither synthetic nor folder (got 'tape')"),
         ({"scenes": {"s": {"source": "folde"}}}, "scenes.s.source", "did you mean folder?"),

@@ -96,7 +96,12 @@ def run(job) -> None:
     if pts.get("method") == "manual":
         check_clicks(est, pts1, pts2, img3.shape[1], cfg.max_click_rms_px, pts["source"])
     H_cv, _ = cv2.findHomography(pts1, pts2, 0)
-    canvas = warped_canvas(img2.shape, H, max_pixels=cfg.max_output_pixels, include_frame=img3.shape)
+    try:
+        canvas = warped_canvas(img2.shape, H, max_pixels=cfg.max_output_pixels, include_frame=img3.shape)
+    except DegenerateGeometryError as err:
+        few = (f"; {len(pts1)} pairs fit any homography exactly, so nothing tells a mis-click from a right one: click 8 "
+               "or more, spread over the floor both views show") if len(pts1) == 4 else ""  # fmt: skip
+        raise DegenerateGeometryError(f"{pts['source']}: the homography of its {len(pts1)} pairs: {err}{few}") from None
     warped, valid = warp_to_canvas(img2, H, canvas)
     # floor3's frame inside the canvas
     ys, xs = slice(-canvas.oy, -canvas.oy + img3.shape[0]), slice(-canvas.ox, -canvas.ox + img3.shape[1])

@@ -19,6 +19,7 @@ from pipeline.config import (
     MaxOutputPixels,
     Section,
     check_homography,
+    check_matrix_shape,
 )
 from pipeline.workflow.declare import (
     Memory,
@@ -49,6 +50,11 @@ class WarpsConfig(Section):
     keep_frame: bool = True
     interpolation: Literal["nearest", "linear", "cubic"] = "linear"
     jpeg_quality: JpegQuality = 95
+
+    @field_validator("h1", "h2", "h3", mode="before")
+    @classmethod
+    def _three_by_three(cls, value):
+        return check_matrix_shape(value)
 
     @field_validator("h1", "h2", "h3")
     @classmethod

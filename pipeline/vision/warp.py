@@ -66,7 +66,7 @@ def warp_points_checked(H: np.ndarray, pts: np.ndarray, what: str = "image corne
     H = np.asarray(H, dtype=np.float64)
     if H.shape != (3, 3) or not np.all(np.isfinite(H)):
         raise DegenerateGeometryError(f"H: expected a finite 3 x 3 matrix, got {np.asarray(H).tolist()}")
-    if abs(np.linalg.det(H)) < 1e-12 * max(np.linalg.norm(H), 1e-300) ** 3:
+    if abs(np.linalg.det(H)) <= 1e-12 * np.linalg.norm(H) ** 3:  # <=: the zero matrix too
         raise DegenerateGeometryError(
             f"H is singular (det {np.linalg.det(H):.3g}); it does not map an image to an image"
         )
