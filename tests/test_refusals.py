@@ -284,6 +284,13 @@ def test_missing_files_get_a_hint(tmp_path):
     (tmp_path / "floor2_floor3.cvs").write_bytes(b"x")
     assert _missing_hint(tmp_path / "floor2_floor3.csv", tmp_path) == "floor2_floor3.csv (did you mean floor2_floor3.cvs?)"
     assert _missing_hint(tmp_path / "check[0-9]*.jpg", tmp_path) == "check[0-9]*.jpg (no file matches this pattern)"
+    # a file the scene needs as well is no misspelling of the missing one
+    (tmp_path / "floor7.jpg").write_bytes(b"x")
+    required = frozenset(str(tmp_path / n) for n in ("floor3.jpg", "floor6.jpg", "floor7.jpg"))
+    assert _missing_hint(tmp_path / "floor3.jpg", tmp_path) == "floor3.jpg (did you mean floor7.jpg?)"
+    assert _missing_hint(tmp_path / "floor3.jpg", tmp_path, required=required) == "floor3.jpg"
+    (tmp_path / "floor3.jgp").write_bytes(b"x")  # its own name misspelt is still suggested
+    assert _missing_hint(tmp_path / "floor3.jpg", tmp_path, required=required) == "floor3.jpg (did you mean floor3.jgp?)"
 
 
 # ------------------------------------------------------------------ fingerprints and lock

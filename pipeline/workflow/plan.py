@@ -33,9 +33,11 @@ RUNNER = "pipeline.workflow.run"
 _IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
 
 
-def _missing_hint(path: Path, folder: Path, instead: str | None = None) -> str:
+def _missing_hint(path: Path, folder: Path, instead: str | None = None, required: frozenset = frozenset()) -> str:
     """``path`` relative to the scene folder, with what is there instead where only the case
-    differs, else the setting that replaces the file (``instead``) or a name that is close."""
+    differs, else the setting that replaces the file (``instead``) or a name that is close
+    (not one that stands for another of the scene's ``required`` paths, whatever its suffix:
+    floor7.jpg is no misspelling of floor3.jpg)."""
     name = str(path.relative_to(folder)) if path.is_relative_to(folder) else str(path)
     if glob.has_magic(path.name):
         return f"{name} (no file matches this pattern)"
@@ -55,7 +57,10 @@ def _missing_hint(path: Path, folder: Path, instead: str | None = None) -> str:
             )
     if instead:
         return f"{name} (or set {instead})"
-    close = difflib.get_close_matches(path.name, there, n=1, cutoff=0.8)
+    # floor6.jpeg stands for floor6.jpg; floor3.jgp may well be a misspelt floor3.jpg
+    taken = {Path(r).stem.lower() for r in required if Path(r).parent == path.parent} - {path.stem.lower()}
+    others = [n for n in there if Path(n).stem.lower() not in taken]
+    close = difflib.get_close_matches(path.name, others, n=1, cutoff=0.8)
     return f"{name} (did you mean {close[0]}?)" if close else name
 
 
@@ -222,10 +227,12 @@ class Plan:
         ctx = self.contexts[scene]
         folder = Path(ctx.scene_dir)
         missing, large = [], []
-        for f, instead in self.scene_files(scene).items():
+        files = self.scene_files(scene)
+        required = frozenset(str(Path(f)) for f in files)
+        for f, instead in files.items():
             path = Path(f)
             if not path.is_file():
-                missing.append(_missing_hint(path, folder, instead))
+                missing.append(_missing_hint(path, folder, instead, required))
                 continue
             size = self.image_size(f) if path.suffix.lower() in _IMAGE_SUFFIXES else None
             if size and size[0] * size[1] > ctx.scene.max_input_pixels:
