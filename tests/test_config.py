@@ -58,6 +58,10 @@ def test_shipped_config_validates():
         ({"worksheet": {"y_dir_px": [-1, 0.2]}}, "worksheet.y_dir_px", "at least 30 degrees apart"),
         ({"worksheet": {"reference_circles_cm": [[1.0, 1.3]] * 2 + [[4.0 * k, 12.0] for k in range(7)]}},
          "worksheet.reference_circles_cm", "at least 1 cm apart"),
+        # the seed's circles typed in millimetres: a sheet 3 m across
+        ({"worksheet": {"reference_circles_cm": [[252, 13], [132, 13], [10, 13], [252, 120], [128, 124], [13, 120],
+                                                 [252, 205], [120, 207], [14, 205]]}},
+         "worksheet.reference_circles_cm", "up to 308.9 cm apart, more than a printed sheet"),
         # a barrel this strong folds back inside the image at 200 px focal length: it has no inverse there
         ({"render": {"distortion": [-0.25, 0, 0, 0, 0], "focal_px": 200.0}}, "render.distortion", "cannot be inverted"),
     ],

@@ -61,6 +61,11 @@ SEED_TARGETS = (
 )
 
 
+#: the largest distance two reference circles of a printed worksheet can be apart (cm): an A0
+#: sheet's diagonal (84.1 x 118.9 cm); the seed's are 31 cm apart at most
+MAX_SHEET_CM = 146.0
+
+
 class WorksheetConfig(Section):
     """Worksheet mapping (seed 001): colour segmentation, the nine reference circles, targets."""
 
@@ -109,6 +114,12 @@ class WorksheetConfig(Section):
         close = [(a, b) for k, a in enumerate(refs) for b in refs[k + 1 :] if math.dist(a, b) < 1.0]
         if close:
             raise ValueError(f"the nine ruler positions must be distinct circles, at least 1 cm apart; {close[0][0]} and {close[0][1]} are not")
+        span = max(math.dist(a, b) for k, a in enumerate(refs) for b in refs[k + 1 :])
+        if span > MAX_SHEET_CM:
+            raise ValueError(
+                f"the ruler positions lie up to {span:.4g} cm apart, more than a printed sheet ({MAX_SHEET_CM:g} cm, an A0 "
+                f"sheet's diagonal): they are centimetres{' (these look like millimetres)' if span / 10 <= MAX_SHEET_CM else ''}"
+            )
         return refs
 
     @field_validator("x_dir_px", "y_dir_px")
