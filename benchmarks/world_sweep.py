@@ -109,6 +109,10 @@ GOALS = (
         goal=0.1, goal_source="calibration.frames_scale_tol: refused beyond it",
     ),
     Metric(
+        "hummingbird", "floor frames disagreement / spread", lambda m: m.get("floor_frames_disagreement_rel"),
+        goal=0.1, goal_source="calibration.frames_disagreement_tol: refused beyond it",
+    ),
+    Metric(
         "hummingbird", "hummingbird object wrong",
         lambda m: None if m.get("hummingbird_true_object") is None else int(not m["hummingbird_correct"]),
         goal=0, goal_source="seed 000 §4.3 (worlds where the point hides an object)",
@@ -190,11 +194,11 @@ def meets(metric: Metric, v: float) -> bool:
     return v <= metric.goal if metric.lower_is_better else v >= metric.goal
 
 
-def report(table: dict, seeds, elapsed_s: float | None, small: bool, auto: bool = False) -> str:
+def report(table: dict, seeds, elapsed_s: float | None, small: bool, auto: bool = False, cores: int = 2) -> str:
     size = "320 x 240, 1 sample per pixel" if small else "640 x 480, 2 x 2 samples (the default render)"
     lines = [
         f"{len(seeds)} generated worlds (seeds {seeds[0]}-{seeds[-1]}), {size}" + (", no clicks (--auto)" if auto else "")
-        + (f"; built in {elapsed_s:.0f} s on 2 cores." if elapsed_s is not None else "."),
+        + (f"; built in {elapsed_s:.0f} s on {cores} core{'s' if cores != 1 else ''}." if elapsed_s is not None else "."),
         "",
         "| stage | metric | median | 90th pct | worst (seed) | goal | failed | missed goal (seeds) |",
         "|---|---|---|---|---|---|---|---|",
@@ -275,7 +279,7 @@ def main(argv=None) -> int:
     elapsed = time.perf_counter() - t0
     if proc.returncode != 0 and not (work / "results").is_dir():
         sys.exit(f"snakemake could not start in {work}:\n{proc.stderr[-3000:]}")
-    text = report(collect(work, seeds), seeds, elapsed, args.small, args.auto)
+    text = report(collect(work, seeds), seeds, elapsed, args.small, args.auto, args.cores)
     print(text)
     if args.out:
         args.out.write_text(text + "\n")
