@@ -8,6 +8,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -336,3 +337,20 @@ def test_blueprints_are_reproducible(tmp_path):
     for name in ("a", "b"):
         save_run_blueprint(tmp_path / f"{name}.rbl", ["scene", "homography", "warps"])
     assert content(tmp_path / "a.rbl") == content(tmp_path / "b.rbl")
+
+
+def test_a_target_after_configfile_is_named_as_one(tmp_path, monkeypatch):
+    """Snakemake reads every word after --configfile as a config file: one of the run's own
+    outputs there (a metrics JSON, which is valid YAML) is refused as a likely target, instead
+    of its keys being reported as unknown config keys; a config file elsewhere is read."""
+    monkeypatch.chdir(tmp_path)
+    metrics = tmp_path / "results" / "s" / "metrics" / "heights.json"
+    metrics.parent.mkdir(parents=True)
+    metrics.write_text('{"objects": []}')
+    cfg = tmp_path / "my.yaml"
+    cfg.write_text("scenes:\n  s:\n    source: synthetic\n")
+    with pytest.raises(InputFileError, match=r"heights.json: read as a config file, since it follows --configfile; if it is a target"):
+        read_config([cfg, Path("results/s/metrics/heights.json")])
+    with pytest.raises(InputFileError, match=r"notes.txt: read as a config file.*a config file ends with .yaml, .yml, .json"):
+        read_config([cfg, tmp_path / "notes.txt"])
+    assert list(read_config([cfg]).scenes) == ["s"]

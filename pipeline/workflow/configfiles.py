@@ -19,6 +19,7 @@ from pathlib import Path
 
 from pipeline import io
 from pipeline.config import deep_merge
+from pipeline.errors import InputFileError
 from pipeline.workflow.registry import load_config
 
 __all__ = ["read_config", "resolve_scene_paths"]
@@ -38,6 +39,27 @@ def resolve_scene_paths(data: dict, folder: Path) -> dict:
     return out
 
 
+#: what a config file's name ends with; anything else after --configfile is likely a target
+CONFIG_SUFFIXES = (".yaml", ".yml", ".json")
+
+
+def _not_a_target(f: Path) -> None:
+    """Refuse a ``--configfile`` word that looks like one of the run's targets: Snakemake reads
+    every word after ``--configfile`` as a config file, so ``--configfile my.yaml
+    results/s/deliverables/sec2_3.mat`` reads the deliverable as a second config (its keys
+    then come out as unknown config keys)."""
+    try:
+        in_results = f.resolve().relative_to(Path.cwd().resolve()).parts[0] == "results"  # the run's own outputs
+    except (ValueError, IndexError):
+        in_results = False
+    if f.suffix.lower() not in CONFIG_SUFFIXES or in_results:
+        raise InputFileError(
+            f"{f}: read as a config file, since it follows --configfile; if it is a target, put the targets "
+            "before --configfile, or after --: snakemake TARGET --configfile my.yaml"
+            + ("" if f.suffix.lower() in CONFIG_SUFFIXES else f" (a config file ends with {', '.join(CONFIG_SUFFIXES)})")
+        )
+
+
 def read_config(files: list[Path], overrides: dict | None = None):
     """The validated config of ``files`` (merged in order) with ``overrides`` (Snakemake's
     ``--config KEY=VALUE`` values) merged over them.
@@ -50,6 +72,7 @@ def read_config(files: list[Path], overrides: dict | None = None):
     raw: dict = {}
     for f in files:
         f = Path(f)
+        _not_a_target(f)
         raw = deep_merge(raw, resolve_scene_paths(io.read_yaml(f, what="YAML config"), f.resolve().parent))
     source = ", ".join(str(f) for f in files)
     if not overrides:
