@@ -83,7 +83,7 @@ overhead:
   refine: true
   max_output_pixels: 40000000
   jpeg_quality: 95
-  max_corner_rms_tiles: 0.1  # clicked floor2_tiles corners further off the tiles (RMS, in tiles) are refused, naming the worst
+  max_corner_rms_px: 3.0    # clicked floor2_tiles corners further off square tiles' image (px at 640 wide) are refused, naming the worst
 
 # The two-image mosaic pittsburgh_panorama.jpg (seed 000 §2.4).
 mosaic:

@@ -359,7 +359,8 @@ CASES = [
         "one tile corner given its neighbour's i",
         _tile_off_by_one(1),
         [f"{D}/floor2_to_top.jpg"],
-        ["floor2_tiles.csv: the clicked tile corners fit a floor of square tiles to", "overhead.max_corner_rms_tiles = 0.1", "without the corner at x, y = 75.5138, 129.001 (i, j = 3, 1)", "are its i, j those of a neighbouring corner?"],
+        ["floor2_tiles.csv: ", "overhead.max_corner_rms_px = 3", "the corner at x, y = 75.5138, 129.001 (i, j = 3, 1)",
+         "is a corner given the i, j of a neighbouring one?"],
         "overhead",
     ),
     (

@@ -332,9 +332,9 @@ def test_the_floor_handedness_holds_for_noisy_clicks_near_the_horizon():
 
 def test_the_pair_without_which_the_others_agree_is_the_one_moved():
     """most_discordant on exact correspondences of a known homography with one pair's second
-    point moved: without it the others are exact (RMS 0 to the DLT's rounding), without any
-    other the moved pair is left in and bends the fit, so it is the one named; with fewer than
-    6 pairs there is none."""
+    point moved by 50 px: without it the others are exact (RMS 0 to the DLT's rounding) and
+    place it 50 px off, without any other the moved pair is left in and bends the fit, so it is
+    the one named; with fewer than 6 pairs there is none."""
     from pipeline.common.projective import apply_homography
     from pipeline.vision.geometry import click_error_px, estimate_homography, most_discordant
 
@@ -345,8 +345,8 @@ def test_the_pair_without_which_the_others_agree_is_the_one_moved():
     for k in (0, 5, 11):
         moved = pts2.copy()
         moved[k] += [30.0, -40.0]
-        found, others = most_discordant(pts1, moved)
-        assert found == k and others < 1e-6
+        found, others, own = most_discordant(pts1, moved)
+        assert found == k and others < 1e-6 and abs(own - 50.0) < 1e-6  # the others' homography is the true one
     assert most_discordant(pts1[:5], pts2[:5]) is None
     est = estimate_homography(pts1, pts2)
     assert click_error_px(est.residuals_px) < 1e-6 and click_error_px(est.residuals_px[:4]) is None

@@ -53,23 +53,64 @@ def test_a_tile_corner_given_its_neighbours_indices_is_refused_and_named():
     """check_corners on the exact image positions of a 4 x 3 grid of tile corners (a homography
     of the floor): they fit the tiles exactly and pass; with one corner's i one tile off, that
     corner is named, without which the others agree exactly."""
-    from pipeline.common.projective import apply_homography, rms
     from pipeline.errors import InputFileError
     from pipeline.stages.overhead import check_corners
-    from pipeline.vision.overhead import fit_top_view
 
     H_img_from_floor = np.array([[900.0, 120.0, 100.0], [-40.0, 300.0, 400.0], [0.05, 0.9, 1.0]])
     ij = np.array([(i, j) for i in range(4) for j in range(3)])
     xy = apply_homography(H_img_from_floor, ij * 0.31)
-
-    def fit_rms(indices):
-        view = fit_top_view(xy, indices, tile_size_m=0.31, px_per_m=100.0, margin_m=0.0, max_pixels=10**8, refine=True)
-        return rms(view.fit.residuals_px)
-
-    check_corners(fit_rms(ij), xy, ij, 0.31, 0.1, "t.csv")
+    check_corners(xy, ij, 0.31, 640, 3.0, "t.csv")
     wrong = ij.copy()
     wrong[5, 0] += 1
-    with pytest.raises(InputFileError, match=r"^t.csv: .*max_corner_rms_tiles = 0.1; without the corner at "
+    with pytest.raises(InputFileError, match=r"^t.csv: .*overhead.max_corner_rms_px = 3; without the corner at "
                        rf"x, y = {xy[5, 0]:g}, {xy[5, 1]:g} \(i, j = {wrong[5, 0]}, {wrong[5, 1]}\) the other 11 agree to "
-                       r"\d(\.\d+)?e-\d+ tiles RMS"):  # fmt: skip
-        check_corners(fit_rms(wrong), xy, wrong, 0.31, 0.1, "t.csv")
+                       r"0.00 px RMS: is a corner given the i, j of a neighbouring one\?"):  # fmt: skip
+        check_corners(xy, wrong, 0.31, 640, 3.0, "t.csv")
+
+
+@pytest.mark.parametrize("pitch_deg", [15.0, 20.0, 30.0])
+def test_right_corners_far_down_an_oblique_floor_are_not_refused(pitch_deg):
+    """Tile corners out to 9 m, seen by a 640 x 480 camera 0.5 m up and pitched down 15-30 deg
+    (projected by cv2.projectPoints), clicked with 1 px of noise: 50 draws each, none refused.
+    Measured on the floor instead, the far corners, a few pixels per tile there, made most such
+    sets look a fifth of a tile off."""
+    import cv2
+
+    from pipeline.stages.overhead import check_corners
+
+    K = np.array([[460.0, 0, 319.5], [0, 460.0, 239.5], [0, 0, 1]])
+    p = np.radians(90.0 + pitch_deg)  # camera z ahead and down: x right, y down in the image
+    R = np.array([[1.0, 0, 0], [0, np.cos(p), -np.sin(p)], [0, np.sin(p), np.cos(p)]])
+    t = -R @ np.array([0.0, 0.0, 0.5])
+    corners = np.array([(i, j) for i in range(-4, 5) for j in range(1, 30)])
+    world = np.column_stack([corners * 0.31, np.zeros(len(corners))])
+    img, _ = cv2.projectPoints(world, cv2.Rodrigues(R)[0], t, K, None)
+    img = img.reshape(-1, 2)
+    inside = (img[:, 0] > 5) & (img[:, 0] < 635) & (img[:, 1] > 5) & (img[:, 1] < 475) & ((world @ R.T + t)[:, 2] > 0)
+    assert inside.sum() >= 40 and np.max(np.linalg.norm(world[inside], axis=1)) > 8.0
+    rng = np.random.default_rng(int(pitch_deg))
+    for _ in range(50):
+        pick = rng.choice(np.flatnonzero(inside), 12, replace=False)
+        check_corners(img[pick] + rng.normal(0, 1.0, (12, 2)), corners[pick], 0.31, 640, 3.0, "t.csv")
+
+
+def test_one_stray_click_among_many_is_refused_however_diluted():
+    """Sixty right pairs of a homography with 0.5 px of noise, one of them moved 20 px: its share
+    of the RMS is under the limit, but it is more than 4 times the limit off the homography of
+    all of them, and it is named; with none moved, nothing is refused."""
+    from pipeline.errors import InputFileError
+    from pipeline.stages._inputs import refuse_loose_clicks
+    from pipeline.vision.geometry import click_error_px, estimate_homography
+
+    rng = np.random.default_rng(3)
+    H = np.array([[0.9, 0.2, 30.0], [-0.1, 1.1, 12.0], [3e-4, 2e-4, 1.0]])
+    pts1 = rng.uniform([0, 0], [640, 480], size=(60, 2))
+    pts2 = apply_homography(H, pts1) + rng.normal(0, 0.5, (60, 2))
+    est = estimate_homography(pts1, pts2, refine=True)
+    refuse_loose_clicks(pts1, pts2, est.residuals_px, 640, 3.0, "k", "f.csv", "pairs", lambda k: f"pair {k}")
+    pts2[17] += [12.0, 16.0]
+    est = estimate_homography(pts1, pts2, refine=True)
+    assert click_error_px(est.residuals_px) < 3.0  # diluted: the RMS alone lets it through
+    with pytest.raises(InputFileError, match=r"^f.csv: pair 17 is (1[3-9]|2[01])\.\d px off the homography of all 60 \(without it "
+                       r"the other 59 agree to 0\.\d\d px RMS\), more than 4 x k = 12"):  # fmt: skip
+        refuse_loose_clicks(pts1, pts2, est.residuals_px, 640, 3.0, "k", "f.csv", "pairs", lambda k: f"pair {k}")

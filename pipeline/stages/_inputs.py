@@ -181,3 +181,45 @@ def same_position(floor6_path, img6, ext_path, max_px_640: float, key: str) -> f
         )
     log.info("%s taken from %s's position: the floor within %.2f px", ext_path.name, floor6_path.name, shift)
     return shift
+
+
+#: a clicked point further than this many times the RMS limit off the homography of all the
+#: clicks is a mis-click, however many right ones dilute its share of the RMS (its own
+#: residual, which the fit pulls toward it, and not its distance from the homography of the
+#: others, which grows wherever that one extrapolates: a near tile corner among far ones)
+STRAY_FACTOR = 4.0
+
+
+def refuse_loose_clicks(pts1, pts2, residuals_px, width: int, max_rms: float, key: str, source, noun: str, describe) -> None:
+    """Refuse clicks (``pts1`` -> ``pts2``, the second in px of an image ``width`` px wide)
+    whose homography leaves ``residuals_px``: where they are further off than ``max_rms`` px at
+    640 wide (the setting ``key``; :func:`~pipeline.vision.geometry.click_error_px`), or where
+    the one without which the others agree best (the deletion diagnostic
+    :func:`~pipeline.vision.geometry.most_discordant`) is more than :data:`STRAY_FACTOR` times
+    that off their homography. ``describe(k)`` names click ``k`` for the message (``noun``:
+    what the clicks are)."""
+    from pipeline.common.camera import px_scale
+    from pipeline.errors import InputFileError
+    from pipeline.vision.geometry import click_error_px, most_discordant
+
+    scale = px_scale(width)
+    unit = "px" if scale == 1.0 else f"px at 640 wide ({width} px: x {scale:.2f})"
+    error = click_error_px(residuals_px)
+    worst = most_discordant(pts1, pts2)
+    loose = error is not None and error / scale > max_rms
+    residuals = np.asarray(residuals_px, np.float64)
+    stray = worst is not None and residuals[worst[0]] / scale > STRAY_FACTOR * max_rms
+    if not (loose or stray):
+        return
+    n = len(pts1)
+    if loose:
+        text = (f"the clicked {noun} are {error / scale:.2f} {unit} off (the RMS their homography leaves, for its 8 "
+                f"parameters), more than {key} = {max_rms:g}")  # fmt: skip
+        if worst is not None:
+            text += f"; without {describe(worst[0])} the other {n - 1} agree to {worst[1] / scale:.2f} {unit} RMS"
+    else:
+        k, others, _ = worst
+        text = (f"{describe(k)} is {residuals[k] / scale:.1f} {unit} off the homography of all {n} (without it the other "
+                f"{n - 1} agree to {others / scale:.2f} {unit} RMS), more than {STRAY_FACTOR:g} x {key} = "
+                f"{STRAY_FACTOR * max_rms:g}")  # fmt: skip
+    raise InputFileError(f"{source}: {text}")

@@ -137,29 +137,19 @@ def run(job) -> None:
 
 def check_clicks(est, pts1, pts2, width: int, max_rms: float, source: str) -> None:
     """Refuse clicked pairs further off than ``max_rms`` px at 640 wide (the second view
-    ``width`` px wide): their :func:`~pipeline.vision.geometry.click_error_px`, naming the pair
-    without which the others agree best (:func:`~pipeline.vision.geometry.most_discordant`)."""
-    from pipeline.common.camera import px_scale
+    ``width`` px wide), or one of them far from where the others put it
+    (:func:`pipeline.stages._inputs.refuse_loose_clicks`)."""
     from pipeline.errors import InputFileError
-    from pipeline.vision.geometry import click_error_px, most_discordant
+    from pipeline.stages._inputs import refuse_loose_clicks
 
-    error = click_error_px(est.residuals_px)
-    scale = px_scale(width)
-    if error is None or error / scale <= max_rms:
-        return
-    unit = "px" if scale == 1.0 else f"px at 640 wide ({width} px: x {scale:.2f})"
-    worst = most_discordant(pts1, pts2)
-    which = ""
-    if worst is not None:
-        k, others = worst
+    def describe(k: int) -> str:
         (x1, y1), (x2, y2) = pts1[k], pts2[k]
-        which = (f"; without the {_ordinal(k + 1)} pair (x1, y1, x2, y2 = {x1:g}, {y1:g}, {x2:g}, {y2:g}) the other "
-                 f"{len(pts1) - 1} agree to {others / scale:.2f} {unit} RMS")  # fmt: skip
-    raise InputFileError(
-        f"{source}: the clicked pairs are {error / scale:.2f} {unit} off (the RMS their homography leaves, for its 8 "
-        f"parameters), more than homography.max_click_rms_px = {max_rms:g}{which}. Click it again, or remove it "
-        "(each pair must show the same floor point in both views)"
-    )
+        return f"the {_ordinal(k + 1)} pair (x1, y1, x2, y2 = {x1:g}, {y1:g}, {x2:g}, {y2:g})"
+
+    try:
+        refuse_loose_clicks(pts1, pts2, est.residuals_px, width, max_rms, "homography.max_click_rms_px", source, "pairs", describe)
+    except InputFileError as err:
+        raise InputFileError(f"{err}. Click again the pairs that are off, or remove them (each pair must show one floor point in both views)") from None
 
 
 def _ordinal(n: int) -> str:

@@ -36,11 +36,14 @@ class OverheadConfig(Section):
     refine: bool = True
     max_output_pixels: MaxOutputPixels = 40_000_000
     jpeg_quality: JpegQuality = 95
-    #: clicked tile corners whose fit to the floor's tiles leaves more than this RMS (in tiles:
-    #: the residual on the floor over tile_size_m) are refused, naming the corner without
-    #: which the others agree best (a corner given the i or j of its neighbour). The default
-    #: world's 12 corners: 0.013 tiles; with one of them a tile off: 0.16-0.27 tiles
-    max_corner_rms_tiles: float = Field(0.1, gt=0.0, le=10.0)
+    #: clicked tile corners further off than this (px at 640 wide) from the image of a floor of
+    #: square tiles are refused: the RMS the best homography of the tiles' corners into floor2
+    #: leaves on them (for its 8 parameters), or one corner more than 4 times this off it
+    #: (:func:`pipeline.stages._inputs.refuse_loose_clicks`), naming the corner
+    #: without which the others agree (a corner given its neighbour's i or j). The default
+    #: world's 12 corners (0.5 px of noise): 0.89 px; with one a tile off: 3.9 px at least, 18 px
+    #: at the median (40 such sets)
+    max_corner_rms_px: float = Field(3.0, gt=0.0, le=100.0)
 
 
 
@@ -81,7 +84,7 @@ def run(job) -> None:
         xy, ij, tile_size_m=tile, px_per_m=cfg.px_per_m, margin_m=cfg.margin_m, max_pixels=cfg.max_output_pixels, refine=cfg.refine
     )
     if clicks.get("method", "manual") == "manual":
-        check_corners(rms(view.fit.residuals_px), xy, ij, tile, cfg.max_corner_rms_tiles, clicks.get("source", "floor2_tiles.csv"))
+        check_corners(xy, ij, tile, img.shape[1], cfg.max_corner_rms_px, clicks.get("source", "floor2_tiles.csv"))
     H = view.H_top_from_img
     top, valid = warp_to_canvas(img, H, view.canvas, reference_point=xy.mean(axis=0))
     log.info("top view %d x %d px at %.0f px/m from %d tile corners", view.canvas.width, view.canvas.height, cfg.px_per_m, len(xy))
@@ -112,27 +115,42 @@ def run(job) -> None:
     _record(job, img, top, xy, ij, view, tile)
 
 
-def check_corners(rms_m: float, xy, ij, tile: float, max_rms_tiles: float, source: str) -> None:
-    """Refuse clicked tile corners (``xy`` px, tile indices ``ij``) whose fit to the tiles of
-    ``tile`` m leaves ``rms_m`` more than ``max_rms_tiles`` tiles, naming the corner without
-    which the others agree best (:func:`~pipeline.vision.geometry.most_discordant`)."""
-    from pipeline.errors import InputFileError
-    from pipeline.vision.geometry import most_discordant
+def check_corners(xy, ij, tile: float, width: int, max_rms: float, source: str) -> None:
+    """Refuse clicked tile corners (``xy`` px of a view ``width`` px wide, tile indices ``ij``,
+    tiles of ``tile`` m) further off than ``max_rms`` px at 640 wide from the image of square
+    tiles, or one of them far from where the others put it
+    (:func:`pipeline.stages._inputs.refuse_loose_clicks`). The error is measured in the
+    image, where the clicks were made: on the floor, a corner far away, where a tile is a few
+    pixels tall, would count for more than its clicks can be right to."""
+    import cv2
+    import numpy as np
 
-    if rms_m / tile <= max_rms_tiles:  # NaN refused
-        return
-    which = ""
-    worst = most_discordant(xy, ij * tile)
-    if worst is not None:
-        k, others = worst
+    from pipeline.errors import DegenerateGeometryError, InputFileError
+    from pipeline.stages._inputs import refuse_loose_clicks
+    from pipeline.vision.geometry import estimate_homography, transfer_errors
+
+    floor = np.asarray(ij, np.float64) * tile
+    # the floor points are exact and only the clicks err: the homography that minimises their
+    # one-way error in floor2, which OpenCV's least squares refines (the gold standard would
+    # move the floor points too, weighing their metres as pixels; the DLT's algebraic error
+    # left right corners 3 px off where near and far ones mix)
+    est = estimate_homography(floor, xy)
+    if not est:
+        raise DegenerateGeometryError(f"{source}: {est.reason}")
+    H, _ = cv2.findHomography(floor, xy, 0)
+    residuals = transfer_errors(H, floor, xy) if H is not None else est.residuals_px
+
+    def describe(k: int) -> str:
         (x, y), (i, j) = xy[k], ij[k]
-        which = (f"; without the corner at x, y = {x:g}, {y:g} (i, j = {i}, {j}) the other {len(xy) - 1} agree to "
-                 f"{others / tile:.3g} tiles RMS: are its i, j those of a neighbouring corner?")  # fmt: skip
-    raise InputFileError(
-        f"{source}: the clicked tile corners fit a floor of square tiles to {rms_m / tile:.3g} tiles RMS "
-        f"({rms_m:.3g} m with tile_size_m = {tile:g}), more than overhead.max_corner_rms_tiles = {max_rms_tiles:g}{which} "
-        "(each row's i, j are the tile indices of the corner clicked at x, y)"
-    )
+        return f"the corner at x, y = {x:g}, {y:g} (i, j = {i}, {j})"
+
+    try:
+        refuse_loose_clicks(floor, xy, residuals, width, max_rms, "overhead.max_corner_rms_px", source, "tile corners", describe)
+    except InputFileError as err:
+        raise InputFileError(
+            f"{err}: is a corner given the i, j of a neighbouring one? (each row's i, j are the tile indices of the "
+            "corner clicked at x, y)"
+        ) from None
 
 
 def _record(job, img, top, xy, ij, view, tile) -> None:

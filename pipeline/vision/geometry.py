@@ -79,11 +79,12 @@ def click_error_px(residuals_px: np.ndarray) -> float | None:
     return None if sigma is None else sigma * 2.0**0.5
 
 
-def most_discordant(pts1: np.ndarray, pts2: np.ndarray) -> tuple[int, float] | None:
+def most_discordant(pts1: np.ndarray, pts2: np.ndarray) -> tuple[int, float, float] | None:
     """The correspondence without which the others agree best (a deletion diagnostic): for
     each of the ``n`` pairs, the RMS transfer error (px of image 2) the DLT homography of the
-    other ``n - 1`` leaves on them; the index of the smallest and that RMS. A wrong pair
-    among right ones is the one whose removal leaves them agreeing (predicting the left-out
+    other ``n - 1`` leaves on them; the index ``k`` of the smallest, that RMS, and pair ``k``'s
+    own transfer error under the others' homography (how far they place it). A wrong pair
+    among right ones is the one whose removal leaves them agreeing (predicting each left-out
     pair instead named the wrong one in 5 of 42 mislabelled tile corners of a 320 x 240 view:
     a wrong pair bends the others' homography most where it extrapolates). ``None`` for fewer
     than 6 pairs (any 4 fit exactly: nothing is left to compare) or where no fit of the others
@@ -92,16 +93,17 @@ def most_discordant(pts1: np.ndarray, pts2: np.ndarray) -> tuple[int, float] | N
     n = len(pts1)
     if n < 6:
         return None
-    spread = np.full(n, np.nan)
+    spread, own = np.full(n, np.nan), np.full(n, np.nan)
     for k in range(n):
         keep = np.arange(n) != k
         est = estimate_homography(pts1[keep], pts2[keep])
         if est:
             spread[k] = float(np.sqrt(np.mean(transfer_errors(est.H, pts1[keep], pts2[keep]) ** 2)))
+            own[k] = float(transfer_errors(est.H, pts1[k : k + 1], pts2[k : k + 1])[0])
     if not np.isfinite(spread).any():
         return None
     k = int(np.nanargmin(spread))
-    return k, float(spread[k])
+    return k, float(spread[k]), float(own[k])
 
 
 
