@@ -196,7 +196,7 @@ calibration:
   uncertainty_grid: [40, 30]       # grid points (columns, rows) of the maps
   cross_validation_tolerance: 3.5  # the halves' RMS difference agrees up to this many times the predicted one
   frames_scale_tol: 0.1            # the §3.3 floor frame (floor6_world.csv) in metres as the board measures them, within 10 %
-  frames_disagreement_tol: 0.1     # and the two frames agree on floor6's floor (rigidly) within 10 % of the points' spread
+  frames_disagreement_tol: 0.25    # and agree on floor6's floor, scale taken out, within 25 % of the points' spread (a mirror: ~1)
 
 # Seed 001: the webcam photograph of the printed worksheet (synthetic worksheet scenes only).
 render_worksheet:

@@ -110,7 +110,7 @@ GOALS = (
     ),
     Metric(
         "hummingbird", "floor frames disagreement / spread", lambda m: m.get("floor_frames_disagreement_rel"),
-        goal=0.1, goal_source="calibration.frames_disagreement_tol: refused beyond it",
+        goal=0.25, goal_source="calibration.frames_disagreement_tol: refused beyond it",
     ),
     Metric(
         "hummingbird", "hummingbird object wrong",

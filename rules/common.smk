@@ -31,7 +31,7 @@ def _load():
     # pipeline's own reader (file and line in errors, no key twice), then any --config overrides.
     files = [Path(f) for f in workflow.overwrite_configfiles] or [BASE / "config.yaml"]
     try:
-        return read_config(files, dict(workflow.config_settings.config))
+        return read_config(files, dict(workflow.config_settings.config), command_line=bool(workflow.overwrite_configfiles))
     except (ConfigError, InputFileError) as err:
         raise WorkflowError(str(err)) from None
 

@@ -390,7 +390,7 @@ CASES = [
         "unmarked board order on a board that looks the same turned half around",
         _cfg({"calibration": {"corner_order": "opencv"}}),
         ["results/bad/metrics/hummingbird.json"],
-        ["floor6_world.csv", "frames_disagreement_tol = 0.1: one of the two frames is mirrored", "corner_order: opencv"],
+        ["floor6_world.csv", "frames_disagreement_tol = 0.25: one of the two frames is mirrored", "corner_order: opencv"],
         "hummingbird",
     ),
     (

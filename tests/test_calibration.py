@@ -829,9 +829,9 @@ def test_the_floor_frames_scale_is_the_ratio_of_their_units_and_a_wrong_unit_is_
 
 def test_a_mirrored_floor_frame_disagrees_with_the_board_by_its_spread_and_is_refused():
     """cross_check_frames on the exact image -> floor homography of the test above: moved by a
-    rigid motion the §3.3 frame agrees with the board's (relative disagreement 0); mirrored (Y
-    negated) no rigid motion takes one onto the other, and the residual of the best is the
-    points' spread times sqrt(1 - cos^2 of the fit): of order 1, refused by
+    rigid motion the §3.3 frame agrees with the board's (relative disagreement 0), and scaled
+    (a similarity) as well; mirrored (Y negated) no similarity takes one onto the other, and
+    the residual of the best is of the order of the points' spread, refused by
     check_frames_agree, which names the file and the opencv corner order where it is used."""
     from pipeline.errors import InputFileError
     from pipeline.stages.calibration import CalibrationConfig
@@ -849,10 +849,16 @@ def test_a_mirrored_floor_frame_disagrees_with_the_board_by_its_spread_and_is_re
     out = cross_check_frames(moved, K, np.zeros(5), R, t, (480, 640), None, None)
     assert out["floor_frames_disagreement_rel"] < 1e-9
     check_frames_agree(out["floor_frames_disagreement_rel"], out["floor_frames_disagreement_rms_m"], cfg, "clicks", "w.csv", "s")
+    # a frame 0.905 times the board's is for the scale check alone (within its 10 %): a
+    # similarity, so no disagreement is left once the scale is taken out
+    shrunk = np.diag([1 / 0.905, 1 / 0.905, 1.0]) @ H_m
+    out = cross_check_frames(shrunk, K, np.zeros(5), R, t, (480, 640), None, None)
+    np.testing.assert_allclose(out["frames_scale"], 0.905, rtol=1e-9)
+    assert out["floor_frames_disagreement_rel"] < 1e-9
     out = cross_check_frames(mirrored, K, np.zeros(5), R, t, (480, 640), None, None)
     np.testing.assert_allclose(out["frames_scale"], 1.0, rtol=1e-9)  # a mirror keeps the scale: only this check sees it
     assert out["floor_frames_disagreement_rel"] > 0.5
-    with pytest.raises(InputFileError, match=r"^w.csv: .*frames_disagreement_tol = 0.1: one of the two frames is mirrored") as e:
+    with pytest.raises(InputFileError, match=r"^w.csv: .*frames_disagreement_tol = 0.25: one of the two frames is mirrored") as e:
         check_frames_agree(out["floor_frames_disagreement_rel"], out["floor_frames_disagreement_rms_m"], cfg, "clicks", "w.csv", "s")
     assert "corner_order: opencv" not in str(e.value)
     with pytest.raises(InputFileError, match=r"corner_order: opencv, OpenCV may start the corners at another corner"):

@@ -350,7 +350,13 @@ def test_a_target_after_configfile_is_named_as_one(tmp_path, monkeypatch):
     cfg = tmp_path / "my.yaml"
     cfg.write_text("scenes:\n  s:\n    source: synthetic\n")
     with pytest.raises(InputFileError, match=r"heights.json: read as a config file, since it follows --configfile; if it is a target"):
-        read_config([cfg, Path("results/s/metrics/heights.json")])
+        read_config([cfg, Path("results/s/metrics/heights.json")], command_line=True)
     with pytest.raises(InputFileError, match=r"notes.txt: read as a config file.*a config file ends with .yaml, .yml, .json"):
-        read_config([cfg, tmp_path / "notes.txt"])
-    assert list(read_config([cfg]).scenes) == ["s"]
+        read_config([cfg, tmp_path / "notes.txt"], command_line=True)
+    assert list(read_config([cfg], command_line=True).scenes) == ["s"]
+    # a config in a folder named results (the project's own, below the working folder) is read
+    project = tmp_path / "results" / "proj"
+    project.mkdir(parents=True)
+    (project / "config.yaml").write_text(cfg.read_text())
+    assert list(read_config([project / "config.yaml"]).scenes) == ["s"]
+    assert list(read_config([Path("results/proj/config.yaml")], command_line=True).scenes) == ["s"]

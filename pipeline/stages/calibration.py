@@ -109,12 +109,12 @@ class CalibrationConfig(Section):
     #: centimetres, millimetres or feet, or a wrong square_mm (the default world's clicked frame:
     #: 0.7 % off; generated worlds in benchmarks/README.md)
     frames_scale_tol: float = Field(0.1, gt=0.0, le=10.0)
-    #: the same two frames on floor6's floor, once the rigid transform between them is fitted:
-    #: their RMS disagreement at most this share of the points' spread, else a frame is refused
-    #: as mirrored or bent (X and Y swapped, clicks on the wrong tile corners, an unmarked
-    #: board's corner 1 taken at another corner; the default world's: 1.0 %, generated worlds
-    #: in benchmarks/README.md)
-    frames_disagreement_tol: float = Field(0.1, gt=0.0, le=1.0)
+    #: the same two frames on floor6's floor, once the similarity between them is fitted (the
+    #: scale is frames_scale_tol's): their RMS disagreement at most this share of the points'
+    #: spread, else a frame is refused as mirrored or bent (X and Y swapped, clicks on the wrong
+    #: tile corners, an unmarked board's corner 1 taken at another corner: a mirror gives about
+    #: 1). The default world's: 0.67 %; generated worlds in benchmarks/README.md
+    frames_disagreement_tol: float = Field(0.25, gt=0.0, le=1.0)
 
 
     @field_validator("images_glob")

@@ -133,7 +133,8 @@ def check_frames_scale(
     raise InputFileError(
         f"{source}: one unit of its floor frame is {scale:.4g} m as the calibrated camera measures the floor "
         f"(check_ext's board of {cfg.square_mm:g} mm squares), not 1 m within calibration.frames_scale_tol = {tol:g}{seems}: "
-        f"{fix} The world map and sec3_3.mat of this run are in that frame's units."
+        f"{fix} Until it is mended, the world map and sec3_3.mat the objects stage wrote in this frame may be wrong "
+        "as well (mending the frame's file rebuilds them)."
     )
 
 
@@ -144,8 +145,9 @@ def _frame_source(frame: str, clicks_path, scene: str) -> str:
 
 
 def check_frames_agree(rel: float, rms_m: float, cfg: CalibrationConfig, frame: str, clicks_path, scene: str) -> None:
-    """Refuse a §3.3 floor frame that no rigid motion takes onto the calibrated board's: their
-    RMS disagreement on floor6's floor, ``rel`` of the points' spread (``rms_m`` metres; see
+    """Refuse a §3.3 floor frame that no similarity takes onto the calibrated board's: their
+    RMS disagreement on floor6's floor, scale taken out, ``rel`` of the points' spread (``rms_m``
+    metres once the rigid motion alone is fitted; see
     :func:`pipeline.vision.calibration.cross_check_frames`), must be at most
     ``calibration.frames_disagreement_tol``. A mirrored frame gives about 1."""
     from pipeline.errors import InputFileError
@@ -168,10 +170,11 @@ def check_frames_agree(rel: float, rms_m: float, cfg: CalibrationConfig, frame: 
         causes.append("check_ext.jpg taken from another camera position than floor6.jpg")
     raise InputFileError(
         f"{_frame_source(frame, clicks_path, scene)}: its floor frame and the calibrated camera's (check_ext's board) "
-        f"disagree on floor6's floor by {rms_m:.3g} m RMS once the rigid motion between them is fitted, "
-        f"{rel:.2g} of the points' spread, more than calibration.frames_disagreement_tol = {tol:g}: one of the two "
-        f"frames is mirrored or bent. Likely: {'; or '.join(causes)}. The world map and sec3_3.mat of this run are "
-        "in the §3.3 frame."
+        f"disagree on floor6's floor by {rms_m:.3g} m RMS once the rigid motion between them is fitted, and by "
+        f"{rel:.2g} of the points' spread with the scale taken out as well, more than "
+        f"calibration.frames_disagreement_tol = {tol:g}: one of the two "
+        f"frames is mirrored or bent. Likely: {'; or '.join(causes)}. Until it is mended, the world map and "
+        "sec3_3.mat the objects stage wrote in the §3.3 frame may be wrong as well (mending its file rebuilds them)."
     )
 
 

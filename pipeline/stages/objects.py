@@ -390,8 +390,9 @@ SAME_PHOTOGRAPH_LEVELS = 2
 #: a view has colour where at least this share of its pixels (every fourth row and column)
 #: have channels that differ by more than :data:`COLOUR_LEVELS`: a grey picture saved in three
 #: channels (a phone's black-and-white filter) has none, JPEG's rounding included; the default
-#: world's views 98 %, the Oxford pairs' photographs 57-94 %
-COLOUR_SHARE = 0.01
+#: world's views 98 %, the Oxford pairs' photographs 57-94 %; a neutral grey floor with small
+#: coloured objects keeps at least the objects' share
+COLOUR_SHARE = 0.001
 COLOUR_LEVELS = 8
 
 
@@ -409,7 +410,7 @@ def check_colour(img, path) -> None:
     share = float(np.count_nonzero(spread > COLOUR_LEVELS)) / spread.size
     if share < COLOUR_SHARE:
         raise InputFileError(
-            f"{path}: a grey picture in colour channels: only {100 * share:.2f}% of its pixels have channels more than "
+            f"{path}: a grey picture in colour channels: only {100 * share:.3g}% of its pixels have channels more than "
             f"{COLOUR_LEVELS} levels apart (a colour photograph: most); the objects are found by their colour, so use the "
             "camera's colour photograph (no black-and-white filter)"
         )

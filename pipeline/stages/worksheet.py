@@ -118,7 +118,7 @@ class WorksheetConfig(Section):
         if span > MAX_SHEET_CM:
             raise ValueError(
                 f"the ruler positions lie up to {span:.4g} cm apart, more than a printed sheet ({MAX_SHEET_CM:g} cm, an A0 "
-                f"sheet's diagonal): they are centimetres{' (these look like millimetres)' if span / 10 <= MAX_SHEET_CM else ''}"
+                f"sheet's diagonal): reference_circles_cm must be centimetres{' (these look like millimetres)' if span / 10 <= MAX_SHEET_CM else ''}"
             )
         return refs
 

@@ -596,9 +596,14 @@ def cross_check_frames(
     H_world: np.ndarray, K, dist, R, t, shape, truth: dict | None, cal_truth: dict | None, world_frame: str = "clicks"
 ) -> dict:
     """Disagreement of the §3.3 floor homography (m) and the calibrated camera (board frame) on
-    floor points, after fitting the rigid transform between the two frames (in metres and
-    relative to the points' spread), and the ratio of the two frames' scales (``frames_scale``:
-    board metres per §3.3 unit). ``world_frame``
+    floor points, after fitting the rigid transform between the two frames (in metres), and
+    the ratio of the two frames' scales (``frames_scale``: board metres per §3.3 unit), on a
+    grid over the lower half of the image (nearer the camera and check_ext's board than the
+    clicks reach: at the default world's clicks the board's frame, extrapolated, was 3 cm off
+    against 0.5 cm, and a generated world's was refused). ``floor_frames_disagreement_rel``
+    is what is left once the scale is taken out as well (a similarity, no mirror), relative to
+    the points' spread: the scale is ``frames_scale``'s to judge, so this measures only a
+    mirrored or bent frame. ``world_frame``
     is the §3.3 frame: ``clicks``, the tile frame (the truth gives the transform expected
     between the two), or ``board`` (objects.world: board: the same board, so the identity)."""
     from pipeline.common.projective import apply_homography, rms
@@ -617,9 +622,10 @@ def cross_check_frames(
         "frames_translation_m": tf,
         "floor_frames_disagreement_rms_m": rms(resid),
         "floor_frames_disagreement_max_m": float(resid.max()),
-        # the RMS disagreement over the RMS distance of the points from their centre (board
-        # metres): a few thousandths where the frames agree, about 1 where one is mirrored
-        "floor_frames_disagreement_rel": rms(resid) / float(np.sqrt(((board - board.mean(axis=0)) ** 2).sum(axis=1).mean())),
+        # the RMS disagreement, scale taken out, over the RMS distance of the points from their
+        # centre (board metres): a few thousandths where the frames agree, about 1 where one is
+        # mirrored
+        "floor_frames_disagreement_rel": _similar_disagreement(tile, board),
     }
     if truth is not None and cal_truth is not None:
         # the tile frame has its axes along the floor's x, y; the board's are turned about z by R:
@@ -632,6 +638,24 @@ def cross_check_frames(
         out["frames_translation_error_m"] = float(np.linalg.norm(tf - expected_t))
         out["frames_rotation_error_deg"] = float(abs((out["frames_rotation_deg"] - true_deg + 180.0) % 360.0 - 180.0))
     return out
+
+
+def _similar_disagreement(a: np.ndarray, b: np.ndarray) -> float:
+    """The RMS residual of the similarity (rotation, uniform scale, translation; no mirror)
+    taking the points ``a`` onto ``b`` by least squares (Umeyama), over the RMS distance of
+    ``b`` from its centre: 0 for frames that differ by a similarity, about 1 for a mirrored one."""
+    ca, cb = a - a.mean(axis=0), b - b.mean(axis=0)
+    spread_b = float(np.sqrt((cb**2).sum(axis=1).mean()))
+    var_a = float((ca**2).sum(axis=1).mean())
+    if not (spread_b > 0 and var_a > 0):
+        return float("nan")
+    U, S, Vt = np.linalg.svd(cb.T @ ca / len(a))
+    d = np.sign(np.linalg.det(U @ Vt))
+    D = np.diag([1.0, d])
+    Rs = U @ D @ Vt
+    scale = float(np.trace(np.diag(S) @ D)) / var_a
+    resid = cb - scale * ca @ Rs.T
+    return float(np.sqrt((resid**2).sum(axis=1).mean())) / spread_b
 
 
 def _floor_from_board(cal_truth: dict) -> np.ndarray:

@@ -49,9 +49,10 @@ def _not_a_target(f: Path) -> None:
     results/s/deliverables/sec2_3.mat`` reads the deliverable as a second config (its keys
     then come out as unknown config keys)."""
     try:
-        in_results = f.resolve().relative_to(Path.cwd().resolve()).parts[0] == "results"  # the run's own outputs
-    except (ValueError, IndexError):
-        in_results = False
+        parts = f.resolve().relative_to(Path.cwd().resolve()).parts
+    except ValueError:
+        parts = ()
+    in_results = len(parts) >= 4 and parts[0] == "results"  # results/<scene>/<kind>/<file>: the run's own outputs
     if f.suffix.lower() not in CONFIG_SUFFIXES or in_results:
         raise InputFileError(
             f"{f}: read as a config file, since it follows --configfile; if it is a target, put the targets "
@@ -60,9 +61,10 @@ def _not_a_target(f: Path) -> None:
         )
 
 
-def read_config(files: list[Path], overrides: dict | None = None):
+def read_config(files: list[Path], overrides: dict | None = None, *, command_line: bool = False):
     """The validated config of ``files`` (merged in order) with ``overrides`` (Snakemake's
-    ``--config KEY=VALUE`` values) merged over them.
+    ``--config KEY=VALUE`` values) merged over them; ``command_line``: the files are the
+    ``--configfile`` words, of which one that looks like a target is refused as one.
 
     Raises
     ------
@@ -72,7 +74,8 @@ def read_config(files: list[Path], overrides: dict | None = None):
     raw: dict = {}
     for f in files:
         f = Path(f)
-        _not_a_target(f)
+        if command_line:  # the files given with --configfile
+            _not_a_target(f)
         raw = deep_merge(raw, resolve_scene_paths(io.read_yaml(f, what="YAML config"), f.resolve().parent))
     source = ", ".join(str(f) for f in files)
     if not overrides:
