@@ -114,3 +114,16 @@ def test_one_stray_click_among_many_is_refused_however_diluted():
     with pytest.raises(InputFileError, match=r"^f.csv: pair 17 is (1[3-9]|2[01])\.\d px off the homography of all 60 \(without it "
                        r"the other 59 agree to 0\.\d\d px RMS\), more than 4 x k = 12"):  # fmt: skip
         refuse_loose_clicks(pts1, pts2, est.residuals_px, 640, 3.0, "k", "f.csv", "pairs", lambda k: f"pair {k}")
+
+
+def test_corners_three_of_them_on_one_line_of_tiles_are_refused_with_their_file():
+    """Four clicked corners, three on one line of tiles ((4, 0), (5, 3), (6, 6)): no homography
+    of the floor is determined, and the refusal names the file (it came from the top view's fit
+    with none)."""
+    from pipeline.errors import DegenerateGeometryError
+    from pipeline.stages.overhead import check_corners
+
+    xy = np.array([[100.0, 400.0], [200.0, 300.0], [300.0, 250.0], [500.0, 420.0]])
+    ij = np.array([[4, 0], [5, 3], [6, 6], [2, 2]])
+    with pytest.raises(DegenerateGeometryError, match=r"^c/floor2_tiles.csv: .*no three of them on one line of tiles"):
+        check_corners(xy, ij, 0.31, 640, 3.0, "c/floor2_tiles.csv")

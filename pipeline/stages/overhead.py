@@ -80,11 +80,11 @@ def run(job) -> None:
     img = io.read_image(job.inputs.floor2)
     clicks = io.read_json(job.inputs.points)["floor2_tiles"]
     xy, ij = np.asarray(clicks["xy"], float), np.asarray(clicks["ij"], int)
+    if clicks.get("method", "manual") == "manual":  # first: a degenerate set is named with its file
+        check_corners(xy, ij, tile, img.shape[1], cfg.max_corner_rms_px, clicks.get("source", "floor2_tiles.csv"))
     view = fit_top_view(
         xy, ij, tile_size_m=tile, px_per_m=cfg.px_per_m, margin_m=cfg.margin_m, max_pixels=cfg.max_output_pixels, refine=cfg.refine
     )
-    if clicks.get("method", "manual") == "manual":
-        check_corners(xy, ij, tile, img.shape[1], cfg.max_corner_rms_px, clicks.get("source", "floor2_tiles.csv"))
     H = view.H_top_from_img
     top, valid = warp_to_canvas(img, H, view.canvas, reference_point=xy.mean(axis=0))
     log.info("top view %d x %d px at %.0f px/m from %d tile corners", view.canvas.width, view.canvas.height, cfg.px_per_m, len(xy))
@@ -136,7 +136,10 @@ def check_corners(xy, ij, tile: float, width: int, max_rms: float, source: str) 
     # left right corners 3 px off where near and far ones mix)
     est = estimate_homography(floor, xy)
     if not est:
-        raise DegenerateGeometryError(f"{source}: {est.reason}")
+        raise DegenerateGeometryError(
+            f"{source}: {est.reason} (from the tile corners' i, j: spread them over the floor, no three of them on "
+            "one line of tiles, and click more than 4)"
+        )
     H, _ = cv2.findHomography(floor, xy, 0)
     residuals = transfer_errors(H, floor, xy) if H is not None else est.residuals_px
 
