@@ -39,10 +39,11 @@ class HomographyConfig(Section):
     max_output_pixels: MaxOutputPixels = 40_000_000
     #: clicked pairs are refused where they are further off than this (px at 640 wide; in a
     #: wider floor3, that many times its width / 640): the RMS the true homography would leave
-    #: on them, from their fit's (:func:`pipeline.vision.geometry.click_error_px`), and the
-    #: pair without which the others agree best is named. The default world's 12 clicks (0.5 px of noise):
-    #: 0.76 px; with one pair's x2 10, 20 or 40 px off: 2.2-3.2, 4.3-6.1 or 8.4-12.0 px (the
-    #: first, fifth or last pair). Automatic matches are not checked here
+    #: on them, from their fit's (:func:`pipeline.vision.geometry.click_error_px`); or where
+    #: one pair is more than 4 times this off their fit, however many right ones dilute it. The
+    #: pair without which the others agree best is named. The default world's 12 clicks (0.5 px
+    #: of noise): 0.76 px; with one pair's x2 10, 20 or 40 px off: 2.2-3.2, 4.3-6.1 or 8.4-12.0
+    #: px (the first, fifth or last pair). Automatic matches are not checked here
     max_click_rms_px: float = Field(3.0, gt=0.0, le=100.0)
 
 
@@ -137,7 +138,7 @@ def run(job) -> None:
 
 def check_clicks(est, pts1, pts2, width: int, max_rms: float, source: str) -> None:
     """Refuse clicked pairs further off than ``max_rms`` px at 640 wide (the second view
-    ``width`` px wide), or one of them far from where the others put it
+    ``width`` px wide), or one of them more than 4 times that off their fit
     (:func:`pipeline.stages._inputs.refuse_loose_clicks`)."""
     from pipeline.errors import InputFileError
     from pipeline.stages._inputs import refuse_loose_clicks

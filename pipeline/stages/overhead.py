@@ -118,7 +118,7 @@ def run(job) -> None:
 def check_corners(xy, ij, tile: float, width: int, max_rms: float, source: str) -> None:
     """Refuse clicked tile corners (``xy`` px of a view ``width`` px wide, tile indices ``ij``,
     tiles of ``tile`` m) further off than ``max_rms`` px at 640 wide from the image of square
-    tiles, or one of them far from where the others put it
+    tiles, or one of them more than 4 times that off their fit
     (:func:`pipeline.stages._inputs.refuse_loose_clicks`). The error is measured in the
     image, where the clicks were made: on the floor, a corner far away, where a tile is a few
     pixels tall, would count for more than its clicks can be right to."""
