@@ -161,10 +161,11 @@ def check_frames_agree(rel: float, rms_m: float, cfg: CalibrationConfig, frame: 
     else:
         causes.append("X and Y swapped or one of them negated in some rows, or clicks on other tile corners than their X, Y")
     if cfg.corner_order == "opencv":
-        causes.insert(0, 
+        causes.insert(
+            0,
             "check_ext's board frame: with calibration.corner_order: opencv, OpenCV may start the corners at another "
             "corner of the board than the one its frame was measured from (a board that looks the same turned "
-            "half around cannot tell them apart; a red dot beside corner 1 and corner_order: marker can)"
+            "half around cannot tell them apart; a red dot beside corner 1 and corner_order: marker can)",
         )
     else:
         causes.append("check_ext.jpg taken from another camera position than floor6.jpg")
