@@ -64,7 +64,7 @@ homography:
   collinearity_tol: 0.001
   jpeg_quality: 95
   max_output_pixels: 40000000
-  max_click_rms_px: 3.0  # clicked floor2_floor3 pairs further off (px at 640 wide) are refused, naming the worst pair
+  max_click_rms_px: 6.0  # clicked floor2_floor3 pairs further off (px at 640 wide) are refused, naming the worst pair
 
 # The three warps of floor1.jpg (seed 000 §2.2).
 warps:
@@ -83,7 +83,7 @@ overhead:
   refine: true
   max_output_pixels: 40000000
   jpeg_quality: 95
-  max_corner_rms_px: 3.0    # clicked floor2_tiles corners further off square tiles' image (px at 640 wide) are refused, naming the worst
+  max_corner_rms_px: 6.0    # clicked floor2_tiles corners further off square tiles' image (px at 640 wide) are refused, naming the worst
 
 # The two-image mosaic pittsburgh_panorama.jpg (seed 000 §2.4).
 mosaic:

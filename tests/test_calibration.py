@@ -866,3 +866,29 @@ def test_a_mirrored_floor_frame_disagrees_with_the_board_by_its_spread_and_is_re
     with pytest.raises(InputFileError, match="nan of the points' spread"):
         check_frames_agree(float("nan"), float("nan"), cfg, "clicks", "w.csv", "s")
 
+
+
+@pytest.mark.parametrize("pitch_deg", [5.0, 2.0])
+def test_frames_are_compared_on_the_near_floor_only(pitch_deg):
+    """A camera 1 m up, pitched down only a few degrees (f = 500 px): the grid over floor6's
+    lower half reaches to within a few rows of the horizon, where a point's floor position
+    grows without bound. The §3.3 frame is exact, the board's pose 0.1 deg off: compared on
+    the floor within 6 camera heights the two agree (scale within 1 %, no bend), and the points
+    beyond are left out (on the whole grid the scale came out 4 % off at 5 deg, 0.957, from the
+    0.1 deg alone: the few rows by the horizon decide it)."""
+    from pipeline.stages.calibration import CalibrationConfig
+    from pipeline.stages.hummingbird import check_frames_agree, check_frames_scale
+    from pipeline.vision.calibration import FRAMES_MAX_RANGE, cross_check_frames
+
+    K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
+    R = rotation_xyz(90.0 + pitch_deg, 0.0, 0.0)  # board plane = floor, z up; the camera looks along +y, down
+    t = -R @ np.array([0.0, 0.0, 1000.0])  # 1 m above the floor (mm)
+    H_m = np.linalg.inv(K @ np.column_stack([R[:, 0], R[:, 1], t / 1000.0]))  # exact image -> floor (m)
+    R_off = rotation_xyz(0.1, 0.0, 0.0) @ R  # the calibrated pose, 0.1 deg off
+    out = cross_check_frames(H_m, K, np.zeros(5), R_off, t, (480, 640), None, None)
+    assert 8 <= out["frames_compared_points"] < 96  # the rows nearest the horizon left out
+    assert abs(out["frames_scale"] - 1.0) < 0.01 and out["floor_frames_disagreement_rel"] < 0.02
+    cfg = CalibrationConfig()
+    check_frames_scale(out["frames_scale"], cfg, "clicks", "w.csv", "s")
+    check_frames_agree(out["floor_frames_disagreement_rel"], out["floor_frames_disagreement_rms_m"], cfg, "clicks", "w.csv", "s")
+    assert FRAMES_MAX_RANGE == 6.0

@@ -43,8 +43,10 @@ class HomographyConfig(Section):
     #: one pair is more than 4 times this off their fit, however many right ones dilute it. The
     #: pair without which the others agree best is named. The default world's 12 clicks (0.5 px
     #: of noise): 0.76 px; with one pair's x2 10, 20 or 40 px off: 2.2-3.2, 4.3-6.1 or 8.4-12.0
-    #: px (the first, fifth or last pair). Automatic matches are not checked here
-    max_click_rms_px: float = Field(3.0, gt=0.0, le=100.0)
+    #: px (the first, fifth or last pair). Honest clicks of 1 px in both views, where floor3
+    #: sees the floor larger than floor2, measured up to 5.1 px (the 95th percentile of a
+    #: simulation), as the error is measured in floor3. Automatic matches are not checked here
+    max_click_rms_px: float = Field(6.0, gt=0.0, le=100.0)
 
 
 

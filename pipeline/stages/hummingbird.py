@@ -85,12 +85,16 @@ def run(job) -> None:
     frame = job.params.get("world_frame", "clicks")
     out.update(cross_check_frames(H_world, K, dist, R, t, (h, w), truth["floore"], truth["calibration"], frame))
     clicks_path = Path(i.floor6).parent / layout.FLOOR6_WORLD_CSV
-    check_frames_scale(out["frames_scale"], cfg, frame, clicks_path, job.scene, job.params.get("tile_size_m"))
-    check_frames_agree(out["floor_frames_disagreement_rel"], out["floor_frames_disagreement_rms_m"], cfg, frame, clicks_path, job.scene)
+    if out["frames_scale"] is None:
+        log.info("the §3.3 floor frame and the board's are not compared: only %d points of the grid over floor6's lower "
+                 "half are on the floor near the camera", out["frames_compared_points"])  # fmt: skip
+    else:
+        check_frames_scale(out["frames_scale"], cfg, frame, clicks_path, job.scene, job.params.get("tile_size_m"))
+        check_frames_agree(out["floor_frames_disagreement_rel"], out["floor_frames_disagreement_rms_m"], cfg, frame, clicks_path, job.scene)
+        log.info("the §3.3 floor frame and the board's disagree by %.4f m RMS on floor points (scales %.4f to 1)",
+                 out["floor_frames_disagreement_rms_m"], out["frames_scale"])  # fmt: skip
     if not out["hummingbird_in_view"]:
         log.info("the hummingbird's pixel is outside floor6's %d x %d image: it hides no object there", w, h)
-    log.info("the §3.3 floor frame and the board's disagree by %.4f m RMS on floor points (scales %.4f to 1)",
-             out["floor_frames_disagreement_rms_m"], out["frames_scale"])  # fmt: skip
     io.write_json(job.outputs.metrics, out)
     _record(job, io.read_image(i.floor6), labels, pt, out)
 

@@ -42,8 +42,9 @@ class OverheadConfig(Section):
     #: (:func:`pipeline.stages._inputs.refuse_loose_clicks`), naming the corner
     #: without which the others agree (a corner given its neighbour's i or j). The default
     #: world's 12 corners (0.5 px of noise): 0.89 px; with one a tile off: 3.9 px at least, 18 px
-    #: at the median (40 such sets)
-    max_corner_rms_px: float = Field(3.0, gt=0.0, le=100.0)
+    #: at the median (38 of 40 such sets refused). A lens that bends straight lines adds its
+    #: own: 1 px clicks through k1 = -0.1 at 640 wide, 3.9-4.4 px; -0.2, 8-15 px
+    max_corner_rms_px: float = Field(6.0, gt=0.0, le=100.0)
 
 
 
@@ -152,7 +153,7 @@ def check_corners(xy, ij, tile: float, width: int, max_rms: float, source: str) 
     except InputFileError as err:
         raise InputFileError(
             f"{err}: is a corner given the i, j of a neighbouring one? (each row's i, j are the tile indices of the "
-            "corner clicked at x, y)"
+            "corner clicked at x, y) Or does the lens bend straight lines (a wide-angle lens: undistort floor2 first)?"
         ) from None
 
 

@@ -603,18 +603,36 @@ def cross_check_frames(
     against 0.5 cm, and a generated world's was refused). ``floor_frames_disagreement_rel``
     is what is left once the scale is taken out as well (a similarity, no mirror), relative to
     the points' spread: the scale is ``frames_scale``'s to judge, so this measures only a
-    mirrored or bent frame. ``world_frame``
+    mirrored or bent frame. Only grid points on the floor near the camera count (within
+    :data:`FRAMES_MAX_RANGE` camera heights, in front of it in both frames); with fewer than
+    :data:`FRAMES_MIN_POINTS` of them the frames are not compared (``None``). ``world_frame``
     is the §3.3 frame: ``clicks``, the tile frame (the truth gives the transform expected
     between the two), or ``board`` (objects.world: board: the same board, so the identity)."""
     from pipeline.common.projective import apply_homography, rms
 
     h, w = shape[:2]
     grid = np.array([[x, y] for x in np.linspace(40, w - 40, 12) for y in np.linspace(h * 0.45, h - 20, 8)])
+    # only the floor near the camera: in front of it in both frames, and within
+    # FRAMES_MAX_RANGE camera heights (toward the horizon a point's position grows without
+    # bound with the smallest error of either frame, and those few points would decide both
+    # sums of squares)
+    hits, s = plane_hits(grid, K, dist, R, t)
+    c = -np.asarray(R).T @ np.asarray(t, np.float64).ravel()
+    reach = np.linalg.norm(hits[:, :2] - c[:2], axis=1)
+    wz = np.column_stack([grid, np.ones(len(grid))]) @ np.asarray(H_world, np.float64)[2]
+    ahead = np.sign(wz) == np.sign(wz[np.argmax(grid[:, 1] * 1e6 - np.abs(grid[:, 0] - w / 2))])  # as the bottom centre
+    with np.errstate(invalid="ignore"):
+        near = (s > 0) & (reach <= FRAMES_MAX_RANGE * abs(c[2])) & ahead
+    if near.sum() < FRAMES_MIN_POINTS:
+        return {"frames_compared_points": int(near.sum()), "frames_scale": None, "floor_frames_disagreement_rel": None,
+                "floor_frames_disagreement_rms_m": None}  # fmt: skip
+    grid = grid[near]
     tile = apply_homography(H_world, grid)
-    board = backproject_to_plane(grid, K, dist, R, t) / 1000.0
+    board = hits[near, :2] / 1000.0
     Rf, tf = fit_rigid_2d(tile, board)
     resid = np.linalg.norm(tile @ Rf.T + tf - board, axis=1)
     out = {
+        "frames_compared_points": int(near.sum()),
         # the spread of the points in the board's frame over their spread in the §3.3 frame:
         # 1 where both frames are in metres; 0.01 where the §3.3 one is in centimetres
         "frames_scale": float(np.sqrt(((board - board.mean(axis=0)) ** 2).sum() / ((tile - tile.mean(axis=0)) ** 2).sum())),
@@ -638,6 +656,13 @@ def cross_check_frames(
         out["frames_translation_error_m"] = float(np.linalg.norm(tf - expected_t))
         out["frames_rotation_error_deg"] = float(abs((out["frames_rotation_deg"] - true_deg + 180.0) % 360.0 - 180.0))
     return out
+
+
+#: the floor points the frames are compared at lie within this many camera heights of the
+#: camera (the default and ten generated worlds' grids reach 2.0-3.7)
+FRAMES_MAX_RANGE = 6.0
+#: fewer grid points than this on the near floor, and the frames are not compared
+FRAMES_MIN_POINTS = 8
 
 
 def _similar_disagreement(a: np.ndarray, b: np.ndarray) -> float:
