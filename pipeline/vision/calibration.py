@@ -548,8 +548,7 @@ def hidden_object(pt, hummingbird_mm, labels: np.ndarray, truth: dict | None, ca
     answer is right. A pixel outside floor6 hides no blob of it (``hummingbird_in_view``
     false): the nearest one could lie hundreds of pixels away."""
     n = int(labels.max())
-    h, w = labels.shape
-    in_image = bool(np.all(np.isfinite(pt))) and 0 <= round(float(pt[0])) < w and 0 <= round(float(pt[1])) < h
+    in_image = _in_view(pt, labels.shape)
     none = {"hummingbird_object": None, "hummingbird_blob": None, "hummingbird_blob_distance_px": None}
     if n == 0 or not in_image:
         out = {"hummingbird_in_view": in_image, **none}
@@ -575,6 +574,12 @@ def hidden_object(pt, hummingbird_mm, labels: np.ndarray, truth: dict | None, ca
     return out
 
 
+def _in_view(xy, shape) -> bool:
+    """Whether the pixel ``xy`` (finite) rounds to one of an image of ``shape`` (rows, cols)."""
+    h, w = shape[:2]
+    return bool(np.all(np.isfinite(xy))) and 0 <= round(float(xy[0])) < w and 0 <= round(float(xy[1])) < h
+
+
 def _truly_behind(hummingbird_mm, shape, truth: dict, cal_truth: dict, masks: dict) -> str | None:
     """The object whose true floor6 mask holds the hummingbird's pixel as the true camera
     projects it, or ``None`` (no object there, or outside floor6's view)."""
@@ -584,8 +589,7 @@ def _truly_behind(hummingbird_mm, shape, truth: dict, cal_truth: dict, masks: di
     o = np.asarray(cal_truth["ext_board_origin_floor_m"])
     hb_world = o + _floor_from_board(cal_truth) @ (np.asarray(hummingbird_mm) / 1000.0)
     xy = project_points(cam, hb_world[None])[0]
-    h, w = shape
-    if not (bool(np.all(np.isfinite(xy))) and 0 <= round(xy[0]) < w and 0 <= round(xy[1]) < h):
+    if not _in_view(xy, shape):
         return None
     px = np.rint(xy).astype(int)
     behind = [ob["name"] for ob in truth["objects"] if masks[f"floor6/{ob['name']}"][px[1], px[0]]]
@@ -619,8 +623,8 @@ def cross_check_frames(
     hits, s = plane_hits(grid, K, dist, R, t)
     c = -np.asarray(R).T @ np.asarray(t, np.float64).ravel()
     reach = np.linalg.norm(hits[:, :2] - c[:2], axis=1)
-    wz = np.column_stack([grid, np.ones(len(grid))]) @ np.asarray(H_world, np.float64)[2]
-    ahead = np.sign(wz) == np.sign(wz[np.argmax(grid[:, 1] * 1e6 - np.abs(grid[:, 0] - w / 2))])  # as the bottom centre
+    H3 = np.asarray(H_world, np.float64)[2]
+    ahead = np.sign(np.column_stack([grid, np.ones(len(grid))]) @ H3) == np.sign(np.array([w / 2, h - 20, 1.0]) @ H3)
     with np.errstate(invalid="ignore"):
         near = (s > 0) & (reach <= FRAMES_MAX_RANGE * abs(c[2])) & ahead
     if near.sum() < FRAMES_MIN_POINTS:
@@ -643,7 +647,7 @@ def cross_check_frames(
         # the RMS disagreement, scale taken out, over the RMS distance of the points from their
         # centre (board metres): a few thousandths where the frames agree, about 1 where one is
         # mirrored
-        "floor_frames_disagreement_rel": _similar_disagreement(tile, board),
+        "floor_frames_disagreement_rel": _similar_disagreement(tile, board, Rf),
     }
     if truth is not None and cal_truth is not None:
         # the tile frame has its axes along the floor's x, y; the board's are turned about z by R:
@@ -665,21 +669,19 @@ FRAMES_MAX_RANGE = 6.0
 FRAMES_MIN_POINTS = 8
 
 
-def _similar_disagreement(a: np.ndarray, b: np.ndarray) -> float:
+def _similar_disagreement(a: np.ndarray, b: np.ndarray, R: np.ndarray) -> float:
     """The RMS residual of the similarity (rotation, uniform scale, translation; no mirror)
     taking the points ``a`` onto ``b`` by least squares (Umeyama), over the RMS distance of
-    ``b`` from its centre: 0 for frames that differ by a similarity, about 1 for a mirrored one."""
+    ``b`` from its centre: 0 for frames that differ by a similarity, about 1 for a mirrored one.
+    ``R`` is :func:`fit_rigid_2d`'s rotation of ``a`` onto ``b``, which is the similarity's too
+    (the scale does not change the best rotation)."""
     ca, cb = a - a.mean(axis=0), b - b.mean(axis=0)
+    turned = ca @ R.T
     spread_b = float(np.sqrt((cb**2).sum(axis=1).mean()))
-    var_a = float((ca**2).sum(axis=1).mean())
+    var_a = float((ca**2).sum())
     if not (spread_b > 0 and var_a > 0):
         return float("nan")
-    U, S, Vt = np.linalg.svd(cb.T @ ca / len(a))
-    d = np.sign(np.linalg.det(U @ Vt))
-    D = np.diag([1.0, d])
-    Rs = U @ D @ Vt
-    scale = float(np.trace(np.diag(S) @ D)) / var_a
-    resid = cb - scale * ca @ Rs.T
+    resid = cb - (float((turned * cb).sum()) / var_a) * turned
     return float(np.sqrt((resid**2).sum(axis=1).mean())) / spread_b
 
 
