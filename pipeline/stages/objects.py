@@ -501,10 +501,11 @@ def _floor_homography(i, img6, img7, p6, p7, corr: CorrespondencesConfig, refine
     from pipeline.common.camera import px_scale
     from pipeline.errors import InputFileError
     from pipeline.stages.correspondences import matched_pairs, with_aligned_homography
+    from pipeline.vision.geometry import click_error_px
 
     if p6 is not None:
         est = _fit(p6, p7, str(i.pairs), refine)
-        error = click_error_px(est)
+        error = click_error_px(est.residuals_px)
         loose = None if error is None else error / px_scale(img6.shape[1])
         clicked = {"source": "manual", "clicks_error_px": loose, "points": (p6, p7)}
         if loose is not None and loose <= max_click_rms_px:
@@ -537,17 +538,10 @@ def _loose(i, loose, max_rms: float, width: int) -> str:
             f"its 8 parameters; objects.max_click_rms_px = {max_rms:g}), too loose for the difference of the two views")  # fmt: skip
 
 
-def click_error_px(est) -> float | None:
-    """:func:`pipeline.vision.geometry.click_error_px` of a fit's residuals."""
-    from pipeline.vision.geometry import click_error_px as error_of
-
-    return error_of(est.residuals_px)
-
-
 def _refined_clicks(i, img6, img7, p6, p7, clicked, loose, corr: CorrespondencesConfig, refine: bool, max_rms: float):
     """The floor homography of clicks too loose for the difference (``clicked``, their fit; their
-    error ``loose``, :func:`click_error_px` in px at 640 wide, over ``max_rms``; ``None`` for 4
-    pairs, taken as ``max_rms``), refined by the views' features matched near where the clicks
+    error ``loose``, :func:`~pipeline.vision.geometry.click_error_px` in px at 640 wide, over
+    ``max_rms``; ``None`` for 4 pairs, taken as ``max_rms``), refined by the views' features matched near where the clicks
     put the floor (:func:`~pipeline.vision.matching.refine_near`, within 3 times that error, at
     least 3 times correspondences.auto's guided radius), and refitted on those floor matches.
     Kept where the clicks still fit it (an RMS at most 1.5 times their error, plus a pixel: the
