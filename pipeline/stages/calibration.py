@@ -311,14 +311,15 @@ def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the sce
             skipped.append(f.name)
             continue
         views.append((f, img, corners))
-    _refuse_repeated_views(views, px_scale(size[0]))
+    scale = px_scale(size[0])
+    _refuse_repeated_views(views, scale)
     if len(views) < cfg.min_views:
         raise CalibrationError(
             f"{len(views)} usable view(s) of {len(files)} ({', '.join(skipped) or 'none'} without a board); "
             f"calibration.min_views = {cfg.min_views} are needed" + _board_hint(files, cfg, len(views))
         )
     cal = calibrate([obj] * len(views), [v[2] for v in views], size, cfg.distortion_model)
-    n_found, dropped, scale = len(views), {}, px_scale(size[0])
+    n_found, dropped = len(views), {}
     if cfg.drop_outlier_views:
         views, cal, dropped = _drop_outliers(obj, views, size, cal, cfg, scale)
     else:
