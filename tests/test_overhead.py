@@ -127,3 +127,36 @@ def test_corners_three_of_them_on_one_line_of_tiles_are_refused_with_their_file(
     ij = np.array([[4, 0], [5, 3], [6, 6], [2, 2]])
     with pytest.raises(DegenerateGeometryError, match=r"^c/floor2_tiles.csv: .*no three of them on one line of tiles"):
         check_corners(xy, ij, 0.31, 640, 3.0, "c/floor2_tiles.csv")
+
+
+@pytest.mark.parametrize("complete", [False, True])
+def test_the_stage_says_when_no_clicked_tile_is_whole(tmp_path, camera, rng, complete):
+    """Clicked tile corners of which no four make one tile leave squareness unmeasured, and the
+    stage's log says so in words (not "nan"); four corners of one tile more are scored."""
+    import json
+    import subprocess
+    import sys
+
+    from pipeline import io
+    from pipeline.workflow.job import make_job
+    from pipeline.workflow.registry import stages
+
+    ij = np.array([(0, 0), (2, 0), (0, 2), (2, 2), (3, 1), (1, 3)] + ([(1, 1), (2, 1), (1, 2)] if complete else []), float)
+    xy = project_points(camera, np.column_stack([ij * 0.31, np.zeros(len(ij))]))
+    img = np.clip(rng.normal(150, 8, (480, 640, 3)), 0, 255).astype(np.uint8)
+    io.write_image(tmp_path / "floor2.jpg", img)
+    points = {"floor2_tiles": {"method": "manual", "source": "floor2_tiles.csv", "xy": xy.tolist(), "ij": ij.tolist()}}
+    (tmp_path / "points.json").write_text(json.dumps(points))
+    out = {"top": tmp_path / "out" / "top.jpg", "metrics": tmp_path / "out" / "m.json", "rrd": tmp_path / "out" / "r.rrd"}
+    job = make_job(stages()["overhead"], "t", {"floor2": tmp_path / "floor2.jpg", "points": tmp_path / "points.json"}, out,
+                   scene_fields={"tile_size_m": 0.31})  # fmt: skip
+    proc = subprocess.run([sys.executable, "-m", "pipeline.workflow.run", job], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads(out["metrics"].read_text())
+    if complete:  # corners (1, 1), (2, 1), (1, 2), (2, 2): tile (1, 1), exact projections, a square
+        assert metrics["tile_squareness_tiles"] == 1 and metrics["tile_squareness_error"] < 1e-6
+        assert "tile squareness error" in proc.stderr
+    else:
+        assert metrics["tile_squareness_tiles"] == 0 and metrics["tile_squareness_error"] is None
+        assert "no tile has all four of its corners among the clicked ones" in proc.stderr
+    assert "nan" not in proc.stderr

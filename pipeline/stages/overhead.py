@@ -103,12 +103,15 @@ def run(job) -> None:
     metrics["tiles_method"] = clicks.get("method", "manual")
     if truth is not None or metrics["tiles_method"] == "manual":
         metrics.update(score_top_view(view, xy, ij, tile, cfg.px_per_m, truth, "floor2"))
-        log.info(
-            "tile squareness error %.4f over %d tiles (%s corners)",
-            metrics["tile_squareness_error"],
-            metrics["tile_squareness_tiles"],
-            metrics["tile_squareness_source"],
-        )
+        if metrics["tile_squareness_tiles"]:
+            log.info(
+                "tile squareness error %.4f over %d tiles (%s corners)",
+                metrics["tile_squareness_error"],
+                metrics["tile_squareness_tiles"],
+                metrics["tile_squareness_source"],
+            )
+        else:
+            log.info("tile squareness not measured: no tile has all four of its corners among the %s ones", metrics["tile_squareness_source"])
     else:  # the lattice's own corners are squares of its homography by construction: no check
         log.info("tile squareness not measured: the corners are the tile lattice's own (no truth to score them against)")
     io.write_image(job.outputs.top, top, jpeg_quality=cfg.jpeg_quality)
