@@ -394,6 +394,14 @@ CASES = [
         "hummingbird",
     ),
     (
+        "board squares_x and squares_y swapped",
+        _cfg({"calibration": {"squares_x": 7, "squares_y": 5}}),
+        [f"{D}/sec4_2.mat", f"{D}/sec4_1.mat"],
+        ["check_ext.jpg: the board's frame puts the camera", "mm behind the board", "the frame is mirrored",
+         "try squares_x: 5, squares_y: 7"],
+        "calibration",
+    ),
+    (
         "tile i and j swapped",
         _swap_floor_columns("floor2_tiles.csv"),
         [f"{D}/floor2_to_top.jpg"],

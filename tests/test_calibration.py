@@ -892,3 +892,30 @@ def test_frames_are_compared_on_the_near_floor_only(pitch_deg):
     check_frames_scale(out["frames_scale"], cfg, "clicks", "w.csv", "s")
     check_frames_agree(out["floor_frames_disagreement_rel"], out["floor_frames_disagreement_rms_m"], cfg, "clicks", "w.csv", "s")
     assert FRAMES_MAX_RANGE == 6.0
+
+
+def test_a_mirrored_board_frame_puts_the_camera_behind_the_board_and_is_refused():
+    """A camera above a board of 4 x 6 inner corners: solvePnP of its corners gives the camera on
+    the printed side (Z > 0, its true height). The same image points read as a 6 x 4 board
+    (squares_x and squares_y swapped: the grid transposed) fit just as well, with the frame
+    mirrored: the camera comes out as far behind the board, and the pose is refused, naming
+    the swap to try."""
+    from pipeline.common.board import board_points
+    from pipeline.common.camera import intrinsics, look_at
+    from pipeline.vision.calibration import CalibrationError, board_pose, check_printed_side, project
+
+    K, dist = intrinsics(460, 460, 320, 240), np.zeros(5)
+    obj = board_points((4, 6), 30.0)
+    centre = np.array([40.0, -300.0, 600.0])
+    R, t = look_at(centre, (45.0, 75.0, 0.0))
+    img = project(obj, R, t, K, dist)
+    R1, t1 = board_pose(obj, img, K, dist)
+    np.testing.assert_allclose(-R1.T @ t1, centre, atol=1e-6)
+    check_printed_side(R1, t1, (5, 7), "ext.jpg")
+
+    swapped = img.reshape(6, 4, 2).transpose(1, 0, 2).reshape(-1, 2)  # rows of 6 corners along X
+    R2, t2 = board_pose(board_points((6, 4), 30.0), swapped, K, dist)
+    c2 = -R2.T @ t2
+    np.testing.assert_allclose(c2, [centre[1], centre[0], -centre[2]], atol=1e-6)  # x and y exchanged: a mirror
+    with pytest.raises(CalibrationError, match=r"ext.jpg: the board's frame puts the camera 600 mm behind the board.*given 7 x 5.*try squares_x: 5, squares_y: 7"):
+        check_printed_side(R2, t2, (7, 5), "ext.jpg")

@@ -559,6 +559,7 @@ def extrinsics_and_projection(job, cfg: CalibrationConfig, fit: Fit, metrics: di
         CalibrationError,
         board_pose,
         check_origin,
+        check_printed_side,
         project,
         score_extrinsics,
     )
@@ -568,6 +569,8 @@ def extrinsics_and_projection(job, cfg: CalibrationConfig, fit: Fit, metrics: di
     if corners is None:
         raise CalibrationError(f"{job.inputs.ext}: board not found; the extrinsics need it")
     R, t = board_pose(obj, corners, K, dist)
+    if cfg.corner_order == "marker":  # OpenCV's own order has Z into the board
+        check_printed_side(R, t, (cfg.squares_x, cfg.squares_y), str(job.inputs.ext))
     M = K @ np.hstack([R, t[:, None]])
     origin_px = project(np.zeros((1, 3)), R, t, K, dist)[0]
     origin_err = float(np.linalg.norm(origin_px - corners[0]))

@@ -464,6 +464,33 @@ def check_origin(origin_err_px: float, tol_px: float, pose_rms_px: float, source
     )
 
 
+def check_printed_side(R: np.ndarray, t: np.ndarray, squares: tuple[int, int], source: str) -> None:
+    """Refuse a board frame that puts the camera behind the board. The frame corner 1's marker
+    fixes has ``X`` along the rows of corners (``squares_x`` squares), ``Y`` along the columns
+    and ``Z = X x Y`` out of the printed side (up, for a board on the floor: the hummingbird's
+    ``Z`` is its height). A camera sees the printed side, so its centre ``-R^T t`` has ``Z > 0``
+    in a right frame; the board's sides given the other way round (``squares_x`` and
+    ``squares_y`` swapped) or a marker beside another corner mirror the frame, and the camera
+    comes out behind the board (the world map mirrored, heights below the floor).
+
+    Raises
+    ------
+    CalibrationError
+        Naming the camera's distance behind the board and the likely causes.
+    """
+    z = float((-R.T @ t)[2])
+    if z > 0:
+        return
+    sx, sy = squares
+    raise CalibrationError(
+        f"{source}: the board's frame puts the camera {abs(z):.0f} mm behind the board (its Z, out of the "
+        "printed side, must point towards the camera): the frame is mirrored. Are calibration.squares_x and "
+        f"squares_y swapped (given {sx} x {sy}: squares_x counts the squares along the side the red dot's corner "
+        f"1 starts the rows of corners on; try squares_x: {sy}, squares_y: {sx})? Or is the red dot beside "
+        "another corner of the board?"
+    )
+
+
 def board_pose(obj: np.ndarray, img: np.ndarray, K: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(R, t)`` of the board (camera from board) by ``cv2.solvePnP`` (iterative, LM-refined)."""
     ok, rvec, tvec = cv2.solvePnP(
