@@ -94,12 +94,39 @@ def test_the_true_homography_leaves_a_small_difference_and_its_inverse_a_large_o
 
 def test_clicked_pairs_with_their_columns_swapped_are_refused_and_as_given_pass(floor_pair, tmp_path):
     from pipeline.errors import InputFileError
-    from pipeline.stages._inputs import check_pair_columns
+    from pipeline.stages._inputs import check_pair_reading
 
     img6, img7, p6, p7, _ = floor_pair
-    check_pair_columns(tmp_path / "floor6_floor7.csv", img6, img7, p6, p7)
+    check_pair_reading(tmp_path / "floor6_floor7.csv", img6, img7, p6, p7)
     with pytest.raises(InputFileError, match=r"floor6_floor7\.csv: the columns look swapped"):
-        check_pair_columns(tmp_path / "floor6_floor7.csv", img6, img7, p7, p6)
+        check_pair_reading(tmp_path / "floor6_floor7.csv", img6, img7, p7, p6)
+
+
+@pytest.mark.parametrize(
+    "reading, message",
+    [
+        (lambda p: p[:, ::-1], "x and y look swapped in both images"),
+        (lambda p: 0.5 * p, "clicked on a copy half the photographs' size"),
+    ],
+    ids=["x and y exchanged", "halved"],
+)
+def test_clicked_pairs_meant_another_way_are_refused_naming_the_mistake(floor_pair, tmp_path, reading, message):
+    """The renderer's clicks written as a matrix's (row, column) or in the pixels of a copy half
+    the size: each fits a homography as well as the clicks do, and the reading that undoes
+    the mistake lays floor6 on floor7 far better than the numbers as written. Only the pairs
+    whose undone reading lies in both images are kept, as a file that passes the in-image check
+    would hold them."""
+    from pipeline.errors import InputFileError
+    from pipeline.stages._inputs import check_pair_reading
+
+    img6, img7, p6, p7, _ = floor_pair
+    h, w = img6.shape[:2]
+    q6, q7 = reading(p6), reading(p7)
+    keep = np.all((q6 >= 0) & (q6 <= [w - 1, h - 1]) & (q7 >= 0) & (q7 <= [w - 1, h - 1]), axis=1)
+    assert keep.sum() >= 6
+    with pytest.raises(InputFileError, match=message):
+        check_pair_reading(tmp_path / "floor6_floor7.csv", img6, img7, q6[keep], q7[keep])
+    check_pair_reading(tmp_path / "floor6_floor7.csv", img6, img7, p6[keep], p7[keep])
 
 
 def test_views_that_do_not_overlap_have_no_difference_to_give():

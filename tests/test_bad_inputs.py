@@ -101,6 +101,26 @@ def _scale_floor_columns(name: str, factor: float):
     return mutate
 
 
+def _pairs_read_otherwise(name: str, how: str):
+    """A clicked pairs file written as a common mistake: ``"yx"``, each point's x and y exchanged
+    (the rows whose exchanged points still lie in the 320 x 240 images, as a file that passes
+    the in-image check would hold), or ``"half"``, every coordinate halved (clicked on a copy
+    half the size)."""
+
+    def mutate(folder: Path, cfg: dict) -> None:
+        path = folder / "correspondences" / name
+        head, *rows = [r for r in path.read_text().splitlines() if r.strip()]
+        values = np.array([[float(v) for v in r.split(",")] for r in rows])
+        if how == "yx":
+            values = values[(values[:, 0] < 239) & (values[:, 2] < 239)][:, [1, 0, 3, 2]]
+            assert len(values) >= 6, len(values)
+        else:
+            values = values * 0.5
+        path.write_text("\n".join([head] + [",".join(f"{v:.4f}" for v in r) for r in values]) + "\n")
+
+    return mutate
+
+
 def _cfg(patch: dict):
     def mutate(folder: Path, cfg: dict) -> None:
         for key, value in patch.items():
@@ -333,6 +353,28 @@ CASES = [
         [f"{D}/sec2_3.mat"],
         ["floor2_floor3.csv", "the columns look swapped", "x1,y1 must be the points in the first image"],
         "correspondences",
+    ),
+    (
+        "floor pairs with x and y exchanged",
+        _pairs_read_otherwise("floor2_floor3.csv", "yx"),
+        [f"{D}/sec2_3.mat"],
+        ["floor2_floor3.csv: x and y look swapped in both images", "with each point's x and y exchanged",
+         "each x the column (from the left) and y the row (from the top)"],
+        "correspondences",
+    ),
+    (
+        "floor pairs clicked on a half-size copy",
+        _pairs_read_otherwise("floor6_floor7.csv", "half"),
+        [f"{D}/sec3_3.mat"],
+        ["floor6_floor7.csv: the points look clicked on a copy half the photographs' size", "with every coordinate doubled"],
+        "objects",
+    ),
+    (
+        "panorama pairs with x and y exchanged",
+        _pairs_read_otherwise("left_right.csv", "yx"),
+        [f"{D}/pittsburgh_panorama.jpg"],
+        ["left_right.csv: x and y look swapped in both images"],
+        "mosaic",
     ),
     (
         "world X and Y swapped",

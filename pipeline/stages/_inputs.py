@@ -1,5 +1,5 @@
 """Loading of the clicked-point tables shared by several stages (read, then validate, and a
-pairs file refused where its columns look swapped), and the check that check_ext was taken
+pairs file refused where its numbers look meant another way), and the check that check_ext was taken
 from floor6's camera position."""
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ log = logging.getLogger("pipeline")
 
 def load_pairs(path: Path, img1: np.ndarray, img2: np.ndarray, cfg) -> tuple[np.ndarray, np.ndarray]:
     """``x1,y1,x2,y2`` rows of ``path``, validated against the two images' shapes
-    (``cfg``: the correspondences section) and refused where the columns look swapped
-    (:func:`check_pair_columns`)."""
+    (``cfg``: the correspondences section) and refused where the numbers look meant another way
+    (:func:`check_pair_reading`)."""
     p1, p2 = check_pairs(
         io.read_csv_table(path, PAIR_COLUMNS),
         source=str(path),
@@ -32,40 +32,72 @@ def load_pairs(path: Path, img1: np.ndarray, img2: np.ndarray, cfg) -> tuple[np.
         collinearity_tol=cfg.collinearity_tol,
         outside_tolerance_px=cfg.outside_tolerance_px,
     )
-    check_pair_columns(path, img1, img2, p1, p2)
+    check_pair_reading(path, img1, img2, p1, p2)
     return p1, p2
 
 
-#: a pairs file's columns are taken as swapped when the swapped points lay the first image on
-#: the second with a difference this many times smaller than the columns as given leave ...
+#: a pairs file is taken as misread when another reading of its numbers lays the first image on
+#: the second with a difference this many times smaller than the numbers as given leave ...
 SWAPPED_RATIO = 1.5
 #: ... and those leave more than this (median, 8-bit levels). On the default world the clicks
-#: as given leave 2 on floor6 -> floor7 and floor2 -> floor3 and 5 on the panorama pair; swapped,
-#: 9-10 and 9
+#: as given leave 2 on floor6 -> floor7 and floor2 -> floor3 and 5 on the panorama pair; with
+#: the columns swapped, 9-10 and 9
 SWAPPED_MIN_LEVELS = 4.0
 
 
-def check_pair_columns(path: Path, img1: np.ndarray, img2: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> None:
-    """Refuse a clicked pairs file whose columns look swapped (the second image's points in
-    ``x1, y1``): the homography fitted to the columns as given and the one fitted to them
-    swapped each warp the first image onto the second, and the swapped one lays it there far
-    better (:func:`~pipeline.vision.alignment.alignment_difference`, at 320 wide, :data:`SWAPPED_RATIO` and
-    :data:`SWAPPED_MIN_LEVELS`). A mistake a spreadsheet makes easily, and one no check of
-    the points alone can see: either way they fit a homography exactly as well."""
+def _readings(p1: np.ndarray, p2: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, str]]:
+    """The other ways a pairs file's numbers are often meant, each as the points it gives in
+    the first and the second image and what it says was wrong."""
+    return [
+        (p2, p1, "the columns look swapped: with x2,y2 taken as the first image's points and x1,y1 as the second's"),
+        (p1[:, ::-1], p2[:, ::-1], "x and y look swapped in both images (row, column order, as a matrix is indexed): "
+         "with each point's x and y exchanged"),  # fmt: skip
+        (2.0 * p1, 2.0 * p2, "the points look clicked on a copy half the photographs' size (a preview, or a screen "
+         "that counts two pixels as one): with every coordinate doubled"),  # fmt: skip
+    ]
+
+
+def _inside(p: np.ndarray, shape) -> bool:
+    h, w = shape[:2]
+    return bool(np.all((p >= -0.5) & (p <= [w - 0.5, h - 0.5])))
+
+
+def check_pair_reading(path: Path, img1: np.ndarray, img2: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> None:
+    """Refuse a clicked pairs file whose numbers look meant another way: the second image's
+    points in ``x1, y1``, each point's ``x`` and ``y`` exchanged (a matrix's row and column),
+    or every coordinate half the photographs' pixels (clicked on a preview; points clicked on
+    a copy twice the size mostly lie outside the photograph, which the reading refuses). The
+    homography fitted to the numbers as given and the one fitted to each other reading (whose
+    points lie in the images) each warp the first image onto the second, and one of the others
+    lays it there far better (:func:`~pipeline.vision.alignment.alignment_difference`, at 320
+    wide, :data:`SWAPPED_RATIO` and :data:`SWAPPED_MIN_LEVELS`). Mistakes no check of the
+    points alone can see: each reading fits a homography exactly as well."""
     from pipeline.errors import InputFileError
     from pipeline.vision.alignment import alignment_difference
     from pipeline.vision.geometry import estimate_homography
 
-    given, swapped = estimate_homography(p1, p2), estimate_homography(p2, p1)
-    if not given or not swapped:
+    given = estimate_homography(p1, p2)
+    if not given:
         return  # the fit that follows says why
     as_given = alignment_difference(img2, img1, given.H)
-    other = alignment_difference(img2, img1, swapped.H)
-    if as_given > SWAPPED_MIN_LEVELS and other * SWAPPED_RATIO < as_given:
+    if not as_given > SWAPPED_MIN_LEVELS:
+        return
+    best = None
+    for q1, q2, what in _readings(p1, p2):
+        if not (_inside(q1, img1.shape) and _inside(q2, img2.shape)):
+            continue
+        other = estimate_homography(q1, q2)
+        if not other:
+            continue
+        diff = alignment_difference(img2, img1, other.H)
+        if diff * SWAPPED_RATIO < as_given and (best is None or diff < best[0]):
+            best = (diff, what)
+    if best is not None:
         raise InputFileError(
-            f"{path}: the columns look swapped: with x2,y2 taken as the first image's points and x1,y1 as the second's, "
-            f"the homography lays the first image on the second with a median difference of {other:.1f} levels, "
-            f"against {as_given:.1f} as written; x1,y1 must be the points in the first image of the pair"
+            f"{path}: {best[1]}, the homography lays the first image on the second with a median difference of "
+            f"{best[0]:.1f} levels, against {as_given:.1f} as written; x1,y1 must be the points in the first image of the "
+            "pair and x2,y2 in the second, each x the column (from the left) and y the row (from the top) in the "
+            "photograph's own pixels"
         )
 
 
