@@ -121,6 +121,14 @@ def _pairs_read_otherwise(name: str, how: str):
     return mutate
 
 
+def _fold_pairs(path: Path) -> None:
+    """Keep the first four pairs of a pairs file, the last two second points swapped: a
+    homography that folds the first view over its own horizon."""
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[:3] + [",".join(lines[3].split(",")[:2] + lines[4].split(",")[2:]),
+                                           ",".join(lines[4].split(",")[:2] + lines[3].split(",")[2:])]) + "\n")  # fmt: skip
+
+
 def _cfg(patch: dict):
     def mutate(folder: Path, cfg: dict) -> None:
         for key, value in patch.items():
@@ -387,7 +395,8 @@ CASES = [
         "world X and Y in centimetres",
         _scale_floor_columns("floor6_world.csv", 100.0),
         ["results/bad/metrics/hummingbird.json"],
-        ["floor6_world.csv", "numbers look like centimetres", "calibration.frames_scale_tol = 0.1", "X, Y must be metres"],
+        ["floor6_world.csv", "numbers look like centimetres", "calibration.frames_scale_tol = 0.1", "its X, Y are not metres",
+         "or calibration.square_mm (30) is not the printed squares' size"],
         "hummingbird",
     ),
     (
@@ -456,6 +465,20 @@ CASES = [
         [f"{D}/sec3_3.mat"],
         ["floor7.jpg is the same photograph as", "floor6.jpg"],
         "objects",
+    ),
+    (
+        "panorama of one photograph",
+        _file("right.jpg", lambda path: shutil.copyfile(path.with_name("left.jpg"), path)),
+        [f"{D}/pittsburgh_panorama.jpg"],
+        ["right.jpg is the same photograph as", "left.jpg", "a mosaic joins two shots of a scene turned between them"],
+        "mosaic",
+    ),
+    (
+        "four panorama pairs that send the right view beyond the horizon",
+        lambda folder, cfg: _fold_pairs(folder / "correspondences" / "left_right.csv"),
+        [f"{D}/pittsburgh_panorama.jpg"],
+        ["left_right.csv: H sends img2 corner", "to or beyond the line at infinity"],
+        "mosaic",
     ),
     (
         "second view from the same position",

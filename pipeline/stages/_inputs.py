@@ -43,6 +43,9 @@ SWAPPED_RATIO = 1.5
 #: as given leave 2 on floor6 -> floor7 and floor2 -> floor3 and 5 on the panorama pair; with
 #: the columns swapped, 9-10 and 9
 SWAPPED_MIN_LEVELS = 4.0
+#: ... and the other reading lays it there well: within this (a fold of four clicked pairs
+#: over the horizon leaves no overlap as written, and 48 levels with the columns swapped)
+OTHER_MAX_LEVELS = 8.0
 
 
 def _readings(p1: np.ndarray, p2: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, str]]:
@@ -69,8 +72,8 @@ def check_pair_reading(path: Path, img1: np.ndarray, img2: np.ndarray, p1: np.nd
     a copy twice the size mostly lie outside the photograph, which the reading refuses). The
     homography fitted to the numbers as given and the one fitted to each other reading (whose
     points lie in the images) each warp the first image onto the second, and one of the others
-    lays it there far better (:func:`~pipeline.vision.alignment.alignment_difference`, at 320
-    wide, :data:`SWAPPED_RATIO` and :data:`SWAPPED_MIN_LEVELS`). Mistakes no check of the
+    lays it there far better, and well (:func:`~pipeline.vision.alignment.alignment_difference`,
+    at 320 wide, :data:`SWAPPED_RATIO`, :data:`SWAPPED_MIN_LEVELS`, :data:`OTHER_MAX_LEVELS`). Mistakes no check of the
     points alone can see: each reading fits a homography exactly as well."""
     from pipeline.errors import InputFileError
     from pipeline.vision.alignment import alignment_difference
@@ -90,7 +93,7 @@ def check_pair_reading(path: Path, img1: np.ndarray, img2: np.ndarray, p1: np.nd
         if not other:
             continue
         diff = alignment_difference(img2, img1, other.H)
-        if diff * SWAPPED_RATIO < as_given and (best is None or diff < best[0]):
+        if diff * SWAPPED_RATIO < as_given and diff <= OTHER_MAX_LEVELS and (best is None or diff < best[0]):
             best = (diff, what)
     if best is not None:
         raise InputFileError(
@@ -98,6 +101,37 @@ def check_pair_reading(path: Path, img1: np.ndarray, img2: np.ndarray, p1: np.nd
             f"{best[0]:.1f} levels, against {as_given:.1f} as written; x1,y1 must be the points in the first image of the "
             "pair and x2,y2 in the second, each x the column (from the left) and y the row (from the top) in the "
             "photograph's own pixels"
+        )
+
+
+#: two images are one photograph (a copy, or one re-saved) where this share of their pixels or
+#: more differ by at most :data:`SAME_PHOTOGRAPH_LEVELS` in every channel, unwarped and at their
+#: full size: two photographs differ by their sensor noise alone on most pixels
+SAME_PHOTOGRAPH_SHARE = 0.99
+SAME_PHOTOGRAPH_LEVELS = 2
+
+
+def check_two_photographs(img1: np.ndarray, img2: np.ndarray, name1, name2, why: str) -> None:
+    """Refuse two images of a pair that are one photograph (a file copied over the other, or
+    re-saved), before anything is fitted to them, saying ``why`` the stage needs two: floor6
+    and floor7 (clicked pairs from a real pair of views would give a floor homography that
+    moves the view, and the difference would read the floor itself as objects), or the
+    mosaic's two shots (a "panorama" of one photograph). (Two shots of floor6 and floor7 from
+    one position are :func:`pipeline.stages.objects.check_two_positions`'.)"""
+    import cv2
+
+    from pipeline.errors import InputFileError
+    from pipeline.vision.detection import channel_max
+
+    if img1.shape != img2.shape:
+        return
+    diff = cv2.absdiff(img1, img2)
+    largest = channel_max(diff) if diff.ndim == 3 else diff
+    share = float(np.count_nonzero(largest <= SAME_PHOTOGRAPH_LEVELS)) / largest.size
+    if share >= SAME_PHOTOGRAPH_SHARE:
+        raise InputFileError(
+            f"{name2} is the same photograph as {name1}: {100 * share:.1f}% of their pixels differ by at most "
+            f"{SAME_PHOTOGRAPH_LEVELS} levels without any warp; {why}"
         )
 
 

@@ -130,15 +130,21 @@ def check_frames_scale(
     if frame == "board":
         fix = (
             "both frames measure check_ext's board, so the likely cause is the lattice the objects stage fitted to "
-            "floor6's tiles (objects.board_lattice: false does without it) or check_ext taken from another position."
+            "floor6's tiles (objects.board_lattice: false does without it) or check_ext taken from another position. "
+            "Until it is mended, the world map and sec3_3.mat the objects stage wrote in this frame may be wrong as well "
+            "(mending it rebuilds them)."
         )
     else:
-        fix = "its X, Y must be metres (README: Conventions); or is calibration.square_mm not the printed squares' size?"
+        fix = (
+            "either its X, Y are not metres (README: Conventions), and the world map and sec3_3.mat the objects stage "
+            f"wrote in this frame are wrong as well; or calibration.square_mm ({cfg.square_mm:g}) is not the printed "
+            "squares' size (measure them), and check_ext's extrinsics (sec4_2.mat, sec4_3.mat) and the heights stage's "
+            "heights are wrong as well. Mending either rebuilds what depends on it."
+        )
     raise InputFileError(
         f"{source}: one unit of its floor frame is {scale:.4g} m as the calibrated camera measures the floor "
         f"(check_ext's board of {cfg.square_mm:g} mm squares), not 1 m within calibration.frames_scale_tol = {tol:g}{seems}: "
-        f"{fix} Until it is mended, the world map and sec3_3.mat the objects stage wrote in this frame may be wrong "
-        "as well (mending the frame's file rebuilds them)."
+        f"{fix}"
     )
 
 

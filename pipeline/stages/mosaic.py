@@ -127,6 +127,8 @@ def pair_homography(cfg: MosaicConfig, corr: CorrespondencesConfig, clicks, left
 
 def run(job) -> None:
     from pipeline import io
+    from pipeline.errors import DegenerateGeometryError
+    from pipeline.stages._inputs import check_two_photographs
     from pipeline.vision.mosaic import create_mosaic, score_mosaic
 
     cfg: MosaicConfig = job.config["mosaic"]
@@ -140,15 +142,20 @@ def run(job) -> None:
             "mosaic.model: rotation is one camera turned on the spot (one K for both shots): take both at one size, "
             "or use mosaic.model: homography"
         )
+    check_two_photographs(left, right, i.left, i.right, "a mosaic joins two shots of a scene turned between them")
     H, stats, matches = pair_homography(cfg, job.config["correspondences"], i.clicks, left, right, (str(i.left), str(i.right)))
     log.info(
         "H right -> left from %s: %d matches, %d inliers, RMS %.3f px",
         cfg.correspondences, stats["n_matches"], stats["n_inliers"], stats["inlier_rms_px"],
     )  # fmt: skip
-    mos = create_mosaic(
-        left, right, H, blending=cfg.blending, gain_compensation=cfg.gain_compensation,
-        max_pixels=cfg.max_output_pixels, bands=cfg.multiband_bands,
-    )  # fmt: skip
+    try:
+        mos = create_mosaic(
+            left, right, H, blending=cfg.blending, gain_compensation=cfg.gain_compensation,
+            max_pixels=cfg.max_output_pixels, bands=cfg.multiband_bands,
+        )  # fmt: skip
+    except DegenerateGeometryError as err:  # the H the clicks or the matches gave: name them
+        source = i.clicks if cfg.correspondences == "manual" else f"{i.right.name} onto {i.left.name} (automatic matches)"
+        raise DegenerateGeometryError(f"{source}: {err}") from None
     c = mos.canvas
     metrics = {
         **stats,

@@ -255,7 +255,7 @@ def load_views(i, corr: CorrespondencesConfig):
     ``objects.world: board``)."""
     from pipeline import io
     from pipeline.errors import InputFileError
-    from pipeline.stages._inputs import load_image_to_plane, load_pairs
+    from pipeline.stages._inputs import check_two_photographs, load_image_to_plane, load_pairs
     from pipeline.vision.correspondences import WORLD_COLUMNS
 
     img6, img7 = io.read_image(i.floor6), io.read_image(i.floor7)
@@ -266,7 +266,10 @@ def load_views(i, corr: CorrespondencesConfig):
         )
     check_colour(img6, i.floor6)
     check_colour(img7, i.floor7)
-    check_two_photographs(img6, img7, i.floor6, i.floor7)
+    check_two_photographs(
+        img6, img7, i.floor6, i.floor7,
+        "the objects stand out of the floor only between two views from two positions, so take floor7 from another place",
+    )  # fmt: skip
     p6, p7 = load_pairs(i.pairs, img6, img7, corr) if i.pairs is not None else (None, None)
     world = load_image_to_plane(i.world, WORLD_COLUMNS, img6.shape, corr, "world") if i.world is not None else None
     return img6, img7, (p6, p7), world
@@ -380,13 +383,6 @@ def check_upright(H_world_from_6, floor_xy, shape, max_roll_deg: float, floor6, 
     return roll
 
 
-#: floor6 and floor7 are one photograph (a copy, or one re-saved) where this share of their
-#: pixels or more differ by at most :data:`SAME_PHOTOGRAPH_LEVELS` in every channel, unwarped and
-#: at their full size: two photographs differ by their sensor noise alone on most pixels
-SAME_PHOTOGRAPH_SHARE = 0.99
-SAME_PHOTOGRAPH_LEVELS = 2
-
-
 #: a view has colour where at least this share of its pixels (every fourth row and column)
 #: have channels that differ by more than :data:`COLOUR_LEVELS`: a grey picture saved in three
 #: channels (a phone's black-and-white filter) has none, JPEG's rounding included; the default
@@ -413,29 +409,6 @@ def check_colour(img, path) -> None:
             f"{path}: a grey picture in colour channels: only {100 * share:.3g}% of its pixels have channels more than "
             f"{COLOUR_LEVELS} levels apart (a colour photograph: most); the objects are found by their colour, so use the "
             "camera's colour photograph (no black-and-white filter)"
-        )
-
-
-def check_two_photographs(img6, img7, floor6, floor7) -> None:
-    """Refuse floor6 and floor7 that are one photograph (a file copied over the other, or
-    re-saved), before anything is fitted to them: clicked pairs from a real pair of views would
-    give a floor homography that moves the view, and the difference would read the floor itself
-    as objects; automatic matching would spend seconds matching an image with itself. (Two
-    shots from one position are :func:`check_two_positions`'s.)"""
-    import cv2
-    import numpy as np
-
-    from pipeline.errors import InputFileError
-    from pipeline.vision.detection import channel_max
-
-    diff = cv2.absdiff(img6, img7)
-    largest = channel_max(diff) if diff.ndim == 3 else diff
-    share = float(np.count_nonzero(largest <= SAME_PHOTOGRAPH_LEVELS)) / largest.size
-    if share >= SAME_PHOTOGRAPH_SHARE:
-        raise InputFileError(
-            f"{floor7} is the same photograph as {floor6}: {100 * share:.1f}% of their pixels differ by at most "
-            f"{SAME_PHOTOGRAPH_LEVELS} levels without any warp; the objects stand out of the floor only between two "
-            "views from two positions, so take floor7 from another place"
         )
 
 
