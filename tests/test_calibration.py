@@ -316,6 +316,8 @@ def test_extrinsics_view_of_another_size_is_refused_naming_both_sizes():
     ):
         check_image_size((1280, 960), (640, 480), "check_ext.jpg")
     check_image_size((640, 480), (640, 480), "check_ext.jpg")
+    with pytest.raises(CalibrationError, match=r"480 x 640 px, .*640 x 480 px; it is turned a quarter turn .*EXIF orientation"):
+        check_image_size((480, 640), (640, 480), "check_ext.jpg")
 
 
 def test_failed_origin_check_names_distance_key_and_cause():

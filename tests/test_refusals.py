@@ -360,3 +360,21 @@ def test_a_target_after_configfile_is_named_as_one(tmp_path, monkeypatch):
     (project / "config.yaml").write_text(cfg.read_text())
     assert list(read_config([project / "config.yaml"]).scenes) == ["s"]
     assert list(read_config([Path("results/proj/config.yaml")], command_line=True).scenes) == ["s"]
+
+
+def test_points_outside_an_image_that_fit_it_turned_name_the_exif_tag():
+    """Clicks made on a phone photograph's stored pixels (a tool that ignores its EXIF
+    orientation) lie outside the turned image the pipeline reads, and fit it turned a quarter
+    turn: the refusal says so. A point outside either way gets the plain message."""
+    import numpy as np
+
+    from pipeline.errors import InputFileError
+    from pipeline.vision.correspondences import check_point_set
+
+    stored = np.array([[100.0, 600.0], [400.0, 50.0], [50.0, 300.0], [470.0, 620.0]])  # in a 480 x 640 (w x h) image
+    with pytest.raises(InputFileError, match=r"c.csv: image point on line 2 \(100, 600\) lies outside the 640 x 480 image; "
+                       r".*every point fits the 480 x 640 image .*EXIF orientation tag"):  # fmt: skip
+        check_point_set(stored, source="c.csv", what="image", image_shape=(480, 640, 3))
+    far = np.vstack([stored, [[700.0, 700.0]]])
+    with pytest.raises(InputFileError, match=r"lies outside the 640 x 480 image; expected 0 <= x < 640, 0 <= y < 480$"):
+        check_point_set(far, source="c.csv", what="image", image_shape=(480, 640, 3))

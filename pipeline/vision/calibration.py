@@ -428,10 +428,16 @@ def check_image_size(size: tuple[int, int], expected: tuple[int, int], source: s
         Naming both sizes.
     """
     if tuple(size) != tuple(expected):
+        turned = tuple(size) == (expected[1], expected[0])
         raise CalibrationError(
             f"{source}: {size[0]} x {size[1]} px, but the calibration views are {expected[0]} x {expected[1]} px; "
-            "K holds only at the size it was calibrated at: take it with the camera setting (resolution, zoom) "
-            "of the calibration views"
+            + (
+                "it is turned a quarter turn (taken upright, or turned by its EXIF orientation tag, which is applied as "
+                "viewers apply it); K holds for one way up: take it the way up the calibration views were taken"
+                if turned
+                else "K holds only at the size it was calibrated at: take it with the camera setting (resolution, zoom) "
+                "of the calibration views"
+            )
         )
 
 

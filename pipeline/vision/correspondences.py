@@ -67,9 +67,17 @@ def check_point_set(
         )
         if np.any(out):
             k = int(np.argmax(out))
+            turned = (pts[:, 0] >= -0.5 - tol) & (pts[:, 0] <= h - 0.5 + tol) & (pts[:, 1] >= -0.5 - tol) & (pts[:, 1] <= w - 0.5 + tol)
+            hint = (
+                f"; every point fits the {h} x {w} image the photograph is turned a quarter turn: were they clicked in a "
+                "tool that ignores its EXIF orientation tag (MATLAB's imread does), while this pipeline turns it as "
+                "viewers do? Click it as a viewer shows it"
+                if w != h and turned.all()
+                else ""
+            )
             raise InputFileError(
                 f"{source}: {what} point on line {k + 2} ({pts[k, 0]:g}, {pts[k, 1]:g}) lies outside the "
-                f"{w} x {h} image; expected 0 <= x < {w}, 0 <= y < {h}"
+                f"{w} x {h} image; expected 0 <= x < {w}, 0 <= y < {h}{hint}"
             )
 
 
