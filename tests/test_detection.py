@@ -231,15 +231,12 @@ def test_pinhole_round_trip(views):
 
 
 @pytest.fixture(scope="module")
-def default_world_metrics(tmp_path_factory):
-    """The objects stage on the default world (default render and objects config), run through
-    its entry point on a scene folder holding only what the stage reads."""
-    import json
-
+def default_world_folder(tmp_path_factory):
+    """A scene folder holding only what the objects stage reads, of the default world (default
+    render config)."""
     from pipeline import io, layout
     from pipeline.render.floore import build_floore
     from pipeline.stages.render_scene import RenderConfig
-    from tests.conftest import run_stage
 
     r = RenderConfig()
     folder = tmp_path_factory.mktemp("default_world")
@@ -261,7 +258,17 @@ def default_world_metrics(tmp_path_factory):
         io.write_csv(folder / "correspondences" / f"{c}.csv", scene.clicks[c].columns, scene.clicks[c].rows)
     io.write_json(folder / layout.TRUTH_FLOORE, scene.truth)
     io.write_masks(folder / layout.TRUTH_MASKS, {f"{v}/{o}": m for v, ms in scene.masks.items() for o, m in ms.items()})
-    out = tmp_path_factory.mktemp("default_world_out")
+    return folder
+
+
+def _objects_stage(folder, out) -> dict:
+    """The objects stage through its entry point on ``folder`` (as :func:`default_world_folder`
+    writes it); its metrics."""
+    import json
+
+    from pipeline import layout
+    from tests.conftest import run_stage
+
     names = ("warp_6_to_7", "warp_7_to_6", "diff", "binary", "worldmap", "topdown", "parallax", "mat")
     files = ("floor6_to_7.jpg", "floor7_to_6.jpg", "diffImage.jpg", "binaryDiffImage.jpg", "worldmap.jpg",
              "topdown_map.jpg", "parallax.png", "sec3_3.mat")  # fmt: skip
@@ -277,6 +284,50 @@ def default_world_metrics(tmp_path_factory):
     outputs.update(labels=out / "labels.png", floor_pairs=out / "pairs.csv", metrics=out / "objects.json", rrd=out / "objects.rrd")
     run_stage("objects", inputs, outputs, scene_fields={"tile_size_m": 0.31})
     return json.loads((out / "objects.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def default_world_metrics(default_world_folder, tmp_path_factory):
+    """The objects stage on the default world (default render and objects config)."""
+    return _objects_stage(default_world_folder, tmp_path_factory.mktemp("default_world_out"))
+
+
+def _soft_shadow(img, factor):
+    """A person's soft shadow beside the objects: an ellipse (axes 35 x 110 px, centre (540,
+    380)) blurred over 8 px, the light there ``factor`` times."""
+    mask = np.zeros(img.shape[:2], np.float32)
+    cv2.ellipse(mask, (540, 380), (35, 110), 0, 0, 360, 1.0, -1)
+    mask = cv2.GaussianBlur(mask, (0, 0), 8.0)[..., None]
+    return np.clip(img * (1.0 - (1.0 - factor) * mask), 0, 255).astype(np.uint8)
+
+
+def _light_gradient(img, left, right):
+    gain = np.linspace(left, right, img.shape[1], dtype=np.float32)[None, :, None]
+    return np.clip(img * gain, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize(
+    "view, change",
+    [("floor6", lambda im: _soft_shadow(im, 0.55)), ("floor7", lambda im: _soft_shadow(im, 0.8)),
+     ("floor7", lambda im: _light_gradient(im, 0.75, 1.2))],
+    ids=["a shadow in floor6", "a lighter shadow in floor7", "a light gradient over floor7"],
+)  # fmt: skip
+def test_the_floor_under_another_light_is_no_object(default_world_folder, tmp_path, view, change):
+    """A shadow that falls on the floor in one view only, or light that changes across it
+    between the shots, differs from the other view like an object, without an object's colour:
+    its texture lines up with the other view's, so it is dropped as the floor under another
+    light, and the default world's objects are found as without it (truth: the renderer's
+    objects and masks), every solid once and nothing else."""
+    import shutil
+
+    from pipeline import io
+
+    folder = tmp_path / "scene"
+    shutil.copytree(default_world_folder, folder)
+    io.write_image(folder / f"{view}.jpg", change(io.read_image(folder / f"{view}.jpg")), jpeg_quality=92)
+    m = _objects_stage(folder, tmp_path / "out")
+    assert m["n_floor_blobs_under_other_light"] == 1
+    assert m["recall"] == 1.0 and m["precision"] == 1.0 and m["false_blobs"] == 0
 
 
 def test_default_world_every_solid_found_and_nothing_else(default_world_metrics):
@@ -449,7 +500,7 @@ def test_colour_parts_split_touching_objects_and_drop_a_ghost(rng):
 
     img, lab, blobs, other = _two_boxes_and_a_ghost(rng)
     ab, coloured = object_colour_mask(img, lab, np.ones(lab.shape, bool), 6.0)
-    parts, ghosts = colour_parts(lab, blobs, ab, coloured, other, min_seed_px=20, hue_tol_deg=15.0, min_chroma=15.0, max_extend_px=40)
+    parts, ghosts, _ = colour_parts(lab, blobs, ab, coloured, other, min_seed_px=20, hue_tol_deg=15.0, min_chroma=15.0, max_extend_px=40)
     assert ghosts == [1]
     assert len(parts) == 2
     red_hue = float(np.median(hue_deg(ab[40:60, 30:70])))
@@ -1193,3 +1244,35 @@ def test_a_clean_views_chroma_is_not_smoothed(seed0_640, rng):
     assert floor_chroma(chroma(noisy), overlap)[1] > cfg.chroma_noisy_spread
     smoothed = object_colour_mask(noisy, lab, overlap, 6.0, cfg.chroma_smooth_px, cfg.chroma_noisy_spread)[0]
     assert not np.array_equal(smoothed, chroma(noisy))
+
+
+def test_a_colourless_blob_is_the_floor_where_its_texture_lines_up_and_an_object_where_not(rng):
+    """Two colourless blobs on a beige floor with grout lines: in one the view is the other view
+    darkened by a half in a soft-edged patch (a shadow: the same grout, the correlation of their
+    band-passed grey near 1 whatever the gain), in the other the view shows a floor-coloured box's face where the
+    other view shows floor shifted by 5 and 7 px (what stands out of the floor is seen displaced):
+    the first is dropped as the floor under another light, the second stays an object."""
+    from pipeline.vision.detection import colour_parts, floor_texture, object_colour_mask, texture_correlation
+
+    floor = np.clip(rng.normal([200, 185, 160], 3.0, (140, 220, 3)), 0, 255)
+    floor[:, ::12] *= 0.6  # grout lines every 12 px
+    floor[::12, :] *= 0.6
+    other = floor.copy()
+    view = floor.copy()
+    shade = np.zeros(view.shape[:2], np.float32)
+    shade[25:55, 25:75] = 1.0
+    view *= 1.0 - 0.5 * cv2.GaussianBlur(shade, (0, 0), 6.0)[..., None]  # the shadow, its edge soft
+    view[80:120, 120:180] = np.roll(floor, (5, 7), axis=(0, 1))[80:120, 120:180]  # the box's face: floor-coloured, not the floor there
+    view, other = (np.clip(v, 0, 255).astype(np.uint8) for v in (view, other))
+    lab = np.zeros(view.shape[:2], np.int32)
+    lab[20:60, 20:80] = 1
+    lab[80:120, 120:180] = 2
+    blobs = find_blobs(lab > 0, contact_band_px=0)[1]
+    texture = (floor_texture(view), floor_texture(other))
+    assert texture_correlation(*texture, lab == 1) > 0.9 and texture_correlation(*texture, lab == 2) < 0.3
+    ab, coloured = object_colour_mask(view, lab, np.ones(lab.shape, bool), 6.0)
+    no_colour = np.zeros(lab.shape, bool)
+    parts, ghosts, lit = colour_parts(lab, blobs, ab, coloured, no_colour, min_seed_px=20, hue_tol_deg=15.0, min_chroma=15.0,
+                                      max_extend_px=40, texture=texture, shadow_texture_ncc=0.8)  # fmt: skip
+    assert ghosts == [] and lit == [0]
+    assert [p.blob for p in parts] == [1] and parts[0].hue is None

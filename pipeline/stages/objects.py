@@ -86,6 +86,12 @@ class ObjectsConfig(Section):
     #: object-coloured pixels (the parts of the object the difference misses): one object's
     #: lit and shaded parts were measured at most 8.6 degrees apart (README "One entry per object")
     hue_tol_deg: float = Field(15.0, gt=0.0, le=90.0)
+    #: a blob without object colour whose band-passed grey correlates with floor7's (warped in
+    #: by the floor homography) at least this much is the floor under another light, a shadow
+    #: or a change of light between the shots, and not an object (1 keeps every such blob).
+    #: A person's soft shadow in floor6, a lighter one in floor7 and a light gradient over floor7
+    #: gave 0.92-0.95; the default world's objects 0.17-0.42
+    shadow_texture_ncc: float = Field(0.8, gt=0.0, le=1.0)
     #: colour parts of blobs whose hues are within this and whose regions touch are one object;
     #: different objects that touch in the image were measured 50 degrees apart or more
     merge_hue_deg: float = Field(15.0, gt=0.0, le=90.0)
@@ -625,7 +631,10 @@ def run(job) -> None:
         else:
             log.info("sharpness matched (px at 640 wide): %s blurred by %s; the floor's difference %.2f -> %.2f levels",
                      blurred, at_640.describe(), sh.before, sh.after)  # fmt: skip
-    log.info("%d blobs after clean-up, %d ghosts dropped, %d objects", len(det.raw_blobs), len(det.ghosts), len(det.blobs))
+    log.info(
+        "%d blobs after clean-up, %d ghosts dropped, %d dropped as the floor under another light (a shadow, or light "
+        "changed between the shots), %d objects", len(det.raw_blobs), len(det.ghosts), len(det.lit), len(det.blobs),
+    )  # fmt: skip
 
     truth = io.read_json(i.truth) if i.truth else None
     masks = io.read_masks(i.masks) if i.masks else None
@@ -644,6 +653,7 @@ def run(job) -> None:
         "world_fit_method": world_method,
         "n_blobs": len(det.raw_blobs),
         "n_ghost_blobs": len(det.ghosts),
+        "n_floor_blobs_under_other_light": len(det.lit),
         "n_objects": len(det.blobs),
         "contact_method": cfg.contact_method,
         "objects_found": [

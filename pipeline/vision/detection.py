@@ -343,7 +343,9 @@ def colour_parts(
     hue_tol_deg: float,
     min_chroma: float,
     max_extend_px: int,
-) -> tuple[list[ColourPart], list[int]]:
+    texture: tuple[np.ndarray, np.ndarray] | None = None,
+    shadow_texture_ncc: float = 1.0,
+) -> tuple[list[ColourPart], list[int], list[int]]:
     """Split the blobs by colour, and grow each colour into its object's region.
 
     A blob's seed pixels are the view's object-coloured pixels in it with a chroma of at least
@@ -356,12 +358,18 @@ def colour_parts(
 
     A blob without object colour is a ghost when the other view, warped in (``coloured_other``),
     shows object colour on it (it is only that view's misplaced image of an object) and is
-    dropped; otherwise it is an object of the floor's own colour and is its own region.
-    Returns the parts and the indices of the ghost blobs.
+    dropped. It is the floor under another light when its texture lines up with the other
+    view's: ``texture`` is the two views' band-passed grey (:func:`floor_texture`, the other
+    warped in by the floor's homography), and their normalised correlation over the blob is
+    at least ``shadow_texture_ncc`` (a shadow, or light that changed between the two shots,
+    darkens or brightens the floor and leaves its grout and mottle where they were; an object
+    standing out of the floor is seen displaced, and its correlation is low). Such a blob is
+    dropped too. Otherwise it is an object of the floor's own colour and is its own region.
+    Returns the parts and the indices of the ghost blobs and of the floor's blobs.
     """
     hue = hue_deg(ab)
     strong = coloured & (np.linalg.norm(ab, axis=2) >= min_chroma)
-    parts, ghosts = [], []
+    parts, ghosts, lit = [], [], []
     for bi, b in enumerate(blobs):
         r0, c0, r1, c1 = b.bbox
         e = max_extend_px
@@ -372,6 +380,8 @@ def colour_parts(
         if not peaks:
             if (blob & coloured_other[win]).sum() >= min_seed_px:
                 ghosts.append(bi)
+            elif texture is not None and texture_correlation(texture[0][win], texture[1][win], blob) >= shadow_texture_ncc:
+                lit.append(bi)
             else:
                 region = np.zeros(lab.shape, bool)
                 region[win] = blob
@@ -385,7 +395,26 @@ def colour_parts(
             region[win] = ndimage.binary_fill_holes(np.isin(comps, ids[counts >= min_seed_px]))
             if region.any():
                 parts.append(ColourPart(bi, h, region))
-    return parts, ghosts
+    return parts, ghosts, lit
+
+
+def floor_texture(image: np.ndarray) -> np.ndarray:
+    """The grey of ``image`` band-passed (a difference of Gaussians of 1 and 3 px): the floor's
+    grout and mottle, without its shading, which a shadow or a change of light changes."""
+    grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
+    grey = grey.astype(np.float32)
+    return cv2.GaussianBlur(grey, (0, 0), 1.0) - cv2.GaussianBlur(grey, (0, 0), 3.0)
+
+
+def texture_correlation(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
+    """The normalised correlation of ``a`` and ``b`` over ``mask`` (0 where either is flat): 1
+    where one is the other times a gain, near 0 where they show different things."""
+    x = a[mask].astype(np.float64)
+    y = b[mask].astype(np.float64)
+    x -= x.mean()
+    y -= y.mean()
+    den = float(np.sqrt((x * x).sum() * (y * y).sum()))
+    return float((x * y).sum() / den) if den > 0 else 0.0
 
 
 def merge_parts(parts: list[ColourPart], *, merge_hue_deg: float, merge_gap_px: int) -> list[list[int]]:
@@ -506,6 +535,9 @@ class ObjectDetection:
     groups: list = dataclasses.field(default_factory=list)
     #: raw blobs dropped as ghosts (only the other view's misplaced image of an object)
     ghosts: list = dataclasses.field(default_factory=list)
+    #: raw blobs dropped as the floor under another light (a shadow, or light that changed
+    #: between the views: no object colour, the floor's texture where the other view has it)
+    lit: list = dataclasses.field(default_factory=list)
     #: working pixels per input pixel of ``raw_blobs`` and ``raw_labels`` (:func:`detect_objects`)
     work_scale: float = 1.0
     #: the map that matched floor7's exposure to floor6's (``warp_7_to_6`` and ``diff`` are after
@@ -662,7 +694,7 @@ def detect_objects(
         warp_6_to_7, warp_7_to_6, diff, overlap, _to_input(work.binary, rows, cols), labels, blobs,
         stats_matrix(blobs, H_world_from_6), contacts,
         apply_homography(H_world_from_6, contacts) if len(blobs) else np.zeros((0, 2)),
-        raw_blobs=work.raw_blobs, raw_labels=work.raw_labels, groups=work.groups, ghosts=work.ghosts, work_scale=sx,
+        raw_blobs=work.raw_blobs, raw_labels=work.raw_labels, groups=work.groups, ghosts=work.ghosts, lit=work.lit, work_scale=sx,
         exposure=work.exposure, sharpness=work.sharpness,
     )  # fmt: skip
 
@@ -697,6 +729,7 @@ def detect_objects_at(
     max_blur_px: float = 4.0,
     chroma_smooth_px: float = 1.0,
     chroma_noisy_spread: float = 4.5,
+    shadow_texture_ncc: float = 0.8,
 ) -> ObjectDetection:
     """Seed 000 §3 end to end at the views' own resolution, every pixel size as given: warp each
     view into the other by the floor homography, the difference in floor6's frame, its
@@ -713,7 +746,8 @@ def detect_objects_at(
     :func:`find_blobs`, :func:`object_colour_mask` (``contact_colour_tol``,
     ``chroma_smooth_px``, ``chroma_noisy_spread``),
     :func:`colour_parts` (``min_seed_px``, ``min_chroma``, ``hue_tol_deg``,
-    ``contact_max_extend_px``) and :func:`merge_parts`; ``contact_method`` is ``colour`` (the lowest point of the object's
+    ``contact_max_extend_px``, ``shadow_texture_ncc``, on the two views as the difference
+    takes them) and :func:`merge_parts`; ``contact_method`` is ``colour`` (the lowest point of the object's
     colour region) or ``blob_bottom`` (of its blobs).
     """
     H67 = np.linalg.inv(H_7_from_6)
@@ -747,9 +781,10 @@ def detect_objects_at(
     if raw:
         ab, coloured = object_colour_mask(img6, raw_lab, overlap, contact_colour_tol, chroma_smooth_px, chroma_noisy_spread)
         _, coloured_other = object_colour_mask(warp_7_to_6, raw_lab, overlap, contact_colour_tol, chroma_smooth_px, chroma_noisy_spread)
-        parts, ghosts = colour_parts(
+        parts, ghosts, lit = colour_parts(
             raw_lab, raw, ab, coloured, coloured_other & overlap, min_seed_px=min_seed_px, hue_tol_deg=hue_tol_deg,
             min_chroma=min_chroma, max_extend_px=contact_max_extend_px,
+            texture=(floor_texture(sharp6), floor_texture(sharp7)), shadow_texture_ncc=shadow_texture_ncc,
         )  # fmt: skip
         groups = merge_parts(parts, merge_hue_deg=merge_hue_deg, merge_gap_px=merge_gap_px)
         lab, objects, groups = object_entries(
@@ -757,13 +792,13 @@ def detect_objects_at(
         )
         groups = [sorted({parts[i].blob for i in g}) for g in groups]
     else:
-        lab, objects, groups, ghosts = raw_lab, [], [], []
+        lab, objects, groups, ghosts, lit = raw_lab, [], [], [], []
     stats = stats_matrix(objects, H_world_from_6)
     contacts = np.array([b.contact for b in objects]).reshape(-1, 2)
     contacts_world = apply_homography(H_world_from_6, contacts) if len(objects) else np.zeros((0, 2))
     return ObjectDetection(
         warp_6_to_7, warp_7_to_6, diff, overlap, binary, lab, objects, stats, contacts, contacts_world,
-        raw_blobs=raw, raw_labels=raw_lab, groups=groups, ghosts=ghosts, exposure=exposure, sharpness=sharpness,
+        raw_blobs=raw, raw_labels=raw_lab, groups=groups, ghosts=ghosts, lit=lit, exposure=exposure, sharpness=sharpness,
     )  # fmt: skip
 
 
