@@ -125,7 +125,7 @@ objects:
   hue_tol_deg: 15.0        # hue around a colour that grows its region (one object's parts: <= 8.6 deg apart)
   merge_hue_deg: 15.0      # parts this close in hue that touch are one object (touching objects: >= 50 deg)
   merge_gap_px: 3          # "touch": regions within this many pixels
-  shadow_texture_ncc: 0.8  # a colourless blob whose texture lines up with floor7's this well is the floor under another light (a shadow), not an object
+  shadow_texture_ncc: 0.85 # a colourless blob whose texture lines up with floor7's this well is the floor under another light (a shadow), not an object
   max_width_px: 1280       # larger views are shrunk to this width for the clean-up and the blobs
   parallax_step_m: 0.005   # spacing of the samples on a solid's true surface (parallax.png, truth only)
   min_overlap_fraction: 0.05

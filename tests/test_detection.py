@@ -1246,33 +1246,66 @@ def test_a_clean_views_chroma_is_not_smoothed(seed0_640, rng):
     assert not np.array_equal(smoothed, chroma(noisy))
 
 
-def test_a_colourless_blob_is_the_floor_where_its_texture_lines_up_and_an_object_where_not(rng):
-    """Two colourless blobs on a beige floor with grout lines: in one the view is the other view
-    darkened by a half in a soft-edged patch (a shadow: the same grout, the correlation of their
-    band-passed grey near 1 whatever the gain), in the other the view shows a floor-coloured box's face where the
-    other view shows floor shifted by 5 and 7 px (what stands out of the floor is seen displaced):
-    the first is dropped as the floor under another light, the second stays an object."""
-    from pipeline.vision.detection import colour_parts, floor_texture, object_colour_mask, texture_correlation
+def _shadowed_floor(rng, box=False):
+    """A beige floor with grout lines every 12 px (200 x 260) as the other view shows it, and the
+    view: the same floor, darkened by a half under a soft-edged shadow (rows 30-169, cols
+    40-219, blurred over 8 px), with (``box``) a box's top 14 px square under the shadow, lit
+    by the lamp (95 % of the floor's brightness); both grey."""
+    from pipeline.vision.detection import grey_float
 
-    floor = np.clip(rng.normal([200, 185, 160], 3.0, (140, 220, 3)), 0, 255)
-    floor[:, ::12] *= 0.6  # grout lines every 12 px
+    floor = np.clip(rng.normal([200, 185, 160], 3.0, (200, 260, 3)), 0, 255)
+    floor[:, ::12] *= 0.6
     floor[::12, :] *= 0.6
-    other = floor.copy()
-    view = floor.copy()
-    shade = np.zeros(view.shape[:2], np.float32)
-    shade[25:55, 25:75] = 1.0
-    view *= 1.0 - 0.5 * cv2.GaussianBlur(shade, (0, 0), 6.0)[..., None]  # the shadow, its edge soft
-    view[80:120, 120:180] = np.roll(floor, (5, 7), axis=(0, 1))[80:120, 120:180]  # the box's face: floor-coloured, not the floor there
-    view, other = (np.clip(v, 0, 255).astype(np.uint8) for v in (view, other))
-    lab = np.zeros(view.shape[:2], np.int32)
-    lab[20:60, 20:80] = 1
-    lab[80:120, 120:180] = 2
+    shade = np.zeros(floor.shape[:2], np.float32)
+    shade[30:170, 40:220] = 1.0
+    view = floor * (1.0 - 0.5 * cv2.GaussianBlur(shade, (0, 0), 8.0)[..., None])
+    if box:
+        view[90:104, 120:134] = floor[90:104, 120:134] * 0.95
+    return grey_float(np.clip(view, 0, 255).astype(np.uint8)), grey_float(floor.astype(np.uint8)), floor
+
+
+def test_the_floor_under_a_shadow_is_told_from_an_object_under_it(rng):
+    """The light's change taken out (the views' ratio, median-filtered over 31 px), a shadow alone
+    leaves nothing, and a box's top under it is what is left (its 196 pixels, to its edge's
+    blur); where the texture does not line up (the other view shows other floor, shifted 5 and
+    7 px: what stands out of the floor is seen displaced) the whole blob stays."""
+    from pipeline.vision.detection import floor_texture, texture_correlation, under_other_light
+
+    blob = np.zeros((200, 260), bool)
+    blob[20:180, 30:230] = True
+    view, other, floor = _shadowed_floor(rng)
+    assert texture_correlation(floor_texture(view), floor_texture(other), blob) > 0.95
+    assert under_other_light(view, other, blob, 0.9, 15.0, 150) is None
+    view, other, _ = _shadowed_floor(rng, box=True)
+    left = under_other_light(view, other, blob, 0.9, 15.0, 150)
+    box = np.zeros(blob.shape, bool)
+    box[90:104, 120:134] = True
+    assert left is not None and (left & box).sum() / (left | box).sum() > 0.8
+    displaced = np.roll(other, (5, 7), axis=(0, 1))
+    assert texture_correlation(floor_texture(view), floor_texture(displaced), blob) < 0.3
+    assert under_other_light(view, displaced, blob, 0.9, 15.0, 150) is blob
+
+
+def test_a_colourless_blob_under_another_light_is_dropped_and_one_displaced_stays(rng):
+    """colour_parts on two colourless blobs: the shadow of :func:`_shadowed_floor` is dropped as
+    the floor under another light; a floor-coloured box's face, where the other view shows the
+    floor shifted by 5 and 7 px, stays an object of its whole blob."""
+    from pipeline.vision.detection import colour_parts, object_colour_mask
+
+    view, other, floor = _shadowed_floor(rng)
+    view = view.copy()
+    face = np.roll(floor, (5, 7), axis=(0, 1))[60:100, 235:255].astype(np.uint8)
+    view[60:100, 235:255] = cv2.cvtColor(face, cv2.COLOR_RGB2GRAY)
+    lab = np.zeros(view.shape, np.int32)
+    lab[20:180, 30:230] = 1
+    lab[60:100, 235:255] = 2
     blobs = find_blobs(lab > 0, contact_band_px=0)[1]
-    texture = (floor_texture(view), floor_texture(other))
-    assert texture_correlation(*texture, lab == 1) > 0.9 and texture_correlation(*texture, lab == 2) < 0.3
-    ab, coloured = object_colour_mask(view, lab, np.ones(lab.shape, bool), 6.0)
+    rgb = np.repeat(view.astype(np.uint8)[..., None], 3, axis=2)
+    ab, coloured = object_colour_mask(rgb, lab, np.ones(lab.shape, bool), 6.0)
     no_colour = np.zeros(lab.shape, bool)
     parts, ghosts, lit = colour_parts(lab, blobs, ab, coloured, no_colour, min_seed_px=20, hue_tol_deg=15.0, min_chroma=15.0,
-                                      max_extend_px=40, texture=texture, shadow_texture_ncc=0.8)  # fmt: skip
+                                      max_extend_px=40, views=(view, other), shadow_texture_ncc=0.9, residual_levels=15.0,
+                                      min_area_px=150)  # fmt: skip
     assert ghosts == [] and lit == [0]
     assert [p.blob for p in parts] == [1] and parts[0].hue is None
+    np.testing.assert_array_equal(parts[0].region, lab == 2)

@@ -88,10 +88,12 @@ class ObjectsConfig(Section):
     hue_tol_deg: float = Field(15.0, gt=0.0, le=90.0)
     #: a blob without object colour whose band-passed grey correlates with floor7's (warped in
     #: by the floor homography) at least this much is the floor under another light, a shadow
-    #: or a change of light between the shots, and not an object (1 keeps every such blob).
-    #: A person's soft shadow in floor6, a lighter one in floor7 and a light gradient over floor7
-    #: gave 0.92-0.95; the default world's objects 0.17-0.42
-    shadow_texture_ncc: float = Field(0.8, gt=0.0, le=1.0)
+    #: or a change of light between the shots: what still differs once the light's change is
+    #: taken out (by more than half ``threshold``, over ``min_area_px``) is an object under it,
+    #: and the rest is dropped. A person's soft shadow in floor6, a lighter one in floor7 and a
+    #: light gradient over floor7 gave 0.93-0.96; the default world's objects 0.17-0.42; other
+    #: shadows, beside objects, 0.69-0.84, which stay objects
+    shadow_texture_ncc: float = Field(0.85, gt=0.0, le=1.0)
     #: colour parts of blobs whose hues are within this and whose regions touch are one object;
     #: different objects that touch in the image were measured 50 degrees apart or more
     merge_hue_deg: float = Field(15.0, gt=0.0, le=90.0)

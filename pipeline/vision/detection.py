@@ -343,8 +343,10 @@ def colour_parts(
     hue_tol_deg: float,
     min_chroma: float,
     max_extend_px: int,
-    texture: tuple[np.ndarray, np.ndarray] | None = None,
+    views: tuple[np.ndarray, np.ndarray] | None = None,
     shadow_texture_ncc: float = 1.0,
+    residual_levels: float = 15.0,
+    min_area_px: int = 150,
 ) -> tuple[list[ColourPart], list[int], list[int]]:
     """Split the blobs by colour, and grow each colour into its object's region.
 
@@ -358,13 +360,15 @@ def colour_parts(
 
     A blob without object colour is a ghost when the other view, warped in (``coloured_other``),
     shows object colour on it (it is only that view's misplaced image of an object) and is
-    dropped. It is the floor under another light when its texture lines up with the other
-    view's: ``texture`` is the two views' band-passed grey (:func:`floor_texture`, the other
-    warped in by the floor's homography), and their normalised correlation over the blob is
-    at least ``shadow_texture_ncc`` (a shadow, or light that changed between the two shots,
-    darkens or brightens the floor and leaves its grout and mottle where they were; an object
-    standing out of the floor is seen displaced, and its correlation is low). Such a blob is
-    dropped too. Otherwise it is an object of the floor's own colour and is its own region.
+    dropped. It may be the floor under another light (a shadow, or light that changed between
+    the two shots, darkens or brightens the floor and leaves its grout and mottle where they
+    were; what stands out of the floor is seen displaced): ``views`` are the two views' grey
+    (the other warped in by the floor's homography), and where their texture
+    (:func:`floor_texture`) correlates over the blob at least ``shadow_texture_ncc``, the light's
+    change is taken out (:func:`under_other_light`) and what differs by more than
+    ``residual_levels`` still is an object where it covers ``min_area_px`` (an object under
+    the shadow, a shadow that merged with it) and its own region; otherwise the blob is
+    dropped. Otherwise it is an object of the floor's own colour and is its own region.
     Returns the parts and the indices of the ghost blobs and of the floor's blobs.
     """
     hue = hue_deg(ab)
@@ -380,11 +384,15 @@ def colour_parts(
         if not peaks:
             if (blob & coloured_other[win]).sum() >= min_seed_px:
                 ghosts.append(bi)
-            elif texture is not None and texture_correlation(texture[0][win], texture[1][win], blob) >= shadow_texture_ncc:
-                lit.append(bi)
             else:
+                own = blob
+                if views is not None:
+                    own = under_other_light(views[0][win], views[1][win], blob, shadow_texture_ncc, residual_levels, min_area_px)
+                if own is None:
+                    lit.append(bi)
+                    continue
                 region = np.zeros(lab.shape, bool)
-                region[win] = blob
+                region[win] = own
                 parts.append(ColourPart(bi, None, region))
             continue
         for h in peaks:
@@ -398,10 +406,35 @@ def colour_parts(
     return parts, ghosts, lit
 
 
-def floor_texture(image: np.ndarray) -> np.ndarray:
-    """The grey of ``image`` band-passed (a difference of Gaussians of 1 and 3 px): the floor's
-    grout and mottle, without its shading, which a shadow or a change of light changes."""
+#: the light's change over a blob is the median of the views' ratio over this many pixels
+#: (at 640 wide): larger than a small object, which it leaves out, and a median keeps a
+#: shadow's edge where it is
+GAIN_MEDIAN_PX = 31
+
+
+def under_other_light(view, other, blob, min_ncc: float, residual_levels: float, min_area_px: int):
+    """What of the colourless ``blob`` is not the floor under another light: ``blob`` itself
+    where ``view``'s and ``other``'s texture (grey, the other warped in) correlate over it less
+    than ``min_ncc``; else the pixels that still differ by more than ``residual_levels`` once
+    ``other`` is multiplied by the change of light (the views' ratio, median-filtered over
+    :data:`GAIN_MEDIAN_PX`), opened, where they cover ``min_area_px``; else ``None`` (all floor)."""
+    if texture_correlation(floor_texture(view), floor_texture(other), blob) < min_ncc:
+        return blob
+    ratio = np.clip((view + 1.0) / (other + 1.0), 0.0, 3.99)
+    gain = cv2.medianBlur((ratio * 64).astype(np.uint8), GAIN_MEDIAN_PX).astype(np.float32) / 64
+    left = blob & (np.abs(view - gain * other) > residual_levels)
+    left = cv2.morphologyEx(left.astype(np.uint8), cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))) > 0
+    return left if left.sum() >= min_area_px else None
+
+
+def grey_float(image: np.ndarray) -> np.ndarray:
     grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
+    return grey.astype(np.float32)
+
+
+def floor_texture(grey: np.ndarray) -> np.ndarray:
+    """``grey`` band-passed (a difference of Gaussians of 1 and 3 px): the floor's grout and
+    mottle, without its shading, which a shadow or a change of light changes."""
     grey = grey.astype(np.float32)
     return cv2.GaussianBlur(grey, (0, 0), 1.0) - cv2.GaussianBlur(grey, (0, 0), 3.0)
 
@@ -729,7 +762,7 @@ def detect_objects_at(
     max_blur_px: float = 4.0,
     chroma_smooth_px: float = 1.0,
     chroma_noisy_spread: float = 4.5,
-    shadow_texture_ncc: float = 0.8,
+    shadow_texture_ncc: float = 0.85,
 ) -> ObjectDetection:
     """Seed 000 §3 end to end at the views' own resolution, every pixel size as given: warp each
     view into the other by the floor homography, the difference in floor6's frame, its
@@ -784,7 +817,8 @@ def detect_objects_at(
         parts, ghosts, lit = colour_parts(
             raw_lab, raw, ab, coloured, coloured_other & overlap, min_seed_px=min_seed_px, hue_tol_deg=hue_tol_deg,
             min_chroma=min_chroma, max_extend_px=contact_max_extend_px,
-            texture=(floor_texture(sharp6), floor_texture(sharp7)), shadow_texture_ncc=shadow_texture_ncc,
+            views=(grey_float(sharp6), grey_float(sharp7)), shadow_texture_ncc=shadow_texture_ncc,
+            residual_levels=threshold / 2, min_area_px=min_area_px,
         )  # fmt: skip
         groups = merge_parts(parts, merge_hue_deg=merge_hue_deg, merge_gap_px=merge_gap_px)
         lab, objects, groups = object_entries(
