@@ -110,7 +110,8 @@ def test_clicked_pairs_with_their_columns_swapped_are_refused_and_as_given_pass(
     ],
     ids=["x and y exchanged", "halved"],
 )
-def test_clicked_pairs_meant_another_way_are_refused_naming_the_mistake(floor_pair, tmp_path, reading, message):
+@pytest.mark.parametrize("light", [1.0, 0.5], ids=["as rendered", "half as bright"])
+def test_clicked_pairs_meant_another_way_are_refused_naming_the_mistake(floor_pair, tmp_path, reading, message, light):
     """The renderer's clicks written as a matrix's (row, column) or in the pixels of a copy half
     the size: each fits a homography as well as the clicks do, and the reading that undoes
     the mistake lays floor6 on floor7 far better than the numbers as written. Only the pairs
@@ -120,6 +121,7 @@ def test_clicked_pairs_meant_another_way_are_refused_naming_the_mistake(floor_pa
     from pipeline.stages._inputs import check_pair_reading
 
     img6, img7, p6, p7, _ = floor_pair
+    img6, img7 = ((i * light).astype(np.uint8) for i in (img6, img7))  # a dim photograph's differences are all smaller
     h, w = img6.shape[:2]
     q6, q7 = reading(p6), reading(p7)
     keep = np.all((q6 >= 0) & (q6 <= [w - 1, h - 1]) & (q7 >= 0) & (q7 <= [w - 1, h - 1]), axis=1)
@@ -127,6 +129,25 @@ def test_clicked_pairs_meant_another_way_are_refused_naming_the_mistake(floor_pa
     with pytest.raises(InputFileError, match=message):
         check_pair_reading(tmp_path / "floor6_floor7.csv", img6, img7, q6[keep], q7[keep])
     check_pair_reading(tmp_path / "floor6_floor7.csv", img6, img7, p6[keep], p7[keep])
+
+
+def test_honest_clicks_bunched_in_a_corner_are_not_read_another_way(floor_pair, tmp_path, rng):
+    """Twenty sets of 4-8 clicks with 2 px of noise, all in floor6's top-left corner (the
+    renderer's floor homography gives their floor7 points): their homography is poor away from
+    them, and read another way they can lay a sliver of plain floor on plain floor (one of these
+    sets was refused as misread before the other reading had to cover half as much of floor7);
+    that is no evidence of the mistake, so none is refused as misread (the click checks that
+    follow judge them)."""
+    from pipeline.common.projective import apply_homography
+    from pipeline.stages._inputs import check_pair_reading
+
+    img6, img7, _, _, H_true = floor_pair
+    for _ in range(20):
+        n = rng.integers(4, 9)
+        p6 = np.column_stack([rng.uniform(35, 90, n), rng.uniform(65, 145, n)])
+        p7 = apply_homography(H_true, p6)
+        p6, p7 = p6 + rng.normal(0, 2, p6.shape), p7 + rng.normal(0, 2, p7.shape)
+        check_pair_reading(tmp_path / "floor6_floor7.csv", img6, img7, p6, p7)
 
 
 def test_views_that_do_not_overlap_have_no_difference_to_give():

@@ -44,8 +44,15 @@ SWAPPED_RATIO = 1.5
 #: the columns swapped, 9-10 and 9
 SWAPPED_MIN_LEVELS = 4.0
 #: ... and the other reading lays it there well: within this (a fold of four clicked pairs
-#: over the horizon leaves no overlap as written, and 48 levels with the columns swapped)
+#: over the horizon leaves no overlap as written, and 48 levels with the columns swapped) ...
 OTHER_MAX_LEVELS = 8.0
+#: ... over at least this share of the second image, and half the share the numbers as written
+#: cover (a few clicks bunched in a corner, read another way, can lay a sliver of plain floor
+#: on plain floor)
+OTHER_MIN_SHARE = 0.1
+#: the levels above are for a photograph of this mean brightness (its largest channel) or
+#: brighter, and shrink with a dimmer one's, whose differences are all smaller
+BRIGHT_LEVELS = 128.0
 
 
 def _readings(p1: np.ndarray, p2: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, str]]:
@@ -72,18 +79,21 @@ def check_pair_reading(path: Path, img1: np.ndarray, img2: np.ndarray, p1: np.nd
     a copy twice the size mostly lie outside the photograph, which the reading refuses). The
     homography fitted to the numbers as given and the one fitted to each other reading (whose
     points lie in the images) each warp the first image onto the second, and one of the others
-    lays it there far better, and well (:func:`~pipeline.vision.alignment.alignment_difference`,
-    at 320 wide, :data:`SWAPPED_RATIO`, :data:`SWAPPED_MIN_LEVELS`, :data:`OTHER_MAX_LEVELS`). Mistakes no check of the
-    points alone can see: each reading fits a homography exactly as well."""
+    lays it there far better, and well, over a comparable part of it
+    (:func:`~pipeline.vision.alignment.alignment`, at 320 wide, :data:`SWAPPED_RATIO`,
+    :data:`SWAPPED_MIN_LEVELS`, :data:`OTHER_MAX_LEVELS`, :data:`OTHER_MIN_SHARE`, the levels
+    scaled down for a dim photograph by :data:`BRIGHT_LEVELS`). Mistakes no check of the points
+    alone can see: each reading fits a homography exactly as well."""
     from pipeline.errors import InputFileError
-    from pipeline.vision.alignment import alignment_difference
+    from pipeline.vision.alignment import alignment
     from pipeline.vision.geometry import estimate_homography
 
     given = estimate_homography(p1, p2)
     if not given:
         return  # the fit that follows says why
-    as_given = alignment_difference(img2, img1, given.H)
-    if not as_given > SWAPPED_MIN_LEVELS:
+    as_given, given_share, bright = alignment(img2, img1, given.H)
+    scale = min(1.0, bright / BRIGHT_LEVELS)
+    if not as_given > SWAPPED_MIN_LEVELS * scale:
         return
     best = None
     for q1, q2, what in _readings(p1, p2):
@@ -92,8 +102,10 @@ def check_pair_reading(path: Path, img1: np.ndarray, img2: np.ndarray, p1: np.nd
         other = estimate_homography(q1, q2)
         if not other:
             continue
-        diff = alignment_difference(img2, img1, other.H)
-        if diff * SWAPPED_RATIO < as_given and diff <= OTHER_MAX_LEVELS and (best is None or diff < best[0]):
+        diff, share, _ = alignment(img2, img1, other.H)
+        if share < max(OTHER_MIN_SHARE, 0.5 * given_share):
+            continue
+        if diff * SWAPPED_RATIO < as_given and diff <= OTHER_MAX_LEVELS * scale and (best is None or diff < best[0]):
             best = (diff, what)
     if best is not None:
         raise InputFileError(

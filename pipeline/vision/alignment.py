@@ -21,7 +21,7 @@ import numpy as np
 from pipeline.common.camera import pixel_scaling, working_size
 from pipeline.vision.warp import Canvas, shrink_to_width, warp_to_canvas, zero_outside
 
-__all__ = ["ExposureMatch", "SharpnessMatch", "alignment_difference", "blur_kernel", "fit_exposure", "fit_sharpness", "refuse_blur"]
+__all__ = ["ExposureMatch", "SharpnessMatch", "alignment", "alignment_difference", "blur_kernel", "fit_exposure", "fit_sharpness", "refuse_blur"]
 
 
 @dataclass(frozen=True)
@@ -443,9 +443,19 @@ def alignment_difference(reference: np.ndarray, view: np.ndarray, H_ref_from_vie
     the exposure is fitted on 5 000 of their pixels: a median needs no more (on the default
     world's three clicked pairs it is the same at 320 wide as at 640), and a 12 MP pair costs
     no more than a small one."""
+    return alignment(reference, view, H_ref_from_view, max_width=max_width)[0]
+
+
+def alignment(reference: np.ndarray, view: np.ndarray, H_ref_from_view: np.ndarray, *, max_width: int = 320) -> tuple[float, float, float]:
+    """:func:`alignment_difference`, the share of ``reference`` the warped view covers, and the
+    reference's mean brightness there (its largest channel, 8-bit levels): what the
+    difference is to be read against, since a dim photograph's differences are all smaller.
+    ``(inf, share, the whole reference's brightness)`` on fewer than 100 pixels."""
     _, reference, matched, overlap = matched_on_reference(reference, view, H_ref_from_view, max_width=max_width, max_samples=5_000)
+    share = float(overlap.mean())
+    largest_ref = reference.max(axis=2) if reference.ndim == 3 else reference
     if overlap.sum() < 100:
-        return float("inf")
+        return float("inf"), share, float(largest_ref.mean())
     diff = cv2.absdiff(matched, reference)
     largest = diff.max(axis=2) if diff.ndim == 3 else diff
-    return float(np.median(largest[overlap]))
+    return float(np.median(largest[overlap])), share, float(largest_ref[overlap].mean())
