@@ -921,3 +921,15 @@ def test_a_mirrored_board_frame_puts_the_camera_behind_the_board_and_is_refused(
     np.testing.assert_allclose(c2, [centre[1], centre[0], -centre[2]], atol=1e-6)  # x and y exchanged: a mirror
     with pytest.raises(CalibrationError, match=r"ext.jpg: the board's frame puts the camera 600 mm behind the board.*given 7 x 5.*try squares_x: 5, squares_y: 7"):
         check_printed_side(R2, t2, (7, 5), "ext.jpg")
+
+
+def test_a_square_board_whose_frame_is_mirrored_names_the_board_not_a_swap():
+    """The mirrored frame of a board with as many squares along both sides cannot be mended by
+    swapping two equal numbers: the refusal says why, and what board to use."""
+    from pipeline.vision.calibration import CalibrationError, check_printed_side
+
+    R = np.diag([1.0, -1.0, -1.0])  # a camera looking down at the board from z = -600 mm
+    t = -R @ np.array([0.0, 0.0, -600.0])
+    with pytest.raises(CalibrationError, match=r"600 mm behind the board.*as many squares along both sides \(7 x 7\)") as e:
+        check_printed_side(R, t, (7, 7), "ext.jpg")
+    assert "try squares_x" not in str(e.value)

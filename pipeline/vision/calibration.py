@@ -488,9 +488,15 @@ def check_printed_side(R: np.ndarray, t: np.ndarray, squares: tuple[int, int], s
     if z > 0:
         return
     sx, sy = squares
+    what = f"{abs(z):.0f} mm behind the board (its Z, out of the printed side, must point towards the camera): the frame is mirrored."
+    if sx == sy:
+        raise CalibrationError(
+            f"{source}: the board's frame puts the camera {what} A board with as many squares along both sides "
+            f"({sx} x {sy}) does not tell its rows from its columns, and OpenCV found its corners in the other order: "
+            "use a board with one square more along one side (as the seed's 5 x 7)"
+        )
     raise CalibrationError(
-        f"{source}: the board's frame puts the camera {abs(z):.0f} mm behind the board (its Z, out of the "
-        "printed side, must point towards the camera): the frame is mirrored. Are calibration.squares_x and "
+        f"{source}: the board's frame puts the camera {what} Are calibration.squares_x and "
         f"squares_y swapped (given {sx} x {sy}: squares_x counts the squares along the side the red dot's corner "
         f"1 starts the rows of corners on; try squares_x: {sy}, squares_y: {sx})? Or is the red dot beside "
         "another corner of the board?"
