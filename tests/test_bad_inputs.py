@@ -611,7 +611,7 @@ CASES = [
         "mosaic auto on a featureless pair",
         lambda folder, cfg: (
             _blank(folder / "left.jpg"),
-            _blank(folder / "right.jpg"),
+            io.write_image(folder / "right.jpg", np.full((240, 320, 3), 110, np.uint8)),  # not one photograph twice
             cfg.setdefault("mosaic", {}).update(correspondences="auto"),
         ),
         [f"{D}/pittsburgh_panorama.jpg"],
