@@ -347,6 +347,7 @@ def colour_parts(
     shadow_texture_ncc: float = 1.0,
     residual_levels: float = 15.0,
     min_area_px: int = 150,
+    gain_median_px: int = 31,
 ) -> tuple[list[ColourPart], list[int], list[int]]:
     """Split the blobs by colour, and grow each colour into its object's region.
 
@@ -365,7 +366,7 @@ def colour_parts(
     were; what stands out of the floor is seen displaced): ``views`` are the two views' grey
     (the other warped in by the floor's homography), and where their texture
     (:func:`floor_texture`) correlates over the blob at least ``shadow_texture_ncc``, the light's
-    change is taken out (:func:`under_other_light`) and what differs by more than
+    change is taken out (:func:`under_other_light`, over ``gain_median_px``) and what differs by more than
     ``residual_levels`` still is an object where it covers ``min_area_px`` (an object under
     the shadow, a shadow that merged with it) and its own region; otherwise the blob is
     dropped. Otherwise it is an object of the floor's own colour and is its own region.
@@ -387,7 +388,9 @@ def colour_parts(
             else:
                 own = blob
                 if views is not None:
-                    own = under_other_light(views[0][win], views[1][win], blob, shadow_texture_ncc, residual_levels, min_area_px)
+                    own = under_other_light(
+                        views[0][win], views[1][win], blob, shadow_texture_ncc, residual_levels, min_area_px, gain_median_px
+                    )
                 if own is None:
                     lit.append(bi)
                     continue
@@ -407,21 +410,21 @@ def colour_parts(
 
 
 #: the light's change over a blob is the median of the views' ratio over this many pixels
-#: (at 640 wide): larger than a small object, which it leaves out, and a median keeps a
-#: shadow's edge where it is
+#: (at 640 wide, grown with the working width): larger than a small object, which it leaves
+#: out, and a median keeps a shadow's edge where it is
 GAIN_MEDIAN_PX = 31
 
 
-def under_other_light(view, other, blob, min_ncc: float, residual_levels: float, min_area_px: int):
+def under_other_light(view, other, blob, min_ncc: float, residual_levels: float, min_area_px: int, median_px: int = GAIN_MEDIAN_PX):
     """What of the colourless ``blob`` is not the floor under another light: ``blob`` itself
     where ``view``'s and ``other``'s texture (grey, the other warped in) correlate over it less
     than ``min_ncc``; else the pixels that still differ by more than ``residual_levels`` once
     ``other`` is multiplied by the change of light (the views' ratio, median-filtered over
-    :data:`GAIN_MEDIAN_PX`), opened, where they cover ``min_area_px``; else ``None`` (all floor)."""
+    ``median_px``, odd), opened, where they cover ``min_area_px``; else ``None`` (all floor)."""
     if texture_correlation(floor_texture(view), floor_texture(other), blob) < min_ncc:
         return blob
     ratio = np.clip((view + 1.0) / (other + 1.0), 0.0, 3.99)
-    gain = cv2.medianBlur((ratio * 64).astype(np.uint8), GAIN_MEDIAN_PX).astype(np.float32) / 64
+    gain = cv2.medianBlur((ratio * 64).astype(np.uint8), median_px).astype(np.float32) / 64
     left = blob & (np.abs(view - gain * other) > residual_levels)
     left = cv2.morphologyEx(left.astype(np.uint8), cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))) > 0
     return left if left.sum() >= min_area_px else None
@@ -819,6 +822,7 @@ def detect_objects_at(
             min_chroma=min_chroma, max_extend_px=contact_max_extend_px,
             views=(grey_float(sharp6), grey_float(sharp7)), shadow_texture_ncc=shadow_texture_ncc,
             residual_levels=threshold / 2, min_area_px=min_area_px,
+            gain_median_px=int(GAIN_MEDIAN_PX * px_scale(img6.shape[1])) | 1,  # odd
         )  # fmt: skip
         groups = merge_parts(parts, merge_hue_deg=merge_hue_deg, merge_gap_px=merge_gap_px)
         lab, objects, groups = object_entries(
