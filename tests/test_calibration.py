@@ -933,3 +933,16 @@ def test_a_square_board_whose_frame_is_mirrored_names_the_board_not_a_swap():
     with pytest.raises(CalibrationError, match=r"600 mm behind the board.*as many squares along both sides \(7 x 7\)") as e:
         check_printed_side(R, t, (7, 7), "ext.jpg")
     assert "try squares_x" not in str(e.value)
+
+
+def test_a_calibration_view_turned_a_quarter_turn_is_refused_before_its_board_is_looked_for(tmp_path):
+    """Views of one calibration have one size: a second view turned upright (or by its EXIF tag)
+    is refused naming both sizes and the turn, whatever it shows (two blank views here)."""
+    from pipeline import io
+    from pipeline.stages.calibration import CalibrationConfig, intrinsics
+
+    io.write_image(tmp_path / "check1.jpg", np.full((480, 640, 3), 128, np.uint8))
+    io.write_image(tmp_path / "check2.jpg", np.full((640, 480, 3), 128, np.uint8))
+    with pytest.raises(CalibrationError, match=r"check2.jpg: 480 x 640 px, but the calibration views are 640 x 480 px; "
+                       r"it is turned a quarter turn"):  # fmt: skip
+        intrinsics(sorted(tmp_path.glob("check*.jpg")), CalibrationConfig())

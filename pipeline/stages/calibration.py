@@ -301,20 +301,9 @@ def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the sce
     obj = board_points((cfg.squares_x - 1, cfg.squares_y - 1), cfg.square_mm)
     views, skipped, size = [], [], None
     for f in files:
-        img, corners = detect(f, cfg)
+        img, corners = detect(f, cfg, size=size)  # a view of another size than the first is refused (check_image_size)
         if size is None:
             size = (img.shape[1], img.shape[0])
-        elif (img.shape[1], img.shape[0]) != size:
-            turned = (img.shape[1], img.shape[0]) == (size[1], size[0])
-            raise CalibrationError(
-                f"{f}: {img.shape[1]} x {img.shape[0]} differs from the first view's {size[0]} x {size[1]}"
-                + (
-                    ": it is turned a quarter turn (taken upright, or turned by its EXIF orientation tag, which is "
-                    "applied as viewers apply it); K holds for one way up: take every view the same way up"
-                    if turned
-                    else ""
-                )
-            )
         if corners is None:
             log.warning("%s: board not found; view skipped", f.name)
             skipped.append(f.name)
