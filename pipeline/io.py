@@ -361,6 +361,17 @@ def _no_duplicate_keys(loader, node, deep=False):
 
 _StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _no_duplicate_keys)
 
+if hasattr(yaml, "CSafeLoader"):  # PyYAML built with libyaml: its parser in C, the same constructors
+
+    class _FastStrictLoader(yaml.CSafeLoader):
+        """:class:`_StrictLoader` on libyaml's parser, ten times faster on a config (every
+        Snakemake start reads one). A file it refuses is read again by :class:`_StrictLoader`,
+        whose messages say where and what."""
+
+    _FastStrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _no_duplicate_keys)
+else:  # pragma: no cover - PyYAML without libyaml
+    _FastStrictLoader = None
+
 
 def _expanded_size(node, memo: dict) -> int:
     """How many values ``node`` stands for with every alias expanded (shared nodes counted at
@@ -395,7 +406,16 @@ def read_yaml(path, *, what: str = "YAML") -> dict:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as err:
         raise InputFileError(f"{path}: not UTF-8 text (byte {raw[err.start]:#04x} at offset {err.start}); save it as UTF-8") from None
-    loader = _StrictLoader(text)
+    if _FastStrictLoader is not None:
+        try:
+            return _constructed(_FastStrictLoader(text), path, what)
+        except InputFileError:
+            pass  # read again below, so that every message is the one PyYAML's own parser gives
+    return _constructed(_StrictLoader(text), path, what)
+
+
+def _constructed(loader, path: Path, what: str) -> dict:
+    """The mapping ``loader`` reads from ``path``'s text, or :class:`InputFileError`."""
     loader.name = str(path)
     try:
         node = loader.get_single_node()

@@ -190,6 +190,42 @@ def test_bad_yaml_names_the_file_and_line(tmp_path, text, message):
     assert str(err.value).startswith(str(p))
 
 
+@pytest.mark.skipif(io._FastStrictLoader is None, reason="PyYAML without libyaml")
+@pytest.mark.parametrize(
+    "text",
+    [
+        "a: 1\nb: [1, 2.5, -3e2, .inf, null, ~, yes, off, 0x1f, 0o17, 2026-12-22]\n",
+        "base: &b {x: 1, y: 2}\nother:\n  <<: *b\n  x: 3\n",
+        "s: 'a: b'\nt: \"\\u00e9\\t\"\nu: |\n  two\n  lines\nv: >\n  folded\n  text\n",
+        "? [1, 2]\n: complex key\n",
+        "",
+    ],
+    ids=["scalars", "merge", "strings", "complex key", "empty"],
+)
+def test_yaml_reads_the_same_on_libyamls_parser_and_pyyamls(tmp_path, text):
+    """A config is parsed by libyaml where PyYAML has it, and refusals are read again by PyYAML's
+    own parser; both give the same data (provenance: PyYAML's two parsers, one constructor)."""
+    p = tmp_path / "c.yaml"
+    p.write_text(text)
+    try:
+        pure = io._constructed(io._StrictLoader(text), p, "YAML")
+    except InputFileError as err:  # an unhashable key: refused by the one constructor either way
+        with pytest.raises(InputFileError) as fast:
+            io.read_yaml(p)
+        assert str(fast.value) == str(err)
+        return
+    assert io.read_yaml(p) == pure == io._constructed(io._FastStrictLoader(text), p, "YAML")
+
+
+def test_the_projects_yaml_files_read_the_same_on_both_parsers():
+    """config.yaml and the profiles, through libyaml and through PyYAML's own parser."""
+    root = Path(__file__).resolve().parents[1]
+    files = [root / "config.yaml", *sorted(root.glob("profiles/**/*.yaml"))]
+    for p in files:
+        text = p.read_text(encoding="utf-8")
+        assert io.read_yaml(p) == io._constructed(io._StrictLoader(text), p, "YAML"), p
+
+
 def test_yaml_merge_keys_may_be_overridden(tmp_path):
     p = tmp_path / "m.yaml"
     p.write_text("base: &b {x: 1, y: 2}\nother:\n  <<: *b\n  x: 3\n")

@@ -29,8 +29,10 @@ _STATEMENT = re.compile(
     r"^[ \t]*(?:from[ \t]+(\.*[\w.]*)[ \t]+import[ \t]+(\((?:[^)#]|#[^\n]*)*\)|.*)|import[ \t]+(.*))", re.M
 )
 #: forms the line scan does not read: a file with any of them (or with something that looks
-#: like one, in a string) is parsed with ast
-_UNUSUAL = re.compile(r"[;:][ \t]*(?:import|from)[ \t]|\\[ \t]*\n")
+#: like one, in a string or a comment) is parsed with ast. A statement after ``;`` or ``:`` is
+#: ``import name`` or ``from module import``, so prose such as "(a, b): from 0.2 to 25" or
+#: "; from here on" in a comment does not send the file to ast
+_UNUSUAL = re.compile(r"[;:][ \t]*(?:import[ \t]+\w|from[ \t]+\.*[\w.]+[ \t]+import\b)|\\[ \t]*\n")
 
 
 def module_file(module: str, root: Path) -> Path | None:
@@ -112,13 +114,23 @@ def import_closure(module: str, root: Path) -> list[str]:
         if name in seen:
             continue
         seen.add(name)
-        path = module_file(name, root)
-        if path is None:
+        found = _module_imports(name, root)
+        if found is None:
             continue
-        files.add(path.relative_to(root).as_posix())
+        files.add(found[0])
         todo.extend(_parents(name))
-        todo.extend(_direct_imports(path.resolve(), name))
+        todo.extend(found[1])
     return sorted(files)
+
+
+@cache
+def _module_imports(module: str, root: Path) -> tuple[str, frozenset[str]] | None:
+    """``module``'s file (relative to ``root``, POSIX) and the names it imports, read once per
+    process (every stage's closure holds the runner's modules)."""
+    path = module_file(module, root)
+    if path is None:
+        return None
+    return path.relative_to(root).as_posix(), _direct_imports(path.resolve(), module)
 
 
 def external_imports(files: list[str], root: Path) -> set[str]:

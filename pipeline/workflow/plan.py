@@ -144,6 +144,7 @@ class Plan:
         self._sizes: dict[str, tuple[int, int] | None] = {}
         self._chains: dict[tuple[str, str], float] | None = None  # (stage, scene) -> priority
         self._closures: dict[str, list[str]] = {}  # module -> its import closure
+        self._code_root: str | None = None  # the workflow's folder, relative
 
     def image_size(self, path: str) -> tuple[int, int] | None:
         """A scene image's ``(width, height)`` from its header, read once per plan (the memory
@@ -253,7 +254,9 @@ class Plan:
         """The job's code inputs: the import closure, within ``pipeline``, of the runner and of
         the stage's module, relative to the working directory."""
         files = sorted(set(self._closure(RUNNER)) | set(self._closure(stage.module)))
-        return [self.relative(self.basedir / f) for f in files]
+        if self._code_root is None:  # the package's files lie under it: one resolve for them all
+            self._code_root = self.relative(self.basedir)
+        return [os.path.normpath(os.path.join(self._code_root, f)) for f in files]
 
     def _closure(self, module: str) -> list[str]:
         """``module``'s import closure, found once per plan (every rule's code inputs hold the
