@@ -150,6 +150,10 @@ class FolderScene(_SceneEntry):
     #: the largest image the scene may hold, checked from each file's header before any job
     #: decodes it (so no job exceeds the memory it declares); 50 MP holds a 48 MP phone's photograph
     max_input_pixels: int = Field(50_000_000, ge=10_000, le=1_000_000_000)
+    #: build only these stages of the scene, and the stages they read from (default: every
+    #: stage of its kind); only their files need to be in the folder. Names are checked against
+    #: the stages of the scene's kind when the config is read (``registry.load_config``)
+    stages: list[str] | None = Field(None, min_length=1)
 
     @field_validator("path")
     @classmethod

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import os
 import tomllib
 
 import pytest
@@ -184,3 +185,76 @@ def test_the_projects_install_has_what_snakemakes_report_needs():
     reports = {name(r) for r in requires("snakemake") if re.search(r"extra\s*==\s*['\"]reports['\"]", r)}
     assert reports, "Snakemake's metadata names no 'reports' extra"
     assert reports <= deps, reports - deps
+
+
+def _folder_plan(tmp_path, **entry):
+    from pipeline.workflow.plan import Plan
+
+    raw = yaml.safe_load((ROOT / "config.yaml").read_text())
+    raw["scenes"] = {"own": {"source": "folder", "path": str(tmp_path), **entry}}
+    return Plan(load_config(raw, "config"), ROOT, tmp_path)
+
+
+@pytest.mark.parametrize(
+    "chosen, built",
+    [
+        (["warps"], {"warps"}),
+        (["homography"], {"correspondences", "homography"}),
+        (["overhead"], {"correspondences", "overhead"}),
+        (["heights"], {"heights", "objects", "calibration"}),
+        (["hummingbird", "mosaic"], {"hummingbird", "objects", "calibration", "mosaic"}),
+    ],
+)
+def test_a_scene_that_names_its_stages_builds_them_and_what_they_read(tmp_path, chosen, built):
+    """Each stage's upstream inputs, followed from the declarations: the homography reads the
+    correspondences, the heights the objects' blobs and the calibrated camera; the run-level
+    summaries are every scene's."""
+    plan = _folder_plan(tmp_path, stages=chosen)
+    summaries = {s.name for s in stages().values() if s.summary}
+    assert plan.built("own") == frozenset(built | summaries)
+    every = _folder_plan(tmp_path).built("own")
+    assert plan.built("own") < every and {"objects", "calibration", "mosaic"} <= every
+    assert {t.split("/")[-1] for t in plan.scene_targets("own", folder="metrics", suffix=".json")} == {f"{s}.json" for s in built}
+    assert {t.split("/")[-1] for t in plan.scene_targets("own", folder="recordings", suffix=".rrd")} == {f"{s}.rrd" for s in built}
+
+
+def test_a_scene_without_the_overhead_view_needs_no_tile_corners(tmp_path, monkeypatch):
+    """The correspondences stage reads floor2_tiles.csv only for a scene that builds the
+    overhead view (and is told so in its params)."""
+    import json
+
+    import cv2
+    import numpy as np
+
+    for name in ("floor2.jpg", "floor3.jpg"):
+        cv2.imwrite(str(tmp_path / name), np.zeros((24, 32, 3), np.uint8))
+    (tmp_path / "correspondences").mkdir()
+    (tmp_path / "correspondences" / "floor2_floor3.csv").write_text("x1,y1,x2,y2\n")
+    monkeypatch.chdir(tmp_path)  # the plan's paths are relative to the working directory
+    only = _folder_plan(tmp_path, stages=["homography"])
+    files = {os.path.normpath(f) for f in only.scene_files("own")}
+    assert files == {"floor2.jpg", "floor3.jpg", os.path.join("correspondences", "floor2_floor3.csv")}
+    job = json.loads(only.job(stages()["correspondences"], "own"))
+    assert job["params"] == {"tiles": False} and job["inputs"]["tiles"] is None
+    with_tiles = _folder_plan(tmp_path, stages=["overhead"])
+    (tmp_path / "correspondences" / "floor2_tiles.csv").write_text("x,y,i,j\n")
+    assert os.path.join("correspondences", "floor2_tiles.csv") in {os.path.normpath(f) for f in with_tiles.scene_files("own")}
+    assert json.loads(with_tiles.job(stages()["correspondences"], "own"))["params"] == {"tiles": True}
+
+
+@pytest.mark.parametrize(
+    "chosen, message",
+    [
+        (["homograpy"], r"scenes\.own\.stages\.0: 'homograpy' is not a stage of a floore scene; did you mean 'homography'\?"),
+        (["warps", "control"], r"scenes\.own\.stages\.1: 'control' is not a stage of a floore scene; its stages: calibration, "),
+        (["warps", "warps"], r"scenes\.own\.stages: a stage is named twice"),
+        (["metrics_table"], r"'metrics_table' is not a stage of a floore scene"),
+        ([], r"scenes\.own\.stages: List should have at least 1 item"),
+    ],
+    ids=["misspelt", "another kind's", "twice", "a summary", "empty"],
+)
+def test_a_scenes_stages_must_be_its_kinds(tmp_path, chosen, message):
+    from pipeline.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=message):
+        _folder_plan(tmp_path, stages=chosen)

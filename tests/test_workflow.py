@@ -439,6 +439,26 @@ def test_folder_scene_missing_files_are_listed(built, tmp_path):
         assert f"  {name}" in text, name
     # a clicked file whose folder is missing too still says which setting replaces it
     assert re.search(r"correspondences/floor2_floor3\.csv \(its folder [^\n]* does not exist; or set correspondences\.floor2_floor3: auto\)", text)
+    assert "to build only some of its stages, name them: scenes.e.stages: [warps, homography, ...]" in text
+
+
+def test_a_folder_of_some_photographs_builds_the_stages_it_names(built, tmp_path):
+    """floor2, floor3 and their clicks alone, with ``stages: [homography]``: the homography's
+    deliverables, the same H as the full scene's from the same files, and nothing else."""
+    flow, work, _ = built
+    folder = tmp_path / "part"
+    (folder / "correspondences").mkdir(parents=True)
+    scene = work / "results" / "mini" / "scene"
+    for name in ("floor2.jpg", "floor3.jpg", "correspondences/floor2_floor3.csv"):
+        shutil.copy(scene / name, folder / name)
+    cfg = write_config(tmp_path / "c.yaml", {"scenes": {"part": {"source": "folder", "path": str(folder), "stages": ["homography"]}}})
+    run_smk(flow, tmp_path, configfile=cfg)
+    res = tmp_path / "results" / "part"
+    assert sorted(p.name for p in (res / "deliverables").iterdir()) == ["floor_2_to_3.jpg", "sec2_3.mat"]
+    assert sorted(p.name for p in (res / "recordings").glob("*.rrd")) == ["correspondences.rrd", "homography.rrd"]
+    full = scipy.io.loadmat(work / "results" / "mini" / "deliverables" / "sec2_3.mat")["H"]
+    assert np.allclose(scipy.io.loadmat(res / "deliverables" / "sec2_3.mat")["H"], full, rtol=0, atol=1e-9)
+    assert "floor2_tiles" not in io.read_json(res / "metrics" / "correspondences.json")
 
 
 def test_bad_correspondences_fail_the_stage_with_one_line_and_no_outputs(built, tmp_path):

@@ -117,11 +117,15 @@ class CorrespondencesConfig(Section):
     lattice: TileLatticeConfig = TileLatticeConfig()
 
 
-def clicked_file(setting: str, name: str):
+def clicked_file(setting: str, name: str, *, read_for: str | None = None):
     """The clicked file ``name`` (pairs, or tile corners) where ``correspondences.<setting>``
-    is ``manual``; with ``auto`` the stage finds the points itself."""
+    is ``manual``; with ``auto`` the stage finds the points itself. With ``read_for``, only for
+    a scene that builds that stage (a scene whose ``stages`` leave out the overhead view needs
+    no tile corners)."""
 
     def resolve(ctx) -> list[str]:
+        if read_for is not None and not ctx.builds(read_for):
+            return []
         return [ctx.scene_path(name)] if getattr(ctx.section("correspondences"), setting) == "manual" else []
 
     return inputs_from(resolve, many=False, scene=True, instead=f"correspondences.{setting}: auto")
@@ -169,8 +173,9 @@ STAGE = Stage(
         "floor2": scene_file(layout.FLOOR2),
         "floor3": scene_file(layout.FLOOR3),
         "pairs": clicked_file("floor2_floor3", layout.FLOOR2_FLOOR3),
-        "tiles": clicked_file("floor2_tiles", layout.FLOOR2_TILES),
+        "tiles": clicked_file("floor2_tiles", layout.FLOOR2_TILES, read_for="overhead"),
     },
+    params=lambda ctx: {"tiles": ctx.builds("overhead")},
     outputs={"points": work("correspondences.json"), "metrics": metrics(), "rrd": recording()},
     memory=Memory(350, 30),
     work=Work(0.05, 0.02),  # 0.06-0.08 s at 0.3 MP, 0.3 s at 11 MP (benchmarks/README.md)
@@ -192,37 +197,31 @@ def run(job) -> None:
         pts2, pts3 = load_pairs(i.pairs, img2, img3, cfg)
         stats, source = {"source": "manual"}, str(i.pairs)
         log.info("%s: %d valid correspondences", i.pairs.name, len(pts2))
-    if i.tiles is None:
-        xy, ij, tiles_stats = tile_lattice(i.floor2, img2, cfg)
-        tiles_source = f"the tile lattice of {i.floor2.name}"
+    points = {
+        "floor2_floor3": {
+            "pts1": pts2, "pts2": pts3, "source": source, "method": stats["source"],
+            # a homography refined by direct alignment is not a fit of these points alone
+            **({"H": H_auto} if stats.get("photometric_refined") else {}),
+        },  # fmt: skip
+    }
+    metrics = {
+        "floor2_floor3": {**stats, "n_points": len(pts2), "spread_ratio_1": collinearity(pts2), "spread_ratio_2": collinearity(pts3)},
+    }
+    xy = ij = None
+    if not job.params.get("tiles", True):  # a scene whose stages leave out the overhead view
+        log.info("floor2's tile corners are not read: the scene's stages do not hold the overhead view")
     else:
-        xy, ij = load_tile_corners(i.tiles, img2.shape, cfg)
-        tiles_stats, tiles_source = {"source": "manual"}, str(i.tiles)
-        log.info("%s: %d valid tile corners", i.tiles.name, len(xy))
-
-    io.write_json(
-        o.points,
-        {
-            "floor2_floor3": {
-                "pts1": pts2, "pts2": pts3, "source": source, "method": stats["source"],
-                # a homography refined by direct alignment is not a fit of these points alone
-                **({"H": H_auto} if stats.get("photometric_refined") else {}),
-            },  # fmt: skip
-            "floor2_tiles": {"xy": xy, "ij": ij, "source": tiles_source, "method": tiles_stats["source"]},
-        },
-    )
-    io.write_json(
-        o.metrics,
-        {
-            "floor2_floor3": {
-                **stats,
-                "n_points": len(pts2),
-                "spread_ratio_1": collinearity(pts2),
-                "spread_ratio_2": collinearity(pts3),
-            },
-            "floor2_tiles": {**tiles_stats, "n_points": len(xy), "spread_ratio": collinearity(xy)},
-        },
-    )
+        if i.tiles is None:
+            xy, ij, tiles_stats = tile_lattice(i.floor2, img2, cfg)
+            tiles_source = f"the tile lattice of {i.floor2.name}"
+        else:
+            xy, ij = load_tile_corners(i.tiles, img2.shape, cfg)
+            tiles_stats, tiles_source = {"source": "manual"}, str(i.tiles)
+            log.info("%s: %d valid tile corners", i.tiles.name, len(xy))
+        points["floor2_tiles"] = {"xy": xy, "ij": ij, "source": tiles_source, "method": tiles_stats["source"]}
+        metrics["floor2_tiles"] = {**tiles_stats, "n_points": len(xy), "spread_ratio": collinearity(xy)}
+    io.write_json(o.points, points)
+    io.write_json(o.metrics, metrics)
     _record(job, img2, img3, pts2, pts3, xy, ij)
 
 
@@ -263,6 +262,8 @@ def _record(job, img2, img3, pts2, pts3, xy, ij) -> None:
         for view, img, pts in (("floor2", img2, pts2), ("floor3", img3, pts3)):
             record.log_image(rec, f"/{stage}/{view}/image", img)
             record.log_points(rec, f"/{stage}/{view}/image/pairs", pts, labels=labels)
+        if xy is None:  # tile corners not read
+            return
         record.log_points(
             rec,
             f"/{stage}/floor2/image/tile_corners",

@@ -83,6 +83,11 @@ class SceneContext:
         """Config section ``name`` as it applies to this scene."""
         return self.plan.cfg.section(self.name, name)
 
+    def builds(self, stage: str) -> bool:
+        """Whether this scene builds ``stage`` (every stage of its kind, unless it names its
+        ``stages``)."""
+        return stage in self.plan.built(self.name)
+
     @cached_property
     def scene_dir(self) -> str:
         """The scene folder, relative to the working directory where it can be."""
@@ -145,6 +150,7 @@ class Plan:
         self._chains: dict[tuple[str, str], float] | None = None  # (stage, scene) -> priority
         self._closures: dict[str, list[str]] = {}  # module -> its import closure
         self._code_root: str | None = None  # the workflow's folder, relative
+        self._built: dict[str, frozenset[str]] = {}  # scene -> the stages it builds
 
     def image_size(self, path: str) -> tuple[int, int] | None:
         """A scene image's ``(width, height)`` from its header, read once per plan (the memory
@@ -164,7 +170,40 @@ class Plan:
     # ---------------------------------------------------------------------------- per stage
 
     def scenes_of(self, stage: Stage) -> list[str]:
-        return [n for n, c in self.contexts.items() if stage.applies_to(c.scene)]
+        return [n for n in self.contexts if self.applies(stage, n)]
+
+    def applies(self, stage: Stage, scene: str) -> bool:
+        """Whether ``scene`` builds ``stage``: a stage of its kind and source, and, where the
+        scene names its ``stages``, one of them or one they read from."""
+        return stage.name in self.built(scene)
+
+    def built(self, scene: str) -> frozenset[str]:
+        """The stages ``scene`` builds: every stage of its kind, or those its ``stages`` names
+        with the stages whose outputs they read (transitively), and the run-level summaries."""
+        if scene not in self._built:
+            ctx = self.contexts[scene]
+            own = [st for st in self.stages.values() if st.applies_to(ctx.scene)]
+            chosen = getattr(ctx.scene, "stages", None)
+            if chosen is None:
+                self._built[scene] = frozenset(st.name for st in own)
+            else:
+                made_by = {
+                    p.format(scene=scene): st.name
+                    for st in own
+                    for o in st.outputs.values()
+                    for p in o.patterns(ctx, st.name)
+                }
+                todo, seen = list(chosen), set()
+                while todo:
+                    name = todo.pop()
+                    if name not in seen:
+                        seen.add(name)
+                        # the scene's own files are no stage's outputs (and whether a clicked
+                        # file is read may itself depend on what the scene builds)
+                        reads = (f for i in self.stages[name].inputs.values() if not i.scene for f in i.paths(ctx))
+                        todo += [made_by[f] for f in reads if f in made_by]
+                self._built[scene] = frozenset(seen | {st.name for st in own if st.summary})
+        return self._built[scene]
 
     def outputs(self, stage: Stage, scene: str) -> dict[str, list[str]]:
         """Named output patterns (with ``{scene}``) of ``stage`` for ``scene``; outputs that
@@ -213,7 +252,7 @@ class Plan:
         ctx = self.contexts[scene]
         files: dict[str, str | None] = {}
         for stage in self.stages.values():
-            if stage.applies_to(ctx.scene):
+            if self.applies(stage, scene):
                 for i in stage.inputs.values():
                     if i.scene:
                         for f in i.paths(ctx):
@@ -241,6 +280,11 @@ class Plan:
         problems = []
         if missing:
             problems.append(f"{len(missing)} file(s) missing from {folder}:\n" + "\n".join(f"  {m}" for m in missing))
+            if getattr(ctx.scene, "stages", None) is None and len(registry.selectable_stages(ctx.scene)) > 1:
+                problems.append(
+                    f"  (to build only some of its stages, name them: scenes.{scene}.stages: [warps, homography, ...]; "
+                    f"a {ctx.kind} scene's stages: {', '.join(registry.selectable_stages(ctx.scene))})"
+                )
         if large:
             problems.append(
                 f"{len(large)} image(s) above scenes.{scene}.max_input_pixels = {ctx.scene.max_input_pixels} "
@@ -304,7 +348,7 @@ class Plan:
     def _chain_lengths(self) -> dict[tuple[str, str], float]:
         """:meth:`priority` of every job of the run, ``(stage, scene)`` -> seconds."""
         jobs = [
-            (st, name) for name, ctx in self.contexts.items() for st in self.stages.values() if st.applies_to(ctx.scene)
+            (st, name) for name in self.contexts for st in self.stages.values() if self.applies(st, name)
         ]
         producer = {
             p.format(scene=scene): (st.name, scene)
@@ -371,10 +415,9 @@ class Plan:
     def scene_targets(self, scene: str, *, folder: str | None = None, suffix: str = "") -> list[str]:
         """Every output of every stage that applies to ``scene`` (optionally only those in
         ``results/<scene>/<folder>/`` ending in ``suffix``)."""
-        ctx = self.contexts[scene]
         out = []
         for stage in self.stages.values():
-            if not stage.applies_to(ctx.scene):
+            if not self.applies(stage, scene):
                 continue
             for patterns in self.outputs(stage, scene).values():
                 out += [p.format(scene=scene) for p in patterns]

@@ -7,14 +7,16 @@ so a job's code inputs are its own stage's import closure and not every stage's.
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import pkgutil
 from functools import cache
 
 from pipeline.config import build_config_model, validate_config
+from pipeline.errors import ConfigError
 from pipeline.workflow.declare import Stage
 
-__all__ = ["config_model", "load_config", "sections", "stages"]
+__all__ = ["config_model", "load_config", "sections", "selectable_stages", "stages"]
 
 
 @cache
@@ -62,5 +64,29 @@ def config_model():
 
 
 def load_config(data, source: str = "config"):
-    """Validate a parsed config mapping; see :func:`pipeline.config.validate_config`."""
-    return validate_config(config_model(), data, source)
+    """Validate a parsed config mapping; see :func:`pipeline.config.validate_config`. A folder
+    scene's ``stages`` must name stages of its kind."""
+    cfg = validate_config(config_model(), data, source)
+    problems = []
+    for name, scene in cfg.scenes.items():
+        chosen = getattr(scene, "stages", None) or []
+        kind = selectable_stages(scene)
+        for k, stage in enumerate(chosen):
+            if stage not in kind:
+                close = difflib.get_close_matches(stage, kind, n=1, cutoff=0.6)
+                hint = f"did you mean {close[0]!r}? " if close else ""
+                problems.append(
+                    f"  scenes.{name}.stages.{k}: {stage!r} is not a stage of a {scene.kind} scene; {hint}"
+                    f"its stages: {', '.join(kind)}"
+                )
+        if len(set(chosen)) < len(chosen):
+            problems.append(f"  scenes.{name}.stages: a stage is named twice ({', '.join(chosen)})")
+    if problems:
+        raise ConfigError(f"{source}: {len(problems)} invalid value(s):\n" + "\n".join(problems))
+    return cfg
+
+
+def selectable_stages(scene) -> list[str]:
+    """The stages a scene's ``stages`` may name: those of its kind and source, the run-level
+    summaries (which every scene has) left out."""
+    return [s.name for s in stages().values() if s.applies_to(scene) and not s.summary]
