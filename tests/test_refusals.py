@@ -328,6 +328,16 @@ def test_missing_files_get_a_hint(tmp_path):
     assert _missing_hint(tmp_path / "floor3.jpg", tmp_path, required=required) == "floor3.jpg"
     (tmp_path / "floor3.jgp").write_bytes(b"x")  # its own name misspelt is still suggested
     assert _missing_hint(tmp_path / "floor3.jpg", tmp_path, required=required) == "floor3.jpg (did you mean floor3.jgp?)"
+    # a format that is not read (a phone's HEIC, a spreadsheet's own) says what to save it as
+    (tmp_path / "left.HEIC").write_bytes(b"x")
+    assert _missing_hint(tmp_path / "left.jpg", tmp_path) == (
+        "left.jpg (there is left.HEIC, a format the pipeline does not read: save it as JPEG or PNG, named left.jpg)"
+    )
+    (tmp_path / "floor6_world.xlsx").write_bytes(b"x")
+    assert _missing_hint(tmp_path / "floor6_world.csv", tmp_path, "objects.world: board") == (
+        "floor6_world.csv (there is floor6_world.xlsx, a format the pipeline does not read: save it as CSV text, "
+        "named floor6_world.csv; or set objects.world: board)"
+    )
 
 
 # ------------------------------------------------------------------ fingerprints and lock

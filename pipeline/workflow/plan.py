@@ -31,6 +31,10 @@ RUNNER = "pipeline.workflow.run"
 
 
 _IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
+#: formats a user's files come in that the pipeline does not read: a phone's HEIC or AVIF, a
+#: camera's raw files, a spreadsheet's own formats (or MATLAB's, for cpselect's points)
+_UNREAD_SUFFIXES = (".heic", ".heif", ".avif", ".dng", ".cr2", ".cr3", ".nef", ".arw", ".orf", ".rw2", ".raf",
+                    ".xlsx", ".xls", ".ods", ".numbers", ".mat")  # fmt: skip
 
 
 def _missing_hint(path: Path, folder: Path, instead: str | None = None, required: frozenset = frozenset()) -> str:
@@ -55,6 +59,12 @@ def _missing_hint(path: Path, folder: Path, instead: str | None = None, required
                 f"{name} (there is {other[0]}: rename it {path.name}; an image is read by what it holds, "
                 "whatever its name ends with)"
             )
+    # the same name in a format that is not read: a phone's HEIC, a camera's raw file, a spreadsheet
+    unread = [n for n in there if Path(n).stem.lower() == path.stem.lower() and Path(n).suffix.lower() in _UNREAD_SUFFIXES]
+    if unread:
+        fmt = "JPEG or PNG" if path.suffix.lower() in _IMAGE_SUFFIXES else "CSV text"
+        other = f"; or set {instead}" if instead else ""
+        return f"{name} (there is {unread[0]}, a format the pipeline does not read: save it as {fmt}, named {path.name}{other})"
     if instead:
         return f"{name} (or set {instead})"
     # floor6.jpeg stands for floor6.jpg; floor3.jgp may well be a misspelt floor3.jpg
