@@ -185,6 +185,19 @@ def _decoder_messages():
             captured.append(buf.read().decode("utf-8", errors="replace"))
 
 
+#: the ISO base media file's brands of the image formats phones save by default
+_HEIF_BRANDS = {b"heic": "HEIC", b"heix": "HEIC", b"heim": "HEIC", b"heis": "HEIC", b"hevc": "HEIC",
+                b"mif1": "HEIF", b"msf1": "HEIF", b"avif": "AVIF", b"avis": "AVIF"}  # fmt: skip
+
+
+def _container_format(data: bytes) -> str | None:
+    """``"HEIC"``, ``"HEIF"`` or ``"AVIF"`` for a file in the ISO base media format (its first
+    box ``ftyp``, ISO/IEC 14496-12) of one of those brands, else ``None``."""
+    if len(data) < 16 or data[4:8] != b"ftyp":
+        return None
+    return _HEIF_BRANDS.get(bytes(data[8:12]))
+
+
 def read_image(path, *, color: bool = True) -> np.ndarray:
     """Read an image as RGB uint8 ``(rows, cols, 3)`` (``color``) or grey ``(rows, cols)``,
     the way a viewer shows it.
@@ -205,6 +218,12 @@ def read_image(path, *, color: bool = True) -> np.ndarray:
     data = _require_file(path)
     size = image_size(path)
     if size is None:
+        held = _container_format(data)
+        if held is not None:
+            raise InputFileError(
+                f"{path}: a {held} image, which this pipeline does not read (OpenCV has no decoder for it); "
+                f"export it as JPEG or PNG (expected {_SIZED_FORMATS})"
+            )
         raise InputFileError(f"{path}: not an image this pipeline reads (expected {_SIZED_FORMATS}; or its header is damaged)")
     if size[0] * size[1] > MAX_INPUT_PIXELS:
         raise InputFileError(

@@ -107,6 +107,18 @@ def test_an_unsized_format_is_refused(tmp_path):
         io.read_image(tmp_path / "a.pgm")
 
 
+@pytest.mark.parametrize("brand, named", [(b"heic", "HEIC"), (b"mif1", "HEIF"), (b"avif", "AVIF")])
+def test_a_phones_heic_or_avif_renamed_jpg_is_named_for_what_it_holds(tmp_path, brand, named):
+    """The file begins with an ISO base media ``ftyp`` box (ISO/IEC 14496-12: a 32-bit size,
+    ``ftyp``, the major brand, a minor version, compatible brands), as a phone writes it."""
+    import struct
+
+    path = tmp_path / "floor1.jpg"
+    path.write_bytes(struct.pack(">I4s4sI4s", 20, b"ftyp", brand, 0, brand) + bytes(200))
+    with pytest.raises(InputFileError, match=rf"floor1\.jpg: a {named} image, which this pipeline does not read .* export it as JPEG or PNG"):
+        io.read_image(path)
+
+
 # ------------------------------------------------------------------------------------ CSV
 
 
