@@ -1,6 +1,7 @@
 # Helpers shared by the rules: the validated config and the plan of the run.
 import shlex
 import sys
+import time
 from pathlib import Path
 
 from snakemake.exceptions import WorkflowError
@@ -36,6 +37,7 @@ def _load():
         raise WorkflowError(str(err)) from None
 
 
+RUN_STARTED = time.time()  # the outputs of jobs built before it, from a job that now fails, are stale
 CFG = _load()
 PLAN = Plan(CFG, BASE)
 # however the run ends (a no-op, a dry run, a failure), the process then exits without a last
@@ -82,6 +84,18 @@ onsuccess:
 
 onerror:
     end_run()
+    # what later stages built from a failed job's earlier outputs no longer follows from the
+    # scene's files: removed, so that it is not read as a result (pipeline/workflow/stale.py)
+    from pipeline.workflow.stale import remove_stale_outputs
+
+    _stale = remove_stale_outputs(PLAN, RUN_STARTED)
+    if _stale:
+        _shown = ", ".join(_stale[:8]) + (f" and {len(_stale) - 8} more" if len(_stale) > 8 else "")
+        print(
+            f"removed {len(_stale)} output(s) that later stages had built from the failed job's earlier outputs "
+            f"(the next run that succeeds rebuilds them): {_shown}",
+            file=sys.stderr,
+        )
 
 NONE_MATCHES = "(?!x)x"
 

@@ -23,7 +23,6 @@ from pipeline.vision.calibration import (
     check_origin,
     fit_problems,
     fit_rigid_2d,
-    nearby_board_sizes,
     order_by_marker,
     outlier_views,
     project,
@@ -274,11 +273,17 @@ def test_a_plausible_fit_has_no_problems_at_the_limits():
     assert fit_problems(cal, (640, 480), LIMITS, ["a", "b", "c"]) == []
 
 
-def test_nearby_sizes_are_within_one_square_and_detectable():
-    sizes = nearby_board_sizes((5, 7))
-    assert len(sizes) == 8 and (5, 7) not in sizes
-    assert all(abs(a - 5) <= 1 and abs(b - 7) <= 1 for a, b in sizes)
-    assert all(min(s) >= 4 for s in nearby_board_sizes((4, 6)))  # 3 inner corners per side at least
+def test_the_board_size_the_views_show_is_read_whatever_size_is_given():
+    """OpenCV's samples show a board of 10 x 7 squares (the data's README); the larger-board
+    search finds it in most views, as OpenCV's detector of the exact 9 x 6 inner corners does
+    (provenance: cv2.findChessboardCornersSB with the printed size)."""
+    from pipeline.vision.calibration import seen_board_sizes
+    from tests.conftest import shared_data
+
+    files = sorted(shared_data("opencv_chessboard").glob("left*.jpg"))
+    seen = seen_board_sizes(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files)
+    exact = sum(cv2.findChessboardCornersSB(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE), (9, 6))[0] for f in files)
+    assert max(seen, key=seen.get) == (10, 7) and 2 * seen[(10, 7)] >= len(files) and exact == len(files)
 
 
 @pytest.mark.parametrize(
@@ -946,3 +951,66 @@ def test_a_calibration_view_turned_a_quarter_turn_is_refused_before_its_board_is
     with pytest.raises(CalibrationError, match=r"check2.jpg: 480 x 640 px, but the calibration views are 640 x 480 px; "
                        r"it is turned a quarter turn"):  # fmt: skip
         intrinsics(sorted(tmp_path.glob("check*.jpg")), CalibrationConfig())
+
+
+@pytest.mark.parametrize("rx, ry, rz", [(0, 0, 0), (12, 0, 0), (0, -30, 0), (0, 0, 70), (20, 0, 45), (0, 179, 0)])
+def test_board_tilt_is_the_angle_of_its_normal_to_the_optical_axis(rx, ry, rz):
+    """A board turned about the optical axis (z) keeps facing the camera; one turned by a about
+    x or y is tilted by a; about x then y, by arccos(cos rx cos ry) (the normal's z component);
+    a board seen from behind (179 degrees) is tilted 1 degree (mathematical identities)."""
+    from pipeline.vision.calibration import board_tilts_deg
+
+    R = rotation_xyz(rx, ry, rz)
+    expected = np.degrees(np.arccos(abs(np.cos(np.radians(rx)) * np.cos(np.radians(ry)))))
+    assert board_tilts_deg([cv2.Rodrigues(R)[0]])[0] == pytest.approx(expected, abs=1e-6)
+
+
+def _board_photographs(folder, tilts_deg, f=800.0, size=(640, 480), seed=0):
+    """Views of a 10 x 7 board of 25 mm squares, drawn by cv2.warpPerspective through a pinhole
+    camera of focal ``f`` (principal point at the centre, no distortion) at the given tilts
+    (about x, y), 0.45-0.6 m away, with sensor noise; the camera's K is the truth."""
+    rng = np.random.default_rng(seed)
+    px = 8  # texture pixels per mm
+    sq, nx, ny, margin = 25, 10, 7, 25
+    board = np.full(((ny * sq + 2 * margin) * px, (nx * sq + 2 * margin) * px), 255, np.uint8)
+    for j in range(ny):
+        for i in range(nx):
+            if (i + j) % 2 == 0:
+                y0, x0 = (margin + j * sq) * px, (margin + i * sq) * px
+                board[y0 : y0 + sq * px, x0 : x0 + sq * px] = 30
+    K = np.array([[f, 0, (size[0] - 1) / 2], [0, f, (size[1] - 1) / 2], [0, 0, 1.0]])
+    centre = np.array([nx * sq / 2 + margin, ny * sq / 2 + margin])  # mm
+    files = []
+    for k, (ax, ay) in enumerate(tilts_deg):
+        R = rotation_xyz(ax, ay, rng.uniform(-10, 10))
+        t = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.02, 0.02), rng.uniform(0.45, 0.6)]) * 1000.0  # mm
+        # texture pixel -> board mm (centred) -> camera: H = K [r1 r2 t] S
+        S = np.array([[1 / px, 0, -centre[0]], [0, 1 / px, -centre[1]], [0, 0, 1]])
+        H = K @ np.column_stack([R[:, 0], R[:, 1], t]) @ S
+        img = cv2.warpPerspective(board, H, size, flags=cv2.INTER_AREA, borderValue=150)
+        img = np.clip(img + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8)
+        path = folder / f"view{k + 1:02d}.png"
+        cv2.imwrite(str(path), img)
+        files.append(path)
+    return files, K
+
+
+def test_boards_facing_the_camera_square_on_are_refused_and_tilted_ones_calibrate(tmp_path):
+    """Nine boards within 2 degrees of square-on leave the focal length and the distance
+    interchangeable (Sturm and Maybank 1999): refused, naming the steepest view and the key.
+    The same camera's boards tilted 20-40 degrees give fx within 1 % of the drawing camera's."""
+    from pipeline.stages.calibration import CalibrationConfig, intrinsics
+
+    cfg = CalibrationConfig(images_glob="view*.png", squares_x=10, squares_y=7, square_mm=25.0, corner_order="opencv")
+    rng = np.random.default_rng(3)
+    square_on = [tuple(rng.uniform(-1.4, 1.4, 2)) for _ in range(9)]
+    (tmp_path / "flat").mkdir()
+    files, _ = _board_photographs(tmp_path / "flat", square_on)
+    with pytest.raises(CalibrationError, match=r"every view's board faces the camera within [0-9.]+ degrees of square-on "
+                       r"\(the steepest: view\d\d\.png\), under calibration\.min_board_tilt_deg = 3"):
+        intrinsics(files, cfg)
+    tilted = [(25, 0), (-30, 5), (0, 35), (5, -40), (20, 20), (-25, -20), (35, -10), (-10, 30), (0, 0)]
+    (tmp_path / "tilted").mkdir()
+    files, K = _board_photographs(tmp_path / "tilted", tilted)
+    fit = intrinsics(files, cfg)
+    assert fit.cal.K[0, 0] == pytest.approx(K[0, 0], rel=0.01) and fit.cal.K[1, 1] == pytest.approx(K[1, 1], rel=0.01)

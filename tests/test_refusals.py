@@ -431,7 +431,8 @@ def test_points_outside_an_image_that_fit_it_turned_name_the_exif_tag():
 
     stored = np.array([[100.0, 600.0], [400.0, 50.0], [50.0, 300.0], [470.0, 620.0]])  # in a 480 x 640 (w x h) image
     with pytest.raises(InputFileError, match=r"c.csv: image point on line 2 \(100, 600\) lies outside the 640 x 480 image; "
-                       r".*every point would fit the photograph turned a quarter turn \(480 x 640\).*EXIF orientation tag"):  # fmt: skip
+                       r".*every point would fit the photograph turned a quarter turn \(480 x 640\): are each point's x and y "
+                       r"exchanged .*EXIF orientation tag"):  # fmt: skip
         check_point_set(stored, source="c.csv", what="image", image_shape=(480, 640, 3))
     far = np.vstack([stored, [[700.0, 700.0]]])
     with pytest.raises(InputFileError, match=r"lies outside the 640 x 480 image; expected 0 <= x < 640, 0 <= y < 480$"):

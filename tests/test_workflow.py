@@ -460,6 +460,16 @@ def test_a_folder_of_some_photographs_builds_the_stages_it_names(built, tmp_path
     assert np.allclose(scipy.io.loadmat(res / "deliverables" / "sec2_3.mat")["H"], full, rtol=0, atol=1e-9)
     assert "floor2_tiles" not in io.read_json(res / "metrics" / "correspondences.json")
 
+    # clicks that are now refused: what the homography built from the earlier ones goes too
+    csv = folder / "correspondences" / "floor2_floor3.csv"
+    csv.write_text("\n".join(csv.read_text().splitlines()[:4]) + "\n")  # header + 3 rows
+    proc = run_smk(flow, tmp_path, configfile=cfg, check=False)
+    assert proc.returncode != 0 and "at least 4" in proc.stderr
+    assert not (res / "work" / "correspondences.json").exists()  # the failed stage's own
+    for later in ("deliverables/sec2_3.mat", "deliverables/floor_2_to_3.jpg", "metrics/homography.json", "metrics/summary.tsv"):
+        assert not (res / later).exists(), later
+    assert re.search(r"removed 5 output\(s\) that later stages had built from the failed job's earlier outputs .*sec2_3\.mat", proc.stderr)
+
 
 def test_bad_correspondences_fail_the_stage_with_one_line_and_no_outputs(built, tmp_path):
     _, work, _ = built

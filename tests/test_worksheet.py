@@ -184,3 +184,23 @@ def test_getcolor_threshold_on_known_pixels():
     assert color_mask(img, "red", 0.45).tolist() == [[False, True, False, False]]
     assert color_mask(img, "green", 0.45).tolist() == [[False, False, True, False]]
     assert color_mask(img, "blue", 0.45).tolist() == [[False, False, False, True]]
+
+
+def test_a_triangle_or_two_touching_circles_is_no_circle():
+    """Shapes drawn with OpenCV: a disc and an ellipse of axes 5:3 are circles, a square a
+    rectangle; a triangle and two discs that touch (one region) are neither, so that no target
+    circle is taken from them (circularity 4 pi A / P^2: a disc 1, an equilateral triangle
+    pi / (3 sqrt 3) = 0.60, two tangent discs 0.5)."""
+    import cv2
+
+    def kinds(draw):
+        mask = np.zeros((200, 200), np.uint8)
+        draw(mask)
+        return [s.kind for s in find_shapes(mask > 0, "red", min_area_px=150, rectangle_fill_min=0.875)]
+
+    assert kinds(lambda m: cv2.circle(m, (100, 100), 25, 255, -1)) == ["circle"]
+    assert kinds(lambda m: cv2.ellipse(m, (100, 100), (40, 24), 30, 0, 360, 255, -1)) == ["circle"]
+    assert kinds(lambda m: cv2.rectangle(m, (70, 70), (130, 120), 255, -1)) == ["rectangle"]
+    tri = np.array([[100, 50], [143, 125], [57, 125]], np.int32)
+    assert kinds(lambda m: cv2.fillPoly(m, [tri], 255)) == ["other"]
+    assert kinds(lambda m: (cv2.circle(m, (75, 100), 25, 255, -1), cv2.circle(m, (124, 100), 25, 255, -1))) == ["other"]

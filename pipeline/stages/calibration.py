@@ -65,6 +65,13 @@ class CalibrationConfig(Section):
     #: OpenCV's order as it comes
     corner_order: Literal["marker", "opencv"] = "marker"
     min_views: int = Field(3, ge=3, le=1000)
+    #: refuse views whose boards all face the camera within this angle (deg, between the board's
+    #: normal and the optical axis): a board parallel to the image plane leaves the focal length
+    #: and the board's distance interchangeable (Sturm and Maybank 1999; Zhang 2000, section
+    #: 3.3), so the fit is off while its standard deviations say it is precise (12 boards within
+    #: 1.6 degrees of square-on, a 1280-px camera of f = 1100 px: fx 8.5 % off, sigma 0.04 px;
+    #: within 4.8 degrees: 0.7 % off, with an honest sigma of 9 px). Tilt some views 20-45 degrees
+    min_board_tilt_deg: float = Field(3.0, ge=0.0, lt=90.0)
     #: the hummingbird (board frame, mm): hovering 0.36 m above the floor in front of the blue can
     hummingbird_mm: tuple[float, float, float] = (288.5, 341.5, 355.0)
     #: M must map the board origin onto the detected corner 1 within this distance (this and
@@ -288,9 +295,12 @@ def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the sce
     boards)."""
     from pipeline.common.board import board_points
     from pipeline.common.camera import px_scale
+    import numpy as np
+
     from pipeline.vision.calibration import (
         CalibrationError,
         FitLimits,
+        board_tilts_deg,
         calibrate,
         fit_problems,
     )
@@ -332,7 +342,19 @@ def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the sce
         raise CalibrationError(
             f"implausible calibration from {len(views)} of {len(files)} views: {'; '.join(problems)}{hint}"
         )
-    log.info("calibrated from %d views: RMS %.3f px, fx %.2f, fy %.2f", len(views), cal.rms_px, cal.K[0, 0], cal.K[1, 1])
+    tilts = board_tilts_deg(cal.rvecs)
+    if tilts.max() < cfg.min_board_tilt_deg:
+        steepest = views[int(np.argmax(tilts))][0].name
+        raise CalibrationError(
+            f"every view's board faces the camera within {tilts.max():.1f} degrees of square-on (the steepest: "
+            f"{steepest}), under calibration.min_board_tilt_deg = {cfg.min_board_tilt_deg:g}: a board parallel to the "
+            "image leaves the focal length and its distance interchangeable, so the fit would be off however small its "
+            "error; take some views with the board tilted 20-45 degrees (about either edge)"
+        )
+    log.info(
+        "calibrated from %d views: RMS %.3f px, fx %.2f, fy %.2f; boards tilted %.0f-%.0f degrees from square-on",
+        len(views), cal.rms_px, cal.K[0, 0], cal.K[1, 1], tilts.min(), tilts.max(),
+    )  # fmt: skip
     return Fit(obj, views, skipped, dropped, size, cal)
 
 
@@ -364,18 +386,16 @@ def _refuse_repeated_views(views: list, scale: float) -> None:
 
 
 def _board_hint(files: list[Path], cfg: CalibrationConfig, n_found: int) -> str:
-    """``"; <hint>"`` when a board size near the configured one finds more boards in ``files``
-    (read again, one at a time), else ``""``."""
+    """``"; <hint>"`` when the views show a board of another size than the configured one in
+    many of them (read again, one at a time), else ``""``."""
     from pipeline import io
-    from pipeline.vision.calibration import (
-        board_size_hint,
-        count_boards,
-        nearby_board_sizes,
-    )
+    from pipeline.vision.calibration import board_size_hint, seen_board_sizes
 
     given = (cfg.squares_x, cfg.squares_y)
-    sizes = nearby_board_sizes(given, MIN_SQUARES)
-    counts = count_boards((io.read_image(f, color=False) for f in files), sizes, cfg.detector, max_width_px=cfg.max_width_px)
+    seen = seen_board_sizes((io.read_image(f, color=False) for f in files), max_width_px=cfg.max_width_px)
+    # in the given size's orientation (the detectors find a board either way round)
+    counts = {(s if given[0] >= given[1] else s[::-1]): n for s, n in seen.items()}
+    counts = {s: n for s, n in counts.items() if s != given and min(s) >= MIN_SQUARES}
     hint = board_size_hint(given, n_found, counts, len(files))
     return f"; {hint}" if hint else ""
 
@@ -455,7 +475,7 @@ def _drop_outliers(obj, views: list, size, cal, cfg: CalibrationConfig, scale: f
 
 def run(job) -> None:
     from pipeline import io
-    from pipeline.vision.calibration import score_intrinsics, uncertainty
+    from pipeline.vision.calibration import board_tilts_deg, score_intrinsics, uncertainty
 
     cfg: CalibrationConfig = job.config["calibration"]
     i, o = job.inputs, job.outputs
@@ -467,6 +487,7 @@ def run(job) -> None:
         "dropped_views": fit.dropped,
         "rms_reprojection_px": cal.rms_px,
         "per_image_rms_px": {f.name: e for (f, _, _), e in zip(fit.views, cal.per_view_rms_px)},
+        "board_tilt_deg": {f.name: t for (f, _, _), t in zip(fit.views, board_tilts_deg(cal.rvecs))},
         "k": cal.K,
         "distortion": cal.dist,
         "distortion_model": cfg.distortion_model,

@@ -331,6 +331,17 @@ class FitLimits:
         return limit * self.px_scale, f"calibration.{key} = {limit:g} x {self.px_scale:.3g} for a {width}-px-wide image"
 
 
+def board_tilts_deg(rvecs) -> np.ndarray:
+    """Each view's board tilt (deg): the angle between the board's normal and the camera's
+    optical axis, 0 for a board facing the camera square-on, from the views' rotation vectors
+    (camera from board)."""
+    out = []
+    for rv in rvecs:
+        R, _ = cv2.Rodrigues(np.asarray(rv, dtype=np.float64).reshape(3, 1))
+        out.append(np.degrees(np.arccos(min(1.0, abs(R[2, 2])))))
+    return np.asarray(out)
+
+
 def fit_problems(cal: Calibration, image_size: tuple[int, int], limits: FitLimits, view_names: list[str]) -> list[str]:
     """What makes a fit implausible, one clause per problem naming the measured value, the limit
     and its config key (empty when the fit is plausible).
@@ -363,34 +374,30 @@ def fit_problems(cal: Calibration, image_size: tuple[int, int], limits: FitLimit
     return out
 
 
-def nearby_board_sizes(squares: tuple[int, int], min_squares: int = 4) -> list[tuple[int, int]]:
-    """Board sizes (squares) within one square of ``squares`` in each dimension, the given size
-    excluded, each at least ``min_squares`` on a side (OpenCV's detectors need 3 inner corners).
-    Swapped sizes are not listed: OpenCV's detectors find a board in either orientation, so
-    ``(b, a)`` finds what ``(a, b)`` finds."""
-    sx, sy = squares
-    sizes = [(sx + dx, sy + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if (dx, dy) != (0, 0)]
-    return [s for s in sizes if min(s) >= min_squares]
-
-
-def count_boards(grays, sizes: list[tuple[int, int]], detector: str, *, max_width_px: int | None = None) -> dict[tuple[int, int], int]:
-    """How many of the images ``grays`` (an iterable of grey images, read once) show a board of
-    each of ``sizes`` (squares), by :func:`find_board`."""
-    counts = dict.fromkeys(sizes, 0)
+def seen_board_sizes(grays, *, max_width_px: int | None = None) -> dict[tuple[int, int], int]:
+    """How many of the images ``grays`` show a board of each size (squares, the larger count
+    first), whatever size it is: OpenCV's sector-based detector with ``CALIB_CB_LARGER`` finds
+    the whole board around a pattern of at least 3 x 3 inner corners and gives its size in its
+    meta output (``findChessboardCornersSBWithMeta``), in a copy shrunk to ``max_width_px``."""
+    counts: dict[tuple[int, int], int] = {}
     for gray in grays:
-        for s in sizes:
-            counts[s] += find_board(gray, (s[0] - 1, s[1] - 1), detector, max_width_px=max_width_px) is not None
+        if max_width_px is not None and gray.shape[1] > max_width_px:
+            gray = shrink_to_width(gray, max_width_px)
+        ok, _, meta = cv2.findChessboardCornersSBWithMeta(gray, (3, 3), cv2.CALIB_CB_LARGER)
+        if ok and meta is not None:
+            size = tuple(sorted((meta.shape[0] + 1, meta.shape[1] + 1), reverse=True))
+            counts[size] = counts.get(size, 0) + 1
     return counts
 
 
 def board_size_hint(
     given: tuple[int, int], n_given: int, counts: dict[tuple[int, int], int], n_views: int
 ) -> str | None:
-    """A hint naming the nearby board size that finds the board in many views, phrased for a
+    """A hint naming the board size the views show in many of them, phrased for a
     board stated in squares (``calibration.squares_x``, ``squares_y``), or ``None``.
 
     ``n_given`` is how many of the ``n_views`` images show a board of the ``given`` size;
-    ``counts`` holds the same for the nearby sizes (:func:`count_boards`). A size finds "many"
+    ``counts`` holds the same for other sizes (:func:`seen_board_sizes`). A size finds "many"
     when it finds more boards than the given one and in at least half of the views. Of those
     the largest board is named (then the one found most often): both detectors also find a
     smaller pattern inside a larger board, so every size smaller than the printed one may find

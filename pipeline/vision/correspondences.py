@@ -69,9 +69,10 @@ def check_point_set(
             k = int(np.argmax(out))
             turned = (pts[:, 0] >= -0.5 - tol) & (pts[:, 0] <= h - 0.5 + tol) & (pts[:, 1] >= -0.5 - tol) & (pts[:, 1] <= w - 0.5 + tol)
             hint = (
-                f"; every point would fit the photograph turned a quarter turn ({h} x {w}): were they clicked in a "
-                "tool that ignores its EXIF orientation tag (MATLAB's imread does), while this pipeline turns it as "
-                "viewers do? Click it as a viewer shows it"
+                f"; every point would fit the photograph turned a quarter turn ({h} x {w}): are each point's x and y "
+                "exchanged (a matrix's row and column, as MATLAB indexes an image: x is the column), or were they "
+                "clicked in a tool that ignores the photograph's EXIF orientation tag (MATLAB's imread does), while "
+                "this pipeline turns it as viewers do? Click it as a viewer shows it"
                 if w != h and turned.all()
                 else ""
             )

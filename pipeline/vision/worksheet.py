@@ -89,10 +89,15 @@ class Shape:
     fill: float = 1.0
 
 
-def find_shapes(mask: np.ndarray, color: str, *, min_area_px: int, rectangle_fill_min: float) -> list[Shape]:
+def find_shapes(
+    mask: np.ndarray, color: str, *, min_area_px: int, rectangle_fill_min: float, circle_circularity_min: float = 0.8
+) -> list[Shape]:
     """Connected regions of ``mask`` larger than ``min_area_px``: a rectangle where the region
     fills at least ``rectangle_fill_min`` of its smallest enclosing rectangle (OpenCV's
-    ``minAreaRect`` of its pixels, each pixel a unit square), a circle otherwise.
+    ``minAreaRect`` of its pixels, each pixel a unit square); else a circle where its
+    circularity ``4 pi area / perimeter^2`` (1 for a disc, 0.94 for an ellipse of axes 5:3) is
+    at least ``circle_circularity_min``; else ``other`` (a triangle: 0.6; two circles that
+    touch: 0.5-0.7), which no target is taken for.
 
     Regions touching the image border are skipped (their shape and centroid are cut off).
     """
@@ -111,7 +116,7 @@ def find_shapes(mask: np.ndarray, color: str, *, min_area_px: int, rectangle_fil
         circ = float(4 * np.pi * reg.area / perim**2) if perim > 0 else 0.0
         _, (rw, rh), _ = cv2.minAreaRect(reg.coords[:, ::-1].astype(np.float32))
         fill = float(reg.area / ((rw + 1.0) * (rh + 1.0)))  # the pixel centres' rectangle, grown by half a pixel each side
-        kind = "rectangle" if fill >= rectangle_fill_min else "circle"
+        kind = "rectangle" if fill >= rectangle_fill_min else ("circle" if circ >= circle_circularity_min else "other")
         cy, cx = reg.centroid
         shapes.append(Shape(color=color, kind=kind, uv=(float(cx), float(cy)), area_px=int(reg.area), circularity=circ, fill=fill))
     return shapes
@@ -228,7 +233,8 @@ def select_target(
 
 
 def detect_shapes(
-    image: np.ndarray, thresholds: dict[str, float], *, min_area_px: int, rectangle_fill_min: float, white: np.ndarray | None = None
+    image: np.ndarray, thresholds: dict[str, float], *, min_area_px: int, rectangle_fill_min: float,
+    circle_circularity_min: float = 0.8, white: np.ndarray | None = None,
 ) -> list[Shape]:
     """Every red, green and blue shape of the photograph (the seed's ``getColor`` per colour,
     relative to the paper's ``white`` where given, then :func:`find_shapes`), in the order red,
@@ -236,7 +242,9 @@ def detect_shapes(
     shapes = []
     for color in CHANNEL:
         mask = color_mask(image, color, thresholds[color], white)
-        shapes += find_shapes(mask, color, min_area_px=min_area_px, rectangle_fill_min=rectangle_fill_min)
+        shapes += find_shapes(
+            mask, color, min_area_px=min_area_px, rectangle_fill_min=rectangle_fill_min, circle_circularity_min=circle_circularity_min
+        )
     return shapes
 
 
@@ -250,8 +258,13 @@ def fit_reference_circles(
 
     blue = np.array([s.uv for s in shapes if s.color == "blue" and s.kind == "circle"]).reshape(-1, 2)
     if len(blue) != len(refs_cm):
+        cut = (
+            "; is part of the sheet outside the photograph? A shape cut by its edge is not counted"
+            if len(blue) < len(refs_cm)
+            else ""
+        )
         raise InputFileError(
-            f"{source}: found {len(blue)} blue circles; expected exactly {len(refs_cm)} reference circles{hint}"
+            f"{source}: found {len(blue)} blue circles; expected exactly {len(refs_cm)} reference circles{cut}{hint}"
         )
     ordered = order_reference_circles(blue, refs_cm, x_dir_px=x_dir_px, y_dir_px=y_dir_px)
     try:

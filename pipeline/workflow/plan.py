@@ -355,8 +355,10 @@ class Plan:
             self._chains = self._chain_lengths()
         return self._chains[(stage.name, scene)]
 
-    def _chain_lengths(self) -> dict[tuple[str, str], float]:
-        """:meth:`priority` of every job of the run, ``(stage, scene)`` -> seconds."""
+    @cached_property
+    def readers(self) -> dict[tuple[str, str], set[tuple[str, str]]]:
+        """Every job of the run, ``(stage, scene)``, -> the jobs that read one of its outputs
+        (in its own scene, or in a folder scene made of its rendered files)."""
         jobs = [
             (st, name) for name in self.contexts for st in self.stages.values() if self.applies(st, name)
         ]
@@ -374,6 +376,27 @@ class Plan:
                     made_by = producer.get(f)
                     if made_by is not None and made_by != (st.name, scene):
                         readers[made_by].add((st.name, scene))
+        return readers
+
+    def downstream(self, stage: str, scene: str) -> list[tuple[str, str]]:
+        """The jobs built, directly or not, from the outputs of ``stage``'s job for ``scene``."""
+        found: set[tuple[str, str]] = set()
+        todo = list(self.readers.get((stage, scene), ()))
+        while todo:
+            job = todo.pop()
+            if job not in found:
+                found.add(job)
+                todo += self.readers[job]
+        return sorted(found)
+
+    def job_outputs(self, stage: str, scene: str) -> list[str]:
+        """The output files of ``stage``'s job for ``scene``."""
+        return [p.format(scene=scene) for ps in self.outputs(self.stages[stage], scene).values() for p in ps]
+
+    def _chain_lengths(self) -> dict[tuple[str, str], float]:
+        """:meth:`priority` of every job of the run, ``(stage, scene)`` -> seconds."""
+        readers = self.readers
+        jobs = [(self.stages[name], scene) for name, scene in readers]
         work = {(st.name, scene): self.work_s(st, scene) for st, scene in jobs}
         chain: dict[tuple[str, str], float] = {}
 

@@ -1,0 +1,55 @@
+"""After a run with a failed job: remove what later stages built from that job's earlier outputs.
+
+A stage that refuses its inputs leaves none of its own outputs (:func:`pipeline.workflow.job.execute`),
+but the stages that read them kept theirs from an earlier run that succeeded: a summary table,
+a world map or a ``.mat`` that no longer follows from the scene's files, until the next run that
+succeeds rebuilds them. Snakemake's ``onerror`` hook calls :func:`remove_stale_outputs`, which
+removes them, so that nothing on disk reads as a result of inputs the pipeline has refused.
+
+A job failed in this run where its log was written since the run started and one of its
+outputs is missing (Snakemake removes a failed job's outputs, and a job that succeeds has them
+all). Only files older than the run's start are removed: none of them was built from this run.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["failed_jobs", "remove_stale_outputs"]
+
+
+def log_path(stage: str, scene: str) -> Path:
+    """The job's log, as the rules name it (``rules/stages.smk``)."""
+    return Path("logs") / scene / f"{stage}.log"
+
+
+def failed_jobs(plan, started: float) -> list[tuple[str, str]]:
+    """``(stage, scene)`` of the jobs of ``plan`` that failed in the run started at ``started``
+    (seconds since the epoch), in the working directory."""
+    failed = []
+    for stage, scene in plan.readers:
+        log = log_path(stage, scene)
+        try:
+            written = log.stat().st_mtime
+        except OSError:
+            continue
+        if written >= started and not all(Path(p).exists() for p in plan.job_outputs(stage, scene)):
+            failed.append((stage, scene))
+    return sorted(failed)
+
+
+def remove_stale_outputs(plan, started: float) -> list[str]:
+    """Remove the outputs, older than ``started``, of every job built from a failed job's
+    outputs; the paths removed."""
+    removed = []
+    for stage, scene in failed_jobs(plan, started):
+        for later, later_scene in plan.downstream(stage, scene):
+            for p in plan.job_outputs(later, later_scene):
+                path = Path(p)
+                try:
+                    if path.is_file() and path.stat().st_mtime < started:
+                        path.unlink()
+                        removed.append(p)
+                except OSError:
+                    continue
+    return removed
