@@ -98,6 +98,9 @@ def test_too_few_matches_name_the_counts_and_keys():
     flat = np.full((200, 200, 3), 128, np.uint8)
     with pytest.raises(MatchingError, match=r"0 SIFT matches passed the ratio test; correspondences\.auto\.min_matches = 30"):
         match_plane(flat, flat, detector="sift", min_matches=30, min_inliers=20, section="correspondences.auto", **SETTINGS)
+    # a check whose counts are its own (check_ext's position) names no setting that does not exist
+    with pytest.raises(MatchingError, match=r"0 SIFT matches passed the ratio test; at least 30 are required \(the views share too little texture"):
+        match_plane(flat, flat, detector="sift", min_matches=30, min_inliers=20, section=None, **SETTINGS)
 
 
 @pytest.mark.skipif(not DATA.is_dir(), reason="../shared/data/oxford_affine is not present")

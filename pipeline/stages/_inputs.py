@@ -245,9 +245,12 @@ def same_position(floor6_path, img6, ext_path, max_px_640: float, key: str) -> f
                  floor6_path.name, floor6_path.name if match.blurred == "reference" else ext_path.name, match.sigma_px)  # fmt: skip
     try:
         H, _ = match_plane(a6, a_ext, detector="sift", ratio=0.8, contrast_threshold=0.01, max_pixels=1_000_000,
-                           method="usac_magsac", threshold_px=1.5, min_matches=30, min_inliers=20, section=key.split(".")[0])  # fmt: skip
+                           method="usac_magsac", threshold_px=1.5, min_matches=30, min_inliers=20, section=None)  # fmt: skip
     except (MatchingError, DegenerateGeometryError) as e:
-        log.info("whether %s was taken from %s's position could not be checked: %s", ext_path.name, floor6_path.name, e)
+        log.warning(
+            "whether %s was taken from %s's position could not be checked (%s): if the camera moved between them, "
+            "the board places neither floor6's camera nor its floor", ext_path.name, floor6_path.name, e,
+        )  # fmt: skip
         return None
     shift = score_floor_homography(H, np.eye(3), img6.shape)
     max_px = max_px_640 * px_scale(img6.shape[1])

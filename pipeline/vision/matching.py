@@ -57,6 +57,12 @@ class RobustFit:
         return int(self.inliers.sum())
 
 
+
+def _required(section: str | None, key: str, n: int) -> str:
+    """How a message names a required count: by its setting (``section.key``), or for a check
+    whose counts are its own (``section`` ``None``) by the number alone."""
+    return f"{section}.{key} = {n} are required" if section else f"at least {n} are required"
+
 def _grey(img: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) if img.ndim == 3 else img
 
@@ -159,7 +165,7 @@ def robust_inliers(
     threshold_px: float,
     min_matches: int,
     min_inliers: int,
-    section: str,
+    section: str | None,
     what: str = "matches",
 ) -> RobustFit:
     """The homography inliers among the matches ``(src, dst)``.
@@ -172,7 +178,7 @@ def robust_inliers(
     """
     if len(src) < min_matches:
         raise MatchingError(
-            f"{len(src)} {what} passed the ratio test; {section}.min_matches = {min_matches} are required "
+            f"{len(src)} {what} passed the ratio test; {_required(section, 'min_matches', min_matches)} "
             "(the views share too little texture, or the ratio test is too strict)"
         )
     H0, mask = cv2.findHomography(src, dst, ROBUST_METHODS[method], threshold_px, maxIters=10000, confidence=0.9999)
@@ -181,7 +187,7 @@ def robust_inliers(
     inliers = mask.ravel().astype(bool)
     if inliers.sum() < min_inliers:
         raise MatchingError(
-            f"{int(inliers.sum())} inliers of {len(src)} {what}; {section}.min_inliers = {min_inliers} are required"
+            f"{int(inliers.sum())} inliers of {len(src)} {what}; {_required(section, 'min_inliers', min_inliers)}"
         )
     return RobustFit(H0=H0 / H0[2, 2], src=src, dst=dst, inliers=inliers)
 
@@ -246,7 +252,7 @@ def match_plane(
     threshold_px: float,
     min_matches: int,
     min_inliers: int,
-    section: str,
+    section: str | None,
     planes: int = 1,
     guided_radius_px: float = 0.0,
 ) -> tuple[np.ndarray, RobustFit]:
@@ -290,7 +296,7 @@ def match_plane(
         fit = max(candidates, key=lambda f: edge_alignment(*edges, f.H0))
     H, inliers = refit_inliers(fit, threshold_px=threshold_px)
     if inliers.sum() < min_inliers:
-        raise MatchingError(f"{int(inliers.sum())} inliers of {len(src)} matches after the refit; {section}.min_inliers = {min_inliers} are required")
+        raise MatchingError(f"{int(inliers.sum())} inliers of {len(src)} matches after the refit; {_required(section, 'min_inliers', min_inliers)}")
     best = (H, RobustFit(H0=fit.H0, src=src, dst=dst, inliers=inliers))
     if guided_radius_px > 0:
         radii = (3.0 * guided_radius_px, 5.0 / 3.0 * guided_radius_px, guided_radius_px)
@@ -351,7 +357,7 @@ def refine_near(
     method: str,
     threshold_px: float,
     min_inliers: int,
-    section: str,
+    section: str | None,
     radius_px: float,
 ) -> tuple[np.ndarray, RobustFit] | None:
     """A rough homography of a plane (``x_dst ~ H x_src``, from a dozen hand-clicked points,
