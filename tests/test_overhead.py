@@ -160,3 +160,46 @@ def test_the_stage_says_when_no_clicked_tile_is_whole(tmp_path, camera, rng, com
         assert metrics["tile_squareness_tiles"] == 0 and metrics["tile_squareness_error"] is None
         assert "no tile has all four of its corners among the clicked ones" in proc.stderr
     assert "nan" not in proc.stderr
+
+
+def _far_floor_corners(noise_px: float):
+    """Tile corners (0.31 m tiles) seen by a 320 x 240 camera 1.2 m above the floor, looking
+    35 degrees down, at rows 6-8 tiles away: tiles of 12-25 px. Projected (the truth), with
+    Gaussian click noise."""
+    K = intrinsics(280.0, 280.0, 160.0, 120.0)
+    a = np.radians(35)
+    R = np.array([[1, 0, 0], [0, -np.sin(a), -np.cos(a)], [0, np.cos(a), -np.sin(a)]])
+    centre = np.array([0, -0.5, 1.2])
+    ij = np.array([(i, j) for j in range(6, 9) for i in range(-2, 2)])
+    X = np.column_stack([ij * 0.31, np.zeros(len(ij))])
+    x = (K @ (R @ (X - centre).T)).T
+    xy = x[:, :2] / x[:, 2:]
+    return xy + noise_px * np.random.default_rng(0).standard_normal(xy.shape), ij
+
+
+@pytest.mark.parametrize("noise_px", [0.0, 1.5])
+def test_clicked_corners_that_leave_the_tiles_off_square_are_refused(tmp_path, noise_px):
+    """1.5 px clicks on far tiles pass the corners' RMS check in the image (6 px at 640 wide)
+    but leave the top view's tiles 13 % off square: refused, with the file and the key, and no
+    top view. The exact projections give squares (to the last bits) and build."""
+    import cv2
+
+    from pipeline import io
+    from pipeline.errors import DegenerateGeometryError
+    from pipeline.stages import overhead
+    from pipeline.workflow.job import load_job, make_job
+
+    xy, ij = _far_floor_corners(noise_px)
+    cv2.imwrite(str(tmp_path / "floor2.png"), np.full((240, 320, 3), 128, np.uint8))
+    io.write_json(tmp_path / "points.json", {"floor2_tiles": {"xy": xy, "ij": ij, "source": "t.csv", "method": "manual"}})
+    outputs = {"top": tmp_path / "top.jpg", "metrics": tmp_path / "m.json", "rrd": tmp_path / "o.rrd"}
+    _, job = load_job(make_job(overhead.STAGE, "s", {"floor2": tmp_path / "floor2.png", "points": tmp_path / "points.json"},
+                               outputs, scene_fields={"tile_size_m": 0.31}))  # fmt: skip
+    if noise_px == 0.0:
+        overhead.run(job)
+        assert io.read_json(tmp_path / "m.json")["tile_squareness_error"] < 1e-9
+        return
+    with pytest.raises(DegenerateGeometryError, match=r"t\.csv: the top view's tiles are 1[0-9]\.[0-9] % off square \(over 6 tile\(s\) "
+                       r"with all four corners among the clicked ones\), more than overhead\.max_squareness_error = 0\.05"):
+        overhead.run(job)
+    assert not (tmp_path / "top.jpg").exists()
