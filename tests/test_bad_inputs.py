@@ -457,7 +457,7 @@ CASES = [
         _swap_floor_columns("floor2_tiles.csv"),
         [f"{D}/floor2_to_top.jpg"],
         ["floor2_tiles.csv", "coordinates are mirrored", "Are the i and j columns swapped"],
-        "correspondences",
+        "overhead",
     ),
     (
         "second view the same photograph",

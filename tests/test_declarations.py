@@ -200,7 +200,7 @@ def _folder_plan(tmp_path, **entry):
     [
         (["warps"], {"warps"}),
         (["homography"], {"correspondences", "homography"}),
-        (["overhead"], {"correspondences", "overhead"}),
+        (["overhead"], {"overhead"}),
         (["heights"], {"heights", "objects", "calibration"}),
         (["hummingbird", "mosaic"], {"hummingbird", "objects", "calibration", "mosaic"}),
     ],
@@ -218,28 +218,16 @@ def test_a_scene_that_names_its_stages_builds_them_and_what_they_read(tmp_path, 
     assert {t.split("/")[-1] for t in plan.scene_targets("own", folder="recordings", suffix=".rrd")} == {f"{s}.rrd" for s in built}
 
 
-def test_a_scene_without_the_overhead_view_needs_no_tile_corners(tmp_path, monkeypatch):
-    """The correspondences stage reads floor2_tiles.csv only for a scene that builds the
-    overhead view (and is told so in its params)."""
-    import json
-
-    import cv2
-    import numpy as np
-
-    for name in ("floor2.jpg", "floor3.jpg"):
-        cv2.imwrite(str(tmp_path / name), np.zeros((24, 32, 3), np.uint8))
-    (tmp_path / "correspondences").mkdir()
-    (tmp_path / "correspondences" / "floor2_floor3.csv").write_text("x1,y1,x2,y2\n")
-    monkeypatch.chdir(tmp_path)  # the plan's paths are relative to the working directory
+def test_a_scene_without_the_overhead_view_needs_no_tile_corners(tmp_path):
+    """floor2_tiles.csv is the overhead stage's: a scene that builds the homography alone
+    needs floor2, floor3 and their clicks, one that builds the overhead view floor2 and its
+    tile corners."""
     only = _folder_plan(tmp_path, stages=["homography"])
     files = {os.path.normpath(f) for f in only.scene_files("own")}
     assert files == {"floor2.jpg", "floor3.jpg", os.path.join("correspondences", "floor2_floor3.csv")}
-    job = json.loads(only.job(stages()["correspondences"], "own"))
-    assert job["params"] == {"tiles": False} and job["inputs"]["tiles"] is None
-    with_tiles = _folder_plan(tmp_path, stages=["overhead"])
-    (tmp_path / "correspondences" / "floor2_tiles.csv").write_text("x,y,i,j\n")
-    assert os.path.join("correspondences", "floor2_tiles.csv") in {os.path.normpath(f) for f in with_tiles.scene_files("own")}
-    assert json.loads(with_tiles.job(stages()["correspondences"], "own"))["params"] == {"tiles": True}
+    top = _folder_plan(tmp_path, stages=["overhead"])
+    assert {os.path.normpath(f) for f in top.scene_files("own")} == {"floor2.jpg", os.path.join("correspondences", "floor2_tiles.csv")}
+    assert top.built("own") == frozenset({"overhead"} | {s.name for s in stages().values() if s.summary})
 
 
 @pytest.mark.parametrize(

@@ -172,21 +172,17 @@ def test_seeds_0_to_9_tiles_as_square_as_the_clicks(seeds_0_to_9):
 
 
 def test_stage_without_a_lattice_names_the_photograph(tmp_path, rng):
-    """correspondences.floor2_tiles: auto on a floor2 without grout: the stage stops, naming the
-    file, what was found and what to do instead, and writes nothing."""
+    """correspondences.floor2_tiles: auto on a floor2 without grout: the overhead stage stops,
+    naming the file, what was found and what to do instead, and writes nothing."""
     from pipeline import io
     from pipeline.workflow.registry import stages
     from pipeline.workflow.job import make_job
 
     plain = np.clip(rng.normal(150, 3, (240, 320, 3)), 0, 255).astype(np.uint8)
     io.write_image(tmp_path / "floor2.jpg", plain)
-    io.write_image(tmp_path / "floor3.jpg", plain)
-    pairs = np.column_stack([rng.uniform(10, 300, (8, 2)), rng.uniform(10, 220, (8, 2))])
-    io.write_csv(tmp_path / "pairs.csv", ("x1", "y1", "x2", "y2"), pairs)
-    outputs = {"points": tmp_path / "out" / "points.json", "metrics": tmp_path / "out" / "m.json", "rrd": tmp_path / "out" / "r.rrd"}
-    job = make_job(stages()["correspondences"], "t",
-                   {"floor2": tmp_path / "floor2.jpg", "floor3": tmp_path / "floor3.jpg", "pairs": tmp_path / "pairs.csv"},
-                   outputs, config={"correspondences": {"floor2_tiles": "auto"}})  # fmt: skip
+    outputs = {"top": tmp_path / "out" / "top.jpg", "metrics": tmp_path / "out" / "m.json", "rrd": tmp_path / "out" / "r.rrd"}
+    job = make_job(stages()["overhead"], "t", {"floor2": tmp_path / "floor2.jpg"}, outputs,
+                   config={"correspondences": {"floor2_tiles": "auto"}}, scene_fields={"tile_size_m": 0.31})  # fmt: skip
     proc = subprocess.run([sys.executable, "-m", "pipeline.workflow.run", job], capture_output=True, text=True, env=dict(os.environ, CI="1"))
     assert proc.returncode != 0
     last = proc.stderr.strip().splitlines()[-1]

@@ -141,19 +141,19 @@ def test_the_stage_says_when_no_clicked_tile_is_whole(tmp_path, camera, rng, com
     from pipeline.workflow.job import make_job
     from pipeline.workflow.registry import stages
 
-    ij = np.array([(0, 0), (2, 0), (0, 2), (2, 2), (3, 1), (1, 3)] + ([(1, 1), (2, 1), (1, 2)] if complete else []), float)
+    # tiles 1-4 along i and j: all in the view
+    ij = 1 + np.array([(0, 0), (2, 0), (0, 2), (2, 2), (3, 1), (1, 3)] + ([(1, 1), (2, 1), (1, 2)] if complete else []), float)
     xy = project_points(camera, np.column_stack([ij * 0.31, np.zeros(len(ij))]))
     img = np.clip(rng.normal(150, 8, (480, 640, 3)), 0, 255).astype(np.uint8)
     io.write_image(tmp_path / "floor2.jpg", img)
-    points = {"floor2_tiles": {"method": "manual", "source": "floor2_tiles.csv", "xy": xy.tolist(), "ij": ij.tolist()}}
-    (tmp_path / "points.json").write_text(json.dumps(points))
+    io.write_csv(tmp_path / "floor2_tiles.csv", ("x", "y", "i", "j"), np.column_stack([xy, ij]), fmt="%.12g")
     out = {"top": tmp_path / "out" / "top.jpg", "metrics": tmp_path / "out" / "m.json", "rrd": tmp_path / "out" / "r.rrd"}
-    job = make_job(stages()["overhead"], "t", {"floor2": tmp_path / "floor2.jpg", "points": tmp_path / "points.json"}, out,
+    job = make_job(stages()["overhead"], "t", {"floor2": tmp_path / "floor2.jpg", "tiles": tmp_path / "floor2_tiles.csv"}, out,
                    scene_fields={"tile_size_m": 0.31})  # fmt: skip
     proc = subprocess.run([sys.executable, "-m", "pipeline.workflow.run", job], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads(out["metrics"].read_text())
-    if complete:  # corners (1, 1), (2, 1), (1, 2), (2, 2): tile (1, 1), exact projections, a square
+    if complete:  # corners (2, 2), (3, 2), (2, 3), (3, 3): tile (2, 2), exact projections, a square
         assert metrics["tile_squareness_tiles"] == 1 and metrics["tile_squareness_error"] < 1e-6
         assert "tile squareness error" in proc.stderr
     else:
@@ -191,9 +191,9 @@ def test_clicked_corners_that_leave_the_tiles_off_square_are_refused(tmp_path, n
 
     xy, ij = _far_floor_corners(noise_px)
     cv2.imwrite(str(tmp_path / "floor2.png"), np.full((240, 320, 3), 128, np.uint8))
-    io.write_json(tmp_path / "points.json", {"floor2_tiles": {"xy": xy, "ij": ij, "source": "t.csv", "method": "manual"}})
+    io.write_csv(tmp_path / "t.csv", ("x", "y", "i", "j"), np.column_stack([xy, ij]), fmt="%.12g")
     outputs = {"top": tmp_path / "top.jpg", "metrics": tmp_path / "m.json", "rrd": tmp_path / "o.rrd"}
-    _, job = load_job(make_job(overhead.STAGE, "s", {"floor2": tmp_path / "floor2.png", "points": tmp_path / "points.json"},
+    _, job = load_job(make_job(overhead.STAGE, "s", {"floor2": tmp_path / "floor2.png", "tiles": tmp_path / "t.csv"},
                                outputs, scene_fields={"tile_size_m": 0.31}))  # fmt: skip
     if noise_px == 0.0:
         overhead.run(job)

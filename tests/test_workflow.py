@@ -458,7 +458,6 @@ def test_a_folder_of_some_photographs_builds_the_stages_it_names(built, tmp_path
     assert sorted(p.name for p in (res / "recordings").glob("*.rrd")) == ["correspondences.rrd", "homography.rrd"]
     full = scipy.io.loadmat(work / "results" / "mini" / "deliverables" / "sec2_3.mat")["H"]
     assert np.allclose(scipy.io.loadmat(res / "deliverables" / "sec2_3.mat")["H"], full, rtol=0, atol=1e-9)
-    assert "floor2_tiles" not in io.read_json(res / "metrics" / "correspondences.json")
 
     # clicks that are now refused: what the homography built from the earlier ones goes too
     csv = folder / "correspondences" / "floor2_floor3.csv"

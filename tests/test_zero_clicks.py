@@ -56,7 +56,7 @@ def test_the_folder_computes_what_the_scored_scene_computes(builds):
 def test_zero_clicks_meet_the_goals_against_the_truth(builds):
     rendered, _, _ = builds
     c = _metrics(rendered, "correspondences")
-    assert c["floor2_floor3"]["source"] == "auto" and c["floor2_tiles"]["source"] == "auto"
+    assert c["floor2_floor3"]["source"] == "auto" and _metrics(rendered, "overhead")["tiles"]["source"] == "auto"
     # the 12 clicks give 1.11 px (#15) and a squareness of 0.011 (overhead.json at the clicks)
     assert _metrics(rendered, "homography")["h_transfer_rms_px"] < 1.11
     o = _metrics(rendered, "overhead")

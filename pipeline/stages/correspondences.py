@@ -1,10 +1,10 @@
 """Stage: the correspondences of a Floor-E scene (seed 000 §2.3).
 
 Reads ``correspondences/floor2_floor3.csv`` (``x1,y1,x2,y2``) or, with
-``floor2_floor3: auto``, matches floor2 and floor3 itself (:mod:`pipeline.vision.matching`),
-and ``correspondences/floor2_tiles.csv`` (``x,y,i,j``) or, with ``floor2_tiles: auto``, finds
-floor2's tile lattice (:mod:`pipeline.vision.lattice`); checks the points against the images,
-and writes them as JSON for the homography stages.
+``floor2_floor3: auto``, matches floor2 and floor3 itself (:mod:`pipeline.vision.matching`);
+checks the points against the images, and writes them as JSON for the homography stage. Its
+config section also holds the settings of floor2's tile corners, which the overhead stage reads
+(``correspondences/floor2_tiles.csv``, or with ``floor2_tiles: auto`` the tile lattice).
 """
 
 from __future__ import annotations
@@ -117,15 +117,11 @@ class CorrespondencesConfig(Section):
     lattice: TileLatticeConfig = TileLatticeConfig()
 
 
-def clicked_file(setting: str, name: str, *, read_for: str | None = None):
+def clicked_file(setting: str, name: str):
     """The clicked file ``name`` (pairs, or tile corners) where ``correspondences.<setting>``
-    is ``manual``; with ``auto`` the stage finds the points itself. With ``read_for``, only for
-    a scene that builds that stage (a scene whose ``stages`` leave out the overhead view needs
-    no tile corners)."""
+    is ``manual``; with ``auto`` the stage finds the points itself."""
 
     def resolve(ctx) -> list[str]:
-        if read_for is not None and not ctx.builds(read_for):
-            return []
         return [ctx.scene_path(name)] if getattr(ctx.section("correspondences"), setting) == "manual" else []
 
     return inputs_from(resolve, many=False, scene=True, instead=f"correspondences.{setting}: auto")
@@ -173,9 +169,7 @@ STAGE = Stage(
         "floor2": scene_file(layout.FLOOR2),
         "floor3": scene_file(layout.FLOOR3),
         "pairs": clicked_file("floor2_floor3", layout.FLOOR2_FLOOR3),
-        "tiles": clicked_file("floor2_tiles", layout.FLOOR2_TILES, read_for="overhead"),
     },
-    params=lambda ctx: {"tiles": ctx.builds("overhead")},
     outputs={"points": work("correspondences.json"), "metrics": metrics(), "rrd": recording()},
     memory=Memory(350, 30),
     work=Work(0.05, 0.02),  # 0.06-0.08 s at 0.3 MP, 0.3 s at 11 MP (benchmarks/README.md)
@@ -184,7 +178,7 @@ STAGE = Stage(
 
 def run(job) -> None:
     from pipeline import io
-    from pipeline.stages._inputs import load_pairs, load_tile_corners
+    from pipeline.stages._inputs import load_pairs
     from pipeline.vision.geometry import collinearity
 
     cfg: CorrespondencesConfig = job.config["correspondences"]
@@ -207,51 +201,12 @@ def run(job) -> None:
     metrics = {
         "floor2_floor3": {**stats, "n_points": len(pts2), "spread_ratio_1": collinearity(pts2), "spread_ratio_2": collinearity(pts3)},
     }
-    xy = ij = None
-    if not job.params.get("tiles", True):  # a scene whose stages leave out the overhead view
-        log.info("floor2's tile corners are not read: the scene's stages do not hold the overhead view")
-    else:
-        if i.tiles is None:
-            xy, ij, tiles_stats = tile_lattice(i.floor2, img2, cfg)
-            tiles_source = f"the tile lattice of {i.floor2.name}"
-        else:
-            xy, ij = load_tile_corners(i.tiles, img2.shape, cfg)
-            tiles_stats, tiles_source = {"source": "manual"}, str(i.tiles)
-            log.info("%s: %d valid tile corners", i.tiles.name, len(xy))
-        points["floor2_tiles"] = {"xy": xy, "ij": ij, "source": tiles_source, "method": tiles_stats["source"]}
-        metrics["floor2_tiles"] = {**tiles_stats, "n_points": len(xy), "spread_ratio": collinearity(xy)}
     io.write_json(o.points, points)
     io.write_json(o.metrics, metrics)
-    _record(job, img2, img3, pts2, pts3, xy, ij)
+    _record(job, img2, img3, pts2, pts3)
 
 
-def tile_lattice(path, img, cfg: CorrespondencesConfig):
-    """``(xy, ij, stats)``: floor2's tile corners from its tile lattice, refused with the file's
-    name when none is found."""
-    from pipeline.errors import DegenerateGeometryError
-    from pipeline.vision.lattice import LatticeNotFoundError, find_tile_lattice
-
-    try:
-        lat = find_tile_lattice(img, cfg.lattice.settings())
-    except LatticeNotFoundError as e:
-        raise DegenerateGeometryError(
-            f"{path}: no tile lattice found: {e} (correspondences.floor2_tiles: auto needs a floor of square tiles with "
-            f"visible grout; click the corners into {layout.FLOOR2_TILES} instead)"
-        ) from None
-    if len(lat.xy) < 4:
-        raise DegenerateGeometryError(
-            f"{path}: the tile lattice shows {len(lat.xy)} tile corner(s) with both grout lines seen, at least 4 needed"
-        )
-    log.info(
-        "%s: tile lattice of %d and %d grout lines (%s grout, %d and %d segments), %d corners; fit RMS %.2f px over %d grout points",
-        path.name, *lat.n_lines, lat.grout, *lat.n_segments, len(lat.xy), lat.rms_px, lat.n_points,
-    )  # fmt: skip
-    stats = {"source": "auto", "n_lines": list(lat.n_lines), "n_segments": list(lat.n_segments), "grout": lat.grout,
-             "lattice_rms_px": lat.rms_px, "n_grout_points": lat.n_points}  # fmt: skip
-    return lat.xy, lat.ij, stats
-
-
-def _record(job, img2, img3, pts2, pts3, xy, ij) -> None:
+def _record(job, img2, img3, pts2, pts3) -> None:
     from pipeline import record
 
     stage = job.stage
@@ -262,12 +217,3 @@ def _record(job, img2, img3, pts2, pts3, xy, ij) -> None:
         for view, img, pts in (("floor2", img2, pts2), ("floor3", img3, pts3)):
             record.log_image(rec, f"/{stage}/{view}/image", img)
             record.log_points(rec, f"/{stage}/{view}/image/pairs", pts, labels=labels)
-        if xy is None:  # tile corners not read
-            return
-        record.log_points(
-            rec,
-            f"/{stage}/floor2/image/tile_corners",
-            xy,
-            color=record.COLORS["predicted"],
-            labels=[f"({int(i)},{int(j)})" for i, j in ij],
-        )

@@ -1,7 +1,9 @@
 """Stage: the overhead view of ``floor2.jpg`` from its square tiles (seed 000 §2.3.1).
 
-Deliverable: ``floor2_to_top.jpg``, the floor around the clicked tile corners seen from above
-at ``overhead.px_per_m``, world ``X`` right and ``Y`` up.
+Reads floor2's tile corners, ``correspondences/floor2_tiles.csv`` (``x,y,i,j``) or, with
+``correspondences.floor2_tiles: auto``, the tile lattice found in its grout lines
+(:mod:`pipeline.vision.lattice`), and checks them. Deliverable: ``floor2_to_top.jpg``, the floor
+around the tile corners seen from above at ``overhead.px_per_m``, world ``X`` right and ``Y`` up.
 """
 
 from __future__ import annotations
@@ -21,8 +23,8 @@ from pipeline.workflow.declare import (
     recording,
     scene_file,
     truth,
-    upstream,
 )
+from pipeline.stages.correspondences import CorrespondencesConfig, clicked_file
 
 log = logging.getLogger("pipeline")
 
@@ -58,11 +60,11 @@ class OverheadConfig(Section):
 STAGE = Stage(
     name="overhead",
     run="pipeline.stages.overhead:run",
-    config={"overhead": OverheadConfig},
+    config={"overhead": OverheadConfig, "correspondences": CorrespondencesConfig},
     scene_fields=("tile_size_m",),
     inputs={
         "floor2": scene_file(layout.FLOOR2),
-        "points": upstream("correspondences", "points"),
+        "tiles": clicked_file("floor2_tiles", layout.FLOOR2_TILES),
         "truth": truth(layout.TRUTH_FLOORE),
     },
     outputs={
@@ -76,20 +78,26 @@ STAGE = Stage(
 
 
 def run(job) -> None:
-    import numpy as np
-
     from pipeline import io
     from pipeline.common.projective import rms
+    from pipeline.stages._inputs import load_tile_corners
+    from pipeline.vision.geometry import collinearity
     from pipeline.vision.overhead import fit_top_view, score_top_view
     from pipeline.vision.warp import warp_to_canvas
 
     cfg: OverheadConfig = job.config["overhead"]
+    corr = job.config["correspondences"]
     tile = float(job.scene_fields["tile_size_m"])
     img = io.read_image(job.inputs.floor2)
-    clicks = io.read_json(job.inputs.points)["floor2_tiles"]
-    xy, ij = np.asarray(clicks["xy"], float), np.asarray(clicks["ij"], int)
-    if clicks.get("method", "manual") == "manual":  # first: a degenerate set is named with its file
-        check_corners(xy, ij, tile, img.shape[1], cfg.max_corner_rms_px, clicks.get("source", "floor2_tiles.csv"))
+    if job.inputs.tiles is None:
+        xy, ij, tiles_stats = tile_lattice(job.inputs.floor2, img, corr)
+        clicks = {"source": f"the tile lattice of {job.inputs.floor2.name}", "method": "auto"}
+    else:
+        xy, ij = load_tile_corners(job.inputs.tiles, img.shape, corr)
+        tiles_stats, clicks = {"source": "manual"}, {"source": str(job.inputs.tiles), "method": "manual"}
+        log.info("%s: %d valid tile corners", job.inputs.tiles.name, len(xy))
+        # first: a degenerate set is named with its file
+        check_corners(xy, ij, tile, img.shape[1], cfg.max_corner_rms_px, clicks["source"])
     view = fit_top_view(
         xy, ij, tile_size_m=tile, px_per_m=cfg.px_per_m, margin_m=cfg.margin_m, max_pixels=cfg.max_output_pixels, refine=cfg.refine
     )
@@ -98,6 +106,7 @@ def run(job) -> None:
     log.info("top view %d x %d px at %.0f px/m from %d tile corners", view.canvas.width, view.canvas.height, cfg.px_per_m, len(xy))
 
     metrics = {
+        "tiles": {**tiles_stats, "n_points": len(xy), "spread_ratio": collinearity(xy)},
         "n_points": len(xy),
         "corner_residual_rms_m": rms(view.fit.residuals_px),
         "H_world_from_img": view.H_world_from_img,
@@ -107,7 +116,7 @@ def run(job) -> None:
         "covered_pct": 100.0 * float(valid.mean()),
     }
     truth = io.read_json(job.inputs.truth) if job.inputs.truth else None
-    metrics["tiles_method"] = clicks.get("method", "manual")
+    metrics["tiles_method"] = clicks["method"]
     if truth is not None or metrics["tiles_method"] == "manual":
         metrics.update(score_top_view(view, xy, ij, tile, cfg.px_per_m, truth, "floor2"))
         if metrics["tile_squareness_tiles"]:
@@ -121,7 +130,7 @@ def run(job) -> None:
                 from pipeline.errors import DegenerateGeometryError
 
                 raise DegenerateGeometryError(
-                    f"{clicks.get('source', 'floor2_tiles.csv')}: the top view's tiles are "
+                    f"{clicks['source']}: the top view's tiles are "
                     f"{100 * metrics['tile_squareness_error']:.1f} % off square (over {metrics['tile_squareness_tiles']} "
                     f"tile(s) with all four corners among the {metrics['tile_squareness_source']} ones), more than "
                     f"overhead.max_squareness_error = {cfg.max_squareness_error:g}: the corners do not fix the floor's "
@@ -135,6 +144,32 @@ def run(job) -> None:
     io.write_image(job.outputs.top, top, jpeg_quality=cfg.jpeg_quality)
     io.write_json(job.outputs.metrics, metrics)
     _record(job, img, top, xy, ij, view, tile)
+
+
+def tile_lattice(path, img, cfg: CorrespondencesConfig):
+    """``(xy, ij, stats)``: floor2's tile corners from its tile lattice, refused with the file's
+    name when none is found."""
+    from pipeline.errors import DegenerateGeometryError
+    from pipeline.vision.lattice import LatticeNotFoundError, find_tile_lattice
+
+    try:
+        lat = find_tile_lattice(img, cfg.lattice.settings())
+    except LatticeNotFoundError as e:
+        raise DegenerateGeometryError(
+            f"{path}: no tile lattice found: {e} (correspondences.floor2_tiles: auto needs a floor of square tiles with "
+            f"visible grout; click the corners into {layout.FLOOR2_TILES} instead)"
+        ) from None
+    if len(lat.xy) < 4:
+        raise DegenerateGeometryError(
+            f"{path}: the tile lattice shows {len(lat.xy)} tile corner(s) with both grout lines seen, at least 4 needed"
+        )
+    log.info(
+        "%s: tile lattice of %d and %d grout lines (%s grout, %d and %d segments), %d corners; fit RMS %.2f px over %d grout points",
+        path.name, *lat.n_lines, lat.grout, *lat.n_segments, len(lat.xy), lat.rms_px, lat.n_points,
+    )  # fmt: skip
+    stats = {"source": "auto", "n_lines": list(lat.n_lines), "n_segments": list(lat.n_segments), "grout": lat.grout,
+             "lattice_rms_px": lat.rms_px, "n_grout_points": lat.n_points}  # fmt: skip
+    return lat.xy, lat.ij, stats
 
 
 def check_corners(xy, ij, tile: float, width: int, max_rms: float, source: str) -> None:
