@@ -392,10 +392,20 @@ CASES = [
         "objects",
     ),
     (
+        # the objects stage: neighbouring tile corners hundreds of tiles apart (before any map is drawn)
         "world X and Y in centimetres",
         _scale_floor_columns("floor6_world.csv", 100.0),
+        [f"{D}/sec3_3.mat", f"{D}/worldmap.jpg"],
+        ["floor6_world.csv: each point's nearest neighbour lies a median of", "tiles of tile_size_m = 0.31 m",
+         "are they centimetres or millimetres?"],
+        "objects",
+    ),
+    (
+        # feet keep neighbours 3.3 tiles apart: the hummingbird stage's frames against the board
+        "world X and Y in feet",
+        _scale_floor_columns("floor6_world.csv", 1 / 0.3048),
         ["results/bad/metrics/hummingbird.json"],
-        ["floor6_world.csv", "numbers look like centimetres", "calibration.frames_scale_tol = 0.1", "its X, Y are not metres",
+        ["floor6_world.csv", "numbers look like feet", "calibration.frames_scale_tol = 0.1", "its X, Y are not metres",
          "or calibration.square_mm (30) is not the printed squares' size"],
         "hummingbird",
     ),

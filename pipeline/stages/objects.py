@@ -447,6 +447,32 @@ def check_two_positions(H_7_from_6, shape, min_shift_px: float, floor6, floor7) 
     return shift
 
 
+#: clicked world points (tile corners) whose nearest neighbours lie a median of more than this
+#: many tiles apart are in another unit than metres: a floor photograph shows a few metres, so
+#: neighbouring clicked corners lie one to a few tiles apart (centimetres: 100 tiles)
+MAX_NEIGHBOUR_TILES = 20.0
+
+
+def check_world_units(worldpts, tile_size_m: float, source: str) -> None:
+    """Refuse clicked world points (``X, Y``, metres) whose nearest neighbours lie a median of
+    more than :data:`MAX_NEIGHBOUR_TILES` tiles of ``tile_size_m`` apart: typed in centimetres
+    or millimetres, they would scale the world map and ``sec3_3.mat`` a hundredfold."""
+    import numpy as np
+
+    from pipeline.errors import InputFileError
+
+    p = np.asarray(worldpts, np.float64)
+    d = np.linalg.norm(p[:, None] - p[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    gap = float(np.median(d.min(axis=1)))
+    if gap > MAX_NEIGHBOUR_TILES * tile_size_m:
+        raise InputFileError(
+            f"{source}: each point's nearest neighbour lies a median of {gap:g} away, {gap / tile_size_m:.0f} tiles of "
+            f"tile_size_m = {tile_size_m:g} m: X and Y are metres (are they centimetres or millimetres?), or the "
+            "scene's tile_size_m is not its tiles'"
+        )
+
+
 def check_tile_scale(measured_m: float, tile_size_m: float, tol: float, source: str) -> None:
     """Refuse a board whose squares and the scene's tiles disagree in size: ``measured_m``, the
     tiles' size in the board's units (its squares of ``calibration.square_mm``), against the
@@ -596,6 +622,8 @@ def run(job) -> None:
     img6, img7, (p6, p7), world = load_views(i, job.config["correspondences"])
     imgpts, worldpts = world if world is not None else board_world_points(i.board, job.params["board"], img6.shape)
     world_source = str(i.world) if world is not None else f"the board's corners in {i.board}"
+    if world is not None:
+        check_world_units(worldpts, float(job.scene_fields.get("tile_size_m", 0.31)), world_source)
     if world is None:  # the board's frame is floor6's floor only if check_ext was taken from floor6's position
         from pipeline.stages._inputs import same_position
 
