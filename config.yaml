@@ -184,6 +184,7 @@ calibration:
   distortion_model: k1k2p1p2k3
   corner_order: marker             # corner 1 beside the board's red dot (check_convention.jpg)
   min_views: 3
+  min_board_tilt_deg: 3.0          # views whose boards all face the camera within this of square-on are refused (f unobservable)
   hummingbird_mm: [288.5, 341.5, 355.0]   # board frame of check_ext.jpg (mm), in front of the blue can
   origin_check_tol_px: 1.0         # M must map the board origin onto corner 1 within this (else the stage stops)
   # A fit beyond these limits stops the stage, naming the value, the limit and the key:
@@ -214,6 +215,7 @@ worksheet:
   white_balance: true       # colours relative to the paper's white (a warm lamp turns the paper red)
   min_area_px: 150
   rectangle_fill_min: 0.875   # a shape filling this much of its smallest enclosing rectangle is a rectangle (a disc: 0.785)
+  circle_ellipse_min: 0.85    # else a circle where it overlaps the ellipse of its moments this much (a triangle: 0.66)
   x_dir_px: [1.0, 0.0]      # image direction of the sheet's +x axis
   y_dir_px: [0.0, -1.0]     # image direction of the sheet's +y axis
   max_reference_residual_cm: 0.6

@@ -392,11 +392,11 @@ CASES = [
         "objects",
     ),
     (
-        # the objects stage: neighbouring tile corners hundreds of tiles apart (before any map is drawn)
+        # the objects stage: neighbouring tile corners tens of "metres" apart (before any map is drawn)
         "world X and Y in centimetres",
         _scale_floor_columns("floor6_world.csv", 100.0),
         [f"{D}/sec3_3.mat", f"{D}/worldmap.jpg"],
-        ["floor6_world.csv: each point's nearest neighbour lies a median of", "tiles of tile_size_m = 0.31 m",
+        ["floor6_world.csv: each point's nearest neighbour lies a median of", "more than 10 m across a photographed floor",
          "are they centimetres or millimetres?"],
         "objects",
     ),

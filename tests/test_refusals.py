@@ -221,7 +221,9 @@ def test_yaml_reads_the_same_on_libyamls_parser_and_pyyamls(tmp_path, text):
     p.write_text(text)
     try:
         pure = io._constructed(io._StrictLoader(text), p, "YAML")
-    except InputFileError as err:  # an unhashable key: refused by the one constructor either way
+    except InputFileError as err:  # refused: by libyaml's parser as well, with PyYAML's message
+        with pytest.raises(InputFileError):
+            io._constructed(io._FastStrictLoader(text), p, "YAML")
         with pytest.raises(InputFileError) as fast:
             io.read_yaml(p)
         assert str(fast.value) == str(err)
@@ -437,3 +439,47 @@ def test_points_outside_an_image_that_fit_it_turned_name_the_exif_tag():
     far = np.vstack([stored, [[700.0, 700.0]]])
     with pytest.raises(InputFileError, match=r"lies outside the 640 x 480 image; expected 0 <= x < 640, 0 <= y < 480$"):
         check_point_set(far, source="c.csv", what="image", image_shape=(480, 640, 3))
+
+
+def test_only_a_refusal_removes_what_later_stages_built(tmp_path, monkeypatch):
+    """After a run, the outputs built from a job that refused its inputs (its log ends with the
+    entry point's ERROR line) are removed where they are older than the run; a job killed
+    without that line, and outputs built in the run itself, keep theirs."""
+    import time
+
+    from pipeline.workflow.stale import remove_stale_outputs
+
+    class Plan:  # homography and overhead read correspondences; metrics_table reads both
+        readers = {("correspondences", "s"): {("homography", "s")}, ("homography", "s"): {("metrics_table", "s")},
+                   ("overhead", "s"): {("metrics_table", "s")}, ("metrics_table", "s"): set()}  # fmt: skip
+
+        def downstream(self, stage, scene):
+            found, todo = set(), list(self.readers[(stage, scene)])
+            while todo:
+                job = todo.pop()
+                if job not in found:
+                    found.add(job)
+                    todo += self.readers[job]
+            return sorted(found)
+
+        def job_outputs(self, stage, scene):
+            return [f"results/{scene}/{stage}.out"]
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "results" / "s").mkdir(parents=True)
+    (tmp_path / "logs" / "s").mkdir(parents=True)
+    for stage in ("homography", "metrics_table"):
+        (tmp_path / "results" / "s" / f"{stage}.out").write_text("earlier run")
+    old = time.time() - 100
+    for stage in ("homography", "metrics_table"):
+        os.utime(tmp_path / "results" / "s" / f"{stage}.out", (old, old))
+    started = time.time() - 10
+    log = tmp_path / "logs" / "s" / "correspondences.log"
+    log.write_text("2026-12-22 10:00:00 correspondences INFO start (scene s)\n")  # killed: no ERROR line
+    assert remove_stale_outputs(Plan(), started) == []
+    log.write_text(log.read_text() + "ERROR correspondences: floor2_floor3.csv: at least 4 pairs are needed\n")
+    assert remove_stale_outputs(Plan(), started) == ["results/s/homography.out", "results/s/metrics_table.out"]
+    assert not list((tmp_path / "results" / "s").iterdir())
+    # an output rebuilt in this run (newer than its start) stays
+    (tmp_path / "results" / "s" / "homography.out").write_text("this run")
+    assert remove_stale_outputs(Plan(), started) == []

@@ -187,19 +187,30 @@ def test_getcolor_threshold_on_known_pixels():
 
 
 def test_a_triangle_or_two_touching_circles_is_no_circle():
-    """Shapes drawn with OpenCV: a disc and an ellipse of axes 5:3 are circles, a square a
-    rectangle; a triangle and two discs that touch (one region) are neither, so that no target
-    circle is taken from them (circularity 4 pi A / P^2: a disc 1, an equilateral triangle
-    pi / (3 sqrt 3) = 0.60, two tangent discs 0.5)."""
+    """Shapes drawn with OpenCV: a disc, one with a glare hole or a ragged edge, and ellipses
+    (5:2, and 9 x 4 px) are circles, a square a rectangle; a triangle and two discs that touch
+    (one region) are neither, so that no target circle is taken from them. The moment ellipse of
+    a disc is the disc, of any ellipse the ellipse (a mathematical identity, up to sampling)."""
     import cv2
+
+    rng = np.random.default_rng(0)
 
     def kinds(draw):
         mask = np.zeros((200, 200), np.uint8)
         draw(mask)
-        return [s.kind for s in find_shapes(mask > 0, "red", min_area_px=150, rectangle_fill_min=0.875)]
+        return [s.kind for s in find_shapes(mask > 0, "red", min_area_px=50, rectangle_fill_min=0.875)]
+
+    def ragged(m):
+        cv2.circle(m, (100, 100), 30, 255, -1)
+        edge = (cv2.dilate(m, np.ones((3, 3))) - cv2.erode(m, np.ones((3, 3)))) > 0
+        flip = edge & (rng.random(m.shape) < 0.5)
+        m[flip] = 255 - m[flip]
 
     assert kinds(lambda m: cv2.circle(m, (100, 100), 25, 255, -1)) == ["circle"]
-    assert kinds(lambda m: cv2.ellipse(m, (100, 100), (40, 24), 30, 0, 360, 255, -1)) == ["circle"]
+    assert kinds(lambda m: (cv2.circle(m, (100, 100), 30, 255, -1), cv2.circle(m, (105, 95), 3, 0, -1))) == ["circle"]
+    assert kinds(ragged) == ["circle"]
+    assert kinds(lambda m: cv2.ellipse(m, (100, 100), (50, 20), 30, 0, 360, 255, -1)) == ["circle"]
+    assert kinds(lambda m: cv2.ellipse(m, (100, 100), (9, 4), 30, 0, 360, 255, -1)) == ["circle"]
     assert kinds(lambda m: cv2.rectangle(m, (70, 70), (130, 120), 255, -1)) == ["rectangle"]
     tri = np.array([[100, 50], [143, 125], [57, 125]], np.int32)
     assert kinds(lambda m: cv2.fillPoly(m, [tri], 255)) == ["other"]

@@ -291,8 +291,8 @@ class Fit(NamedTuple):
 
 def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the scene folder") -> Fit:
     """Detect the board in every view, calibrate, optionally drop outlier views and re-fit
-    once, and refuse an implausible fit (with a hint when a nearby board size finds more
-    boards)."""
+    once, and refuse an implausible fit (with a hint when the views show a board of another
+    size) or views whose boards all face the camera square-on."""
     from pipeline.common.board import board_points
     from pipeline.common.camera import px_scale
     import numpy as np

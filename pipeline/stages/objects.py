@@ -448,15 +448,16 @@ def check_two_positions(H_7_from_6, shape, min_shift_px: float, floor6, floor7) 
 
 
 #: clicked world points (tile corners) whose nearest neighbours lie a median of more than this
-#: many tiles apart are in another unit than metres: a floor photograph shows a few metres, so
-#: neighbouring clicked corners lie one to a few tiles apart (centimetres: 100 tiles)
-MAX_NEIGHBOUR_TILES = 20.0
+#: (m) apart are in another unit than metres: a floor photograph shows a few metres, so
+#: neighbouring clicked corners lie a few tiles apart (the default world's: 0.62 m; in
+#: centimetres, 62)
+MAX_NEIGHBOUR_M = 10.0
 
 
-def check_world_units(worldpts, tile_size_m: float, source: str) -> None:
+def check_world_units(worldpts, source: str) -> None:
     """Refuse clicked world points (``X, Y``, metres) whose nearest neighbours lie a median of
-    more than :data:`MAX_NEIGHBOUR_TILES` tiles of ``tile_size_m`` apart: typed in centimetres
-    or millimetres, they would scale the world map and ``sec3_3.mat`` a hundredfold."""
+    more than :data:`MAX_NEIGHBOUR_M` apart: typed in centimetres or millimetres, they would
+    scale the world map and ``sec3_3.mat`` a hundredfold."""
     import numpy as np
 
     from pipeline.errors import InputFileError
@@ -465,11 +466,10 @@ def check_world_units(worldpts, tile_size_m: float, source: str) -> None:
     d = np.linalg.norm(p[:, None] - p[None], axis=2)
     np.fill_diagonal(d, np.inf)
     gap = float(np.median(d.min(axis=1)))
-    if gap > MAX_NEIGHBOUR_TILES * tile_size_m:
+    if gap > MAX_NEIGHBOUR_M:
         raise InputFileError(
-            f"{source}: each point's nearest neighbour lies a median of {gap:g} away, {gap / tile_size_m:.0f} tiles of "
-            f"tile_size_m = {tile_size_m:g} m: X and Y are metres (are they centimetres or millimetres?), or the "
-            "scene's tile_size_m is not its tiles'"
+            f"{source}: each point's nearest neighbour lies a median of {gap:g} away, more than {MAX_NEIGHBOUR_M:g} m "
+            "across a photographed floor: X and Y are metres (are they centimetres or millimetres?)"
         )
 
 
@@ -623,7 +623,7 @@ def run(job) -> None:
     imgpts, worldpts = world if world is not None else board_world_points(i.board, job.params["board"], img6.shape)
     world_source = str(i.world) if world is not None else f"the board's corners in {i.board}"
     if world is not None:
-        check_world_units(worldpts, float(job.scene_fields.get("tile_size_m", 0.31)), world_source)
+        check_world_units(worldpts, world_source)
     if world is None:  # the board's frame is floor6's floor only if check_ext was taken from floor6's position
         from pipeline.stages._inputs import same_position
 

@@ -47,13 +47,6 @@ class OverheadConfig(Section):
     #: at the median (38 of 40 such sets refused). A lens that bends straight lines adds its
     #: own: 1 px clicks through k1 = -0.1 at 640 wide, 3.9-4.4 px; -0.2, 8-15 px
     max_corner_rms_px: float = Field(6.0, gt=0.0, le=100.0)
-    #: a top view whose tiles (those with all four corners among the clicked ones, or for a
-    #: rendered scene the true ones) are further off square than this is refused: the relative
-    #: spread of a tile's sides or diagonals (the automatic lattice's own limit,
-    #: ``correspondences.lattice.max_shape_error``). Clicks within max_corner_rms_px can still
-    #: leave it: 1.5 px clicks all on the far floor at 320 x 240, 0.16 (the view stretched 13 %).
-    #: The default world's clicks: 0.011; 20 generated rooms at most 0.035
-    max_squareness_error: float = Field(0.05, gt=0.0, le=10.0)
 
 
 
@@ -126,17 +119,6 @@ def run(job) -> None:
                 metrics["tile_squareness_tiles"],
                 metrics["tile_squareness_source"],
             )
-            if metrics["tile_squareness_error"] > cfg.max_squareness_error:
-                from pipeline.errors import DegenerateGeometryError
-
-                raise DegenerateGeometryError(
-                    f"{clicks['source']}: the top view's tiles are "
-                    f"{100 * metrics['tile_squareness_error']:.1f} % off square (over {metrics['tile_squareness_tiles']} "
-                    f"tile(s) with all four corners among the {metrics['tile_squareness_source']} ones), more than "
-                    f"overhead.max_squareness_error = {cfg.max_squareness_error:g}: the corners do not fix the floor's "
-                    "homography well enough (too few, or all on the far floor, where a pixel is a large part of a tile): "
-                    "click more corners, over the near floor as well"
-                )
         else:
             log.info("tile squareness not measured: no tile has all four of its corners among the %s ones", metrics["tile_squareness_source"])
     else:  # the lattice's own corners are squares of its homography by construction: no check

@@ -96,11 +96,11 @@ class WorksheetConfig(Section):
     #: less a circle (a disc, or the ellipse it is in a view: pi/4 = 0.785; the rendered sheet's
     #: circles 0.77-0.83 and rectangles 0.92-0.98, at full size to a third of it)
     rectangle_fill_min: float = Field(0.875, gt=0.785, lt=1.0)
-    #: a shape that is no rectangle is a circle where its circularity (4 pi area / perimeter^2)
-    #: is at least this, else another shape that no target is taken for: the rendered sheet's
-    #: circles 0.99-1.01, its rectangles 0.83-0.85; a triangle 0.6-0.66, two circles touching
-    #: into one region 0.5-0.7
-    circle_circularity_min: float = Field(0.8, gt=0.0, lt=1.0)
+    #: a shape that is no rectangle is a circle where it overlaps the ellipse of its moments by
+    #: at least this (intersection over union, its holes filled), else another shape that no
+    #: target is taken for: discs and ellipses 0.97-1.0 (a ragged edge 0.93, a 9 x 4 px ellipse
+    #: 0.87), a triangle 0.66, two circles touching into one region 0.79
+    circle_ellipse_min: float = Field(0.85, gt=0.0, lt=1.0)
     #: image directions of the sheet's +x and +y axes (the seed's webcam: right and up)
     x_dir_px: Point2 = (1.0, 0.0)
     y_dir_px: Point2 = (0.0, -1.0)
@@ -217,12 +217,12 @@ def run(job) -> None:
         log.info("the paper's white (linear RGB, mean 1): %s; the colours are taken relative to it", " ".join(f"{v:.3f}" for v in white))
     shapes = detect_shapes(
         img, cfg.thresholds.model_dump(), min_area_px=cfg.min_area_px, rectangle_fill_min=cfg.rectangle_fill_min,
-        circle_circularity_min=cfg.circle_circularity_min, white=white
+        circle_ellipse_min=cfg.circle_ellipse_min, white=white
     )
     for color in CHANNEL:
         mine = [s for s in shapes if s.color == color]
         log.info("%s: %d shapes (%d circles)", color, len(mine), sum(s.kind == "circle" for s in mine))
-    hint = f" (tune worksheet.thresholds.blue = {cfg.thresholds.blue:g}, worksheet.min_area_px, worksheet.rectangle_fill_min, worksheet.circle_circularity_min"
+    hint = f" (tune worksheet.thresholds.blue = {cfg.thresholds.blue:g}, worksheet.min_area_px, worksheet.rectangle_fill_min, worksheet.circle_ellipse_min"
     if white is not None:
         hint += "; or set worksheet.white_balance: false if the brightest quarter of the photograph is not the paper"
     hint += ")"

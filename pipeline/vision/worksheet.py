@@ -89,15 +89,40 @@ class Shape:
     fill: float = 1.0
 
 
+def ellipse_overlap(region: np.ndarray) -> float:
+    """How well a region (a boolean image, its holes filled first: glare, threshold specks) is
+    an ellipse: the intersection over union of it and the ellipse of its second moments (a
+    disc or any ellipse, sampled: 0.97-1.0, with a ragged edge 0.93; a triangle 0.66; two
+    circles touching into one region 0.79)."""
+    import cv2
+    from scipy import ndimage
+
+    filled = ndimage.binary_fill_holes(region)
+    props = regionprops(filled.astype(np.uint8))[0]
+    pad = int(np.ceil(props.axis_major_length)) + 2
+    canvas = np.zeros((filled.shape[0] + 2 * pad, filled.shape[1] + 2 * pad), np.uint8)
+    cy, cx = props.centroid
+    q = 16  # cv2.ellipse's 4 fractional bits
+    # skimage's orientation is the angle between the row axis and the major axis
+    angle = 90.0 - np.degrees(props.orientation)
+    cv2.ellipse(canvas, (int(round((cx + pad) * q)), int(round((cy + pad) * q))),
+                (int(round(props.axis_major_length / 2 * q)), int(round(props.axis_minor_length / 2 * q))),
+                angle, 0, 360, 1, -1, lineType=cv2.LINE_8, shift=4)  # fmt: skip
+    mine = np.zeros_like(canvas, dtype=bool)
+    mine[pad : pad + filled.shape[0], pad : pad + filled.shape[1]] = filled
+    ellipse = canvas.astype(bool)
+    return float((mine & ellipse).sum() / max(1, (mine | ellipse).sum()))
+
+
 def find_shapes(
-    mask: np.ndarray, color: str, *, min_area_px: int, rectangle_fill_min: float, circle_circularity_min: float = 0.8
+    mask: np.ndarray, color: str, *, min_area_px: int, rectangle_fill_min: float, circle_ellipse_min: float = 0.85
 ) -> list[Shape]:
     """Connected regions of ``mask`` larger than ``min_area_px``: a rectangle where the region
     fills at least ``rectangle_fill_min`` of its smallest enclosing rectangle (OpenCV's
-    ``minAreaRect`` of its pixels, each pixel a unit square); else a circle where its
-    circularity ``4 pi area / perimeter^2`` (1 for a disc, 0.94 for an ellipse of axes 5:3) is
-    at least ``circle_circularity_min``; else ``other`` (a triangle: 0.6; two circles that
-    touch: 0.5-0.7), which no target is taken for.
+    ``minAreaRect`` of its pixels, each pixel a unit square); else a circle where it overlaps the
+    ellipse of its moments by at least ``circle_ellipse_min`` (:func:`ellipse_overlap`: a circle
+    in any view is an ellipse); else ``other`` (a triangle, two circles touching), which no
+    target is taken for.
 
     Regions touching the image border are skipped (their shape and centroid are cut off).
     """
@@ -116,7 +141,10 @@ def find_shapes(
         circ = float(4 * np.pi * reg.area / perim**2) if perim > 0 else 0.0
         _, (rw, rh), _ = cv2.minAreaRect(reg.coords[:, ::-1].astype(np.float32))
         fill = float(reg.area / ((rw + 1.0) * (rh + 1.0)))  # the pixel centres' rectangle, grown by half a pixel each side
-        kind = "rectangle" if fill >= rectangle_fill_min else ("circle" if circ >= circle_circularity_min else "other")
+        if fill >= rectangle_fill_min:
+            kind = "rectangle"
+        else:
+            kind = "circle" if ellipse_overlap(reg.image) >= circle_ellipse_min else "other"
         cy, cx = reg.centroid
         shapes.append(Shape(color=color, kind=kind, uv=(float(cx), float(cy)), area_px=int(reg.area), circularity=circ, fill=fill))
     return shapes
@@ -234,7 +262,7 @@ def select_target(
 
 def detect_shapes(
     image: np.ndarray, thresholds: dict[str, float], *, min_area_px: int, rectangle_fill_min: float,
-    circle_circularity_min: float = 0.8, white: np.ndarray | None = None,
+    circle_ellipse_min: float = 0.85, white: np.ndarray | None = None,
 ) -> list[Shape]:
     """Every red, green and blue shape of the photograph (the seed's ``getColor`` per colour,
     relative to the paper's ``white`` where given, then :func:`find_shapes`), in the order red,
@@ -243,7 +271,7 @@ def detect_shapes(
     for color in CHANNEL:
         mask = color_mask(image, color, thresholds[color], white)
         shapes += find_shapes(
-            mask, color, min_area_px=min_area_px, rectangle_fill_min=rectangle_fill_min, circle_circularity_min=circle_circularity_min
+            mask, color, min_area_px=min_area_px, rectangle_fill_min=rectangle_fill_min, circle_ellipse_min=circle_ellipse_min
         )
     return shapes
 

@@ -93,11 +93,6 @@ class SceneContext:
         """Config section ``name`` as it applies to this scene."""
         return self.plan.cfg.section(self.name, name)
 
-    def builds(self, stage: str) -> bool:
-        """Whether this scene builds ``stage`` (every stage of its kind, unless it names its
-        ``stages``)."""
-        return stage in self.plan.built(self.name)
-
     @cached_property
     def scene_dir(self) -> str:
         """The scene folder, relative to the working directory where it can be."""
@@ -290,10 +285,12 @@ class Plan:
         problems = []
         if missing:
             problems.append(f"{len(missing)} file(s) missing from {folder}:\n" + "\n".join(f"  {m}" for m in missing))
-            if getattr(ctx.scene, "stages", None) is None and len(registry.selectable_stages(ctx.scene)) > 1:
+            own = registry.selectable_stages(ctx.scene)
+            if getattr(ctx.scene, "stages", None) is None and len(own) > 1:
+                example = ["warps", "homography"] if {"warps", "homography"} <= set(own) else own[:1]
                 problems.append(
-                    f"  (to build only some of its stages, name them: scenes.{scene}.stages: [warps, homography, ...]; "
-                    f"a {ctx.kind} scene's stages: {', '.join(registry.selectable_stages(ctx.scene))})"
+                    f"  (to build only some of its stages, name them: scenes.{scene}.stages: [{', '.join(example)}, ...]; "
+                    f"a {ctx.kind} scene's stages: {', '.join(own)})"
                 )
         if large:
             problems.append(

@@ -6,9 +6,11 @@ a world map or a ``.mat`` that no longer follows from the scene's files, until t
 succeeds rebuilds them. Snakemake's ``onerror`` hook calls :func:`remove_stale_outputs`, which
 removes them, so that nothing on disk reads as a result of inputs the pipeline has refused.
 
-A job failed in this run where its log was written since the run started and one of its
-outputs is missing (Snakemake removes a failed job's outputs, and a job that succeeds has them
-all). Only files older than the run's start are removed: none of them was built from this run.
+A job refused its inputs in this run where its log was written since the run started and ends
+with the ``ERROR <stage>: ...`` line the entry point writes for a refusal. A job that was
+interrupted, killed (out of memory, a cluster's time limit) or crashed says nothing against its
+inputs, and the outputs built from it are kept. Only files older than the run's start are
+removed: none of them was built in this run.
 """
 
 from __future__ import annotations
@@ -24,23 +26,25 @@ def log_path(stage: str, scene: str) -> Path:
 
 
 def failed_jobs(plan, started: float) -> list[tuple[str, str]]:
-    """``(stage, scene)`` of the jobs of ``plan`` that failed in the run started at ``started``
-    (seconds since the epoch), in the working directory."""
+    """``(stage, scene)`` of the jobs of ``plan`` that refused their inputs in the run started
+    at ``started`` (seconds since the epoch), in the working directory."""
     failed = []
     for stage, scene in plan.readers:
         log = log_path(stage, scene)
         try:
-            written = log.stat().st_mtime
+            if log.stat().st_mtime < started:
+                continue
+            lines = log.read_text(encoding="utf-8", errors="replace").strip().splitlines()
         except OSError:
             continue
-        if written >= started and not all(Path(p).exists() for p in plan.job_outputs(stage, scene)):
+        if lines and lines[-1].startswith(f"ERROR {stage}: "):
             failed.append((stage, scene))
     return sorted(failed)
 
 
 def remove_stale_outputs(plan, started: float) -> list[str]:
-    """Remove the outputs, older than ``started``, of every job built from a failed job's
-    outputs; the paths removed."""
+    """Remove the outputs, older than ``started``, of every job built from the outputs of a job
+    that refused its inputs; the paths removed."""
     removed = []
     for stage, scene in failed_jobs(plan, started):
         for later, later_scene in plan.downstream(stage, scene):
