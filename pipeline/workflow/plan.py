@@ -203,8 +203,7 @@ class Plan:
                     name = todo.pop()
                     if name not in seen:
                         seen.add(name)
-                        # the scene's own files are no stage's outputs (and whether a clicked
-                        # file is read may itself depend on what the scene builds)
+                        # the scene's own files are no stage's outputs
                         reads = (f for i in self.stages[name].inputs.values() if not i.scene for f in i.paths(ctx))
                         todo += [made_by[f] for f in reads if f in made_by]
                 self._built[scene] = frozenset(seen | {st.name for st in own if st.summary})
