@@ -185,6 +185,7 @@ calibration:
   corner_order: marker             # corner 1 beside the board's red dot (check_convention.jpg)
   min_views: 3
   min_board_tilt_deg: 3.0          # views whose boards all face the camera within this of square-on are refused (f unobservable)
+  max_focal_std_pct: 2.0           # a fit whose fx or fy is uncertain by more (1 sigma, %) is refused (boards at one angle)
   hummingbird_mm: [288.5, 341.5, 355.0]   # board frame of check_ext.jpg (mm), in front of the blue can
   origin_check_tol_px: 1.0         # M must map the board origin onto corner 1 within this (else the stage stops)
   # A fit beyond these limits stops the stage, naming the value, the limit and the key:

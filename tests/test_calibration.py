@@ -965,10 +965,11 @@ def test_board_tilt_is_the_angle_of_its_normal_to_the_optical_axis(rx, ry, rz):
     assert board_tilts_deg([cv2.Rodrigues(R)[0]])[0] == pytest.approx(expected, abs=1e-6)
 
 
-def _board_photographs(folder, tilts_deg, f=800.0, size=(640, 480), seed=0):
+def _board_photographs(folder, tilts_deg, f=800.0, size=(640, 480), seed=0, roll_deg=10.0):
     """Views of a 10 x 7 board of 25 mm squares, drawn by cv2.warpPerspective through a pinhole
     camera of focal ``f`` (principal point at the centre, no distortion) at the given tilts
-    (about x, y), 0.45-0.6 m away, with sensor noise; the camera's K is the truth."""
+    (about x, y) and rolls within ``roll_deg``, 0.45-0.6 m away, with sensor noise; the camera's K
+    is the truth."""
     rng = np.random.default_rng(seed)
     px = 8  # texture pixels per mm
     sq, nx, ny, margin = 25, 10, 7, 25
@@ -982,7 +983,7 @@ def _board_photographs(folder, tilts_deg, f=800.0, size=(640, 480), seed=0):
     centre = np.array([nx * sq / 2 + margin, ny * sq / 2 + margin])  # mm
     files = []
     for k, (ax, ay) in enumerate(tilts_deg):
-        R = rotation_xyz(ax, ay, rng.uniform(-10, 10))
+        R = rotation_xyz(ax, ay, rng.uniform(-roll_deg, roll_deg))
         t = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.02, 0.02), rng.uniform(0.45, 0.6)]) * 1000.0  # mm
         # texture pixel -> board mm (centred) -> camera: H = K [r1 r2 t] S
         S = np.array([[1 / px, 0, -centre[0]], [0, 1 / px, -centre[1]], [0, 0, 1]])
@@ -1014,3 +1015,17 @@ def test_boards_facing_the_camera_square_on_are_refused_and_tilted_ones_calibrat
     files, K = _board_photographs(tmp_path / "tilted", tilted)
     fit = intrinsics(files, cfg)
     assert fit.cal.K[0, 0] == pytest.approx(K[0, 0], rel=0.01) and fit.cal.K[1, 1] == pytest.approx(K[1, 1], rel=0.01)
+
+
+def test_boards_held_at_one_angle_are_refused_for_their_uncertain_focal_length(tmp_path):
+    """Nine boards tilted 30 and 10 degrees (within 1) wherever they are held: parallel planes
+    fix the focal length poorly (Sturm and Maybank 1999); OpenCV's own standard deviation says
+    so (5-6 %), the stage refuses it, naming the key."""
+    from pipeline.stages.calibration import CalibrationConfig, intrinsics
+
+    cfg = CalibrationConfig(images_glob="view*.png", squares_x=10, squares_y=7, square_mm=25.0, corner_order="opencv")
+    rng = np.random.default_rng(5)
+    files, _ = _board_photographs(tmp_path, [(30 + rng.uniform(-1, 1), 10 + rng.uniform(-1, 1)) for _ in range(9)], roll_deg=1.0)
+    with pytest.raises(CalibrationError, match=r"the views leave the focal length uncertain: fx [0-9.]+ \+- [0-9.]+ %.*"
+                       r"more than calibration\.max_focal_std_pct = 2: boards held at one angle \(parallel planes\)"):
+        intrinsics(files, cfg)

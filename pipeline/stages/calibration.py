@@ -72,6 +72,12 @@ class CalibrationConfig(Section):
     #: 1.6 degrees of square-on, a 1280-px camera of f = 1100 px: fx 8.5 % off, sigma 0.04 px;
     #: within 4.8 degrees: 0.7 % off, with an honest sigma of 9 px). Tilt some views 20-45 degrees
     min_board_tilt_deg: float = Field(3.0, ge=0.0, lt=90.0)
+    #: refuse a fit whose fx or fy has a standard deviation above this share of itself (%):
+    #: boards held at one angle (parallel planes) or all turned about one axis leave the focal
+    #: length weakly determined and biased (measured: parallel boards, sigma 5 %, fx 9 % off;
+    #: one axis, 2.7 %, 7.6 % off), where good views give 0.1-0.3 % (the default world and ten
+    #: generated rooms) and OpenCV's samples 0.09 %
+    max_focal_std_pct: float = Field(2.0, gt=0.0, le=100.0)
     #: the hummingbird (board frame, mm): hovering 0.36 m above the floor in front of the blue can
     hummingbird_mm: tuple[float, float, float] = (288.5, 341.5, 355.0)
     #: M must map the board origin onto the detected corner 1 within this distance (this and
@@ -350,6 +356,14 @@ def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the sce
             f"{steepest}), under calibration.min_board_tilt_deg = {cfg.min_board_tilt_deg:g}: a board parallel to the "
             "image leaves the focal length and its distance interchangeable, so the fit would be off however small its "
             "error; take some views with the board tilted 20-45 degrees (about either edge)"
+        )
+    rel = 100.0 * np.asarray(cal.std_K[:2]) / np.array([cal.K[0, 0], cal.K[1, 1]])
+    if rel.max() > cfg.max_focal_std_pct:
+        raise CalibrationError(
+            f"the views leave the focal length uncertain: fx {cal.K[0, 0]:.1f} +- {rel[0]:.1f} %, fy {cal.K[1, 1]:.1f} +- "
+            f"{rel[1]:.1f} % (1 sigma), more than calibration.max_focal_std_pct = {cfg.max_focal_std_pct:g}: boards held at one "
+            "angle (parallel planes) or all turned about one axis do not fix it (Sturm and Maybank 1999), and such a fit is "
+            "biased as well; take views with the board tilted 20-45 degrees about either edge, in different directions"
         )
     log.info(
         "calibrated from %d views: RMS %.3f px, fx %.2f, fy %.2f; boards tilted %.0f-%.0f degrees from square-on",
