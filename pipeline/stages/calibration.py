@@ -298,7 +298,8 @@ class Fit(NamedTuple):
 def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the scene folder") -> Fit:
     """Detect the board in every view, calibrate, optionally drop outlier views and re-fit
     once, and refuse an implausible fit (with a hint when the views show a board of another
-    size) or views whose boards all face the camera square-on."""
+    size), views whose boards all face the camera square-on, or a fit whose focal length they
+    leave uncertain."""
     from pipeline.common.board import board_points
     from pipeline.common.camera import px_scale
     import numpy as np
@@ -358,7 +359,7 @@ def intrinsics(files: list[Path], cfg: CalibrationConfig, source: str = "the sce
             "error; take some views with the board tilted 20-45 degrees (about either edge)"
         )
     rel = 100.0 * np.asarray(cal.std_K[:2]) / np.array([cal.K[0, 0], cal.K[1, 1]])
-    if rel.max() > cfg.max_focal_std_pct:
+    if not rel.max() <= cfg.max_focal_std_pct:  # NaN too: OpenCV could not tell the uncertainty
         raise CalibrationError(
             f"the views leave the focal length uncertain: fx {cal.K[0, 0]:.1f} +- {rel[0]:.1f} %, fy {cal.K[1, 1]:.1f} +- "
             f"{rel[1]:.1f} % (1 sigma), more than calibration.max_focal_std_pct = {cfg.max_focal_std_pct:g}: boards held at one "
