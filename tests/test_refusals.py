@@ -447,20 +447,13 @@ def test_only_a_refusal_removes_what_later_stages_built(tmp_path, monkeypatch):
     without that line, and outputs built in the run itself, keep theirs."""
     import time
 
+    from pipeline.workflow import plan
     from pipeline.workflow.stale import remove_stale_outputs
 
     class Plan:  # homography and overhead read correspondences; metrics_table reads both
         readers = {("correspondences", "s"): {("homography", "s")}, ("homography", "s"): {("metrics_table", "s")},
                    ("overhead", "s"): {("metrics_table", "s")}, ("metrics_table", "s"): set()}  # fmt: skip
-
-        def downstream(self, stage, scene):
-            found, todo = set(), list(self.readers[(stage, scene)])
-            while todo:
-                job = todo.pop()
-                if job not in found:
-                    found.add(job)
-                    todo += self.readers[job]
-            return sorted(found)
+        downstream = plan.Plan.downstream  # the plan's own walk over these readers
 
         def job_outputs(self, stage, scene):
             return [f"results/{scene}/{stage}.out"]

@@ -444,12 +444,7 @@ class Plan:
     def scene_targets(self, scene: str, *, folder: str | None = None, suffix: str = "") -> list[str]:
         """Every output of every stage that applies to ``scene`` (optionally only those in
         ``results/<scene>/<folder>/`` ending in ``suffix``)."""
-        out = []
-        for stage in self.stages.values():
-            if not self.applies(stage, scene):
-                continue
-            for patterns in self.outputs(stage, scene).values():
-                out += [p.format(scene=scene) for p in patterns]
+        out = [p for stage in self.stages.values() if self.applies(stage, scene) for p in self.job_outputs(stage.name, scene)]
         if folder is not None:
             out = [p for p in out if p.startswith(f"results/{scene}/{folder}/")]
         return [p for p in out if p.endswith(suffix)]
