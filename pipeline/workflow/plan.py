@@ -192,12 +192,7 @@ class Plan:
             if chosen is None:
                 self._built[scene] = frozenset(st.name for st in own)
             else:
-                made_by = {
-                    p.format(scene=scene): st.name
-                    for st in own
-                    for o in st.outputs.values()
-                    for p in o.patterns(ctx, st.name)
-                }
+                made_by = {p: st.name for st in own for p in self.job_outputs(st.name, scene)}
                 todo, seen = list(chosen), set()
                 while todo:
                     name = todo.pop()
@@ -358,12 +353,7 @@ class Plan:
         jobs = [
             (st, name) for name in self.contexts for st in self.stages.values() if self.applies(st, name)
         ]
-        producer = {
-            p.format(scene=scene): (st.name, scene)
-            for st, scene in jobs
-            for ps in self.outputs(st, scene).values()
-            for p in ps
-        }
+        producer = {p: (st.name, scene) for st, scene in jobs for p in self.job_outputs(st.name, scene)}
         readers: dict[tuple[str, str], set[tuple[str, str]]] = {(st.name, scene): set() for st, scene in jobs}
         for st, scene in jobs:
             ctx = self.contexts[scene]
