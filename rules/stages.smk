@@ -19,7 +19,7 @@ for _stage in PLAN.stages.values():
             wildcard_constraints:
                 scene=one_of(_group.scenes),
             log:
-                f"logs/{{scene}}/{_stage.name}.log",
+                _stage.log,
             resources:
                 mem_mb=_mem_mb(_stage),
             priority: _priority(_stage)

@@ -447,13 +447,14 @@ def test_only_a_refusal_removes_what_later_stages_built(tmp_path, monkeypatch):
     without that line, and outputs built in the run itself, keep theirs."""
     import time
 
-    from pipeline.workflow import plan
+    from pipeline.workflow import plan, registry
     from pipeline.workflow.stale import remove_stale_outputs
 
     class Plan:  # homography and overhead read correspondences; metrics_table reads both
         readers = {("correspondences", "s"): {("homography", "s")}, ("homography", "s"): {("metrics_table", "s")},
                    ("overhead", "s"): {("metrics_table", "s")}, ("metrics_table", "s"): set()}  # fmt: skip
         downstream = plan.Plan.downstream  # the plan's own walk over these readers
+        stages = registry.stages()
 
         def job_outputs(self, stage, scene):
             return [f"results/{scene}/{stage}.out"]

@@ -262,6 +262,11 @@ class Stage:
     def module(self) -> str:
         return self.run.split(":")[0]
 
+    @property
+    def log(self) -> str:
+        """The pattern of its jobs' logs, ``{scene}`` a Snakemake wildcard."""
+        return f"logs/{{scene}}/{self.name}.log"
+
     def applies_to(self, scene) -> bool:
         if scene.kind not in self.kinds or scene.source not in self.sources:
             return False

@@ -20,17 +20,12 @@ from pathlib import Path
 __all__ = ["failed_jobs", "remove_stale_outputs"]
 
 
-def log_path(stage: str, scene: str) -> Path:
-    """The job's log, as the rules name it (``rules/stages.smk``)."""
-    return Path("logs") / scene / f"{stage}.log"
-
-
 def failed_jobs(plan, started: float) -> list[tuple[str, str]]:
     """``(stage, scene)`` of the jobs of ``plan`` that refused their inputs in the run started
     at ``started`` (seconds since the epoch), in the working directory."""
     failed = []
     for stage, scene in plan.readers:
-        log = log_path(stage, scene)
+        log = Path(plan.stages[stage].log.format(scene=scene))
         try:
             if log.stat().st_mtime < started:
                 continue
